@@ -61,7 +61,12 @@ The hand is an impedance holding the handle (device frame, at the handle origin)
     f_grip = K_g (g_intent - g_handle) + D_g (dg_intent/dt - dg_handle/dt)
 
 (K = ``hand_stiffness`` ... ``grip_damping``), so a rendered force F moves the handle by about F / K
-and the TCP by s F / K before the visual servo reacts. Tremor is band-limited noise (a resonator at
+and the TCP by s F / K before the visual servo reacts. A person does not hold the set point against
+a steady push that guides it, but lets it lead (haptic shared control: Abbink, Mulder and Boer 2012):
+the offset also follows the handle, d offset / dt = ``guidance_yield`` (p_handle - p_intent), so at
+frequencies below the yield rate the hand gives way to a fixture instead of fighting it. Without a
+rendered force the handle stays within a fraction of a millimetre of the intent and the term does
+almost nothing. Tremor is band-limited noise (a resonator at
 ``tremor_frequency``, ``tremor_bandwidth`` wide, RMS ``tremor_amplitude`` per axis of the intent).
 Drift is a smoothed Ornstein-Uhlenbeck offset (time constant ``drift_time_constant``, stationary
 std per axis ``drift_amplitude`` on gross moves and ``fine_drift_amplitude`` near objects, where
@@ -136,6 +141,10 @@ Each parameter and where it comes from:
   paper's roughly 60% lower deviation with assistance ask for a compliant hand. The dampings make
   the hand-device pair well damped (zeta about 0.6). Clutch parameters: no clutching was logged
   (paper 003 reports 2-3 clutches a task); a re-centring takes ``clutch_duration``.
+- ``guidance_yield``: the one assisted-against-unassisted pair in the logs, VP3's path deviation
+  (7.3 mm unassisted, 2.3 mm assisted, xy rms): 2 /s gives the novice 4.5 -> 1.9 mm over seeds 0-3
+  (1 /s: 4.6 -> 2.5 mm; 0: the hand fights the fixture and the deviation drops by about 10%). The
+  same for every preset: how people respond to guidance is not in the logs by skill level.
 - Not calibrated: ``vision_rate`` (a 60 Hz video), ``fixation_interval`` (about three saccades a
   second), ``path_step`` (6 mm: a submovement every 0.7 s at 9 mm/s), ``min_movement_time``,
   ``correction_gain`` (2.5 /s: stable with a 0.2 s delay, gain times delay well below pi / 2),
@@ -239,6 +248,7 @@ class TraineeParameters:
     hand_rotational_damping: float = parameter("N m s/rad", 0.0, 1.0)
     grip_stiffness: float = parameter("N/rad", 0.0, 500.0, low_open=True)
     grip_damping: float = parameter("N s/rad", 0.0, 10.0)
+    guidance_yield: float = parameter("1/s", 0.0, 20.0)  # the hand's set point gives way to a push at this rate
     # Clutch.
     clutch_threshold: float = parameter("-", 0.1, 1.0)  # fraction of the workspace radius
     clutch_duration: float = parameter("s", 0.05, 5.0)  # clutch pressed while re-centring
@@ -983,6 +993,9 @@ class ScriptedTrainee:
         inv_dt = self._inv_dt
         # The hand's impedance on the handle.
         T = device_state.T_device_handle
+        if not clutching:  # a steady push on the handle moves the hand's set point with it
+            y = prm.guidance_yield * self.dt
+            self._offset = [o0 + y * (T.item(0, 3) - i0), o1 + y * (T.item(1, 3) - i1), o2 + y * (T.item(2, 3) - i2)]
         hv0, hv1, hv2 = device_state.v_device_handle.tolist()
         K, D = prm.hand_stiffness, prm.hand_damping
         f0 = K * (i0 - T.item(0, 3)) + D * (c0 + (t0 - p0) * inv_dt - hv0)

@@ -25,7 +25,7 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 
@@ -46,8 +46,10 @@ from twinscope.twin.scene import load_scene, scene_names
 from twinscope.twin.transforms import quat_wxyz_from_matrix
 
 Outcome = Literal["placed", "timeout", "invalid"]
+OperatorKind = Literal["scripted", "person", "replay"]  # who moves the instrument
 LOG_RATE_HZ = 122.0  # the human logs' sampling rate: force_sum / torque_sum are sampled at it
 RECORD_EVERY = 4  # ticks per time-series row (250 Hz)
+SCOPE_EVERY = 4  # ticks per SCOPE pass (250 Hz, twice the logged SCOPE's rate; the fixtures render every tick)
 SEMANTIC_EVERY = 10  # ticks between semantic-state checks (100 Hz)
 PLACED_HOLD_S = 0.5  # the ring must rest on the goal pin, released, this long
 GRIPPER_CLOSING = 0.1  # [rad] below: the jaws are closing on something
@@ -78,8 +80,9 @@ class TrialSpec:
 
     benchmark: Literal[1, 2]
     assist: bool
-    trainee: str
+    trainee: str  # a preset for the scripted trainee; else the person's or the log's name
     seed: int
+    operator: OperatorKind = "scripted"
     scene: str = "dlr"
     time_limit_s: float = 180.0
     trainee_overrides: Mapping[str, float] = field(default_factory=dict)
@@ -89,7 +92,9 @@ class TrialSpec:
     def __post_init__(self) -> None:
         if self.benchmark not in (1, 2):
             raise UnknownNameError("benchmark", str(self.benchmark), ["1", "2"])
-        if self.trainee not in trainee_presets():
+        if self.operator not in get_args(OperatorKind):
+            raise UnknownNameError("operator", str(self.operator), list(get_args(OperatorKind)))
+        if self.operator == "scripted" and self.trainee not in trainee_presets():
             raise UnknownNameError("trainee", self.trainee, trainee_presets())
         if self.scene not in scene_names():
             raise UnknownNameError("scene", self.scene, scene_names())
@@ -105,6 +110,17 @@ class Operator(Protocol):
     def reset(self, observation: Observation, device_state: DeviceState) -> OperatorAction: ...
 
     def step(self, observation: Observation, device_state: DeviceState) -> OperatorAction: ...
+
+
+_HANDS_OFF = OperatorAction(np.zeros(6), 0.0, False)
+
+
+class TcpSource(Protocol):
+    """Drives the instrument directly, without device or operator (a replayed log)."""
+
+    def command(self, t: float) -> tuple[np.ndarray, float]:
+        """TCP pose (4x4, world) and gripper opening [rad] commanded at time t [s]."""
+        ...
 
 
 @dataclass
@@ -131,7 +147,8 @@ class _Failures:
 class TrialLoop:
     """The loop of one trial. ``tick()`` advances 1 ms; ``run()`` to the end; ``summary()`` the result."""
 
-    def __init__(self, spec: TrialSpec, operator: Operator | None = None) -> None:
+    def __init__(self, spec: TrialSpec, operator: Operator | None = None, *, tcp_source: TcpSource | None = None) -> None:
+        """The operator defaults to the spec's scripted trainee; a tcp_source replaces device and operator."""
         self.spec = spec
         scene = self.scene = load_scene(spec.scene)
         self.twin = DigitalTwin(scene)
@@ -140,8 +157,12 @@ class TrialLoop:
         self.teleop = Teleoperation(load_teleop(spec.teleop), scene.trocar)
         rng = np.random.default_rng(spec.seed)
         self.ring_start = self._ring_start(rng)
-        self.twin.reset(T_world_rings={"ring": self.ring_start})
-        if operator is None:
+        self.tcp_source = tcp_source
+        if tcp_source is None:
+            self.twin.reset(T_world_rings={"ring": self.ring_start})
+        else:
+            self.twin.reset(*tcp_source.command(0.0), T_world_rings={"ring": self.ring_start})
+        if operator is None and tcp_source is None:
             params = TraineeParameters.from_preset(spec.trainee, dict(spec.trainee_overrides))
             operator = ScriptedTrainee(
                 params, scene, spec.benchmark, rng, mapping=self.teleop.params, device=self.device.params, dt=self.dt
@@ -183,7 +204,7 @@ class TrialLoop:
         self.teleop.reset(device_state.T_device_handle, self.twin.state.T_world_tcp, device_state.grip_angle)
         self._device_state = device_state
         self._output: FixtureOutput | None = None
-        self._action = self.operator.reset(self._observation(), device_state)
+        self._action = _HANDS_OFF if self.operator is None else self.operator.reset(self._observation(), device_state)
 
     # ------------------------------------------------------------------ set-up helpers
     def _ring_start(self, rng: np.random.Generator) -> np.ndarray:
@@ -220,17 +241,23 @@ class TrialLoop:
         if output is not None and self.spec.assist:
             rendered, rendered_grip = output.wrench_device, output.gripper_force_device
         action = self._action
-        device_state = self.device.step(action.hand_wrench, action.hand_grip_force, rendered, rendered_grip)
-        command = self.teleop.step(device_state.T_device_handle, device_state.grip_angle, action.clutch_pressed)
+        if self.tcp_source is None:
+            device_state = self.device.step(action.hand_wrench, action.hand_grip_force, rendered, rendered_grip)
+            command = self.teleop.step(device_state.T_device_handle, device_state.grip_angle, action.clutch_pressed)
+            T_command, gripper_command = command.T_world_tcp, command.gripper_angle
+        else:
+            device_state = self._device_state  # the device rests: nobody holds it
+            T_command, gripper_command = self.tcp_source.command(self.t)
         try:
-            state = self.twin.step(command.T_world_tcp, command.gripper_angle)
+            state = self.twin.step(T_command, gripper_command)
         except TwinscopeError as exc:
             self._invalid(f"digital twin: {exc}")
             return
         if not self.twin.valid:
             self._invalid("physics blow-up: " + "; ".join(e.detail for e in self.twin.events if e.kind.value == "blowup"))
             return
-        self.engine.tick(self.t)
+        if self.ticks % SCOPE_EVERY == 0:
+            self.engine.tick(self.t)
         pipeline = self.pipeline
         robot = self.twin.robot
         frames = {name: robot.frame_pose(name) for name in pipeline.required_frames}
@@ -239,10 +266,10 @@ class TrialLoop:
         self._output = output
         self._device_state = device_state
         self._measure(state, device_state, output, action)
-        observation = self._observation()
-        self._action = self.operator.step(observation, device_state)
+        if self.operator is not None:
+            self._action = self.operator.step(self._observation(), device_state)
         if self._recorder is not None and self.ticks % RECORD_EVERY == 0:
-            self._record(state, device_state, output, observation)
+            self._record(state, device_state, output)
         self._tick_ns.append(time.perf_counter_ns() - start)
 
     def _invalid(self, reason: str) -> None:
@@ -332,10 +359,10 @@ class TrialLoop:
         if self._recorder is not None:
             self._recorder.event(self.t, kind, {"sct": self.engine.sct.name, "state": self.engine.state})
 
-    def _record(self, state: Any, device_state: DeviceState, output: FixtureOutput, observation: Observation) -> None:
+    def _record(self, state: Any, device_state: DeviceState, output: FixtureOutput) -> None:
         T_handle = device_state.T_device_handle
         T_tcp = state.T_world_tcp
-        T_ring = observation.T_world_ring
+        T_ring = self.twin.objects.pose("ring")
         contact = self.twin.objects.wrench("instrument", "ring")
         assert self._recorder is not None
         self._recorder.series.record(
@@ -413,7 +440,7 @@ class TrialLoop:
             "tcp_path_length_m": self._path_length,
             "workload": workload,
             "workload_synthetic": True,
-            "synthetic": isinstance(self.operator, ScriptedTrainee),
+            "synthetic": isinstance(self.operator, ScriptedTrainee),  # a person's or a log's motion: False
             "sim_time_s": duration,
             "wall_time_s": getattr(self, "wall_time_s", 0.0),
             "ticks": self.ticks,

@@ -303,7 +303,7 @@ def test_through_the_robot_twin_the_trainee_reaches_the_ring_and_follows_the_pat
 def test_a_rendered_force_pushes_the_hand_and_deflects_the_tcp(
     scene: Scene, device: DeviceParameters, station: TeleopParameters
 ) -> None:
-    params = TraineeParameters.from_preset("intermediate", overrides={"start_delay": 10.0})
+    params = TraineeParameters.from_preset("intermediate", overrides={"start_delay": 10.0, "guidance_yield": 0.0})
     force = np.array([0.0, 2.0, 0.0, 0.0, 0.0, 0.0])  # [N] along device +y, from t = 1 s on
     push = ClosedLoop.start(scene, params, 1, 5, with_robot=True, device=device, station=station)
     calm = ClosedLoop.start(scene, params, 1, 5, with_robot=True, device=device, station=station)
@@ -318,6 +318,23 @@ def test_a_rendered_force_pushes_the_hand_and_deflects_the_tcp(
     push.run(3.0, rendered=lambda t: force)
     calm.run(3.0)
     assert np.linalg.norm(push.tcp[-1] - calm.tcp[-1]) < 2.0 * params.fine_deadband < 0.5 * np.linalg.norm(expected)
+
+
+def test_a_yielding_hand_lets_a_steady_push_lead_the_tcp(
+    scene: Scene, device: DeviceParameters, station: TeleopParameters
+) -> None:
+    force = np.array([0.0, 2.0, 0.0, 0.0, 0.0, 0.0])  # [N] along device +y
+    spring = station.motion_scaling * station.R_world_device @ force[:3] / 110.0  # s F / K of the stiff hand
+    deflections = {}
+    for yield_rate in (0.0, 2.0):
+        params = TraineeParameters.from_preset("intermediate", overrides={"start_delay": 10.0, "guidance_yield": yield_rate})
+        push = ClosedLoop.start(scene, params, 1, 5, with_robot=False, device=device, station=station)
+        calm = ClosedLoop.start(scene, params, 1, 5, with_robot=False, device=device, station=station)
+        push.run(4.0, rendered=lambda t: force)
+        calm.run(4.0)
+        deflections[yield_rate] = (push.tcp[-1] - calm.tcp[-1]).dot(spring) / spring.dot(spring)
+    assert abs(deflections[0.0]) < 0.1  # the stiff hand's servo brings the TCP back against the push
+    assert deflections[2.0] > 0.5  # the yielding hand lets it lead, the servo holds it within a spring's give
 
 
 def test_the_trainee_regrasps_a_ring_it_sees_drop(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:

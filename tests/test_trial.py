@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.test_project import _twinscope
 from twinscope.app.store import TrialStore
 from twinscope.app.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.twin.transforms import matrix_from_quat_wxyz
 from twinscope.twin.errors import UnknownNameError
 
 CONTRACT = (
@@ -78,3 +82,77 @@ def test_trial_command_rejects_an_unknown_trainee_in_one_line(tmp_path: Path) ->
     )
     assert out.returncode == 2
     assert out.stderr.strip().splitlines()[-1].startswith("twinscope: error: unknown trainee 'surgeon'")
+
+
+def _trial_command(store: Path, seed: int, time_limit: float) -> list[str]:
+    return [*_twinscope(), "trial", "--benchmark", "2", "--assist", "on", "--trainee", "intermediate", "--seed", str(seed),
+            "--store", str(store), "--time-limit", str(time_limit), "--json"]  # fmt: skip
+
+
+def test_the_same_command_prints_the_same_trial(tmp_path: Path) -> None:
+    runs = [
+        json.loads(subprocess.run(_trial_command(tmp_path / "store", 7, 3.0), capture_output=True, text=True, timeout=300, check=True).stdout)
+        for _ in range(2)
+    ]
+    for run in runs:
+        for volatile in ("trial_id", "wall_time_s", "tick_us_p50", "tick_us_p99"):
+            run.pop(volatile)
+    assert runs[0] == runs[1]
+
+
+def test_a_killed_trial_command_leaves_earlier_trials_whole(tmp_path: Path) -> None:
+    store_dir = tmp_path / "store"
+    done = json.loads(subprocess.run(_trial_command(store_dir, 1, 1.0), capture_output=True, text=True, timeout=300, check=True).stdout)
+    doomed = subprocess.Popen(_trial_command(store_dir, 2, 120.0), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline:  # until the doomed trial is being recorded
+            with TrialStore.open(store_dir) as store:
+                if len(store.trials(status=None)) == 2:
+                    break
+            time.sleep(0.2)
+        time.sleep(1.0)
+    finally:
+        doomed.send_signal(signal.SIGKILL)
+        doomed.wait(timeout=60)
+    with TrialStore.open(store_dir) as store:
+        assert store.integrity_check()
+        whole, killed = store.trials(status=None)
+        assert killed.status == "incomplete" and killed.seed == 2 and killed.outcome is None
+        assert whole.trial_id == done["trial_id"] and whole.status == "complete"
+        assert whole.summary is not None and whole.summary["ticks"] == done["ticks"] == 1000
+        assert len(store.series(whole.trial_id)["t"]) == 250
+
+
+class _RecordedTcp:
+    """Replays a recorded trial's TCP poses and gripper angles (the 250 Hz series), held between rows."""
+
+    def __init__(self, series: dict[str, np.ndarray]) -> None:
+        self.t, self.pose, self.gripper = series["t"], series["tcp_pose"], series["gripper_angle"]
+
+    def command(self, t: float) -> tuple[np.ndarray, float]:
+        row = min(int(np.searchsorted(self.t, t - 1e-9)), len(self.t) - 1)
+        T = np.eye(4)
+        T[:3, :3] = matrix_from_quat_wxyz(self.pose[row, 3:])
+        T[:3, 3] = self.pose[row, :3]
+        return T, float(self.gripper[row])
+
+
+def test_a_tcp_source_drives_the_twin_without_device_or_operator(tmp_path: Path) -> None:
+    spec = TrialSpec(benchmark=2, assist=False, trainee="expert", seed=4, time_limit_s=6.0)
+    with TrialStore.open(tmp_path) as store:
+        session = store.create_session("test", "simulated")
+        with store.begin_trial(
+            session, None, benchmark=2, assist=False, trainee="expert", seed=4, scene="dlr",
+            trial_index=None, synthetic=True, columns=SERIES_COLUMNS,
+        ) as handle:
+            scripted = TrialLoop(spec).run(handle)
+            handle.finish(scripted["outcome"], scripted, {})
+        series = store.series(handle.trial_id)
+    replay_spec = TrialSpec(benchmark=2, assist=False, trainee="log", seed=4, time_limit_s=6.0, operator="replay")
+    replay = TrialLoop(replay_spec, tcp_source=_RecordedTcp(series))
+    replayed = replay.run()
+    assert replay.device.state.T_device_handle[:3, 3] == pytest.approx(np.zeros(3))  # nobody touched the handle
+    assert not replayed["synthetic"] and replayed["clutch_count"] == 0
+    assert [state for state, _ in replayed["states"]] == [state for state, _ in scripted["states"]]
+    assert replayed["tcp_path_length_m"] == pytest.approx(scripted["tcp_path_length_m"], rel=0.05)

@@ -32,7 +32,6 @@ from twinscope.twin.errors import AssetError, TwinscopeError, UnknownNameError
 from twinscope.twin.odt import INSTRUMENT, PAD, ObjectTwin, OdtEvent, OdtEventKind, OdtSettings
 from twinscope.twin.rdt import IkSettings, RdtState, RobotTwin
 from twinscope.twin.scene import Scene
-from twinscope.twin.transforms import rotation_angle
 
 
 class TwinSyncError(TwinscopeError):
@@ -149,10 +148,7 @@ class DigitalTwin:
     def check_sync(self) -> tuple[float, float]:
         """Position [m] and orientation [rad] error of the ODT's TCP against the RDT's (see the module doc)."""
         objects = self.objects
-        T_odt = objects.pose(INSTRUMENT)
-        T_rdt = self.state.T_world_tcp
-        position = float(np.linalg.norm(T_odt[:3, 3] - T_rdt[:3, 3]))
-        orientation = rotation_angle(T_odt[:3, :3], T_rdt[:3, :3])
+        position, orientation = objects.instrument_offset(self.state.T_world_tcp)
         tolerance = self.sync_tolerance
         if position <= tolerance.position and orientation <= tolerance.orientation:
             self.blocked = False

@@ -105,7 +105,10 @@ class OdtSettings:
 
     dt: float = 0.001  # physics step [s]
     gravity: float = 9.81  # [m/s^2], along world -z
-    solver_iterations: int = 50
+    # Sequential-impulse passes per step. 20 costs half of PyBullet's default 50 and gives the same
+    # resting drift, placements and grasp/drop decisions (`twinscope bench odt`); 10 lets a single
+    # jaw's press force wander by half (0.52 N against 0.99 N at 50, 1.22 N at 20).
+    solver_iterations: int = 20
     collision_margin: float = 1e-4  # [m], boxes and cylinders; must stay below half the thinnest box
     ring_segments: int = 16  # capsules per torus, at most 16 (PyBullet's limit of children per compound)
     instrument_mass: float = 1.0  # [kg], the clevis body: heavy against a ring of a fraction of a gram
@@ -191,6 +194,7 @@ class _Api:
         self.reset_velocity = client.resetBaseVelocity
         self.motors = client.setJointMotorControlArray
         self.step = client.stepSimulation
+        self.matrix_from_quaternion = client.getMatrixFromQuaternion
         self.joint_states = client.getJointStates
         self.base_pose = client.getBasePositionAndOrientation
         self.base_velocity = client.getBaseVelocity
@@ -427,6 +431,8 @@ class ObjectTwin:
         self.settings = settings or OdtSettings()
         self.instrument = read_instrument(scene.robot.urdf_path, scene.robot.tcp_frame)
         self._T_tcp_clevis = np.linalg.inv(self.instrument.T_clevis_tcp)
+        self._p_clevis_tcp = self.instrument.T_clevis_tcp[:3, 3].copy()
+        self._R_clevis_tcp = self.instrument.T_clevis_tcp[:3, :3].copy()
         upper, lower = self.instrument.jaws
         self.gripper_range = (upper.lower - lower.upper, upper.upper - lower.lower)
         self._client = _connect()
@@ -469,6 +475,8 @@ class ObjectTwin:
         self._invalid: str | None = None
         self._contacts_tick = -1
         self._contacts: tuple[tuple, ...] = ()
+        self._poses: dict[str, np.ndarray] = {}  # poses read from the physics since the last step
+        self._wrenches: dict[tuple[str, str], np.ndarray] = {}  # the same for wrenches
 
         pad = scene.pad
         half = [0.5 * s for s in pad.size]
@@ -638,6 +646,8 @@ class ObjectTwin:
         T = T_world_tcp @ self._T_tcp_clevis
         self._target, self._target_bullet = T, _to_bullet(T)
         self._start, self._start_bullet = self._target, self._target_bullet
+        self._poses.clear()
+        self._wrenches.clear()
         angle = self._clamp_gripper(gripper_angle)
         self._gripper_command = self._gripper_previous = angle
         c = self._client
@@ -703,6 +713,8 @@ class ObjectTwin:
         self._gripper_previous = angle
         self._tick += 1
         self.time = self._tick * settings.dt
+        self._poses.clear()
+        self._wrenches.clear()
         upper, lower = api.joint_states(self._instrument, self._jaw_links)
         self._jaw_state = (upper[0], lower[0], upper[1], lower[1])
         self._opening = upper[0] - lower[0]
@@ -891,15 +903,32 @@ class ObjectTwin:
             raise UnknownNameError("ring", name, list(self._rings)) from None
 
     def pose(self, name: str) -> np.ndarray:
-        """4x4 pose in world of an object: the instrument's TCP, a ring's centre, a pin's base, the pad's top."""
+        """4x4 pose in world of an object: the instrument's TCP, a ring's centre, a pin's base, the pad's top.
+
+        Read-only: one array serves every reader until the next step.
+        """
         self._require_valid()
         if name == PAD:
             return self._T_world_pad.copy()
         if name in self._pins:
             return self._T_world_pins[name].copy()
-        body = self._body(name)
-        T = _from_bullet(*self._client.getBasePositionAndOrientation(body))
-        return T.dot(self.instrument.T_clevis_tcp) if name == INSTRUMENT else T
+        T = self._poses.get(name)
+        if T is None:
+            T = _from_bullet(*self._api.base_pose(self._body(name)))
+            if name == INSTRUMENT:
+                T = T.dot(self.instrument.T_clevis_tcp)
+            T.flags.writeable = False  # shared by every reader until the next step
+            self._poses[name] = T
+        return T
+
+    def instrument_offset(self, T_world_tcp: np.ndarray) -> tuple[float, float]:
+        """How far the physics' TCP is from a pose (4x4, world): position [m], orientation [rad]."""
+        self._require_valid()
+        position, orientation = self._api.base_pose(self._instrument)
+        R_world_clevis = np.reshape(self._api.matrix_from_quaternion(orientation), (3, 3))
+        offset = R_world_clevis.dot(self._p_clevis_tcp) + position - T_world_tcp[:3, 3]
+        cosine = 0.5 * (float(np.vdot(R_world_clevis.dot(self._R_clevis_tcp), T_world_tcp[:3, :3])) - 1.0)
+        return math.sqrt(offset.dot(offset)), math.acos(min(1.0, max(-1.0, cosine)))
 
     def jaw_poses(self) -> dict[str, np.ndarray]:
         """4x4 world poses of the jaw links (URDF link frames), as the physics has them."""
@@ -930,6 +959,13 @@ class ObjectTwin:
         instrument's point is the TCP as commanded (the RDT's).
         """
         self._require_valid()
+        key = (ref, tar)
+        cached = self._wrenches.get(key)
+        if cached is None:
+            cached = self._wrenches[key] = self._contact_wrench(ref, tar)
+        return cached.copy()
+
+    def _contact_wrench(self, ref: str, tar: str) -> np.ndarray:
         ref_body, tar_body = self._body(ref), self._body(tar)
         px, py, pz = self._reference_point(ref)
         fx = fy = fz = mx = my = mz = 0.0
