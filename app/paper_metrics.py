@@ -17,6 +17,7 @@ import numpy as np
 
 from twinscope.app.dlr_logs import LoggedTrial
 from twinscope.scope.sct import load_sct, sct_folder
+from twinscope.twin.errors import AssetError
 
 SKILLS = ("pick", "follow_path", "place")
 
@@ -39,7 +40,7 @@ def skill_of_state() -> dict[str, str]:
         sct = load_sct(path)
         for state in sct.states:
             if mapping.setdefault(state, sct.skill) != sct.skill:
-                raise ValueError(f"state {state!r} belongs to two skills: {mapping[state]} and {sct.skill}")
+                raise AssetError(f"{path.name}: state {state!r} belongs to two skills, {mapping[state]} and {sct.skill}")
     return mapping
 
 

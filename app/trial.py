@@ -191,6 +191,8 @@ class TrialLoop:
         self._tick_ns: list[int] = []
         self._rcm_max = self._tcp_error_max = self._rendered_max = 0.0
         self._path_length = 0.0
+        self._tcp_low = self.twin.state.T_world_tcp[:3, 3].copy()  # the TCP's bounding box [m], world
+        self._tcp_high = self._tcp_low.copy()
         self._hand_force_sum = 0.0
         self._p_tcp_prev = self.twin.state.T_world_tcp[:3, 3].copy()
         self._grasped = False
@@ -302,6 +304,9 @@ class TrialLoop:
         step = p - self._p_tcp_prev
         self._path_length += math.sqrt(step.dot(step))
         self._p_tcp_prev = p
+        if self.ticks % RECORD_EVERY == 0:
+            np.minimum(self._tcp_low, p, out=self._tcp_low)
+            np.maximum(self._tcp_high, p, out=self._tcp_high)
         hx, hy, hz = action.hand_wrench[:3].tolist()
         self._hand_force_sum += math.sqrt(hx * hx + hy * hy + hz * hz) * dt
         self._watch_gripper(state)
@@ -438,6 +443,7 @@ class TrialLoop:
             "tcp_error_max_mm": self._tcp_error_max * 1e3,
             "max_rendered_force_N": self._rendered_max,
             "tcp_path_length_m": self._path_length,
+            "tcp_box_m": [self._tcp_low.tolist(), self._tcp_high.tolist()],  # lowest and highest x, y, z
             "workload": workload,
             "workload_synthetic": True,
             "synthetic": isinstance(self.operator, ScriptedTrainee),  # a person's or a log's motion: False
