@@ -1,0 +1,505 @@
+"""What a report shows, read from a trial store or from the original study's logs, and its statistics.
+
+One row per trial and skill (:class:`SkillRow`): the paper's per-skill duration and accumulated
+deviation (sum of per-sample fixture force / torque norms, :mod:`twinscope.app.paper_metrics`), the
+deviation normalised as in paper 001 Section 4.2.1 (divided by a maximum per skill, pick and place
+sharing one), and the trial's workload rating. The skills of a benchmark are those of the paper's
+evaluation: benchmark one pick and place (its ``carry`` states are not evaluated, as in the paper),
+benchmark two pick, follow_path and place. A skill a trial never reached (a log that ends early, a
+simulated trial that hit its time limit) is missing data (NaN), not zero.
+
+Normalisation maxima: the paper's fixed ones (``assets/dlr_study.toml``) for the human logs; for a
+trial store, the same method with the maxima taken from the data (the largest accumulated value
+over all subjects, trials and both benchmarks; pick and place together, follow_path alone).
+
+Statistics: group mean and population standard deviation (``ddof=0``) per trial; two-sided related
+t-tests (``scipy.stats.ttest_rel``) of the first against the last trial per benchmark, group, skill
+and quantity (translational: force sums, rotational: torque sums), one for every cell of the
+paper's table.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from functools import cache
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from scipy import stats
+
+from twinscope.app.dlr_logs import LogFormatError, find_trial_folders, read_trial, study_facts
+from twinscope.app.paper_metrics import human_trial_metrics
+from twinscope.app.store import DATABASE_NAME, TrialRecord, TrialStore
+from twinscope.twin.errors import TwinscopeError
+
+__all__ = [
+    "BENCHMARK_SKILLS",
+    "GROUPS",
+    "GroupStatistic",
+    "PublishedTTest",
+    "ReportData",
+    "ReportError",
+    "SkillRow",
+    "TTest",
+    "WorkloadRating",
+    "group_statistics",
+    "load_source",
+    "mean_sd",
+    "published_ttests",
+    "ttests",
+]
+
+Group = Literal["test", "control"]
+Quantity = Literal["translational", "rotational"]
+GROUPS: tuple[Group, ...] = ("test", "control")
+BENCHMARK_SKILLS = {1: ("pick", "place"), 2: ("pick", "follow_path", "place")}
+QUANTITIES: tuple[Quantity, ...] = ("translational", "rotational")
+FIRST_TRIAL, LAST_TRIAL = 1, 5
+WORKLOAD_FILE = "workload.csv"
+
+
+class ReportError(TwinscopeError):
+    """A report cannot be made from what was given (no trial store, no logs, no study in the store)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SkillRow:
+    """One trial's figures for one skill; NaN where not known."""
+
+    subject: str
+    group: Group
+    benchmark: int
+    trial_index: int  # 1..5 in protocol order
+    assist: bool  # fixtures rendered
+    skill: str
+    duration_s: float
+    force_sum: float  # [N], sum of per-sample norms
+    torque_sum: float  # [N m]
+    force_norm: float  # [-]
+    torque_norm: float  # [-]
+    workload: float  # OWS 0..20
+    outcome: str  # placed | timeout | invalid (simulated); logged (human)
+    seed: int | None  # simulated trials
+    log_folder: str  # human logs, relative to the log root
+
+
+@dataclass(frozen=True, kw_only=True)
+class WorkloadRating:
+    subject: str
+    group: Group
+    benchmark: int
+    trial_index: int
+    rating: float  # OWS 0..20
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReportData:
+    kind: Literal["simulated", "human_log"]
+    source: Path
+    title: str
+    rows: tuple[SkillRow, ...]
+    workload: tuple[WorkloadRating, ...]  # what Figure 8 shows
+    maxima: dict[str, tuple[float, float]]  # skill -> (force, torque) the sums were divided by
+    maxima_from_data: bool
+    problems: tuple[str, ...]
+    notes: tuple[str, ...]
+    subjects: tuple[dict[str, Any], ...]  # name, group and (simulated) preset and parameters
+    cohort_model: dict[str, Any] | None = None  # the learning model of a simulated study
+    synthetic: bool = False  # every trial is a scripted trainee's, every workload rating a model's
+
+
+# --- reading -------------------------------------------------------------------------------------
+
+
+def load_source(source: Path, *, session_id: int | None = None) -> ReportData:
+    """Read a trial store folder (with ``trials.sqlite``) or a folder of the original study's logs."""
+    source = Path(source)
+    if not source.is_dir():
+        raise ReportError(f"report source {source} is not a folder")
+    if (source / DATABASE_NAME).is_file():
+        return _from_store(source, session_id)
+    if session_id is not None:
+        raise ReportError(f"--session applies to a trial store; {source} has no {DATABASE_NAME}")
+    try:
+        folders = find_trial_folders(source)
+    except LogFormatError:
+        raise ReportError(
+            f"{source} is neither a trial store (no {DATABASE_NAME}) nor a folder of the study's logs "
+            "(no VP<n>/VP<n>_[spline_]with|without_<k> folders)"
+        ) from None
+    return _from_logs(source, folders)
+
+
+def _nan_if_unreached(value: float, reached: bool) -> float:
+    return float(value) if reached else math.nan
+
+
+def _normalised(raw: list[dict[str, Any]], maxima: dict[str, tuple[float, float]]) -> tuple[SkillRow, ...]:
+    rows = []
+    for item in raw:
+        force_max, torque_max = maxima[item["skill"]]
+        rows.append(
+            SkillRow(
+                **item,
+                force_norm=item["force_sum"] / force_max if force_max > 0 else math.nan,
+                torque_norm=item["torque_sum"] / torque_max if torque_max > 0 else math.nan,
+            )
+        )
+    order = {skill: i for i, skill in enumerate(("pick", "follow_path", "place"))}
+    return tuple(sorted(rows, key=lambda r: (r.benchmark, GROUPS.index(r.group), r.subject, r.trial_index, order[r.skill])))
+
+
+def _data_maxima(raw: list[dict[str, Any]]) -> dict[str, tuple[float, float]]:
+    """Largest sums over all trials of both benchmarks; pick and place share theirs (paper 001, 4.2.1)."""
+
+    def largest(skills: set[str], key: str) -> float:
+        values = [item[key] for item in raw if item["skill"] in skills and math.isfinite(item[key])]
+        return max(values, default=0.0)
+
+    shared = {"pick", "place"}
+    pick_place = (largest(shared, "force_sum"), largest(shared, "torque_sum"))
+    path = (largest({"follow_path"}, "force_sum"), largest({"follow_path"}, "torque_sum"))
+    return {"pick": pick_place, "place": pick_place, "follow_path": path}
+
+
+def _choose_session(store: TrialStore, session_id: int | None) -> int:
+    if session_id is not None:
+        store.subjects(session_id)  # raises StoreError naming a session that does not exist
+        return session_id
+    studies = [
+        record.session_id
+        for record in store.trials(status=None)
+        if record.subject_id is not None and record.trial_index is not None
+    ]
+    if not studies:
+        raise ReportError(
+            f"the trial store {store.folder} holds no study trials (trials with a subject and a trial index); "
+            "run `twinscope study` first"
+        )
+    return max(studies)
+
+
+def _from_store(folder: Path, session_id: int | None) -> ReportData:
+    problems: list[str] = []
+    with TrialStore.open(folder) as store:
+        session_id = _choose_session(store, session_id)
+        session = next(s for s in store.sessions() if s.session_id == session_id)
+        subjects = store.subjects(session_id)
+        records = store.trials(session_id=session_id, status=None)
+    by_cell: dict[tuple[str, int, int], TrialRecord] = {}
+    outside = 0
+    for record in records:
+        where = f"trial {record.trial_id} ({record.subject_name}, benchmark {record.benchmark}, trial {record.trial_index})"
+        if record.subject_name is None or record.trial_index is None:
+            outside += 1
+            continue
+        if record.group is None:
+            problems.append(f"{where}: subject {record.subject_name} has no group; left out")
+            continue
+        if record.status != "complete":
+            problems.append(f"{where} is {record.status}: {record.status_note or 'no note'}; left out")
+            continue
+        key = (record.subject_name, record.benchmark, record.trial_index)
+        if key in by_cell:
+            problems.append(f"{where}: a second complete trial for this cell (trial {by_cell[key].trial_id} is used)")
+            continue
+        by_cell[key] = record
+    for subject in subjects:
+        for benchmark in BENCHMARK_SKILLS:
+            for trial_index in range(FIRST_TRIAL, LAST_TRIAL + 1):
+                if subject.group is not None and (subject.name, benchmark, trial_index) not in by_cell:
+                    problems.append(f"{subject.name} benchmark {benchmark} trial {trial_index}: no complete trial in the store")
+    raw: list[dict[str, Any]] = []
+    outcomes: dict[str, int] = {}
+    for (name, benchmark, trial_index), record in sorted(by_cell.items()):
+        summary = record.summary or {}
+        outcomes[record.outcome or "?"] = outcomes.get(record.outcome or "?", 0) + 1
+        skills = summary.get("skills", {})
+        workload = summary.get("workload")
+        for skill in BENCHMARK_SKILLS[benchmark]:
+            values = skills.get(skill)
+            if values is None:
+                problems.append(f"trial {record.trial_id}: its summary has no skill {skill!r}")
+                continue
+            reached = values["duration_s"] > 0
+            raw.append(
+                {
+                    "subject": name,
+                    "group": record.group,
+                    "benchmark": benchmark,
+                    "trial_index": trial_index,
+                    "assist": record.assist,
+                    "skill": skill,
+                    "duration_s": _nan_if_unreached(values["duration_s"], reached),
+                    "force_sum": _nan_if_unreached(values["force_sum"], reached),
+                    "torque_sum": _nan_if_unreached(values["torque_sum"], reached),
+                    "workload": math.nan if workload is None else float(workload),
+                    "outcome": record.outcome or "",
+                    "seed": record.seed,
+                    "log_folder": "",
+                }
+            )
+    maxima = _data_maxima(raw)
+    rows = _normalised(raw, maxima)
+    ratings = tuple(
+        WorkloadRating(subject=name, group=record.group, benchmark=benchmark, trial_index=trial_index, rating=float(record.summary["workload"]))  # type: ignore[arg-type, index]
+        for (name, benchmark, trial_index), record in sorted(by_cell.items())
+        if record.summary and record.summary.get("workload") is not None
+    )
+    synthetic = bool(by_cell) and all(record.synthetic for record in by_cell.values())
+    notes = [f"{count} trials {outcome}" for outcome, count in sorted(outcomes.items())]
+    not_placed = sorted(
+        f"{name} b{benchmark} t{trial_index} ({record.outcome})"
+        for (name, benchmark, trial_index), record in by_cell.items()
+        if record.outcome != "placed"
+    )
+    if not_placed:
+        notes.append(
+            "trials that did not place the ring are reported up to their end; skills they never reached are missing data: "
+            + ", ".join(not_placed)
+        )
+    unreached = [f"{r.subject} b{r.benchmark} t{r.trial_index} {r.skill}" for r in rows if math.isnan(r.duration_s)]
+    if unreached:
+        notes.append("skills never reached (missing data): " + ", ".join(unreached))
+    if outside:
+        notes.append(f"{outside} trials of this session without subject or trial index are not part of the study and left out")
+    cohort = next((s.parameters.get("cohort_model") for s in subjects if "cohort_model" in s.parameters), None)
+    return ReportData(
+        kind="simulated",
+        source=folder,
+        title=f"session {session_id}: {session.label}",
+        rows=rows,
+        workload=ratings,
+        maxima=maxima,
+        maxima_from_data=True,
+        problems=tuple(problems),
+        notes=tuple(notes),
+        subjects=tuple(
+            {"name": s.name, "group": s.group, **{k: s.parameters[k] for k in ("preset", "parameters") if k in s.parameters}}
+            for s in subjects
+        ),
+        cohort_model=cohort,
+        synthetic=synthetic,
+    )
+
+
+def _read_workload_csv(path: Path, problems: list[str]) -> dict[tuple[str, int, int], float]:
+    """(participant, benchmark, trial_index) -> OWS rating from the log root's workload.csv."""
+    if not path.is_file():
+        problems.append(f"{path.name}: not found in the log folder; no workload ratings")
+        return {}
+    ratings = {}
+    try:
+        with path.open(newline="") as stream:
+            for line, row in enumerate(csv.DictReader(stream), start=2):
+                try:
+                    key = (row["participant"].strip(), int(row["benchmark"]), int(row["trial_index"]))
+                    ratings[key] = float(row["overall_workload_0_20"])
+                except (KeyError, TypeError, ValueError, AttributeError):
+                    problems.append(f"{path.name} line {line}: not participant,benchmark,...,trial_index,overall_workload_0_20; skipped")
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        problems.append(f"{path.name}: cannot be read ({exc}); no workload ratings")
+        return {}
+    return ratings
+
+
+def _from_logs(root: Path, folders: Sequence[Path]) -> ReportData:
+    facts = study_facts()
+    problems: list[str] = []
+    workload = _read_workload_csv(root / WORKLOAD_FILE, problems)
+    raw: list[dict[str, Any]] = []
+    seen: dict[str, str] = {}
+    for folder in folders:
+        where = folder.relative_to(root).as_posix() if folder != root else folder.name
+        try:
+            trial = read_trial(folder)
+            if not trial.streams:
+                problems.append(f"{where}: empty folder (no log files); left out")
+                continue
+            if trial.group is None:
+                problems.append(f"{where}: participant {trial.participant} is in no group of assets/dlr_study.toml; left out")
+                continue
+            if trial.has("sct_data") and trial.streams["sct_data"].times.size == 0:
+                problems.append(f"{where}: sct_data.p holds no whole record: no states, nothing to report")
+                continue
+            metrics = human_trial_metrics(trial)
+        except (LogFormatError, OSError) as exc:
+            problems.append(f"{where}: unreadable ({exc}); left out")
+            continue
+        problems.extend(f"{where}: {problem}" for problem in metrics.problems)
+        if not metrics.skills:
+            continue
+        seen[trial.participant] = trial.group
+        for skill in BENCHMARK_SKILLS[trial.benchmark]:
+            values = metrics.skills[skill]
+            reached = values.samples > 0
+            if not reached:
+                problems.append(f"{where}: no samples in {skill} (the log ends before it); missing data")
+            raw.append(
+                {
+                    "subject": trial.participant,
+                    "group": trial.group,
+                    "benchmark": trial.benchmark,
+                    "trial_index": trial.trial_index,
+                    "assist": trial.assist,
+                    "skill": skill,
+                    "duration_s": _nan_if_unreached(values.duration_s, reached),
+                    "force_sum": _nan_if_unreached(values.force_sum, reached),
+                    "torque_sum": _nan_if_unreached(values.torque_sum, reached),
+                    "workload": workload.get((trial.participant, trial.benchmark, trial.trial_index), math.nan),
+                    "outcome": "logged",
+                    "seed": None,
+                    "log_folder": where,
+                }
+            )
+    maxima = dict(facts.normalisation)
+    ratings = tuple(
+        WorkloadRating(subject=participant, group=facts.groups[participant], benchmark=benchmark, trial_index=trial_index, rating=rating)  # type: ignore[arg-type]
+        for (participant, benchmark, trial_index), rating in sorted(workload.items(), key=lambda item: (_vp_number(item[0][0]), item[0][1:]))
+        if participant in facts.groups
+    )
+    rated = sorted({r.subject for r in ratings}, key=_vp_number)
+    unrated = sorted({p for p, _, _ in workload} - set(facts.groups), key=_vp_number)
+    notes = [
+        f"Figure 8 shows the {WORKLOAD_FILE} ratings of every participant of the study's groups ({', '.join(rated) or 'none'}), "
+        "also those whose logs are not in this folder"
+        + (f"; {', '.join(unrated)} belong to no group and are left out" if unrated else ""),
+    ]
+    return ReportData(
+        kind="human_log",
+        source=root,
+        title=f"human logs in {root}",
+        rows=_normalised(raw, maxima),
+        workload=ratings,
+        maxima=maxima,
+        maxima_from_data=False,
+        problems=tuple(problems),
+        notes=tuple(notes),
+        subjects=tuple({"name": name, "group": group} for name, group in sorted(seen.items(), key=lambda item: _vp_number(item[0]))),
+    )
+
+
+def _vp_number(participant: str) -> int:
+    digits = participant.removeprefix("VP")
+    return int(digits) if digits.isdigit() else 0
+
+
+# --- statistics ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class PublishedTTest:
+    benchmark: int
+    group: Group
+    skill: str
+    p: dict[Quantity, float]  # NaN where the paper has '-'
+
+
+@cache
+def published_ttests() -> tuple[PublishedTTest, ...]:
+    """The paper's table of p-values (``assets/dlr_study.toml``): the cells every report fills."""
+    path = Path(str(resources.files("twinscope.assets").joinpath("dlr_study.toml")))
+    table = tomllib.loads(path.read_text())["published_ttest"]
+    return tuple(
+        PublishedTTest(
+            benchmark=int(entry["benchmark"]),
+            group=entry["group"],
+            skill=entry["skill"],
+            p={quantity: float(entry[quantity]) for quantity in QUANTITIES},
+        )
+        for entry in table
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class TTest:
+    benchmark: int
+    group: Group
+    skill: str
+    quantity: Quantity
+    t: float
+    p: float
+    n: int  # pairs (subjects with a first and a last trial)
+    p_paper: float
+    note: str
+
+
+_QUANTITY_FIELD = {"translational": "force_sum", "rotational": "torque_sum"}
+
+
+def ttests(rows: Iterable[SkillRow]) -> tuple[TTest, ...]:
+    """Two-sided related t-tests, first vs last trial, for every cell of the paper's table."""
+    rows = tuple(rows)
+    results = []
+    for cell in published_ttests():
+        for quantity in QUANTITIES:
+            key = _QUANTITY_FIELD[quantity]
+            chosen = [r for r in rows if (r.benchmark, r.group, r.skill) == (cell.benchmark, cell.group, cell.skill)]
+            first = {r.subject: getattr(r, key) for r in chosen if r.trial_index == FIRST_TRIAL and math.isfinite(getattr(r, key))}
+            last = {r.subject: getattr(r, key) for r in chosen if r.trial_index == LAST_TRIAL and math.isfinite(getattr(r, key))}
+            pairs = sorted(first.keys() & last.keys())
+            a = np.array([first[s] for s in pairs])
+            b = np.array([last[s] for s in pairs])
+            t = p = math.nan
+            if cell.skill == "follow_path" and quantity == "rotational":
+                note = "'-' in the paper: the path fixture renders no torque, so follow_path has no rotational deviation to test"
+            elif len(pairs) < 2:
+                note = f"{len(pairs)} subject(s) with a first and a last trial; a related t-test needs at least 2"
+            elif not (a.any() or b.any()):
+                note = f"every {key} of these trials is 0 (no {quantity} fixture wrench): t is undefined"
+            elif np.ptp(a - b) == 0.0:
+                note = "the first-minus-last differences have no spread: t is undefined"
+            else:
+                result = stats.ttest_rel(a, b)
+                t, p = float(result.statistic), float(result.pvalue)
+                note = ""
+            results.append(
+                TTest(
+                    benchmark=cell.benchmark, group=cell.group, skill=cell.skill, quantity=quantity,
+                    t=t, p=p, n=len(pairs), p_paper=cell.p[quantity], note=note,
+                )
+            )
+    return tuple(results)
+
+
+@dataclass(frozen=True, kw_only=True)
+class GroupStatistic:
+    benchmark: int
+    group: Group
+    trial_index: int
+    skill: str  # "all" for workload
+    quantity: str  # force_norm | torque_norm | duration_s | workload
+    mean: float
+    sd: float  # population standard deviation (ddof=0)
+    n: int
+
+
+def mean_sd(values: Iterable[float]) -> tuple[float, float, int]:
+    """Mean, population sd and count of the finite values (NaN, NaN, 0 when there are none)."""
+    finite = np.array([v for v in values if math.isfinite(v)], dtype=float)
+    if finite.size == 0:
+        return math.nan, math.nan, 0
+    return float(finite.mean()), float(finite.std()), int(finite.size)
+
+
+def group_statistics(data: ReportData) -> tuple[GroupStatistic, ...]:
+    """Mean and sd over subjects per benchmark, group, trial and skill (and workload per trial)."""
+    out = []
+    for benchmark, skills in BENCHMARK_SKILLS.items():
+        for group in GROUPS:
+            for trial_index in range(FIRST_TRIAL, LAST_TRIAL + 1):
+                cell = [r for r in data.rows if (r.benchmark, r.group, r.trial_index) == (benchmark, group, trial_index)]
+                for skill in skills:
+                    for quantity in ("force_norm", "torque_norm", "duration_s"):
+                        mean, sd, n = mean_sd(getattr(r, quantity) for r in cell if r.skill == skill)
+                        out.append(GroupStatistic(benchmark=benchmark, group=group, trial_index=trial_index, skill=skill, quantity=quantity, mean=mean, sd=sd, n=n))
+                ratings = [w.rating for w in data.workload if (w.benchmark, w.group, w.trial_index) == (benchmark, group, trial_index)]
+                mean, sd, n = mean_sd(ratings)
+                out.append(GroupStatistic(benchmark=benchmark, group=group, trial_index=trial_index, skill="all", quantity="workload", mean=mean, sd=sd, n=n))
+    return tuple(out)

@@ -1,0 +1,406 @@
+"""Study protocols with a synthetic cohort: `twinscope study --protocol paper`.
+
+The ``paper`` protocol is paper 001's pilot study (Section 4.1): the subjects are split into a test
+and a control group, half each (S01, S03, ... test; S02, S04, ... control); every subject does five
+trials of benchmark one, then five of benchmark two. The test group feels the fixtures in trials
+2-4 and not in trials 1 and 5; the control group never feels them (they are computed and recorded,
+not rendered, as in the study).
+
+Subjects differ and learn after the documented model in ``assets/cohort.toml`` (an assumption; see
+that file): a trainee preset drawn per subject, log-normal jitter on a few
+:class:`~twinscope.app.trainee.TraineeParameters`, and an exponential practice curve over the trials,
+applied through ``TrialSpec.trainee_overrides``.
+
+Reproducibility: every random choice comes from a ``numpy.random.Generator`` seeded from the study
+seed (a subject's from ``SeedSequence([seed, 0, subject])``), and each trial's seed from
+``SeedSequence([seed, 1, subject, benchmark, trial_index])``, so the trials do not depend on how many
+worker processes run them or in which order. Each worker opens its own trial store and commits each
+trial in one transaction when it ends (app/store.py), so a crash loses only the trials in progress.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing
+import os
+import time
+import tomllib
+from collections.abc import Mapping
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from functools import cache
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal, TextIO
+
+import numpy as np
+
+from twinscope.app.store import TrialStore
+from twinscope.app.trainee import TraineeParameters, trainee_presets
+from twinscope.app.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.twin.errors import TwinscopeError, UnknownNameError
+
+__all__ = [
+    "PROTOCOLS",
+    "CohortModel",
+    "PlannedTrial",
+    "ProgressBar",
+    "StudyError",
+    "StudyPlan",
+    "StudyResult",
+    "SyntheticSubject",
+    "load_cohort",
+    "plan_study",
+    "run_and_store",
+    "run_study",
+    "trial_seed",
+]
+
+PROTOCOLS = ("paper",)
+BENCHMARK_ORDER = (1, 2)  # the paper's order: benchmark one's five trials, then benchmark two's
+TRIALS_PER_BENCHMARK = 5
+ASSISTED_TRIALS = (2, 3, 4)  # test group only
+COHORT_FILE = "cohort.toml"
+LEARNING_MODEL = (
+    "p = p_subject * (1 + gain * (1 - exp(-P / tau_trials))), P = trials done before this one in the protocol "
+    "(benchmark one's five, then benchmark two's), an assisted trial counting 1 + assisted_bonus; values clipped "
+    "to the parameter's valid range. An assumption, not a measurement."
+)
+SUBJECT_MODEL = "a trainee preset drawn with the given weights; each jittered parameter times exp(sigma * z), z ~ N(0, 1), once per subject"
+
+Group = Literal["test", "control"]
+
+
+class StudyError(TwinscopeError):
+    """A study was asked for with values that cannot make one, or its trials could not be run."""
+
+
+# --- the cohort model ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class CohortModel:
+    """How synthetic subjects differ and learn (``assets/cohort.toml``); an assumption."""
+
+    presets: tuple[str, ...]
+    weights: tuple[float, ...]
+    jitter: Mapping[str, float]  # parameter -> sigma of the log-normal factor [-]
+    tau_trials: float  # [trials]
+    assisted_bonus: float  # [-]
+    gain: Mapping[str, float]  # parameter -> relative change at full practice [-]
+
+    def __post_init__(self) -> None:
+        where = COHORT_FILE
+        for preset in self.presets:
+            if preset not in trainee_presets():
+                raise StudyError(f"{where} [subjects]: unknown trainee preset {preset!r}; presets are: {', '.join(trainee_presets())}")
+        weights = np.asarray(self.weights, dtype=float)
+        if not self.presets or weights.shape != (len(self.presets),) or not np.all(np.isfinite(weights)) or np.any(weights < 0) or weights.sum() <= 0:
+            raise StudyError(f"{where} [subjects]: weights must be one non-negative number per preset, not all zero; got {list(self.weights)}")
+        valid = [f.name for f in dataclasses.fields(TraineeParameters)]
+        for table, values, low, high in (("jitter", self.jitter, 0.0, 1.0), ("learning.gain", self.gain, -0.95, 5.0)):
+            for name, value in values.items():
+                if name not in valid:
+                    raise StudyError(f"{where} [{table}]: unknown trainee parameter {name!r}; trainee parameters are: {', '.join(valid)}")
+                if not (isinstance(value, int | float) and low <= value <= high):
+                    raise StudyError(f"{where} [{table}] {name} must be a number in [{low}, {high}], got {value!r}")
+        if not (math.isfinite(self.tau_trials) and self.tau_trials > 0):
+            raise StudyError(f"{where} [learning] tau_trials must be > 0, got {self.tau_trials!r}")
+        if not (math.isfinite(self.assisted_bonus) and self.assisted_bonus >= 0):
+            raise StudyError(f"{where} [learning] assisted_bonus must be >= 0, got {self.assisted_bonus!r}")
+
+    def learning_factor(self, name: str, practice: float) -> float:
+        """Multiplier of parameter `name` after `practice` trials' worth of practice [-]."""
+        return 1.0 + self.gain.get(name, 0.0) * (1.0 - math.exp(-practice / self.tau_trials))
+
+    def as_table(self) -> dict[str, Any]:
+        """The model as plain data (stored with each subject, printed in reports)."""
+        return {
+            "subject_model": SUBJECT_MODEL,
+            "learning_model": LEARNING_MODEL,
+            "presets": list(self.presets),
+            "weights": list(self.weights),
+            "jitter_sigma": dict(self.jitter),
+            "tau_trials": self.tau_trials,
+            "assisted_bonus": self.assisted_bonus,
+            "gain": dict(self.gain),
+        }
+
+
+@cache
+def load_cohort() -> CohortModel:
+    path = Path(str(resources.files("twinscope.assets").joinpath(COHORT_FILE)))
+    try:
+        data = tomllib.loads(path.read_text())
+        subjects, learning = data["subjects"], data["learning"]
+        return CohortModel(
+            presets=tuple(subjects["presets"]),
+            weights=tuple(float(w) for w in subjects["weights"]),
+            jitter=dict(data["jitter"]),
+            tau_trials=float(learning["tau_trials"]),
+            assisted_bonus=float(learning["assisted_bonus"]),
+            gain=dict(learning["gain"]),
+        )
+    except (OSError, tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise StudyError(f"{path} could not be read: {type(exc).__name__}: {exc}") from exc
+
+
+# --- the plan ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class SyntheticSubject:
+    name: str  # S01, S02, ...
+    index: int  # 0-based
+    group: Group
+    preset: str
+    jitter_factors: dict[str, float]
+    parameters: dict[str, float]  # the subject's own values of the jittered and learned parameters, before practice
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlannedTrial:
+    subject: SyntheticSubject
+    trial_index: int  # 1..5 within its benchmark
+    practice: float  # trials' worth of practice before this one
+    spec: TrialSpec
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyPlan:
+    protocol: str
+    seed: int
+    cohort: CohortModel
+    subjects: tuple[SyntheticSubject, ...]
+    trials: tuple[PlannedTrial, ...]  # in protocol order per subject
+
+
+def _parameter_ranges() -> dict[str, tuple[float | None, float | None]]:
+    return {f.name: (f.metadata["low"], f.metadata["high"]) for f in dataclasses.fields(TraineeParameters) if "unit" in f.metadata}
+
+
+def _clip(value: float, bounds: tuple[float | None, float | None]) -> float:
+    low, high = bounds
+    if high is not None:
+        value = min(value, high)
+    if low is not None:
+        value = max(value, low)
+    return value
+
+
+def _draw_subject(index: int, seed: int, cohort: CohortModel) -> SyntheticSubject:
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0, index]))
+    weights = np.asarray(cohort.weights, dtype=float)
+    preset = cohort.presets[int(rng.choice(len(cohort.presets), p=weights / weights.sum()))]
+    base = TraineeParameters.from_preset(preset)
+    ranges = _parameter_ranges()
+    factors = {name: float(math.exp(sigma * rng.standard_normal())) for name, sigma in sorted(cohort.jitter.items())}
+    names = sorted({*cohort.jitter, *cohort.gain})
+    parameters = {name: _clip(getattr(base, name) * factors.get(name, 1.0), ranges[name]) for name in names}
+    return SyntheticSubject(
+        name=f"S{index + 1:02d}",
+        index=index,
+        group="test" if index % 2 == 0 else "control",
+        preset=preset,
+        jitter_factors=factors,
+        parameters=parameters,
+    )
+
+
+def trial_seed(seed: int, subject_index: int, benchmark: int, trial_index: int) -> int:
+    """The seed of one trial of a study (a 32-bit integer)."""
+    return int(np.random.SeedSequence([seed, 1, subject_index, benchmark, trial_index]).generate_state(1)[0])
+
+
+def plan_study(protocol: str, *, subjects: int, seed: int, time_limit_s: float, cohort: CohortModel | None = None) -> StudyPlan:
+    """Every trial of a study, with its trainee parameters and seed; nothing runs yet."""
+    if protocol not in PROTOCOLS:
+        raise UnknownNameError("protocol", protocol, PROTOCOLS)
+    if isinstance(subjects, bool) or not isinstance(subjects, int) or subjects < 2 or subjects % 2:
+        raise StudyError(f"the paper protocol splits subjects into two equal groups: --subjects must be an even number >= 2, got {subjects!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise StudyError(f"seed must be a non-negative integer, got {seed!r}")
+    cohort = cohort or load_cohort()
+    ranges = _parameter_ranges()
+    people = tuple(_draw_subject(i, seed, cohort) for i in range(subjects))
+    trials = []
+    for subject in people:
+        practice = 0.0
+        for benchmark in BENCHMARK_ORDER:
+            for trial_index in range(1, TRIALS_PER_BENCHMARK + 1):
+                assist = subject.group == "test" and trial_index in ASSISTED_TRIALS
+                overrides = {
+                    name: _clip(value * cohort.learning_factor(name, practice), ranges[name])
+                    for name, value in subject.parameters.items()
+                }
+                TraineeParameters.from_preset(subject.preset, overrides)  # every value valid before anything runs
+                spec = TrialSpec(
+                    benchmark=benchmark,  # type: ignore[arg-type]
+                    assist=assist,
+                    trainee=subject.preset,
+                    seed=trial_seed(seed, subject.index, benchmark, trial_index),
+                    time_limit_s=time_limit_s,
+                    trainee_overrides=overrides,
+                )
+                trials.append(PlannedTrial(subject=subject, trial_index=trial_index, practice=practice, spec=spec))
+                practice += 1.0 + (cohort.assisted_bonus if assist else 0.0)
+    return StudyPlan(protocol=protocol, seed=seed, cohort=cohort, subjects=people, trials=tuple(trials))
+
+
+# --- running -------------------------------------------------------------------------------------
+
+
+def run_and_store(
+    store: TrialStore,
+    session_id: int,
+    subject_id: int | None,
+    spec: TrialSpec,
+    *,
+    trial_index: int | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run one trial and store it (committed in one transaction at its end); its summary with `trial_id`.
+
+    `extra` fields are added to the stored summary.
+    """
+    loop = TrialLoop(spec)
+    with store.begin_trial(
+        session_id, subject_id, benchmark=spec.benchmark, assist=spec.assist, trainee=spec.trainee, seed=spec.seed,
+        scene=spec.scene, trial_index=trial_index, synthetic=True, columns=SERIES_COLUMNS,
+    ) as handle:
+        summary = {**loop.run(handle), **(extra or {})}
+        metrics = {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
+        handle.finish(summary["outcome"], summary, metrics)
+    return {"trial_id": handle.trial_id, **summary}
+
+
+def _run_planned(store_folder: Path, session_id: int, subject_id: int, trial: PlannedTrial) -> dict[str, Any]:
+    """Worker: one planned trial into the store (each worker process opens its own)."""
+    extra = {
+        "subject": trial.subject.name,
+        "group": trial.subject.group,
+        "trial_index": trial.trial_index,
+        "practice": trial.practice,
+        "trainee_overrides": dict(trial.spec.trainee_overrides),
+    }
+    with TrialStore.open(store_folder) as store:
+        summary = run_and_store(store, session_id, subject_id, trial.spec, trial_index=trial.trial_index, extra=extra)
+    return {key: summary[key] for key in ("trial_id", "outcome", "duration_s", "wall_time_s")}
+
+
+class ProgressBar:
+    """Plain-text progress on a terminal stream: trials done / total, elapsed time, ETA."""
+
+    def __init__(self, total: int, stream: TextIO, width: int = 30) -> None:
+        self.total = total
+        self.stream = stream
+        self.width = width
+        self.start = time.monotonic()
+        self._redraw = stream.isatty()
+        self.update(0)
+
+    @staticmethod
+    def _clock(seconds: float) -> str:
+        minutes, secs = divmod(int(round(seconds)), 60)
+        return f"{minutes}m{secs:02d}s"
+
+    def update(self, done: int) -> None:
+        elapsed = time.monotonic() - self.start
+        filled = self.width * done // max(self.total, 1)
+        eta = self._clock(elapsed / done * (self.total - done)) if done else "?"
+        line = f"[{'#' * filled}{'.' * (self.width - filled)}] {done}/{self.total} trials, {self._clock(elapsed)} elapsed, ETA {eta}"
+        if self._redraw:
+            self.stream.write("\r" + line)
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self._redraw:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyResult:
+    session_id: int
+    trials: int
+    outcomes: dict[str, int]  # outcome -> count of stored trials
+    failed: tuple[str, ...]  # trials that raised, in words
+    wall_time_s: float
+
+
+def run_study(plan: StudyPlan, store_folder: Path, *, workers: int | None = None, progress: TextIO | None = None) -> StudyResult:
+    """Run every trial of `plan` in `workers` processes (default: one per core) into the trial store.
+
+    A progress bar goes to `progress` (e.g. ``sys.stderr``) when given.
+    """
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise StudyError(f"--workers must be a positive integer, got {workers!r}")
+    start = time.monotonic()
+    with TrialStore.open(store_folder) as store:
+        session_id = store.create_session(
+            f"study {plan.protocol}: {len(plan.subjects)} subjects, seed {plan.seed}", "simulated"
+        )
+        subject_ids = {}
+        for subject in plan.subjects:
+            subject_ids[subject.name] = store.add_subject(
+                session_id,
+                subject.name,
+                subject.group,
+                {
+                    "protocol": plan.protocol,
+                    "study_seed": plan.seed,
+                    "preset": subject.preset,
+                    "jitter_factors": subject.jitter_factors,
+                    "parameters": subject.parameters,
+                    "cohort_model": plan.cohort.as_table(),
+                },
+            )
+    bar = ProgressBar(len(plan.trials), progress) if progress is not None else None
+    outcomes: dict[str, int] = {}
+    failed: list[str] = []
+    context = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: no forked PyBullet / BLAS state
+    with ProcessPoolExecutor(max_workers=min(workers, len(plan.trials)), mp_context=context) as pool:
+        # Benchmark two's longer trials first, so that no worker is left with a long one at the end.
+        queue = sorted(plan.trials, key=lambda t: -t.spec.benchmark)
+        pending: dict[Future[dict[str, Any]], PlannedTrial] = {
+            pool.submit(_run_planned, Path(store_folder), session_id, subject_ids[t.subject.name], t): t for t in queue
+        }
+        done_count = 0
+        try:
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    trial = pending.pop(future)
+                    what = f"{trial.subject.name} benchmark {trial.spec.benchmark} trial {trial.trial_index}"
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool as exc:
+                        raise StudyError(
+                            f"a worker process died ({exc}); {sum(outcomes.values())} of {len(plan.trials)} trials were stored in "
+                            f"session {session_id} of {store_folder}; the next opening of the store marks the trials in progress incomplete"
+                        ) from exc
+                    except Exception as exc:  # one broken trial does not stop the study; it is named at the end
+                        failed.append(f"{what}: {type(exc).__name__}: {exc}")
+                    else:
+                        outcomes[result["outcome"]] = outcomes.get(result["outcome"], 0) + 1
+                    done_count += 1
+                    if bar is not None:
+                        bar.update(done_count)
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+    return StudyResult(
+        session_id=session_id,
+        trials=len(plan.trials),
+        outcomes=outcomes,
+        failed=tuple(failed),
+        wall_time_s=time.monotonic() - start,
+    )
