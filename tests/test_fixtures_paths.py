@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from twinscope.fixtures import (
@@ -101,7 +103,8 @@ def test_tracker_does_not_jump_to_a_far_branch(sine: SineCurve) -> None:
     tracker = PathTracker(PathParams(curve=sine, td_af=0.001))
     crest, d1, d2 = (np.array(v) for v in sine.evaluate(0.25))
     radius = np.linalg.norm(d1) ** 3 / np.linalg.norm(np.cross(d1, d2))
-    start = crest + (-0.01, -3.0 * radius, 0.0)
+    inward = -math.copysign(1.0, sine.amplitude)  # toward the crest's centre of curvature (the amplitude is signed)
+    start = crest + (-0.01, inward * 3.0 * radius, 0.0)
     dense = sine.points(np.linspace(0.0, 1.0, 100001))
     params = tracker.params
     p_prev = c_prev = g_prev = None

@@ -307,14 +307,14 @@ def test_ring_pose_that_is_no_rigid_transform_is_refused(scene: Scene) -> None:
 
 
 def test_ring_sunk_into_the_pad_is_an_overlap(tmp_path: Path, scene: Scene) -> None:
-    sunk = _scene_variant(tmp_path, scene, "center = [0.328, -0.385, 0.1865]", "center = [0.328, -0.385, 0.1855]")
+    sunk = _scene_variant(tmp_path, scene, "center = [0.3339, -0.3808, 0.1798]", "center = [0.3339, -0.3808, 0.1788]")
     with pytest.raises(SceneOverlapError, match=r"ring 'ring' intersects pad 'pad' by 1\.00 mm"):
         ObjectTwin(sunk)
 
 
 def test_ring_spawned_inside_a_pin_is_an_overlap(tmp_path: Path, scene: Scene) -> None:
     # the tube's centre line on the goal pin's axis: the pin pierces the tube
-    inside = _scene_variant(tmp_path, scene, "center = [0.328, -0.385, 0.1865]", "center = [0.387, -0.384, 0.1865]")
+    inside = _scene_variant(tmp_path, scene, "center = [0.3339, -0.3808, 0.1798]", "center = [0.3929, -0.3857, 0.1798]")
     with pytest.raises(SceneOverlapError, match="ring 'ring' intersects pin 'goal'"):
         ObjectTwin(inside)
 
@@ -327,10 +327,10 @@ def test_ring_around_a_pin_is_no_overlap_and_is_on_that_pin(scene: Scene) -> Non
 
 
 def test_overlapping_pins_and_a_ring_off_the_pad_are_refused(tmp_path: Path, scene: Scene) -> None:
-    pins = _scene_variant(tmp_path, scene, "base = [0.345, -0.345, 0.185]", "base = [0.397, -0.384, 0.185]")
+    pins = _scene_variant(tmp_path, scene, "base = [0.345, -0.345, 0.1783]", "base = [0.4029, -0.3857, 0.1783]")
     with pytest.raises(SceneOverlapError, match="pin 'goal' intersects pin 'left'"):
         ObjectTwin(pins)
-    off = _scene_variant(tmp_path, scene, "center = [0.328, -0.385, 0.1865]", "center = [0.528, -0.385, 0.1865]")
+    off = _scene_variant(tmp_path, scene, "center = [0.3339, -0.3808, 0.1798]", "center = [0.5339, -0.3808, 0.1798]")
     with pytest.raises(SceneOverlapError, match="ring 'ring' .* is not above the pad"):
         ObjectTwin(off)
 

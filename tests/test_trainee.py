@@ -224,7 +224,7 @@ def test_the_same_seed_gives_the_same_trajectory_and_other_seeds_differ(
 
     first, again, other = wrenches(11), wrenches(11), wrenches(12)
     assert np.array_equal(first, again)
-    assert np.abs(first - other).max() > 0.05  # [N]
+    assert np.abs(first - other).max() > 0.02  # [N]; the first 4 s are the reach from the logs' start, 6 cm from the ring
 
 
 @pytest.mark.parametrize("preset", ["novice", "intermediate", "expert"])
@@ -369,7 +369,7 @@ def test_a_ring_that_lands_beside_the_pin_is_picked_up_again(
 def test_a_misjudged_grasp_misses_and_is_retried(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
     params = TraineeParameters.from_preset("expert", overrides={"misjudged_grasp_probability": 1.0})
     loop = ClosedLoop.start(scene, params, 1, 4, with_robot=False, device=device, station=station)
-    loop.run(30.0)
+    loop.run(40.0)  # the first reach, from the logs' start 6 cm from the ring, takes about 4 s
     assert loop.ring.grasps == 0  # every attempt aims misjudged_grasp_error off the tube
     assert loop.trainee.regrasps >= 2
     assert loop.phase_names().count("descend") >= 3

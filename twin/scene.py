@@ -109,14 +109,17 @@ class Ring:
 
 @dataclass(frozen=True, kw_only=True)
 class SinePath:
-    """Benchmark two's path: y = y_center + amplitude sin(2 pi periods s), s in [0, 1] along x."""
+    """Benchmark two's path: y = y_center + amplitude sin(2 pi periods s), s in [0, 1] along x.
+
+    The amplitude is signed: a negative one mirrors the sine (it first swings toward -y).
+    """
 
     kind: Literal["sine"]
     x_start: float  # [m]
     x_end: float  # [m]
     z: float  # [m]
     y_center: float  # [m]
-    amplitude: float  # [m]
+    amplitude: float  # [m], signed
     periods: float
 
     def point(self, s: np.ndarray | float) -> np.ndarray:
@@ -125,6 +128,23 @@ class SinePath:
         x = self.x_start + (self.x_end - self.x_start) * s
         y = self.y_center + self.amplitude * np.sin(2.0 * math.pi * self.periods * s)
         return np.stack([x, y, np.full_like(x, self.z)], axis=-1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class LogFrames:
+    """How the frames of recorded trials (the DLR logs) relate to this scene's; world is shared.
+
+    The logged TCP frame has its z axis along the jaws, like ours, but may be turned about it:
+    ``tcp_yaw`` is the angle about z from the logged TCP frame to ours [rad], chosen so that the
+    jaws close along our x axis with the grasped ring's centre on its +x side.
+    """
+
+    tcp_yaw: float = 0.0  # [rad]
+
+    @property
+    def T_logtcp_tcp(self) -> np.ndarray:
+        """Our TCP frame in the logged one (a turn about z): T_world_tcp = T_world_logtcp @ this."""
+        return homogeneous(rpy_to_matrix((0.0, 0.0, self.tcp_yaw)), (0.0, 0.0, 0.0))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -140,6 +160,7 @@ class Scene:
     pins: tuple[Pin, ...]
     rings: tuple[Ring, ...]
     path: SinePath
+    logs: LogFrames = LogFrames()  # optional [logs] table; identity when absent
 
     def pin(self, name: str) -> Pin:
         for pin in self.pins:
@@ -350,9 +371,13 @@ def _parse_scene(data: dict[str, Any], source: Path) -> Scene:
         x_end=path_table.number("x_end"),
         z=path_table.number("z"),
         y_center=path_table.number("y_center"),
-        amplitude=path_table.number("amplitude", nonnegative=True),
+        amplitude=path_table.number("amplitude"),
         periods=path_table.number("periods", positive=True),
     )
+
+    logs = LogFrames()
+    if "logs" in data:
+        logs = LogFrames(tcp_yaw=top.table("logs").number("tcp_yaw"))
 
     names = [o.name for o in (*pins, *rings)]
     duplicates = sorted({n for n in names if names.count(n) > 1})
@@ -371,4 +396,5 @@ def _parse_scene(data: dict[str, Any], source: Path) -> Scene:
         pins=pins,
         rings=rings,
         path=path,
+        logs=logs,
     )

@@ -1,0 +1,54 @@
+"""Trial speed: one whole headless trial on one core, and what each part of the tick costs.
+
+The trial is the intermediate trainee on benchmark two with assistance on, seed 0, run to its end
+(trainee, device, teleoperation, RDT, ODT, SCOPE, fixtures, metrics). `real_time_factor` is
+simulated over wall time of that run. The per-part figures come from a second run of the same trial
+with each part timed (the timers add a little), as mean microseconds per tick.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from twinscope.app.trial import TrialLoop, TrialSpec
+
+SPEC = TrialSpec(benchmark=2, assist=True, trainee="intermediate", seed=0)
+
+
+def _timed(owner: object, method: str, totals: dict[str, int], part: str) -> None:
+    inner = getattr(owner, method)
+
+    def timed(*args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter_ns()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            totals[part] = totals.get(part, 0) + time.perf_counter_ns() - start
+
+    setattr(owner, method, timed)
+
+
+def run() -> dict[str, Any]:
+    summary = TrialLoop(SPEC).run()
+    figures: dict[str, Any] = {
+        "outcome": summary["outcome"],
+        "sim_time_s": summary["sim_time_s"],
+        "wall_time_s": summary["wall_time_s"],
+        "real_time_factor": summary["sim_time_s"] / summary["wall_time_s"],
+        "tick_us_p50": summary["tick_us_p50"],
+        "tick_us_p99": summary["tick_us_p99"],
+    }
+    loop = TrialLoop(SPEC)
+    totals: dict[str, int] = {}
+    parts = (
+        (loop.operator, "step", "trainee"), (loop.device, "step", "device"), (loop.teleop, "step", "teleop"),
+        (loop.twin.robot, "step", "rdt"), (loop.twin.objects, "step", "odt"), (loop.twin, "check_sync", "sync"),
+        (loop.engine, "tick", "scope"), (loop.pipeline, "tick", "fixtures"), (loop, "_measure", "metrics"),
+    )  # fmt: skip
+    for owner, method, part in parts:
+        _timed(owner, method, totals, part)
+    loop.run()
+    for part, total_ns in sorted(totals.items(), key=lambda item: -item[1]):
+        figures[f"{part}_us_per_tick"] = total_ns / loop.ticks / 1e3
+    return figures

@@ -1,0 +1,102 @@
+"""Trial matrix: scripted trainees over many seeds, both benchmarks, assistance on and off.
+
+For every (trainee, benchmark, assistance, seed) one whole trial runs headless (worker processes,
+one trial each; results do not depend on the worker count). Prints the outcomes, the assistance
+effect (novice, benchmark two: follow_path force integral, assistance on against off over the same
+seeds), the durations against the study's human range, the TCP's bounding box against the volume
+the people's TCP used in the logs (with --logs), the largest RCM error and rendered force. All of it
+is synthetic: scripted trainees, not people.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TRAINEES = ("novice", "intermediate")
+HUMAN_DURATION_S = (25.0, 113.0)  # the study's trials (../shared/dlr-dataset README)
+
+
+def one_trial(job: tuple[str, int, bool, int]) -> dict[str, Any]:
+    from twinscope.app.trial import TrialLoop, TrialSpec
+
+    trainee, benchmark, assist, seed = job
+    summary = TrialLoop(TrialSpec(benchmark=benchmark, assist=assist, trainee=trainee, seed=seed)).run()  # type: ignore[arg-type]
+    keep = ("trainee", "benchmark", "assist", "seed", "outcome", "invalid_reason", "duration_s", "failures",
+            "rcm_error_max_mm", "max_rendered_force_N", "tcp_box_m", "wall_time_s", "clutch_count", "workload")  # fmt: skip
+    return {key: summary[key] for key in keep} | {"follow_path_force_integral_Ns": summary["skills"]["follow_path"]["force_integral_Ns"]}
+
+
+def human_tcp_volume(logs: Path) -> tuple[np.ndarray, np.ndarray, int]:
+    """The box [m] (lowest and highest x, y, z) that the people's TCP used in every readable logged trial."""
+    from twinscope.app.dlr_logs import find_trial_folders, read_trial
+
+    low, high, trials = np.full(3, np.inf), np.full(3, -np.inf), 0
+    for folder in find_trial_folders(logs):
+        try:
+            logged = read_trial(folder)
+            if not logged.has("gripper_pos"):
+                continue
+            _, poses = logged.tcp_poses()
+        except Exception:  # noqa: BLE001 - an unreadable trial is left out of the volume, as the report does
+            continue
+        positions = poses[:, :3, 3]
+        low, high, trials = np.minimum(low, positions.min(axis=0)), np.maximum(high, positions.max(axis=0)), trials + 1
+    return low, high, trials
+
+
+def jobs(seeds: range) -> list[tuple[str, int, bool, int]]:
+    """(trainee, benchmark, assistance, seed) of every trial of the matrix."""
+    return [(t, b, a, s) for t in TRAINEES for b in (1, 2) for a in (True, False) for s in seeds]
+
+
+def run(seeds: range = range(20), workers: int | None = None, logs: Path | None = None) -> dict[str, Any]:
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        results = list(pool.map(one_trial, jobs(seeds)))
+    return summarise(results, seeds, logs)
+
+
+def summarise(results: list[dict[str, Any]], seeds: range, logs: Path | None = None) -> dict[str, Any]:
+    """The figures of a finished matrix (see the module docstring)."""
+    figures: dict[str, Any] = {"seeds": f"{seeds.start}-{seeds.stop - 1}", "trials": len(results), "synthetic": True}
+    for trainee in TRAINEES:
+        for benchmark in (1, 2):
+            for assist in (True, False):
+                group = [r for r in results if (r["trainee"], r["benchmark"], r["assist"]) == (trainee, benchmark, assist)]
+                key = f"{trainee}_b{benchmark}_assist_{'on' if assist else 'off'}"
+                figures[f"{key}_placed"] = sum(r["outcome"] == "placed" for r in group)
+                durations = [r["duration_s"] for r in group if r["outcome"] == "placed"]
+                figures[f"{key}_duration_s_median"] = float(np.median(durations)) if durations else None
+        placed = [r["duration_s"] for r in results if r["trainee"] == trainee and r["outcome"] == "placed"]
+        figures[f"{trainee}_duration_s_range"] = [min(placed), max(placed)] if placed else None
+        inside = [HUMAN_DURATION_S[0] <= d <= HUMAN_DURATION_S[1] for d in placed]
+        figures[f"{trainee}_durations_in_human_range"] = f"{sum(inside)}/{len(inside)}"
+    on = {r["seed"]: r for r in results if (r["trainee"], r["benchmark"], r["assist"]) == ("novice", 2, True)}
+    off = {r["seed"]: r for r in results if (r["trainee"], r["benchmark"], r["assist"]) == ("novice", 2, False)}
+    integral_on = float(np.mean([on[s]["follow_path_force_integral_Ns"] for s in seeds]))
+    integral_off = float(np.mean([off[s]["follow_path_force_integral_Ns"] for s in seeds]))
+    figures["novice_b2_follow_path_force_integral_Ns_on"] = integral_on
+    figures["novice_b2_follow_path_force_integral_Ns_off"] = integral_off
+    figures["novice_b2_follow_path_reduction_percent"] = 100.0 * (1.0 - integral_on / integral_off)
+    figures["rcm_error_max_mm"] = max(r["rcm_error_max_mm"] for r in results)
+    figures["max_rendered_force_N"] = max(r["max_rendered_force_N"] for r in results)
+    extents = np.array([np.subtract(*r["tcp_box_m"][::-1]) for r in results])
+    figures["tcp_extent_mm_max"] = (extents.max(axis=0) * 1e3).tolist()
+    if logs is not None:
+        low, high, logged = human_tcp_volume(logs)
+        figures["human_trials_for_volume"] = logged
+        figures["human_tcp_box_mm"] = [(low * 1e3).tolist(), (high * 1e3).tolist()]
+        excess = [
+            max(0.0, float(np.max(low - np.asarray(r["tcp_box_m"][0]))), float(np.max(np.asarray(r["tcp_box_m"][1]) - high)))
+            for r in results
+        ]
+        figures["trials_inside_human_volume"] = f"{sum(e == 0.0 for e in excess)}/{len(excess)}"
+        figures["worst_excess_outside_human_volume_mm"] = max(excess) * 1e3
+    figures["invalid"] = [[r["trainee"], r["benchmark"], r["assist"], r["seed"], r["invalid_reason"]] for r in results if r["outcome"] == "invalid"]
+    figures["failed"] = [[r["trainee"], r["benchmark"], r["assist"], r["seed"], r["outcome"], r["failures"]] for r in results if r["outcome"] != "placed"]
+    figures["wall_time_s_per_trial_median"] = float(np.median([r["wall_time_s"] for r in results]))
+    return figures

@@ -1,0 +1,576 @@
+"""Estimate the benchmark scene from recorded human trials (``twinscope estimate-scene``).
+
+The DLR logs hold the TCP pose, the gripper opening, the real SCOPE's state and, for benchmark two,
+the closest point on the path spline, but not the ring or the pins. What they imply about the
+physical layout, trial by trial (all on the pose stream's clock, records aligned by index as in
+:mod:`twinscope.app.replay`):
+
+- The grasp: the close (opening falling below :data:`GRIPPER_CLOSED`) after the first
+  ``valid_grasp_position`` that stays closed for :data:`HOLD_MIN_S`, i.e. the one that carried the
+  ring. (The logged ``ring_grasped`` state starts 1-6 s earlier, with the jaws still open, so it does
+  not mark the grasp.) There the jaws straddle the ring's tube: the TCP sits
+  :data:`GRASP_HEIGHT` above the tube's centre, and the ring's centre lies one major radius away
+  along the jaws' closing axis, projected onto the pad.
+- The release: the first opening after the grasp, in trials whose log reaches ``placed``. A ring
+  carried rigidly in the jaws has its centre there at ``p_release + R_release R_grasp^T (c - p_grasp)``;
+  the goal pin is the point within the ring's clearance (major - tube - pin radius) of the most of
+  these (:func:`consensus_point`).
+- The closing axis in the logged TCP frame (the logs name no frame convention): the turn ``tcp_yaw``
+  about the jaws' axis that makes the implied goal-pin positions of all trials agree best (the pin
+  is fixed to the pad; the ring is set down by hand and its start varies from trial to trial). The
+  side of the axis the ring's centre lies on is folded into the turn (the jaws are symmetric).
+- The pad's top: the median grasp height minus :data:`GRASP_HEIGHT` and the tube radius; pins stand on
+  it. The ring's start: the median of the per-trial centres (a replay puts each trial's ring at its
+  own). The start position: the median first position (the mean first orientation is reported, not
+  written: the template's jaws-down start orientation is kept, which the scripted trainee and the
+  object-twin tests assume). The path: the sine ``y = y_c + A sin(2 pi (x - x0) / L)``, one period
+  from x0, least-squares fitted to the TCP in ``transition_with_spline`` states (the path our
+  fixture pulls the TCP to and our trainee moves it along); the fit to the logged closest points on
+  the real path spline (``point_on_spline_data2``) is reported beside it, or used when there are no
+  such states. The two differ: the logged TCP runs about 8 mm toward -y of the spline (the real
+  fixture's curve, so its point of interest was probably not the TCP) and the spline's one period
+  reaches beyond the ring and the pin, so it is not the TCP's path.
+
+Values the logs cannot give (the left and right pins' positions, sizes, masses, the trocar and the
+robot base) are kept from the template scene. :func:`scene_toml` writes the estimate into the
+template's text, key by key, keeping every other key and comment.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from twinscope.app.dlr_logs import LoggedTrial, LogFormatError, find_trial_folders, read_trial
+from twinscope.twin.errors import TwinscopeError
+from twinscope.twin.scene import Scene, load_scene, rpy_to_matrix
+
+__all__ = [
+    "GRASP_HEIGHT",
+    "GRIPPER_CLOSED",
+    "HOLD_MIN_S",
+    "SceneEstimate",
+    "SceneEstimateError",
+    "TrialEvents",
+    "estimate_scene",
+    "ring_center_at_grasp",
+    "grasp_height_offset",
+    "ring_start_xy",
+    "scene_toml",
+    "trial_events",
+]
+
+GRIPPER_CLOSED = 0.1  # [rad] an opening below this is a closed gripper (the ring's tube holds it at about 0.14)
+HOLD_MIN_S = 2.0  # [s] a close that stays closed this long is the grasp that carried the ring
+GRASP_HEIGHT = 0.0005  # [m] TCP above the tube's centre at a grasp (assets/robots/mirosurge.urdf, tcp_frame)
+YAW_STEP = math.radians(1.0)  # [rad] resolution of the closing-axis search
+APPROACH_S = 5.0  # [s] of the approach before a grasp searched for the jaws' first reach of the tube
+TIP_BELOW_TCP = 0.001  # [m] the jaw tips beyond the TCP along the jaws (assets/robots/mirosurge.urdf)
+PATH_POINT_MIN_Z = 0.1  # [m] the spline logs write (0.0675, 0.0115, 0) when no path is active
+
+
+class SceneEstimateError(TwinscopeError):
+    """The logs do not hold enough to estimate a scene."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrialEvents:
+    """What one logged trial says about the layout; poses are the logged T_world_logtcp (4x4)."""
+
+    name: str
+    participant: str
+    benchmark: int
+    T_start: np.ndarray
+    gripper_start: float  # [rad]
+    t_grasp: float | None  # [s] from the first pose sample
+    T_grasp: np.ndarray | None
+    t_release: float | None  # only when the log reaches 'placed'
+    T_release: np.ndarray | None
+    approach: np.ndarray  # (K, 4, 4) poses of the APPROACH_S before the grasp (empty without one)
+    path_points: np.ndarray  # (K, 3) logged closest points on the path spline [m]
+    path_tcp: np.ndarray  # (L, 3) TCP in transition_with_spline states [m]
+
+
+def _aligned(times: np.ndarray, n: int, t_pose: np.ndarray) -> np.ndarray:
+    return t_pose if times.size == n else times
+
+
+def trial_events(trial: LoggedTrial) -> TrialEvents:
+    """Grasp, release, start pose and path samples of one trial (needs sct_data, gripper_pos, gripper_angle)."""
+    missing = [name for name in ("sct_data", "gripper_pos", "gripper_angle") if not trial.has(name)]
+    if missing:
+        raise SceneEstimateError(f"{trial.folder.name}: missing {', '.join(m + '.p' for m in missing)}")
+    t_pose, poses = trial.tcp_poses()
+    n = t_pose.size
+    t_angle, angle = trial.gripper_angles()
+    t_angle = _aligned(t_angle, n, t_pose)
+    t_state, states = trial.states()
+    t_state = _aligned(t_state, n, t_pose)
+    order = np.argsort(t_angle, kind="stable")
+    gripper = np.interp(t_pose, t_angle[order], angle[order])
+    state_index = np.clip(np.searchsorted(t_state, t_pose, side="right") - 1, 0, len(states) - 1)
+    state_at = np.asarray(states, dtype=object)[state_index]
+    t = t_pose - t_pose[0]
+
+    grasp = release = None
+    valid = np.flatnonzero(state_at == "valid_grasp_position")
+    if valid.size:
+        closed = gripper < GRIPPER_CLOSED
+        closes = np.flatnonzero(~closed[:-1] & closed[1:]) + 1
+        opens = np.flatnonzero(closed[:-1] & ~closed[1:]) + 1
+        for i in closes[closes > valid[0]]:
+            later = opens[opens > i]
+            end = t[later[0]] if later.size else t[-1]
+            if end - t[i] >= HOLD_MIN_S:
+                grasp = int(i)
+                reached_placed = np.flatnonzero(state_at[i:] == "placed")
+                if later.size and reached_placed.size:
+                    release = int(later[0])
+                break
+    path_points = np.empty((0, 3))
+    if trial.benchmark == 2 and trial.has("point_on_spline_data2"):
+        points = trial.streams["point_on_spline_data2"].matrix(3)
+        path_points = points[points[:, 2] > PATH_POINT_MIN_Z]
+    return TrialEvents(
+        name=trial.folder.name,
+        participant=trial.participant,
+        benchmark=trial.benchmark,
+        T_start=poses[0],
+        gripper_start=float(gripper[0]),
+        t_grasp=None if grasp is None else float(t[grasp]),
+        T_grasp=None if grasp is None else poses[grasp],
+        t_release=None if release is None else float(t[release]),
+        T_release=None if release is None else poses[release],
+        approach=np.empty((0, 4, 4)) if grasp is None else poses[(t >= t[grasp] - APPROACH_S) & (t <= t[grasp])],
+        path_points=path_points,
+        path_tcp=poses[state_at == "transition_with_spline", :3, 3],
+    )
+
+
+def _closing_axis(R_world_logtcp: np.ndarray, tcp_yaw: float) -> np.ndarray:
+    """Our TCP x axis (the jaws' closing axis) in world, for a logged orientation."""
+    c, s = math.cos(tcp_yaw), math.sin(tcp_yaw)
+    return R_world_logtcp[:, 0] * c + R_world_logtcp[:, 1] * s
+
+
+def ring_center_at_grasp(T_grasp: np.ndarray, tcp_yaw: float, major_radius: float) -> np.ndarray:
+    """xy [m] of the ring's centre: one major radius from the TCP along the closing axis on the pad."""
+    axis = _closing_axis(T_grasp[:3, :3], tcp_yaw)[:2]
+    norm = float(np.hypot(axis[0], axis[1]))
+    if norm < 1e-6:
+        raise SceneEstimateError("the jaws close vertically at the grasp: the ring's side is undefined")
+    return T_grasp[:2, 3] + major_radius * axis / norm
+
+
+def ring_start_xy(event: TrialEvents, tcp_yaw: float, major_radius: float, tube_radius: float) -> np.ndarray:
+    """xy [m] of the ring's centre before the jaws reached it, from the last descent onto the tube.
+
+    Where the open jaws' tips last came down through the tube's top before the grasp (the TCP
+    ``tube_radius + TIP_BELOW_TCP - GRASP_HEIGHT`` above its height at the grasp), the tube lay
+    between them; later small moves carry the tube along between the jaws (or slide along it), so
+    the ring's start is taken there, one major radius along the closing axis. Without such a
+    descent in the approach: at the grasp.
+    """
+    assert event.T_grasp is not None
+    contact = event.T_grasp[2, 3] + tube_radius + TIP_BELOW_TCP - GRASP_HEIGHT
+    z = event.approach[:, 2, 3]
+    above = z > contact
+    crossings = np.flatnonzero(above[:-1] & ~above[1:]) + 1
+    T = event.approach[crossings[-1]] if crossings.size else event.T_grasp
+    return ring_center_at_grasp(T, tcp_yaw, major_radius)
+
+
+def grasp_height_offset(event: TrialEvents, scene: Scene) -> float:
+    """Vertical shift [m] that puts the trial's grasp at the scene's grasp height (0 without a grasp).
+
+    The logged TCP heights at the grasps vary by several millimetres between trials (the nylon pad
+    gives, the arm deflects under the press: compliance a kinematic log does not see), more than
+    the jaws' tolerance on the 3 mm tube; a replay shifts each trial's motion by this much.
+    """
+    if event.T_grasp is None:
+        return 0.0
+    return scene.pad.top_z + scene.ring("ring").tube_radius + GRASP_HEIGHT - float(event.T_grasp[2, 3])
+
+
+def _release_center(event: TrialEvents, tcp_yaw: float, major_radius: float) -> np.ndarray:
+    """xy [m] of the ring's centre at the release, carried rigidly from the grasp."""
+    assert event.T_grasp is not None and event.T_release is not None
+    c = np.append(ring_center_at_grasp(event.T_grasp, tcp_yaw, major_radius), event.T_grasp[2, 3])
+    offset = event.T_grasp[:3, :3].T.dot(c - event.T_grasp[:3, 3])  # in the TCP frame at the grasp
+    return (event.T_release[:3, 3] + event.T_release[:3, :3].dot(offset))[:2]
+
+
+def consensus_point(points: np.ndarray, radius: float, step: float = 1e-4) -> tuple[np.ndarray, int]:
+    """The xy point [m] within `radius` of the most points (grid of `step`), and how many.
+
+    Ties go to the smallest summed distance to those points. For the goal pin: every placed ring
+    went around it, so it lies within the ring's clearance (major - tube radius - pin radius) of
+    each ring centre at its release, up to the errors of the rigid-carry model.
+    """
+    low, high = points.min(axis=0) - radius, points.max(axis=0) + radius
+    xs = np.arange(low[0], high[0] + step, step)
+    ys = np.arange(low[1], high[1] + step, step)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    d = np.hypot(gx[..., None] - points[:, 0], gy[..., None] - points[:, 1])
+    inside = d <= radius
+    count = inside.sum(axis=-1)
+    cost = np.where(inside, d, 0.0).sum(axis=-1)
+    best = np.flatnonzero((count == count.max()).ravel())
+    i = best[int(np.argmin(cost.ravel()[best]))]
+    return np.array([gx.ravel()[i], gy.ravel()[i]]), int(count.max())
+
+
+def _spread(points: np.ndarray) -> float:
+    """Median distance [m] of xy points from their median."""
+    return float(np.median(np.linalg.norm(points - np.median(points, axis=0), axis=1)))
+
+
+def _mean_rotation(rotations: Sequence[np.ndarray]) -> np.ndarray:
+    """Chordal mean of rotations, each first turned by pi about its z if that brings it nearer the first.
+
+    The jaws are symmetric, so R and R Rz(pi) are the same instrument pose.
+    """
+    flip = np.diag([-1.0, -1.0, 1.0])
+    reference = rotations[0]
+    total = np.zeros((3, 3))
+    for R in rotations:
+        total += R if np.trace(reference.T @ R) >= np.trace(reference.T @ R @ flip) else R @ flip
+    u, _, vt = np.linalg.svd(total)
+    return u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+
+
+def _rpy(R: np.ndarray) -> tuple[float, float, float]:
+    """Fixed-axis roll, pitch, yaw with R = Rz(yaw) Ry(pitch) Rx(roll) (the scene's convention)."""
+    pitch = -math.asin(max(-1.0, min(1.0, R[2, 0])))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return roll, pitch, yaw
+
+
+@dataclass(frozen=True, kw_only=True)
+class PathFit:
+    x_start: float
+    x_end: float
+    y_center: float
+    amplitude: float  # signed
+    z: float
+    rms_m: float
+    samples: int
+    source: str
+
+
+def fit_sine(points: np.ndarray, source: str) -> PathFit:
+    """Least-squares y = y_c + A sin(2 pi (x - x0) / L) through xy points; one period from x0 to x0 + L."""
+    x, y = points[:, 0], points[:, 1]
+    span = float(x.max() - x.min())
+    if points.shape[0] < 20 or span < 0.02:
+        raise SceneEstimateError(f"too few path samples to fit the sine ({points.shape[0]} over {span * 1e3:.0f} mm)")
+
+    def residual(q: np.ndarray) -> np.ndarray:
+        y_c, amplitude, x0, length = q
+        return y_c + amplitude * np.sin(2.0 * math.pi * (x - x0) / length) - y
+
+    best = None
+    for sign in (1.0, -1.0):  # both mirror images as starting guesses; keep the better fit
+        guess = np.array([float(np.median(y)), sign * 0.5 * float(np.ptp(y)), float(x.min()), span])
+        fit = least_squares(residual, guess, x_scale=[0.01, 0.01, 0.01, 0.05])
+        if best is None or fit.cost < best.cost:
+            best = fit
+    assert best is not None
+    y_c, amplitude, x0, length = best.x
+    if length < 0.0:
+        x0, length, amplitude = x0 + length, -length, -amplitude
+    return PathFit(
+        x_start=float(x0), x_end=float(x0 + length), y_center=float(y_c), amplitude=float(amplitude),
+        z=float(np.median(points[:, 2])), rms_m=float(np.sqrt(np.mean(best.fun**2))), samples=int(points.shape[0]),
+        source=source,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneEstimate:
+    """The estimated layout (world frame, SI units) and what it rests on."""
+
+    root: str
+    trials: tuple[str, ...]  # trials with a grasp found
+    skipped: tuple[tuple[str, str], ...]  # (trial, reason)
+    placed_trials: tuple[str, ...]  # trials that gave a release
+    start_trials: int  # trials whose first pose went into the start pose
+    tcp_yaw: float  # [rad] our TCP frame in the logged one, about the jaws' axis
+    pin_spread_m: float  # median distance of the per-trial implied pins from their median
+    pin_spread_untuned_m: float  # the same with the logged frame taken as ours (tcp_yaw = 0 or pi)
+    pad_top: float  # [m]
+    ring_center: tuple[float, float, float]
+    ring_centers: dict[str, tuple[float, float]]  # per trial
+    goal_pin: tuple[float, float, float]  # base centre
+    goal_pins: dict[str, tuple[float, float]]  # per trial: the ring's centre at the release
+    goal_pin_inliers: int  # placed trials whose release lies within the clearance of the goal pin
+    pin_clearance_m: float  # ring major - tube radius - pin radius
+    start_position: tuple[float, float, float]
+    start_rpy: tuple[float, float, float]
+    start_gripper: float
+    path: PathFit  # the TCP in transition_with_spline states (the path our fixture and trainee give the TCP)
+    path_other: PathFit | None  # the logged path spline's fit, for comparison
+    notes: tuple[str, ...] = field(default=())
+
+    def as_dict(self) -> dict[str, Any]:
+        path = self.path
+        return {
+            "root": self.root,
+            "trials": list(self.trials),
+            "skipped": [{"trial": t, "reason": r} for t, r in self.skipped],
+            "placed_trials": list(self.placed_trials),
+            "tcp_yaw_rad": self.tcp_yaw,
+            "pin_spread_mm": self.pin_spread_m * 1e3,
+            "pin_spread_untuned_mm": self.pin_spread_untuned_m * 1e3,
+            "pad_top": self.pad_top,
+            "ring_center": list(self.ring_center),
+            "ring_centers": {k: list(v) for k, v in self.ring_centers.items()},
+            "goal_pin": list(self.goal_pin),
+            "goal_pins": {k: list(v) for k, v in self.goal_pins.items()},
+            "goal_pin_inliers": self.goal_pin_inliers,
+            "pin_clearance_mm": self.pin_clearance_m * 1e3,
+            "start": {"tcp_position": list(self.start_position), "tcp_rpy": list(self.start_rpy), "gripper_angle": self.start_gripper},
+            "path": {**path.__dict__, "rms_mm": path.rms_m * 1e3},
+            "path_spline": None if self.path_other is None else {**self.path_other.__dict__, "rms_mm": self.path_other.rms_m * 1e3},
+            "notes": list(self.notes),
+        }
+
+
+def estimate_scene(root: Path, template: str | Path = "dlr") -> SceneEstimate:
+    """Estimate the layout from every trial folder under root; the template gives what the logs cannot."""
+    scene = load_scene(template)
+    ring = scene.ring("ring")
+    events: list[TrialEvents] = []
+    skipped: list[tuple[str, str]] = []
+    for folder in find_trial_folders(Path(root)):
+        try:
+            event = trial_events(read_trial(folder))
+        except (SceneEstimateError, LogFormatError) as exc:
+            skipped.append((folder.name, str(exc).removeprefix(f"{folder.name}: ")))
+            continue
+        if event.T_grasp is None:
+            skipped.append((folder.name, "no grasp found (no close held for 2 s after valid_grasp_position)"))
+        events.append(event)
+    grasped = [e for e in events if e.T_grasp is not None]
+    placed = [e for e in grasped if e.T_release is not None]
+    if len(placed) < 2:
+        raise SceneEstimateError(f"{root}: {len(placed)} trial(s) with a grasp and a release; at least 2 are needed")
+
+    def pin_spread(yaw: float) -> float:
+        return _spread(np.array([_release_center(e, yaw, ring.major_radius) for e in placed]))
+
+    yaws = np.arange(0.0, 2.0 * math.pi, YAW_STEP)
+    spreads = np.array([pin_spread(float(yaw)) for yaw in yaws])
+    tcp_yaw = float(yaws[int(np.argmin(spreads))])
+    untuned = min(pin_spread(0.0), pin_spread(math.pi))
+
+    grasp_z = np.array([e.T_grasp[2, 3] for e in grasped])  # type: ignore[index]
+    pad_top = float(np.median(grasp_z)) - GRASP_HEIGHT - ring.tube_radius
+    centers = {e.name: ring_start_xy(e, tcp_yaw, ring.major_radius, ring.tube_radius) for e in grasped}
+    center_xy = np.median(np.array(list(centers.values())), axis=0)
+    pins = {e.name: _release_center(e, tcp_yaw, ring.major_radius) for e in placed}
+    clearance = ring.major_radius - ring.tube_radius - scene.pin("goal").radius
+    pin_xy, inliers = consensus_point(np.array(list(pins.values())), clearance)
+
+    starts = np.array([e.T_start[:3, 3] for e in events])
+    R_starts = [e.T_start[:3, :3] @ rpy_to_matrix((0.0, 0.0, tcp_yaw)) for e in events]
+    start_rpy = _rpy(_mean_rotation(R_starts))
+
+    points = np.concatenate([e.path_points for e in events if e.benchmark == 2] or [np.empty((0, 3))])
+    tcp_points = np.concatenate([e.path_tcp for e in events if e.benchmark == 2] or [np.empty((0, 3))])
+    notes = []
+    path_tcp = None
+    if tcp_points.shape[0] >= 20:
+        try:
+            path_tcp = fit_sine(tcp_points, "TCP in transition_with_spline")
+        except SceneEstimateError as exc:
+            notes.append(f"TCP-based path fit failed: {exc}")
+    path_spline = None
+    if points.shape[0] >= 20:
+        try:
+            path_spline = fit_sine(points, "point_on_spline_data2")
+        except SceneEstimateError as exc:
+            notes.append(f"spline-based path fit failed: {exc}")
+    path = path_tcp if path_tcp is not None else path_spline
+    if path is None:
+        raise SceneEstimateError(f"{root}: no path samples (transition_with_spline states or point_on_spline_data2.p)")
+    return SceneEstimate(
+        root=str(root),
+        trials=tuple(e.name for e in grasped),
+        skipped=tuple(skipped),
+        placed_trials=tuple(e.name for e in placed),
+        start_trials=len(events),
+        tcp_yaw=tcp_yaw,
+        pin_spread_m=float(spreads.min()),
+        pin_spread_untuned_m=untuned,
+        pad_top=pad_top,
+        ring_center=(float(center_xy[0]), float(center_xy[1]), pad_top + ring.tube_radius),
+        ring_centers={k: (float(v[0]), float(v[1])) for k, v in centers.items()},
+        goal_pin=(float(pin_xy[0]), float(pin_xy[1]), pad_top),
+        goal_pin_inliers=inliers,
+        pin_clearance_m=clearance,
+        goal_pins={k: (float(v[0]), float(v[1])) for k, v in pins.items()},
+        start_position=tuple(float(v) for v in np.median(starts, axis=0)),  # type: ignore[arg-type]
+        start_rpy=start_rpy,
+        start_gripper=float(np.median([e.gripper_start for e in events])),
+        path=path,
+        path_other=path_spline if path is path_tcp else None,
+        notes=tuple(notes),
+    )
+
+
+# ---------------------------------------------------------------------------------------- TOML output
+def _number(value: float, digits: int = 4) -> str:
+    text = f"{round(value, digits):.{digits}f}".rstrip("0")
+    return text + "0" if text.endswith(".") else text
+
+
+def _vector(values: Sequence[float], digits: int = 4) -> str:
+    return "[" + ", ".join(_number(v, digits) for v in values) + "]"
+
+
+MARK = "# estimate-scene:"
+
+
+def _section(lines: list[str], header: str, name: str | None) -> tuple[int, int]:
+    """Line range (after the header, up to the next header) of a table, or of the [[array]] entry with that name."""
+    starts = [i for i, line in enumerate(lines) if line.strip() == header]
+    for start in starts:
+        end = next((j for j in range(start + 1, len(lines)) if lines[j].lstrip().startswith("[")), len(lines))
+        if name is None or any(re.match(rf'\s*name\s*=\s*"{re.escape(name)}"', lines[j]) for j in range(start + 1, end)):
+            return start + 1, end
+    raise SceneEstimateError(f"the template scene has no {header}" + (f" named {name!r}" if name else ""))
+
+
+def _set(lines: list[str], header: str, key: str, value: str, note: str, name: str | None = None) -> None:
+    """Replace `key = ...` in a table with value, a `# estimate-scene:` comment line above it."""
+    start, end = _section(lines, header, name)
+    pattern = re.compile(rf"^(\s*){re.escape(key)}\s*=")
+    for i in range(start, end):
+        match = pattern.match(lines[i])
+        if match:
+            lines[i] = f"{match.group(1)}{key} = {value}"
+            if i > 0 and lines[i - 1].lstrip().startswith(MARK):
+                lines[i - 1] = f"{MARK} {note}"
+            else:
+                lines.insert(i, f"{MARK} {note}")
+            return
+    raise SceneEstimateError(f"the template scene has no {key!r} in {header}" + (f" {name!r}" if name else ""))
+
+
+def scene_toml(estimate: SceneEstimate, template: Scene, data_label: str) -> str:
+    """The template scene's text with the estimated values (and a comment on each) written in."""
+    template_text = template.source.read_text()
+    lines = template_text.splitlines()
+    pad_half = 0.5 * template.pad.size[2]
+    ring = estimate.ring_center
+    pin = estimate.goal_pin
+    path = estimate.path
+    n, n_placed = len(estimate.trials), len(estimate.placed_trials)
+    per = f"from {data_label}"
+    _set(lines, "[start]", "tcp_position", _vector(estimate.start_position), f"median first logged TCP position ({estimate.start_trials} trials {per})")
+    _set(lines, "[start]", "gripper_angle", _number(estimate.start_gripper, 3), "median first logged gripper opening")
+    _set(lines, "[pad]", "center", _vector([*_pad_xy(template_text), estimate.pad_top - pad_half]),
+         f"top = median TCP height at the {n} grasps - {GRASP_HEIGHT * 1e3:.1f} mm - tube radius")  # fmt: skip
+    _set(lines, "[[pins]]", "base", _vector([pin[0], pin[1], pin[2]]),
+         f"within the ring's clearance ({estimate.pin_clearance_m * 1e3:.1f} mm) of the ring centre at the release in "
+         f"{estimate.goal_pin_inliers} of {n_placed} placed trials ({per}); z on the pad top", name="goal")  # fmt: skip
+    for other in ("left", "right"):
+        xy = _pin_xy(template_text, other)
+        _set(lines, "[[pins]]", "base", _vector([xy[0], xy[1], pin[2]]), "x, y kept (not in the logs); z = the estimated pad top", name=other)
+    _set(lines, "[[rings]]", "center", _vector(ring),
+         f"median ring centre at the {n} grasps ({per}); a replay puts each trial's ring at its own", name="ring")  # fmt: skip
+    _set(lines, "[path]", "x_start", _number(path.x_start), f"sine fitted to {path.samples} samples of {path.source} (rms {path.rms_m * 1e3:.1f} mm)")
+    _set(lines, "[path]", "x_end", _number(path.x_end), "one period after x_start")
+    _set(lines, "[path]", "z", _number(path.z), f"median height of the {path.source} samples")
+    _set(lines, "[path]", "y_center", _number(path.y_center), "fitted")
+    _set(lines, "[path]", "amplitude", _number(path.amplitude), "fitted; signed (negative: the sine first swings toward -y)")
+    text = "\n".join(lines) + "\n"
+    logs = (
+        "[logs]\n"
+        f"{MARK} the turn about the jaws' axis that makes the {n_placed} placed trials' implied goal pins agree\n"
+        f"{MARK} best (median spread {estimate.pin_spread_m * 1e3:.1f} mm; {estimate.pin_spread_untuned_m * 1e3:.1f} mm with the logged frame as ours)\n"
+        f"tcp_yaw = {_number(estimate.tcp_yaw, 4)}\n"
+    )
+    if re.search(r"^\[logs\]\s*$", text, flags=re.MULTILINE):
+        text = re.sub(r"^\[logs\]\s*\n(?:.*\n)*?(?=^\[|\Z)", logs, text, flags=re.MULTILINE)
+    else:
+        text += (
+            "\n# How the frames of the recorded trials relate to this scene's (world is the logs' robot frame).\n"
+            "# tcp_yaw [rad]: our TCP frame turned about the jaws' axis from the logged TCP frame, so that our\n"
+            "# jaws close along x with the grasped ring's centre on the +x side.\n" + logs
+        )
+    return text
+
+
+def _pad_xy(text: str) -> tuple[float, float]:
+    match = re.search(r"^\[pad\]\s*$(?:\n(?!\[).*)*?\ncenter\s*=\s*\[([^\]]*)\]", text, flags=re.MULTILINE)
+    if not match:
+        raise SceneEstimateError("the template scene has no [pad] center")
+    x, y, _ = (float(v) for v in match.group(1).split(","))
+    return x, y
+
+
+def _pin_xy(text: str, name: str) -> tuple[float, float]:
+    for block in text.split("[[pins]]")[1:]:
+        block = block.split("\n[")[0]
+        if re.search(rf'name\s*=\s*"{re.escape(name)}"', block):
+            match = re.search(r"base\s*=\s*\[([^\]]*)\]", block)
+            if match:
+                x, y, _ = (float(v) for v in match.group(1).split(","))
+                return x, y
+    raise SceneEstimateError(f"the template scene has no pin {name!r}")
+
+
+def describe(estimate: SceneEstimate, old: Scene) -> list[str]:
+    """Lines comparing the estimate with a scene (for the command's report)."""
+    path = estimate.path
+    rows = [
+        f"trials used {len(estimate.trials)} (placed {len(estimate.placed_trials)}), skipped {len(estimate.skipped)}",
+        f"tcp_yaw {math.degrees(estimate.tcp_yaw):.0f} deg: implied goal pins agree within {estimate.pin_spread_m * 1e3:.1f} mm "
+        f"(median; {estimate.pin_spread_untuned_m * 1e3:.1f} mm with the logged frame as ours)",
+        f"pad top {estimate.pad_top:.4f} (was {old.pad.top_z:.4f})",
+        f"ring centre {_vector(estimate.ring_center)} (was {_vector(old.ring('ring').center)})",
+        f"goal pin {_vector(estimate.goal_pin)} (was {_vector(old.pin('goal').base)}), within the clearance "
+        f"{estimate.pin_clearance_m * 1e3:.1f} mm of {estimate.goal_pin_inliers} of {len(estimate.placed_trials)} release positions",
+        f"start {_vector(estimate.start_position)} (was {_vector(old.start.tcp_position)}); logged mean start rpy {_vector(estimate.start_rpy, 3)} "
+        f"(not written, kept {_vector(old.start.tcp_rpy, 3)})",
+        f"path x {path.x_start:.4f}..{path.x_end:.4f} y {path.y_center:.4f} {path.amplitude:+.4f} sin z {path.z:.4f}, rms {path.rms_m * 1e3:.1f} mm "
+        f"from {path.samples} {path.source} (was x {old.path.x_start}..{old.path.x_end} y {old.path.y_center} {old.path.amplitude:+} sin z {old.path.z})",
+    ]
+    if estimate.path_other is not None:
+        fit = estimate.path_other
+        rows.append(f"  {fit.source} fit (not written): x {fit.x_start:.4f}..{fit.x_end:.4f} y {fit.y_center:.4f} {fit.amplitude:+.4f} sin "
+                    f"z {fit.z:.4f}, rms {fit.rms_m * 1e3:.1f} mm ({fit.samples} samples)")
+    rows += [f"skipped {name}: {reason}" for name, reason in estimate.skipped]
+    return rows
+
+
+def run_command(args: Any) -> int:
+    """`twinscope estimate-scene`: estimate, then print or write the scene TOML."""
+    import json
+    import sys
+
+    template = load_scene(args.template)
+    estimate = estimate_scene(Path(args.log_root), args.template)
+    label = f"{Path(args.log_root).resolve().name}: {', '.join(sorted({t.split('_')[0] for t in estimate.trials}))}"
+    text = scene_toml(estimate, template, label)
+    if args.out:
+        Path(args.out).write_text(text)
+    elif not args.json:
+        sys.stdout.write(text)
+    report = sys.stderr if not args.out and not args.json else sys.stdout
+    if args.json:
+        print(json.dumps({**estimate.as_dict(), "written": args.out}))
+    else:
+        for line in describe(estimate, template):
+            print(line, file=report)
+    return 0
