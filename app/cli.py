@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from twinscope.twin.errors import TwinscopeError
@@ -17,12 +19,31 @@ BENCHMARKS = {
     "odt": "twinscope.app.bench_odt",
     "fixtures": "twinscope.app.bench_fixtures",
     "scope": "twinscope.app.bench_scope",
+    "trial": "twinscope.app.bench_trial",
+    "trials": "twinscope.app.bench_trials",
+    "realtime": "twinscope.app.bench_realtime",
 }
+
+
+def _seed_range(text: str) -> range:
+    first, _, last = text.partition("-")
+    try:
+        seeds = range(int(first), int(last or first) + 1)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must be FIRST-LAST, e.g. 0-19, got {text!r}") from None
+    if not seeds or seeds.start < 0:
+        raise argparse.ArgumentTypeError(f"seeds must be FIRST-LAST with 0 <= FIRST <= LAST, got {text!r}")
+    return seeds
 
 
 def _bench(args: argparse.Namespace) -> int:
     module = importlib.import_module(BENCHMARKS[args.name])
-    figures: dict[str, Any] = module.run()
+    options = {"seeds": args.seeds, "workers": args.workers, "logs": args.logs}
+    accepted = inspect.signature(module.run).parameters
+    for name, value in options.items():
+        if value is not None and name not in accepted:
+            raise TwinscopeError(f"bench {args.name} takes no --{name}; it takes: {', '.join('--' + n for n in accepted) or 'no options'}")
+    figures: dict[str, Any] = module.run(**{name: value for name, value in options.items() if value is not None})
     if args.json:
         print(json.dumps(figures))
     else:
@@ -63,6 +84,72 @@ def _trial(args: argparse.Namespace) -> int:
     return 0
 
 
+def _study(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from twinscope.app.study import plan_study, run_study
+
+    plan = plan_study(args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit)
+    result = run_study(plan, Path(args.store), workers=args.workers, progress=sys.stderr)
+    outcomes = ", ".join(f"{count} {outcome}" for outcome, count in sorted(result.outcomes.items())) or "none stored"
+    print(f"study session {result.session_id} in {args.store}: {result.trials} trials of {len(plan.subjects)} subjects "
+          f"({outcomes}) in {result.wall_time_s:.0f} s wall")
+    for failure in result.failed:
+        print(f"twinscope: trial failed: {failure}", file=sys.stderr)
+    print(f"report: twinscope report {args.store} --out DIR")
+    return 1 if result.failed else 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from twinscope.app.report import build_report
+
+    written = build_report(Path(args.source), Path(args.out), session_id=args.session)
+    for problem in written.problems:
+        print(f"twinscope: report: {problem}", file=sys.stderr)
+    print(f"report written to {written.html} ({len(written.figures)} figures, {written.trial_rows} trial x skill rows, "
+          f"{len(written.problems)} problems named)")
+    return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from twinscope.app.web import serve
+
+    return serve(args.host, args.port, Path(args.store), realtime=not args.normal_priority)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from twinscope.app.replay import run_command
+
+    return run_command(args)
+
+
+def _estimate_scene(args: argparse.Namespace) -> int:
+    from twinscope.app.scene_estimate import run_command
+
+    return run_command(args)
+
+
+def _add_replay_commands(commands: Any) -> None:
+    """`replay` and `estimate-scene`: the recorded human trials through the twin (issue 9)."""
+    replay = commands.add_parser("replay", help="replay recorded human trials through the twin and SCOPE and compare with the log")
+    replay.add_argument("log", metavar="LOG", help="a logged trial folder (with --all: a folder holding trial folders)")
+    replay.add_argument("--all", action="store_true", help="replay every trial folder under LOG and print a summary table")
+    replay.add_argument("--scene", default="dlr")
+    replay.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
+    replay.add_argument("--no-store", action="store_true", help="compare only, store nothing")
+    replay.add_argument("--json", action="store_true", help="print the comparison as one JSON object")
+    replay.set_defaults(handler=_replay)
+
+    estimate = commands.add_parser("estimate-scene", help="estimate the benchmark scene (ring, pin, pad, path, start) from recorded trials")
+    estimate.add_argument("log_root", metavar="LOG_ROOT", help="a folder of logged trials (dlr-dataset layout)")
+    estimate.add_argument("--out", help="write the scene TOML to this file (default: print it)")
+    estimate.add_argument("--template", default="dlr", help="scene giving what the logs cannot (default dlr)")
+    estimate.add_argument("--json", action="store_true", help="print the estimate as one JSON object")
+    estimate.set_defaults(handler=_estimate_scene)
+
+
 def _demo(args: argparse.Namespace) -> int:
     from twinscope.app.demo import run_demo
 
@@ -88,10 +175,37 @@ def build_parser() -> argparse.ArgumentParser:
     trial.add_argument("--json", action="store_true", help="print the result as one JSON object")
     trial.set_defaults(handler=_trial)
 
+    study = commands.add_parser("study", help="run a study protocol with synthetic subjects in parallel and store every trial")
+    study.add_argument("--protocol", required=True, help="study protocol (paper: paper 001's pilot study)")
+    study.add_argument("--subjects", type=int, default=6, help="synthetic subjects, an even number (default 6)")
+    study.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    study.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
+    study.add_argument("--workers", type=int, default=None, help="worker processes (default: the number of cores)")
+    study.add_argument("--time-limit", type=float, default=180.0, help="per trial [s] (default 180)")
+    study.set_defaults(handler=_study)
+
+    report = commands.add_parser("report", help="figures, CSV tables and t-tests of a study (trial store or human logs)")
+    report.add_argument("source", help="a trial store folder, or a folder of the original study's logs")
+    report.add_argument("--out", required=True, help="output folder (report.html, figures, trials.csv, ttests.csv)")
+    report.add_argument("--session", type=int, default=None, help="store session to report (default: the latest study)")
+    report.set_defaults(handler=_report)
+
+    serve = commands.add_parser("serve", help="the browser training station: run trials in real time, drive, watch, rate, replay")
+    serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, this machine only)")
+    serve.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
+    serve.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
+    serve.add_argument("--normal-priority", action="store_true",
+                       help="run the simulation at normal scheduling priority (default: real-time SCHED_FIFO where permitted)")
+    serve.set_defaults(handler=_serve)
+
     bench = commands.add_parser("bench", help="run a benchmark and print its figures")
     bench.add_argument("name", choices=sorted(BENCHMARKS), help="what to benchmark")
     bench.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    bench.add_argument("--seeds", type=_seed_range, default=None, help="trials: seeds FIRST-LAST (default 0-19)")
+    bench.add_argument("--workers", type=int, default=None, help="trials: worker processes (default: the number of cores)")
+    bench.add_argument("--logs", type=Path, default=None, help="trials: the human logs, for the TCP volume people used")
     bench.set_defaults(handler=_bench)
+    _add_replay_commands(commands)
     return parser
 
 

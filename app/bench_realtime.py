@@ -1,0 +1,119 @@
+"""Real time of the training station: loop period and tick time at 1 kHz, without and with a browser.
+
+The station runs as `twinscope serve` runs it (the simulation process, the viser server, the UI
+thread) on a free local port. Scripted trials (benchmark two, assistance on, the intermediate
+preset, seeds 0, 1, ...) run back to back: first for `baseline_seconds` of ticking with no browser,
+then for `seconds` with a real headless Chromium showing the page (WebGL on the CPU). Only ticks
+inside trials count (not the store writes between them).
+
+Figures: ``period_us_p50``, ``period_us_p99`` and ``overruns`` (ticks that started more than 0.1 ms
+late) with the browser connected; ``tick_us_p99_without_client`` and ``tick_us_p99_with_client``
+(the time of `TrialLoop.tick`); ``tick_p99_ratio`` (with / without); the scheduling the simulation
+got and the machine's load average when the bench started.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from twinscope.app.headless import chromium_page, wait_for_station
+from twinscope.app.station import Station, StationError, StationSettings
+from twinscope.app.web import StationUi, start_viser, stop_viser
+from twinscope.twin.scene import load_scene
+
+TRIAL_LIMIT_S = 180.0
+
+
+def _run_trials(station: Station, seconds: float, first_seed: int) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    """Trials back to back until `seconds` of ticking; periods [us], ticks [us], counts (trials, overruns, slips, next seed)."""
+    counts = {"trials": 0, "overruns": 0, "slips": 0, "seed": first_seed}
+    periods: list[np.ndarray] = []
+    ticks: list[np.ndarray] = []
+    done = threading.Event()
+    result: dict[str, Any] = {}
+
+    def listener(kind: str, payload: Any) -> None:
+        if kind in ("finished", "aborted", "refused", "fatal", "gone"):
+            result.clear()
+            result.update(kind=kind, **payload)
+            done.set()
+
+    station.listen(listener)
+    try:
+        return _trials_until(station, seconds, done, result, periods, ticks, counts)
+    finally:
+        station.unlisten(listener)
+
+
+def _trials_until(
+    station: Station, seconds: float, done: threading.Event, result: dict[str, Any], periods: list[np.ndarray],
+    ticks: list[np.ndarray], counts: dict[str, int],
+) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    remaining = seconds
+    while remaining > 0.05:
+        done.clear()
+        station.start(StationSettings(seed=counts["seed"], time_limit_s=min(TRIAL_LIMIT_S, max(1.0, remaining))))
+        if not done.wait(remaining + 120.0):
+            raise StationError("a bench trial did not end in time")
+        if result["kind"] != "finished":
+            raise StationError(f"a bench trial ended with {result['kind']}: {result.get('message') or result.get('reason')}")
+        periods.append(result["periods_us"])
+        ticks.append(result["ticks_us"])
+        remaining -= result["summary"]["duration_s"]
+        loop = result["summary"]["station"]
+        counts["overruns"] += loop["overruns"]
+        counts["slips"] += loop["slips"]
+        counts["trials"] += 1
+        counts["seed"] += 1
+    return np.concatenate(periods), np.concatenate(ticks), counts
+
+
+def run(seconds: float = 60.0, baseline_seconds: float = 30.0) -> dict[str, Any]:
+    load = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory(prefix="twinscope-bench-realtime-") as folder:
+        store = Path(folder)
+        station = Station(store, label="twinscope bench realtime")
+        station.open()
+        server = start_viser("127.0.0.1", 0)
+        ui = StationUi(server, station, store, load_scene("dlr"))
+        ui_thread = threading.Thread(target=ui.run, name="twinscope-ui", daemon=True)
+        ui_thread.start()
+        try:
+            quiet_periods, quiet_ticks, quiet = _run_trials(station, baseline_seconds, 0)
+            with chromium_page(f"http://127.0.0.1:{server.get_port()}/") as page:
+                wait_for_station(page)
+                clients = len(server.get_clients())
+                periods, ticks, counts = _run_trials(station, seconds, quiet["seed"])
+                page.screenshot()  # the page still draws at the end
+        finally:
+            ui.stop()
+            ui_thread.join(timeout=5.0)
+            station.close()
+            stop_viser(server)
+    quiet_p99 = float(np.percentile(quiet_ticks, 99))
+    with_p99 = float(np.percentile(ticks, 99))
+    return {
+        "period_us_p50": float(np.percentile(periods, 50)),
+        "period_us_p99": float(np.percentile(periods, 99)),
+        "overruns": counts["overruns"],
+        "slips": counts["slips"],
+        "tick_us_p99_without_client": quiet_p99,
+        "tick_us_p99_with_client": with_p99,
+        "tick_p99_ratio": with_p99 / quiet_p99 if quiet_p99 > 0 else float("nan"),
+        "period_us_p99_without_client": float(np.percentile(quiet_periods, 99)),
+        "tick_us_p50_without_client": float(np.percentile(quiet_ticks, 50)),
+        "tick_us_p50_with_client": float(np.percentile(ticks, 50)),
+        "seconds_with_client": float(len(periods) / 1e3),
+        "seconds_without_client": float(len(quiet_periods) / 1e3),
+        "overruns_without_client": quiet["overruns"],
+        "trials": counts["trials"] + quiet["trials"],
+        "clients": clients,
+        "scheduling": station.scheduling,
+        "load_average_1min": load,
+        "cores": os.cpu_count() or 0,
+    }

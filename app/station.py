@@ -1,0 +1,1068 @@
+"""The training station's session runner: trials in real time at 1 kHz, for the browser (`twinscope serve`).
+
+One trial at a time runs through the one trial loop (:class:`~twinscope.app.trial.TrialLoop`), paced
+to the wall clock, and is stored exactly as ``twinscope trial`` stores it. The browser side
+(:mod:`twinscope.app.web`) only reads snapshots and sends requests.
+
+Processes and threads
+---------------------
+The simulation runs in a process of its own (:func:`_sim_main`, one thread), so nothing of the web
+server (viser's event loop, the UI thread, callbacks) ever holds the interpreter lock the tick
+needs. It asks for real-time scheduling (``SCHED_FIFO``) where the system allows it, so other
+programs on the machine do not preempt a tick either. Three channels connect it to the server:
+
+- requests, server -> simulation: a pipe, polled once per tick (one ``poll`` system call);
+- snapshots, simulation -> server: a seqlock slot in shared memory (:class:`SnapshotSlot`). The
+  simulation writes a pickled, immutable :class:`Snapshot` every :data:`SNAPSHOT_EVERY` ticks
+  (50 Hz) and never waits for a reader; a reader takes the newest whole one;
+- events, simulation -> server: a pipe of rare, small messages (ready, started, finished, ...).
+
+Pacing (:class:`Pacer`): sleep until :data:`SPIN_S` before the tick's deadline, then spin on the
+clock; a tick that starts more than :data:`LATE_S` after its deadline is an overrun; behind by more
+than :data:`MAX_LAG_S`, the schedule is reset to now (a slip) instead of racing to catch up. The
+period is measured from tick start to tick start.
+
+A person holds the handle through :class:`BrowserHand`: the browser's transform gizmo is the hand's
+intent, mapped into the device frame by :class:`GizmoMapping`, and the hand's impedance turns it into
+a wrench on the virtual device, with the stiffness and damping of a trainee preset's hand (the
+same equations as :class:`~twinscope.app.trainee.ScriptedTrainee`). Fixture forces therefore move
+the handle away from the gizmo, and so the instrument: what the person feels, they see.
+
+Legend: p_* positions [m], R_* rotations, world frame unless named; ``device`` is the haptic device's
+base frame, ``handle`` its handle, ``gizmo`` the browser's transform gizmo (drawn in world).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import multiprocessing
+import multiprocessing.connection
+import os
+import pickle
+import signal
+import threading
+import time
+from array import array
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, get_args
+
+import numpy as np
+import pinocchio as pin
+
+from twinscope.app.device import DeviceParameters, DeviceState, load_device
+from twinscope.app.store import StoreError, TrialHandle, TrialStore
+from twinscope.app.teleop import TeleopParameters, load_teleop
+from twinscope.app.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
+from twinscope.app.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.twin.errors import TwinscopeError, UnknownNameError
+from twinscope.twin.scene import load_scene
+from twinscope.twin.transforms import matrix_from_quat_wxyz
+
+__all__ = [
+    "BrowserHand",
+    "GizmoMapping",
+    "LoopRate",
+    "Pacer",
+    "Snapshot",
+    "SnapshotSlot",
+    "Station",
+    "StationError",
+    "StationSettings",
+    "save_workload_rating",
+]
+
+PERIOD_S = 1e-3  # the loop's period [s]
+SPIN_S = 2e-4  # sleep until this long before a deadline, then spin [s]
+LATE_S = 1e-4  # a tick starting later than this after its deadline is an overrun [s]
+MAX_LAG_S = 5e-3  # further behind than this, the schedule restarts from now (a slip) [s]
+SNAPSHOT_EVERY = 20  # ticks per snapshot (50 Hz)
+RATE_WINDOW = 1000  # ticks over which the shown loop rate is measured
+RT_PRIORITY = 20  # SCHED_FIFO priority of the simulation process (1..99)
+SNAPSHOT_CAPACITY = 1 << 20  # bytes of the shared snapshot slot
+_ZERO6 = np.zeros(6)
+HAND_FILTER_TAU_S = 0.04  # the gizmo arrives at 30-60 Hz in steps; the hand's intent follows it smoothly [s]
+READY_TIMEOUT_S = 120.0  # the simulation process loads the twins within this [s]
+Phase = Literal["prepared", "running", "finished", "aborted"]
+OperatorKind = Literal["scripted", "person"]
+Group = Literal["test", "control"]
+MAX_NAME = 40
+
+
+class StationError(TwinscopeError):
+    """The station cannot do what was asked (bad settings, a trial already running, the simulation gone)."""
+
+
+# --------------------------------------------------------------------------------- settings
+
+
+@dataclass(frozen=True, kw_only=True)
+class StationSettings:
+    """What the next trial is, as chosen in the browser; validated like a trial spec."""
+
+    benchmark: Literal[1, 2] = 2
+    assist: bool = True
+    operator: OperatorKind = "scripted"
+    trainee: str = "intermediate"  # the scripted preset, or the person's name
+    group: Group = "test"  # of the subject in this session's study (the report splits by it)
+    seed: int = 0
+    time_limit_s: float = 180.0
+    motion_scaling: float = 1.0  # person: instrument motion per gizmo motion [-]
+    hand: str = "intermediate"  # person: the trainee preset whose hand impedance the gizmo acts through
+    scene: str = "dlr"
+
+    def __post_init__(self) -> None:
+        if self.operator not in get_args(OperatorKind):
+            raise UnknownNameError("operator", str(self.operator), list(get_args(OperatorKind)))
+        if self.group not in get_args(Group):
+            raise UnknownNameError("group", str(self.group), list(get_args(Group)))
+        if self.operator == "person":
+            name = self.trainee.strip()
+            if not name or len(name) > MAX_NAME or not name.isprintable() or name in trainee_presets():
+                raise StationError(
+                    f"a person's name must be 1 to {MAX_NAME} printable characters and not a preset "
+                    f"({', '.join(trainee_presets())}), got {self.trainee!r}"
+                )
+            object.__setattr__(self, "trainee", name)
+        if not (isinstance(self.motion_scaling, (int, float)) and 0.1 <= self.motion_scaling <= 4.0):
+            raise StationError(f"motion scaling must be in [0.1, 4], got {self.motion_scaling!r}")
+        if self.hand not in trainee_presets():
+            raise UnknownNameError("hand preset", self.hand, trainee_presets())
+        self.spec()  # the trial spec checks benchmark, preset, seed, scene and time limit
+
+    def spec(self) -> TrialSpec:
+        """The trial spec of these settings (a person: operator 'person', trainee = the name)."""
+        return TrialSpec(
+            benchmark=self.benchmark,
+            assist=self.assist,
+            trainee=self.trainee,
+            seed=self.seed,
+            operator=self.operator,
+            scene=self.scene,
+            time_limit_s=self.time_limit_s,
+        )
+
+
+# --------------------------------------------------------------------------------- the hand
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class GizmoMapping:
+    """Where the hand on the device handle is drawn in the scene: the device frame around the start TCP.
+
+    p_world = p_world_tcp0 + scale R_world_device p_device, R_world = R_world_device R_device R_device_world R_world_tcp0,
+    with scale = teleop motion scaling / station motion scaling, so the instrument moves
+    ``motion_scaling`` times as far as the gizmo (1: it follows the gizmo until the first clutch).
+    At the start the gizmo is the TCP; the handle's rest pose is the device frame's origin.
+    """
+
+    p_world_tcp0: np.ndarray  # (3,) [m]
+    R_world_tcp0: np.ndarray  # (3, 3)
+    R_world_device: np.ndarray  # (3, 3) the teleoperation's hand-eye rotation
+    scale: float  # world metres of gizmo per device metre of handle [-]
+    workspace_radius: float  # of the device [m], device frame
+
+    @classmethod
+    def of_spec(cls, spec: TrialSpec, motion_scaling: float) -> GizmoMapping:
+        """The mapping of a trial: its scene's start TCP (where the trial loop anchors the handle's rest pose)."""
+        return cls.of_names(spec.scene, spec.teleop, spec.device, motion_scaling)
+
+    @classmethod
+    def of_names(cls, scene: str, teleop: str, device: str, motion_scaling: float) -> GizmoMapping:
+        T = load_scene(scene).start.T_world_tcp
+        mapping = load_teleop(teleop)
+        return cls(
+            p_world_tcp0=T[:3, 3].copy(),
+            R_world_tcp0=T[:3, :3].copy(),
+            R_world_device=mapping.R_world_device.copy(),
+            scale=mapping.motion_scaling / motion_scaling,
+            workspace_radius=load_device(device).translation.workspace_radius,
+        )
+
+    def to_device(self, p_world: np.ndarray, R_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A gizmo pose in world -> the hand's pose in the device frame."""
+        R_dw = self.R_world_device.T
+        p = R_dw.dot(np.asarray(p_world, dtype=float) - self.p_world_tcp0) / self.scale
+        R = R_dw.dot(R_world).dot(self.R_world_tcp0.T).dot(self.R_world_device)
+        return p, R
+
+    def to_world(self, T_device_handle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The handle's pose (device frame) -> where it is drawn in world."""
+        R_wd = self.R_world_device
+        p = self.p_world_tcp0 + self.scale * R_wd.dot(T_device_handle[:3, 3])
+        R = R_wd.dot(T_device_handle[:3, :3]).dot(R_wd.T).dot(self.R_world_tcp0)
+        return p, R
+
+    def vector_to_world(self, v_device: np.ndarray) -> np.ndarray:
+        """A force or displacement in device axes -> world axes (no scaling)."""
+        return self.R_world_device.dot(v_device)
+
+
+class BrowserHand:
+    """An operator (``reset``/``step``) driven by the browser: gizmo pose, grip and clutch -> the hand's wrench.
+
+    The hand is the scripted trainee's impedance (app/trainee.py, ``_act``), device frame, at the handle:
+
+        f = K (p_intent - p_handle) + D (v_intent - v_handle)
+        m = K_r log(R_intent R_handle^T) - D_r w_handle
+        f_grip = K_g (g_intent - g_handle) + D_g (dg_intent/dt - dg_handle/dt)
+
+    with K = ``hand_stiffness`` ... ``grip_damping`` of a trainee preset. The intent is the newest
+    gizmo pose through :class:`GizmoMapping`, low-passed with :data:`HAND_FILTER_TAU_S` (the gizmo
+    comes in steps at the browser's rate). Grip: 0 open (the teleoperation's fully-open device
+    angle) .. 1 closed (the device's closed end stop: a firm squeeze).
+    """
+
+    def __init__(
+        self, hand: TraineeParameters, device: DeviceParameters, teleop: TeleopParameters, mapping: GizmoMapping, dt: float
+    ) -> None:
+        self.params = hand
+        self.mapping = mapping
+        self.dt = dt
+        self._grip_open = teleop.device_grip_open
+        self._grip_closed = device.grip.angle_min
+        self._alpha = 1.0 - math.exp(-dt / HAND_FILTER_TAU_S)
+        self._target_p = np.zeros(3)
+        self._target_R = np.eye(3)
+        self._target_grip = 0.0
+        self.clutch = False
+        self._p = np.zeros(3)
+        self._v = np.zeros(3)
+        self._R = np.eye(3)
+        self._g = self._grip_open
+        self._g_rate = 0.0
+        self.inputs = 0  # gizmo updates received
+
+    def set_input(self, p_world_gizmo: np.ndarray, wxyz_world_gizmo: tuple[float, ...], grip: float, clutch: bool) -> None:
+        """The browser's newest hand: gizmo pose (world), grip 0 (open) .. 1 (closed), clutch pressed."""
+        p = np.asarray(p_world_gizmo, dtype=float)
+        if p.shape != (3,) or not np.isfinite(p).all() or not all(math.isfinite(x) for x in wxyz_world_gizmo):
+            return  # a malformed browser message moves nothing
+        self._target_p, self._target_R = self.mapping.to_device(p, matrix_from_quat_wxyz(tuple(wxyz_world_gizmo)))
+        self._target_grip = min(1.0, max(0.0, float(grip)))
+        self.clutch = bool(clutch)
+        self.inputs += 1
+
+    def reset(self, observation: Observation, device_state: DeviceState) -> OperatorAction:
+        """Hand on the handle where it rests; the intent starts there."""
+        T = device_state.T_device_handle
+        self._p = T[:3, 3].copy()
+        self._target_p = self._p.copy()
+        self._R = T[:3, :3].copy()
+        self._target_R = self._R.copy()
+        self._g = device_state.grip_angle
+        self._target_grip = (self._grip_open - self._g) / (self._grip_open - self._grip_closed)
+        self._v = np.zeros(3)
+        self._g_rate = 0.0
+        return self.step(observation, device_state)
+
+    def step(self, observation: Observation, device_state: DeviceState) -> OperatorAction:
+        a, dt = self._alpha, self.dt
+        p_new = self._p + a * (self._target_p - self._p)
+        self._v = (p_new - self._p) / dt
+        self._p = p_new
+        self._R = self._R.dot(pin.exp3(a * pin.log3(self._R.T.dot(self._target_R))))
+        g_goal = self._grip_open + self._target_grip * (self._grip_closed - self._grip_open)
+        g_new = self._g + a * (g_goal - self._g)
+        self._g_rate = (g_new - self._g) / dt
+        self._g = g_new
+        prm = self.params
+        T = device_state.T_device_handle
+        force = prm.hand_stiffness * (self._p - T[:3, 3]) + prm.hand_damping * (self._v - device_state.v_device_handle)
+        moment = prm.hand_rotational_stiffness * pin.log3(self._R.dot(T[:3, :3].T))
+        moment -= prm.hand_rotational_damping * device_state.w_device_handle
+        grip_force = prm.grip_stiffness * (self._g - device_state.grip_angle)
+        grip_force += prm.grip_damping * (self._g_rate - device_state.grip_velocity)
+        return OperatorAction(np.concatenate((force, moment)), float(grip_force), self.clutch)
+
+
+# --------------------------------------------------------------------------------- pacing
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoopRate:
+    """The loop's timing over a window of ticks (people's units: us)."""
+
+    hz: float = 0.0  # ticks per second of wall time
+    period_us_p50: float = 0.0
+    period_us_p99: float = 0.0
+    tick_us_p50: float = 0.0
+    tick_us_p99: float = 0.0
+    overruns: int = 0  # since the trial started
+    slips: int = 0
+    scheduling: str = ""
+
+
+class Pacer:
+    """Sleep then spin to a fixed period; measures each period (start to start) and each tick's work."""
+
+    def __init__(self, period_s: float = PERIOD_S, *, spin_s: float = SPIN_S, late_s: float = LATE_S, max_lag_s: float = MAX_LAG_S) -> None:
+        self.period_s, self.spin_s, self.late_s, self.max_lag_s = period_s, spin_s, late_s, max_lag_s
+        self.periods = array("d")  # [s]
+        self.works = array("d")  # [s]
+        self.overruns = 0
+        self.slips = 0
+        self._deadline = 0.0
+        self._last = 0.0
+
+    def start(self) -> None:
+        """The first tick is due now."""
+        self._deadline = self._last = time.perf_counter()
+
+    def wait(self) -> float:
+        """Until this tick's deadline; returns the tick's start time [s, perf_counter]."""
+        deadline = self._deadline
+        remaining = deadline - time.perf_counter()
+        if remaining > self.spin_s:
+            time.sleep(remaining - self.spin_s)
+        now = time.perf_counter()
+        while now < deadline:
+            now = time.perf_counter()
+        late = now - deadline
+        if late > self.late_s:
+            self.overruns += 1
+            if late > self.max_lag_s:
+                self.slips += 1
+                deadline = now
+        if self.works:
+            self.periods.append(now - self._last)
+        self._last = now
+        self._deadline = deadline + self.period_s
+        return now
+
+    def worked(self, start: float, end: float) -> None:
+        self.works.append(end - start)
+
+    def rate(self, window: int = RATE_WINDOW, scheduling: str = "") -> LoopRate:
+        periods = np.frombuffer(self.periods, dtype=float)[-window:] if self.periods else np.zeros(1)
+        works = np.frombuffer(self.works, dtype=float)[-window:] if self.works else np.zeros(1)
+        mean = float(periods.mean())
+        return LoopRate(
+            hz=1.0 / mean if mean > 0 else 0.0,
+            period_us_p50=float(np.percentile(periods, 50)) * 1e6,
+            period_us_p99=float(np.percentile(periods, 99)) * 1e6,
+            tick_us_p50=float(np.percentile(works, 50)) * 1e6,
+            tick_us_p99=float(np.percentile(works, 99)) * 1e6,
+            overruns=self.overruns,
+            slips=self.slips,
+            scheduling=scheduling,
+        )
+
+
+# --------------------------------------------------------------------------------- snapshots
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Snapshot:
+    """What the browser draws of one moment; immutable, made by the simulation, read by the UI thread."""
+
+    seq: int
+    phase: Phase
+    paused: bool
+    settings: StationSettings
+    trial_id: int | None
+    t: float  # simulation time [s]
+    outcome: str | None
+    q: np.ndarray  # the robot twin's joint positions [rad]
+    T_world_tcp: np.ndarray
+    gripper_angle: float  # [rad]
+    T_world_ring: np.ndarray
+    T_device_handle: np.ndarray
+    device_grip: float  # [rad]
+    clutched: bool
+    rendered_wrench_device: np.ndarray  # (6,) what the device renders, device axes [N, N m]
+    computed_wrench_tcp: np.ndarray  # (6,) the fixtures' wrench at the TCP, world axes, rendered or not [N, N m]
+    contact_wrench_tcp: np.ndarray  # (6,) ring on the jaws about the TCP, world axes [N, N m]
+    sct: str
+    state: str
+    visited: tuple[tuple[str, float], ...]  # (state, entry time [s])
+    active_fixtures: tuple[str, ...]  # names in the SCT file
+    fixtures: tuple[Any, ...]  # the active fixtures' parameter objects (fixtures/params.py, fixtures/paths.py)
+    fixtures_key: int  # changes whenever the active fixture set does
+    mapping: GizmoMapping
+    distance_to_target_m: float  # pick: TCP to the ring's centre; later: the ring's centre to the goal pin's top
+    fixture_force_N: float  # |computed force at the TCP|
+    hand_inputs: int  # gizmo updates the simulation has taken
+    rate: LoopRate
+    wall_s: float  # time.time() when taken [s]
+
+
+# The numbers of a snapshot that change every tick: one float64 vector at fixed offsets (no pickling).
+_NUMERIC_FIELDS: tuple[tuple[str, int], ...] = (
+    ("t", 1),
+    ("q", 16),  # the first nq entries
+    ("T_world_tcp", 16),
+    ("gripper_angle", 1),
+    ("T_world_ring", 16),
+    ("T_device_handle", 16),
+    ("device_grip", 1),
+    ("clutched", 1),
+    ("rendered_wrench_device", 6),
+    ("computed_wrench_tcp", 6),
+    ("contact_wrench_tcp", 6),
+    ("distance_to_target_m", 1),
+    ("fixture_force_N", 1),
+    ("hand_inputs", 1),
+    ("wall_s", 1),
+)
+_OFFSETS: dict[str, slice] = {}
+_at = 0
+for _name, _size in _NUMERIC_FIELDS:
+    _OFFSETS[_name] = slice(_at, _at + _size)
+    _at += _size
+NUMERIC_SIZE = _at
+_MATRICES = ("T_world_tcp", "T_world_ring", "T_device_handle")
+_SCALARS = ("t", "gripper_angle", "device_grip", "distance_to_target_m", "fixture_force_N", "wall_s")
+
+
+class SnapshotSlot:
+    """Shared memory for the newest snapshot; the writer never waits, a reader retries a torn read.
+
+    Two parts: the numbers of every tick (a float64 vector) and, rewritten only when it changes, the
+    pickled rest (phase, state, fixtures, rate). Seqlock: the writer makes the sequence number odd,
+    copies, makes it even; a reader copies between two reads of the same even sequence number.
+    """
+
+    def __init__(self, capacity: int = SNAPSHOT_CAPACITY) -> None:
+        context = multiprocessing.get_context("spawn")
+        self.capacity = capacity
+        self._seq = context.RawValue(ctypes.c_uint64, 0)
+        self._numbers = context.RawArray(ctypes.c_double, NUMERIC_SIZE)
+        self._static_version = context.RawValue(ctypes.c_uint64, 0)
+        self._static_size = context.RawValue(ctypes.c_uint64, 0)
+        self._static = context.RawArray(ctypes.c_char, capacity)
+
+    def write(self, numbers: np.ndarray, static: bytes | None = None) -> None:
+        """Publish the numbers and, when given, a new static part."""
+        if static is not None and len(static) > self.capacity:
+            raise StationError(f"a snapshot's static part of {len(static)} bytes exceeds the slot's {self.capacity}")
+        self._seq.value += 1
+        ctypes.memmove(self._numbers, numbers.ctypes.data, NUMERIC_SIZE * 8)
+        if static is not None:
+            ctypes.memmove(self._static, static, len(static))
+            self._static_size.value = len(static)
+            self._static_version.value += 1
+        self._seq.value += 1
+
+    def read(self, after: int = 0, static_version: int = 0) -> tuple[int, np.ndarray, int, bytes | None] | None:
+        """(sequence number, numbers, static version, static bytes if newer than `static_version`) or None.
+
+        None when nothing is newer than the sequence number `after`.
+        """
+        for _ in range(100):
+            seq = self._seq.value
+            if seq == after or seq == 0:
+                return None
+            if seq & 1:
+                time.sleep(0)
+                continue
+            numbers = np.frombuffer(self._numbers, dtype=np.float64).copy()
+            version = self._static_version.value
+            static = None
+            if version != static_version:
+                static = ctypes.string_at(ctypes.addressof(self._static), self._static_size.value)
+            if self._seq.value == seq:
+                return seq, numbers, version, static
+        return None
+
+
+def _assemble(seq: int, numbers: np.ndarray, static: Mapping[str, Any]) -> Snapshot:
+    values: dict[str, Any] = {name: numbers[_OFFSETS[name]] for name in _OFFSETS}
+    for name in _MATRICES:
+        values[name] = values[name].reshape(4, 4)
+    for name in _SCALARS:
+        values[name] = float(values[name][0])
+    values["q"] = values["q"][: static["nq"]]
+    values["clutched"] = bool(values["clutched"][0])
+    values["hand_inputs"] = int(values["hand_inputs"][0])
+    fields = {k: v for k, v in static.items() if k != "nq"}
+    return Snapshot(seq=seq, **values, **fields)
+
+
+# --------------------------------------------------------------------------------- the store
+
+
+def save_workload_rating(store: TrialStore, trial_id: int, rating: float) -> None:
+    """A person's Overall Workload Scale rating (0..20) of a complete trial, into its summary and metrics.
+
+    The summary's ``workload`` becomes the rating and ``workload_synthetic`` False (the report reads
+    these); the metric ``workload_ows`` holds it too. A second rating replaces the first.
+    """
+    # TrialStore has no API to amend a finished trial; this is the one place that writes it
+    # (to move into TrialStore as `rate_workload`).
+    if not (isinstance(rating, (int, float)) and math.isfinite(rating) and 0.0 <= rating <= 20.0):
+        raise StationError(f"an Overall Workload Scale rating is 0 to 20, got {rating!r}")
+    record = store.trial(trial_id)
+    if record.status != "complete":
+        raise StationError(f"trial {trial_id} is {record.status}; only a complete trial can be rated")
+    summary = dict(record.summary or {})
+    summary.update(workload=float(rating), workload_synthetic=False)
+    with store._write() as db:  # noqa: SLF001 - see the comment above
+        db.execute("UPDATE trials SET summary_json = ? WHERE trial_id = ?", (json.dumps(summary), trial_id))
+        db.execute("INSERT OR REPLACE INTO metrics VALUES (?, ?, ?)", (trial_id, "workload_ows", float(rating)))
+
+
+# --------------------------------------------------------------------------------- the simulation process
+
+
+def _raise_priority(realtime: bool) -> str:
+    """Real-time scheduling for this process where permitted; what was granted."""
+    if not realtime:
+        return "normal"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+        return f"SCHED_FIFO {RT_PRIORITY}"
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.nice(-10)
+        return "nice -10"
+    except OSError:
+        return "normal (real-time scheduling not permitted)"
+
+
+class _Simulation:
+    """The simulation process's state: the prepared or running trial, the store, the channels."""
+
+    def __init__(
+        self,
+        store: TrialStore,
+        session_id: int,
+        requests: multiprocessing.connection.Connection,
+        events: multiprocessing.connection.Connection,
+        slot: SnapshotSlot,
+        scheduling: str,
+    ) -> None:
+        self.store, self.session_id = store, session_id
+        self.requests, self.events, self.slot = requests, events, slot
+        self.scheduling = scheduling
+        self.settings = StationSettings()
+        self.loop: TrialLoop | None = None
+        self.hand: BrowserHand | None = None
+        self.mapping: GizmoMapping | None = None
+        self.handle: TrialHandle | None = None
+        self.phase: Phase = "prepared"
+        self.pacer = Pacer()
+        self.trial_id: int | None = None
+        self.abort_reason: str | None = None
+        self.paused = False
+        self.pending_start: tuple[StationSettings, Any] | None = None
+        self.shutdown = False
+        self._fixture_ids: tuple[int, ...] = ()
+        self._fixtures_key = 0
+        self._rate = LoopRate(scheduling=scheduling)
+        self._numbers = np.zeros(NUMERIC_SIZE)
+        self._static_key: tuple[Any, ...] = ()
+        self._goal_top = np.zeros(3)
+
+    # -------------------------------------------------------------- requests
+    def _send(self, kind: str, **payload: Any) -> None:
+        try:
+            self.events.send((kind, payload))
+        except (BrokenPipeError, OSError):
+            self.shutdown = True
+
+    def handle_requests(self) -> None:
+        while not self.shutdown and self.requests.poll():
+            try:
+                kind, payload = self.requests.recv()
+            except (EOFError, OSError):
+                self.shutdown = True
+                self.abort_reason = self.abort_reason or "the station's server went away"
+                return
+            self._request(kind, payload)
+
+    def _request(self, kind: str, payload: dict[str, Any]) -> None:
+        running = self.handle is not None
+        if kind == "hand":
+            if self.hand is not None:
+                self.hand.set_input(payload["position"], payload["wxyz"], payload["grip"], payload["clutch"])
+        elif kind == "start":
+            if running or self.pending_start is not None:
+                self._send("refused", client=payload.get("client"), message=self._busy_message())
+            else:
+                self.pending_start = (payload["settings"], payload.get("client"))
+        elif kind == "prepare":
+            if running:
+                self._send("refused", client=payload.get("client"), message=self._busy_message())
+            else:
+                try:
+                    self._prepare(payload["settings"])
+                except TwinscopeError as exc:
+                    self._send("refused", client=payload.get("client"), message=str(exc))
+        elif kind == "abort":
+            if running:
+                self.abort_reason = str(payload.get("reason") or "aborted")
+        elif kind == "pause":
+            if running:
+                self.paused = bool(payload["paused"])
+                self._send("paused", paused=self.paused, trial_id=self.trial_id, client=payload.get("client"))
+        elif kind == "shutdown":
+            self.shutdown = True
+            self.abort_reason = self.abort_reason or "the station was shut down"
+
+    def _busy_message(self) -> str:
+        s = self.settings
+        return (
+            f"trial {self.trial_id} is running (benchmark {s.benchmark}, {s.trainee}); "
+            "wait for it to end or abort it first"
+        )
+
+    # -------------------------------------------------------------- trials
+    def _prepare(self, settings: StationSettings) -> None:
+        """A fresh trial loop for these settings, shown at its start, not yet running."""
+        self.settings = settings
+        spec = settings.spec()
+        mapping = GizmoMapping.of_spec(spec, settings.motion_scaling)
+        hand = None
+        if settings.operator == "person":
+            device = load_device(spec.device)
+            hand = BrowserHand(TraineeParameters.from_preset(settings.hand), device, load_teleop(spec.teleop), mapping, PERIOD_S)
+        loop = TrialLoop(spec, operator=hand)  # None: the spec's scripted trainee
+        goal = loop.scene.pin("goal")
+        self._goal_top = np.array(goal.base) + (0.0, 0.0, goal.height)
+        self.loop, self.hand, self.mapping = loop, hand, mapping
+        self.phase = "prepared"
+        self.trial_id = None
+        self.pacer = Pacer()
+        self._rate = LoopRate(scheduling=self.scheduling)
+        self.publish()
+        self._send("prepared", settings=settings)
+
+    def _subject(self, settings: StationSettings) -> int:
+        subjects = {s.name: s for s in self.store.subjects(self.session_id)}
+        subject = subjects.get(settings.trainee)
+        if subject is None:
+            parameters = {"operator": settings.operator}
+            if settings.operator == "scripted":
+                parameters["preset"] = settings.trainee
+            return self.store.add_subject(self.session_id, settings.trainee, settings.group, parameters)
+        if subject.group != settings.group:
+            raise StationError(
+                f"{settings.trainee} is in the {subject.group} group of this session; choose {subject.group} "
+                "or another name"
+            )
+        return subject.subject_id
+
+    def run_trial(self, settings: StationSettings, client: Any) -> None:
+        """One trial from start to end, paced to the wall clock, stored as `twinscope trial` stores it."""
+        try:
+            subject_id = self._subject(settings)
+            if self.loop is None or self.phase != "prepared" or settings != self.settings:
+                self._prepare(settings)
+            loop = self.loop
+            assert loop is not None
+            spec = loop.spec
+            done = self.store.trials(session_id=self.session_id, subject_id=subject_id, benchmark=spec.benchmark)
+            handle = self.store.begin_trial(  # as `twinscope trial` does, with the subject and its trial index
+                self.session_id, subject_id, benchmark=spec.benchmark, assist=spec.assist, trainee=spec.trainee,
+                seed=spec.seed, scene=spec.scene, trial_index=len(done) + 1, synthetic=settings.operator == "scripted",
+                columns=SERIES_COLUMNS,
+            )
+        except TwinscopeError as exc:
+            self._send("refused", client=client, message=str(exc))
+            return
+        self.handle = handle
+        self.trial_id = handle.trial_id
+        self.abort_reason = None
+        self.paused = False
+        loop._recorder = handle  # noqa: SLF001 - TrialLoop.run(recorder) sets it; this loop is paced here
+        self.phase = "running"
+        self._send("started", trial_id=handle.trial_id, settings=settings, client=client)
+        closed = False  # finish() or abandon() called: each marks the trial itself if it fails
+        try:
+            self._tick_until_done(loop)
+            closed = True
+            if self.abort_reason is not None:
+                handle.abandon(f"aborted: {self.abort_reason}")
+                self.phase = "aborted"
+                self._send("aborted", trial_id=handle.trial_id, reason=self.abort_reason, t=loop.t, client=client)
+            else:
+                self._finish(loop, handle, settings, client)
+        except BaseException as exc:
+            if not closed:
+                handle.abandon(f"station error: {type(exc).__name__}: {exc}")
+            self.phase = "aborted"
+            self._send("aborted", trial_id=handle.trial_id, reason=f"station error: {exc}", t=loop.t, client=client)
+            if not isinstance(exc, Exception):
+                raise
+        finally:
+            self.handle = None
+            self.publish()
+
+    def _tick_until_done(self, loop: TrialLoop) -> None:
+        """TrialLoop.run's loop (the same time-limit rule), one tick per period of the wall clock."""
+        limit_ticks = int(round(loop.spec.time_limit_s / loop.dt))
+        pacer = self.pacer
+        clock = time.perf_counter
+        pacer.start()
+        wall_start = clock()
+        next_rate = wall_start + 0.5
+        while loop.outcome is None and self.abort_reason is None and not self.shutdown:
+            if loop.ticks >= limit_ticks:
+                loop.outcome = "timeout"
+                break
+            if self.paused:
+                self._hold()
+                continue
+            start = pacer.wait()
+            loop.tick()
+            pacer.worked(start, clock())
+            self.handle_requests()
+            if loop.ticks % SNAPSHOT_EVERY == 0:
+                now = clock()
+                if now >= next_rate:
+                    self._rate = pacer.rate(scheduling=self.scheduling)
+                    next_rate = now + 0.5
+                self.publish()
+        loop.wall_time_s = clock() - wall_start
+
+    def _hold(self) -> None:
+        """A paused trial: no ticks, requests still served, the schedule restarts on resume."""
+        self.publish()
+        while self.paused and self.abort_reason is None and not self.shutdown:
+            try:
+                if self.requests.poll(0.05):
+                    self.handle_requests()
+            except (EOFError, OSError):
+                self.shutdown = True
+                self.abort_reason = self.abort_reason or "the station's server went away"
+        self.pacer.start()
+
+    def _finish(self, loop: TrialLoop, handle: TrialHandle, settings: StationSettings, client: Any) -> None:
+        summary = loop.summary()
+        self._rate = rate = self.pacer.rate(window=len(self.pacer.periods) or 1, scheduling=self.scheduling)
+        summary["operator"] = settings.operator
+        summary["station"] = {
+            "period_us_p50": rate.period_us_p50, "period_us_p99": rate.period_us_p99, "overruns": rate.overruns,
+            "slips": rate.slips, "scheduling": rate.scheduling, "motion_scaling": settings.motion_scaling,
+            "teleop": loop.spec.teleop, "device": loop.spec.device,
+        }
+        if settings.operator == "person":  # the person rates the trial afterwards (save_workload_rating)
+            summary["workload_modelled"] = summary["workload"]
+            summary["workload"] = None
+            summary["workload_synthetic"] = False
+        metrics = {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
+        handle.finish(summary["outcome"], summary, metrics)
+        self.phase = "finished"
+        self._send(
+            "finished",
+            trial_id=handle.trial_id,
+            summary=summary,
+            client=client,
+            periods_us=np.frombuffer(self.pacer.periods, dtype=float).astype(np.float32) * 1e6,
+            ticks_us=np.frombuffer(self.pacer.works, dtype=float).astype(np.float32) * 1e6,
+        )
+
+    # -------------------------------------------------------------- snapshots
+    def publish(self) -> None:
+        """Write the snapshot: the numbers always, the rest when it changed (a state, the fixtures, the rate)."""
+        loop, mapping = self.loop, self.mapping
+        if loop is None or mapping is None:
+            return
+        twin = loop.twin
+        state = twin.state
+        device = loop.device
+        output = loop._output  # noqa: SLF001 - the last fixture output; TrialLoop exposes no public one
+        engine = loop.engine
+        T_ring = twin.objects.pose("ring")
+        p_tcp, p_ring = state.T_world_tcp[:3, 3], T_ring[:3, 3]
+        numbers = self._numbers
+        computed = output.wrench_tcp if output is not None else _ZERO6
+        device_state = device.state
+        offsets = _OFFSETS
+        numbers[offsets["t"]] = loop.t
+        numbers[0 + offsets["q"].start : offsets["q"].start + len(twin.robot.q)] = twin.robot.q
+        numbers[offsets["T_world_tcp"]] = state.T_world_tcp.ravel()
+        numbers[offsets["gripper_angle"]] = state.gripper_angle
+        numbers[offsets["T_world_ring"]] = T_ring.ravel()
+        numbers[offsets["T_device_handle"]] = device_state.T_device_handle.ravel()
+        numbers[offsets["device_grip"]] = device_state.grip_angle
+        numbers[offsets["clutched"]] = loop.teleop.clutched
+        numbers[offsets["rendered_wrench_device"]] = device_state.rendered_wrench
+        numbers[offsets["computed_wrench_tcp"]] = computed
+        numbers[offsets["contact_wrench_tcp"]] = twin.objects.wrench("instrument", "ring")
+        if engine.sct.name == "pick":
+            d = p_tcp - p_ring
+        else:
+            d = p_ring - self._goal_top
+        numbers[offsets["distance_to_target_m"]] = math.sqrt(float(d.dot(d)))
+        f = computed[:3]
+        numbers[offsets["fixture_force_N"]] = math.sqrt(float(f.dot(f)))
+        numbers[offsets["hand_inputs"]] = self.hand.inputs if self.hand is not None else 0
+        numbers[offsets["wall_s"]] = time.time()
+        fixtures = loop.pipeline.fixtures
+        ids = tuple(id(x) for x in fixtures)
+        if ids != self._fixture_ids:
+            self._fixture_ids = ids
+            self._fixtures_key += 1
+        key = (self.phase, self.paused, self.trial_id, loop.outcome, engine.sct.name, engine.state, self._fixtures_key, self._rate, self.settings)
+        static = None
+        if key != self._static_key:
+            self._static_key = key
+            static = pickle.dumps(
+                {
+                    "nq": len(twin.robot.q),
+                    "phase": self.phase,
+                    "paused": self.paused,
+                    "settings": self.settings,
+                    "trial_id": self.trial_id,
+                    "outcome": loop.outcome,
+                    "sct": engine.sct.name,
+                    "state": engine.state,
+                    "visited": tuple((s, float(t)) for s, t in engine.visited()),
+                    "active_fixtures": tuple(spec.name for spec in engine.active_fixtures),
+                    "fixtures": fixtures,
+                    "fixtures_key": self._fixtures_key,
+                    "mapping": mapping,
+                    "rate": self._rate,
+                },
+                protocol=pickle.HIGHEST_PROTOCOL,
+            )
+        self.slot.write(numbers, static)
+
+    # -------------------------------------------------------------- main loop
+    def serve(self) -> None:
+        self._prepare(self.settings)
+        while not self.shutdown:
+            if self.pending_start is not None:
+                settings, client = self.pending_start
+                self.pending_start = None
+                self.run_trial(settings, client)
+                continue
+            try:
+                if self.requests.poll(0.05):
+                    self.handle_requests()
+            except (EOFError, OSError):
+                self.shutdown = True
+
+
+def _sim_main(
+    store_dir: str,
+    label: str,
+    requests: multiprocessing.connection.Connection,
+    events: multiprocessing.connection.Connection,
+    slot: SnapshotSlot,
+    realtime: bool,
+) -> None:
+    """The simulation process: open the store, start a browser session, serve requests until shutdown."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the server, which shuts this down cleanly
+    scheduling = _raise_priority(realtime)
+    try:
+        store = TrialStore.open(Path(store_dir))
+    except StoreError as exc:
+        events.send(("fatal", {"message": str(exc)}))
+        return
+    with store:
+        try:
+            session_id = store.create_session(label, "browser")
+            simulation = _Simulation(store, session_id, requests, events, slot, scheduling)
+            events.send(("ready", {"session_id": session_id, "scheduling": scheduling, "pid": os.getpid()}))
+            simulation.serve()
+        except (BrokenPipeError, EOFError):
+            pass
+        except Exception as exc:  # the server is told, then the process ends
+            try:
+                events.send(("fatal", {"message": f"{type(exc).__name__}: {exc}"}))
+            except OSError:
+                pass
+            raise
+
+
+# --------------------------------------------------------------------------------- the server side
+
+
+EventListener = Callable[[str, Mapping[str, Any]], None]
+
+
+@dataclass
+class _Shared:
+    phase: Literal["idle", "starting", "running"] = "idle"
+    trial_id: int | None = None
+    settings: StationSettings | None = None
+    client: Any = None
+    listeners: list[EventListener] = field(default_factory=list)
+
+
+class Station:
+    """The server's side of the station: starts the simulation process and talks to it.
+
+    Thread-safe: the UI thread and viser's callbacks may call any method. Only one start request
+    is in flight at a time; a second is refused with a message, here and again in the simulation.
+    """
+
+    def __init__(self, store_dir: Path, *, realtime: bool = True, label: str = "twinscope serve") -> None:
+        self.store_dir = Path(store_dir)
+        self.realtime = realtime
+        self.label = label
+        self.session_id: int | None = None
+        self.scheduling = ""
+        self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
+        self._shared = _Shared()
+        self._process: multiprocessing.process.BaseProcess | None = None
+        self._closing = False
+        self._static_version = 0
+        self._static_fields: dict[str, Any] | None = None
+
+    # -------------------------------------------------------------- life cycle
+    def open(self, timeout_s: float = READY_TIMEOUT_S) -> None:
+        """Start the simulation process and wait until it holds the store and a session."""
+        context = multiprocessing.get_context("spawn")
+        self._slot = SnapshotSlot()
+        requests_recv, self._requests = context.Pipe(duplex=False)
+        self._events, events_send = context.Pipe(duplex=False)
+        self._process = context.Process(
+            target=_sim_main,
+            args=(str(self.store_dir), self.label, requests_recv, events_send, self._slot, self.realtime),
+            name="twinscope-simulation",
+            daemon=True,
+        )
+        self._process.start()
+        requests_recv.close()
+        events_send.close()
+        if not self._events.poll(timeout_s):
+            self.close()
+            raise StationError(f"the simulation process did not start within {timeout_s:.0f} s")
+        try:
+            kind, payload = self._events.recv()
+        except EOFError:
+            code = self._process.exitcode
+            self.close()
+            raise StationError(f"the simulation process ended while starting (exit code {code})") from None
+        if kind != "ready":
+            self.close()
+            raise StationError(payload.get("message", f"the simulation process said {kind!r}"))
+        self.session_id = payload["session_id"]
+        self.scheduling = payload["scheduling"]
+        self._reader = threading.Thread(target=self._read_events, name="twinscope-station-events", daemon=True)
+        self._reader.start()
+
+    def close(self) -> None:
+        """Abort a running trial (saved as aborted), stop the simulation process."""
+        self._closing = True
+        process = self._process
+        if process is None:
+            return
+        self._post("shutdown", {})
+        process.join(timeout=15.0)
+        if process.is_alive():
+            process.terminate()
+            process.join(timeout=5.0)
+        self._process = None
+
+    def __enter__(self) -> Station:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def alive(self) -> bool:
+        return self._process is not None and self._process.is_alive()
+
+    # -------------------------------------------------------------- requests
+    def _post(self, kind: str, payload: dict[str, Any]) -> None:
+        with self._send_lock:
+            try:
+                self._requests.send((kind, payload))
+            except (BrokenPipeError, OSError):
+                if not self._closing:
+                    raise StationError("the simulation process is gone; restart twinscope serve") from None
+
+    def start(self, settings: StationSettings, client: Any = None) -> None:
+        """Start a trial with these settings; StationError (with the reason) if one is starting or running."""
+        with self._lock:
+            shared = self._shared
+            if shared.phase != "idle":
+                who = f"trial {shared.trial_id}" if shared.trial_id is not None else "a trial"
+                s = shared.settings
+                what = f" (benchmark {s.benchmark}, {s.trainee})" if s is not None else ""
+                raise StationError(f"{who}{what} is already {shared.phase}; wait for it to end or abort it")
+            shared.phase, shared.settings, shared.client, shared.trial_id = "starting", settings, client, None
+        try:
+            self._post("start", {"settings": settings, "client": client})
+        except StationError:
+            with self._lock:
+                shared.phase = "idle"
+            raise
+
+    def prepare(self, settings: StationSettings, client: Any = None) -> None:
+        """Show a fresh trial with these settings at its start (the reset button)."""
+        if self.phase != "idle":
+            raise StationError("a trial is running; abort it before resetting")
+        self._post("prepare", {"settings": settings, "client": client})
+
+    def abort(self, reason: str) -> None:
+        self._post("abort", {"reason": reason})
+
+    def pause(self, paused: bool, client: Any = None) -> None:
+        """Hold (True) or resume (False) the running trial; the simulation clock stops meanwhile."""
+        self._post("pause", {"paused": paused, "client": client})
+
+    def hand(self, position: np.ndarray, wxyz: tuple[float, ...], grip: float, clutch: bool) -> None:
+        self._post("hand", {"position": tuple(map(float, position)), "wxyz": tuple(map(float, wxyz)), "grip": grip, "clutch": clutch})
+
+    # -------------------------------------------------------------- reading
+    @property
+    def phase(self) -> str:
+        with self._lock:
+            return self._shared.phase
+
+    @property
+    def running_client(self) -> Any:
+        """The client that started the current trial (None when idle)."""
+        with self._lock:
+            return self._shared.client if self._shared.phase != "idle" else None
+
+    def snapshot(self, after: int = 0) -> Snapshot | None:
+        """The newest snapshot if newer than sequence number `after` (None before the first)."""
+        got = self._slot.read(after, self._static_version)
+        if got is None:
+            return None
+        seq, numbers, version, static = got
+        if static is not None:
+            try:
+                self._static_fields = pickle.loads(static)
+            except Exception:  # noqa: BLE001 - a torn read that slipped through: the next one is whole
+                return None
+            self._static_version = version
+        if self._static_fields is None:
+            return None
+        return _assemble(seq, numbers, self._static_fields)
+
+    def listen(self, listener: EventListener) -> None:
+        """Call listener(kind, payload) for every event (from the event thread)."""
+        with self._lock:
+            self._shared.listeners.append(listener)
+
+    def unlisten(self, listener: EventListener) -> None:
+        with self._lock:
+            if listener in self._shared.listeners:
+                self._shared.listeners.remove(listener)
+
+    def _read_events(self) -> None:
+        while True:
+            try:
+                kind, payload = self._events.recv()
+            except (EOFError, OSError):
+                kind, payload = "gone", {"message": "the simulation process ended"}
+            with self._lock:
+                shared = self._shared
+                if kind == "started":
+                    shared.phase, shared.trial_id = "running", payload["trial_id"]
+                elif kind in ("finished", "aborted", "refused", "fatal", "gone"):
+                    if kind != "refused" or shared.phase == "starting":
+                        shared.phase, shared.trial_id, shared.client = "idle", None, None
+                listeners = list(shared.listeners)
+            for listener in listeners:
+                try:
+                    listener(kind, payload)
+                except Exception as exc:  # noqa: BLE001 - one broken listener must not stop the others
+                    print(f"twinscope: station event listener failed: {exc!r}")
+            if kind == "gone":
+                return

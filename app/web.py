@@ -1,0 +1,1001 @@
+"""`twinscope serve`: the browser training station, a thin viser adapter over :mod:`twinscope.app.station`.
+
+What the page shows (paper 001, Figures 2 and 3): the arm and instrument (the URDF's visuals, posed
+by forward kinematics of the robot twin's joints), the trocar point, the training pad with the
+drawn path, the pins and the ring; the fixtures of the current SCT state only -- attractive
+cylinders blue, repulsive boxes yellow and translucent, the path fixture green, the always-on
+workspace limit red; arrows at the TCP for the fixture force as computed (orange) and for the ring's
+contact force on the jaws (cyan), and 1.5 cm above it for the fixture force as rendered to the device
+(magenta, in TCP terms: zero with assistance off); a fading
+trace of the TCP. For a person: the transform gizmo (the hand on the handle), the device's actual
+handle as a ghost, the felt force on it (red) and the device's workspace (a faint sphere).
+
+Panels: the trial's settings and start / reset / abort; the SCT state with the visited states and
+their times; live plots (fixture force, distance to the target) and the loop's rate; the results
+of the last trial and, for a person, the Overall Workload Scale rating; this session's trials and
+the session report; replay of a stored trial.
+
+Threads: viser's own; the UI thread (:meth:`StationUi.run`, 30 Hz: reads the newest snapshot, sends
+only what changed, inside ``server.atomic()``); the station's event thread; viser's callback pool.
+Callbacks only send requests to the station; the simulation never waits for any of them.
+
+Legend: p_* positions [m], world frame; forces drawn at 4 cm per newton, at most 10 cm.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import html
+import math
+import signal
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import trimesh
+import viser
+
+from twinscope.app.report import build_report
+from twinscope.app.station import (
+    GizmoMapping,
+    Snapshot,
+    Station,
+    StationError,
+    StationSettings,
+    save_workload_rating,
+)
+from twinscope.app.store import TrialStore
+from twinscope.app.trainee import trainee_presets
+from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
+from twinscope.fixtures.paths import PathParams
+from twinscope.scope.parametrize import workspace_limit
+from twinscope.twin.errors import TwinscopeError
+from twinscope.twin.rdt import RobotTwin
+from twinscope.twin.scene import Scene, load_scene
+from twinscope.twin.transforms import matrix_from_quat_wxyz, quat_wxyz_from_matrix
+
+__all__ = ["ServeError", "StationUi", "check_port", "serve", "start_viser", "stop_viser"]
+
+UI_RATE_HZ = 30.0  # scene updates
+PANEL_RATE_HZ = 4.0  # text, plots
+TRACE_RATE_HZ = 10.0
+TRACE_SECONDS = 10.0  # of TCP trace, fading
+PLOT_SECONDS = 30.0
+FORCE_SCALE = 0.04  # [m per N] of the force arrows
+MAX_ARROW = 0.1  # [m]: longer arrows are drawn this long
+RENDERED_ABOVE = np.array((0.0, 0.0, 0.015))  # the rendered-force arrow starts this far above the TCP (beside the computed one) [m]
+MIN_ARROW_N = 0.05  # shorter arrows are hidden [N]
+CAMERA_OFFSET = (-0.17, 0.09, 0.15)  # from the pad's centre: the operator's side, a little to the left, above [m]
+MOVED = 1e-5  # [m] and [rad]: smaller changes of a pose are not sent
+ME = "me (gizmo)"
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+BLUE, YELLOW, RED, GREEN = (40, 110, 230), (240, 200, 30), (220, 40, 40), (30, 170, 60)
+ORANGE, MAGENTA, CYAN, FELT = (255, 140, 0), (200, 0, 200), (0, 170, 200), (230, 30, 30)
+BACKGROUND = np.array((255, 255, 255), dtype=float)
+TRACE_COLOR = np.array((90, 40, 160), dtype=float)
+
+
+class ServeError(TwinscopeError):
+    """The station server cannot start (port in use, ...)."""
+
+
+def _wxyz(R: np.ndarray) -> tuple[float, float, float, float]:
+    return quat_wxyz_from_matrix(R)
+
+
+def _mesh(geometry: Any) -> trimesh.Trimesh | None:
+    """A trimesh of a Pinocchio visual (coal shapes, centred at their placement; cylinders along z)."""
+    name = type(geometry).__name__
+    if name == "Cylinder":
+        return trimesh.creation.cylinder(radius=geometry.radius, height=2.0 * geometry.halfLength, sections=24)
+    if name == "Box":
+        return trimesh.creation.box(extents=2.0 * np.asarray(geometry.halfSide))
+    if name == "Sphere":
+        return trimesh.creation.icosphere(subdivisions=2, radius=geometry.radius)
+    return None
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """One moment to draw, live or replayed."""
+
+    t: float
+    q: np.ndarray
+    T_world_tcp: np.ndarray
+    T_world_ring: np.ndarray
+    computed_force: np.ndarray  # at the TCP, world [N]
+    rendered_force: np.ndarray  # rendered to the device, in TCP terms, world [N]
+    contact_force: np.ndarray  # ring on the jaws, world [N]
+    handle: tuple[np.ndarray, np.ndarray] | None  # the device handle drawn in world (ghost)
+    felt_force: np.ndarray | None  # on the handle, world axes [N]
+    state: str
+    distance_m: float
+    fixture_force_N: float
+
+
+class _Robot:
+    """The URDF's visuals, one scene frame per moving joint, posed by forward kinematics."""
+
+    def __init__(self, scene_api: viser.SceneApi, robot: RobotTwin, urdf: Path) -> None:
+        self.model = robot.model
+        self.data = self.model.createData()
+        visuals = pin.buildGeomFromUrdf(self.model, str(urdf), pin.GeometryType.VISUAL)
+        self.frames: dict[int, Any] = {}
+        self._last: dict[int, np.ndarray] = {}
+        for index, item in enumerate(visuals.geometryObjects):
+            mesh = _mesh(item.geometry)
+            if mesh is None:
+                continue
+            joint = int(item.parentJoint)
+            if joint not in self.frames:
+                self.frames[joint] = scene_api.add_frame(f"/robot/j{joint}", show_axes=False)
+            color = tuple(int(round(255 * c)) for c in item.meshColor[:3])
+            scene_api.add_mesh_simple(
+                f"/robot/j{joint}/v{index}",
+                vertices=mesh.vertices.astype(np.float32),
+                faces=mesh.faces.astype(np.uint32),
+                color=color,
+                position=tuple(item.placement.translation),
+                wxyz=_wxyz(item.placement.rotation),
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+
+    def update(self, q: np.ndarray) -> None:
+        pin.forwardKinematics(self.model, self.data, q)
+        for joint, frame in self.frames.items():
+            M = self.data.oMi[joint]
+            pose = np.concatenate((M.translation, M.rotation.ravel()))
+            last = self._last.get(joint)
+            if last is not None and np.abs(pose - last).max() < MOVED:
+                continue
+            self._last[joint] = pose
+            frame.position = tuple(M.translation)
+            frame.wxyz = _wxyz(M.rotation)
+
+
+class _Replay:
+    """A stored trial's series, posed for drawing; the arm follows the stored TCP by the robot twin's IK."""
+
+    COLUMNS = ("t", "tcp_pose", "gripper_angle", "ring_pose", "sct_state", "computed_wrench", "rendered_wrench",
+               "contact_wrench", "device_pose")
+
+    def __init__(self, store_dir: Path, trial_id: int, robot: RobotTwin) -> None:
+        with TrialStore.open(store_dir) as store:
+            self.record = store.trial(trial_id)
+            self.series = store.series(trial_id, self.COLUMNS)
+        self.trial_id = trial_id
+        self.t = np.asarray(self.series["t"], dtype=float)
+        if len(self.t) == 0:
+            raise StationError(f"trial {trial_id} has an empty series")
+        self.duration = float(self.t[-1])
+        self.robot = robot
+        self._index = -1
+        summary = self.record.summary or {}
+        station = summary.get("station") or {}
+        scaling = station.get("motion_scaling", 1.0)
+        self.mapping = GizmoMapping.of_names(self.record.scene, station.get("teleop", "dlr"), station.get("device", "sigma7"), scaling)
+        self.s_teleop = self.mapping.scale * scaling
+        self.person = summary.get("operator") == "person"
+
+    @staticmethod
+    def _pose(row: np.ndarray) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, 3] = row[:3]
+        T[:3, :3] = matrix_from_quat_wxyz(tuple(row[3:7]))
+        return T
+
+    def frame(self, t: float) -> _Frame:
+        i = int(min(len(self.t) - 1, max(0, np.searchsorted(self.t, t))))
+        s = self.series
+        T_tcp = self._pose(s["tcp_pose"][i])
+        gripper = float(s["gripper_angle"][i])
+        if self._index < 0 or abs(i - self._index) > 50:
+            self.robot.reset(T_tcp, gripper)
+        else:
+            for _ in range(10):
+                state = self.robot.step(T_tcp, gripper)
+                if state.tcp_position_error < 1e-4:
+                    break
+        self._index = i
+        R_wd = self.mapping.R_world_device
+        rendered_device = np.asarray(s["rendered_wrench"][i][:3], dtype=float)
+        computed = np.asarray(s["computed_wrench"][i][:3], dtype=float)
+        handle = None
+        felt = None
+        if self.person:
+            handle = self.mapping.to_world(self._pose(s["device_pose"][i]))
+            felt = R_wd.dot(rendered_device)
+        return _Frame(
+            t=float(self.t[i]),
+            q=self.robot.q.copy(),
+            T_world_tcp=T_tcp,
+            T_world_ring=self._pose(s["ring_pose"][i]),
+            computed_force=computed,
+            rendered_force=R_wd.dot(rendered_device) / self.s_teleop,
+            contact_force=np.asarray(s["contact_wrench"][i][:3], dtype=float),
+            handle=handle,
+            felt_force=felt,
+            state=str(s["sct_state"][i]),
+            distance_m=math.nan,
+            fixture_force_N=float(np.linalg.norm(computed)),
+        )
+
+
+def _frame_of(snapshot: Snapshot) -> _Frame:
+    mapping = snapshot.mapping
+    R_wd = mapping.R_world_device
+    s_teleop = mapping.scale * snapshot.settings.motion_scaling
+    rendered_device = snapshot.rendered_wrench_device[:3]
+    person = snapshot.settings.operator == "person"
+    return _Frame(
+        t=snapshot.t,
+        q=snapshot.q,
+        T_world_tcp=snapshot.T_world_tcp,
+        T_world_ring=snapshot.T_world_ring,
+        computed_force=snapshot.computed_wrench_tcp[:3],
+        rendered_force=R_wd.dot(rendered_device) / s_teleop,
+        contact_force=snapshot.contact_wrench_tcp[:3],
+        handle=mapping.to_world(snapshot.T_device_handle) if person else None,
+        felt_force=R_wd.dot(rendered_device) if person else None,
+        state=snapshot.state,
+        distance_m=snapshot.distance_to_target_m,
+        fixture_force_N=snapshot.fixture_force_N,
+    )
+
+
+class StationUi:
+    """The page: scene, panels, callbacks. ``run()`` is the UI thread."""
+
+    def __init__(self, server: viser.ViserServer, station: Station, store_dir: Path, scene: Scene) -> None:
+        self.server, self.station, self.store_dir, self.scene_data = server, station, Path(store_dir), scene
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._seq = 0
+        self._snapshot: Snapshot | None = None
+        self._fixtures_key = -1
+        self._fixture_nodes: list[Any] = []
+        self._trace: deque[tuple[float, np.ndarray]] = deque()
+        self._plot: deque[tuple[float, float, float]] = deque()
+        self._plot_trial: int | None = None
+        self._last_panel = self._last_trace = 0.0
+        self._replay: _Replay | None = None
+        self._replay_t = 0.0
+        self._replay_playing = False
+        self._last_result: dict[str, Any] | None = None
+        self._rated_trial: int | None = None
+        self._report_html: Path | None = None
+        self._robot_twin = RobotTwin(scene)
+        server.scene.set_up_direction("+z")
+        server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
+        pad = np.array(scene.pad.center)
+        server.initial_camera.position = tuple(pad + CAMERA_OFFSET)
+        server.initial_camera.look_at = tuple(pad + (0.0, 0.0, 0.015))
+        server.initial_camera.up = (0.0, 0.0, 1.0)
+        self._build_scene()
+        self._build_gui()
+        station.listen(self._on_event)
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+        self._refresh_session()
+        self._refresh_replay_choices()
+
+    # ------------------------------------------------------------------ the scene
+    def _build_scene(self) -> None:
+        sc, scene = self.server.scene, self.scene_data
+        sc.add_grid("/table", width=1.2, height=1.2, cell_size=0.05, position=(0.4, -0.5, scene.pad.center[2] - 0.5 * scene.pad.size[2] - 0.003))
+        pad = trimesh.creation.box(extents=scene.pad.size)
+        sc.add_mesh_simple("/pad", pad.vertices.astype(np.float32), pad.faces.astype(np.uint32), color=(235, 225, 205),
+                           position=tuple(scene.pad.center))
+        for pin_ in scene.pins:
+            mesh = trimesh.creation.cylinder(radius=pin_.radius, height=pin_.height, sections=24)
+            color = (200, 60, 60) if pin_.name == "goal" else (150, 150, 150)
+            sc.add_mesh_simple(f"/pins/{pin_.name}", mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32),
+                               color=color, position=tuple(np.array(pin_.base) + (0.0, 0.0, 0.5 * pin_.height)))
+        top = scene.pad.top_z + 2e-4
+        s = np.linspace(0.0, 1.0, 200)
+        drawn = scene.path.point(s)
+        drawn[:, 2] = top
+        sc.add_line_segments("/path_drawn", np.stack((drawn[:-1], drawn[1:]), axis=1).astype(np.float32), colors=GREEN,
+                             thickness=0.0012)
+        ring = scene.ring("ring")
+        torus = trimesh.creation.torus(major_radius=ring.major_radius, minor_radius=ring.tube_radius, major_sections=48, minor_sections=12)
+        self.ring = sc.add_mesh_simple("/ring", torus.vertices.astype(np.float32), torus.faces.astype(np.uint32), color=(255, 120, 30))
+        trocar = scene.trocar
+        sc.add_icosphere("/trocar", radius=0.004, color=(255, 160, 0), position=tuple(trocar.position))
+        axis = np.array(trocar.axis) / np.linalg.norm(trocar.axis)
+        p = np.array(trocar.position)
+        sc.add_line_segments("/trocar_axis", np.array([[p - 0.03 * axis, p + 0.03 * axis]], dtype=np.float32), colors=(255, 160, 0),
+                             thickness=0.0008)
+        sc.add_label("/trocar/label", "trocar", position=(0.0, 0.0, 0.01))
+        limit = workspace_limit(scene)
+        margin = 0.04
+        plane = trimesh.creation.box(extents=(scene.pad.size[0] + margin, scene.pad.size[1] + margin, 4e-4))
+        center = np.array(scene.pad.center)
+        n = np.array(limit.normal)
+        center = center - n * (center.dot(n) - limit.offset)  # onto the plane
+        sc.add_mesh_simple("/fixtures_static/workspace_limit", plane.vertices.astype(np.float32), plane.faces.astype(np.uint32),
+                           color=RED, opacity=0.45, position=tuple(center - n * 3e-4), side="double")
+        self.robot = _Robot(sc, self._robot_twin, scene.robot.urdf_path)
+        self.robot.update(self._robot_twin.q)
+        self.arrows = {
+            name: sc.add_arrows(f"/forces/{name}", np.zeros((1, 2, 3), dtype=np.float32), colors=color, shaft_radius=0.0008,
+                                head_radius=0.002, head_length=0.004, visible=False)
+            for name, color in (("computed", ORANGE), ("rendered", MAGENTA), ("contact", CYAN), ("felt", FELT))
+        }
+        self.trace = sc.add_line_segments("/tcp_trace", np.zeros((1, 2, 3), dtype=np.float32), colors=TRACE_COLOR.astype(np.uint8),
+                                          thickness=0.0008, visible=False)
+        T0 = scene.start.T_world_tcp
+        self.gizmo = sc.add_transform_controls("/hand", scale=0.035, position=tuple(T0[:3, 3]), wxyz=_wxyz(T0[:3, :3]),
+                                               depth_test=False, visible=False)
+        self.gizmo.on_update(self._on_gizmo)
+        handle = trimesh.creation.box(extents=(0.004, 0.004, 0.012))
+        self.ghost = sc.add_mesh_simple("/ghost", handle.vertices.astype(np.float32), handle.faces.astype(np.uint32),
+                                        color=(120, 120, 255), opacity=0.45, visible=False)
+        sphere = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+        self.workspace = sc.add_mesh_simple("/device_workspace", sphere.vertices.astype(np.float32), sphere.faces.astype(np.uint32),
+                                            color=(120, 120, 255), wireframe=True, opacity=0.15, visible=False)
+        self._ring_last = np.zeros(12)
+
+    def _draw_fixtures(self, fixtures: Sequence[Any]) -> None:
+        for node in self._fixture_nodes:
+            node.remove()
+        self._fixture_nodes = []
+        sc = self.server.scene
+        for i, params in enumerate(fixtures):
+            name = f"/fixtures/{i}"
+            if isinstance(params, AttractiveParams):
+                T = params.T_world_af
+                radius = max(params.td_af, 5e-4)
+                mesh = trimesh.creation.cylinder(radius=radius, height=0.03, sections=32)
+                self._fixture_nodes.append(sc.add_mesh_simple(name, mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32),
+                                                              color=BLUE, opacity=0.3, position=tuple(T[:3, 3]), wxyz=_wxyz(T[:3, :3]),
+                                                              side="double", cast_shadow=False, receive_shadow=False))
+            elif isinstance(params, RepulsiveParams):
+                T = params.T_world_rf
+                mesh = trimesh.creation.box(extents=params.dim_rf)
+                self._fixture_nodes.append(sc.add_mesh_simple(name, mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32),
+                                                              color=YELLOW, opacity=0.3, position=tuple(T[:3, 3]), wxyz=_wxyz(T[:3, :3]),
+                                                              side="double", cast_shadow=False, receive_shadow=False))
+            elif isinstance(params, PathParams):
+                points = params.curve.points(np.linspace(0.0, 1.0, 200))
+                self._fixture_nodes.append(sc.add_line_segments(name, np.stack((points[:-1], points[1:]), axis=1).astype(np.float32),
+                                                                colors=GREEN, thickness=max(2.0 * params.td_af, 0.0015)))
+            elif isinstance(params, GripperWallParams):
+                continue  # a detent of the grip, not a place: named in the state panel
+
+    def _pose_node(self, node: Any, T: np.ndarray, last: np.ndarray) -> np.ndarray:
+        pose = np.concatenate((T[:3, 3], T[:3, :3].ravel()[:9]))
+        if np.abs(pose - last).max() >= MOVED:
+            node.position = tuple(T[:3, 3])
+            node.wxyz = _wxyz(T[:3, :3])
+            return pose
+        return last
+
+    def _arrow(self, name: str, start: np.ndarray, force: np.ndarray | None) -> None:
+        handle = self.arrows[name]
+        if force is None or float(np.linalg.norm(force)) < MIN_ARROW_N:
+            if handle.visible:
+                handle.visible = False
+            return
+        vector = FORCE_SCALE * np.asarray(force, dtype=float)
+        length = float(np.linalg.norm(vector))
+        if length > MAX_ARROW:
+            vector *= MAX_ARROW / length
+        handle.points = np.array([[start, start + vector]], dtype=np.float32)
+        if not handle.visible:
+            handle.visible = True
+
+    def _draw(self, frame: _Frame, *, person: bool, mapping: GizmoMapping | None) -> None:
+        self.robot.update(frame.q)
+        self._ring_last = self._pose_node(self.ring, frame.T_world_ring, self._ring_last)
+        p_tcp = frame.T_world_tcp[:3, 3]
+        self._arrow("computed", p_tcp, frame.computed_force)
+        self._arrow("rendered", p_tcp + RENDERED_ABOVE, frame.rendered_force)
+        self._arrow("contact", p_tcp, frame.contact_force)
+        if frame.handle is not None:
+            p, R = frame.handle
+            self.ghost.position = tuple(p)
+            self.ghost.wxyz = _wxyz(R)
+            self._arrow("felt", p, frame.felt_force)
+        else:
+            self._arrow("felt", p_tcp, None)
+        for node in (self.ghost, self.workspace):
+            if node.visible != (frame.handle is not None):
+                node.visible = frame.handle is not None
+        if mapping is not None and frame.handle is not None:
+            self.workspace.position = tuple(mapping.p_world_tcp0)
+            self.workspace.scale = mapping.scale * mapping.workspace_radius
+        if self.gizmo.visible != person:
+            self.gizmo.visible = person
+        self._trace.append((frame.t, p_tcp.copy()))
+        while self._trace and (self._trace[0][0] < frame.t - TRACE_SECONDS or self._trace[0][0] > frame.t):
+            self._trace.popleft()
+
+    def _draw_trace(self) -> None:
+        if len(self._trace) < 2:
+            if self.trace.visible:
+                self.trace.visible = False
+            return
+        t = np.array([item[0] for item in self._trace])
+        p = np.array([item[1] for item in self._trace], dtype=np.float32)
+        age = (t[-1] - t) / TRACE_SECONDS
+        colors = (TRACE_COLOR[None, :] * (1.0 - age[:, None]) + BACKGROUND[None, :] * age[:, None]).astype(np.uint8)
+        self.trace.points = np.stack((p[:-1], p[1:]), axis=1)
+        self.trace.colors = np.stack((colors[:-1], colors[1:]), axis=1)
+        if not self.trace.visible:
+            self.trace.visible = True
+
+    # ------------------------------------------------------------------ the panels
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        self.status = gui.add_markdown("**twinscope training station**")
+        tabs = gui.add_tab_group()
+        trial = tabs.add_tab("Trial")
+        with trial:
+            self.benchmark = gui.add_dropdown("Benchmark", ("1", "2"), initial_value="2",
+                                              hint="1: unconstrained pick and place; 2: along the sine path")
+            self.assist = gui.add_dropdown("Assistance", ("on", "off"), initial_value="on",
+                                           hint="on: the fixtures are rendered to the device; off: computed and recorded only")
+            self.operator = gui.add_dropdown("Operator", (*trainee_presets(), ME), initial_value="intermediate",
+                                             hint="a scripted trainee preset, or you with the gizmo")
+            self.name = gui.add_text("Your name", "trainee", hint="the subject name the trial is stored under", visible=False)
+            self.group = gui.add_dropdown("Group", ("test", "control"), initial_value="test",
+                                          hint="the subject's group in this session's study report")
+            self.seed = gui.add_number("Seed", 0, min=0, step=1, hint="the ring's start offset and the trainee's randomness")
+            self.time_limit = gui.add_number("Time limit [s]", 180.0, min=1.0, max=3600.0, step=1.0)
+            self.start_button = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY)
+            self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="a fresh trial with these settings, not started")
+            self.pause_button = gui.add_button("Pause / resume", icon=viser.Icon.PLAYER_PAUSE,
+                                               hint="hold the running trial (the simulation clock stops), press again to go on")
+            self.abort_button = gui.add_button("Abort", color="red", icon=viser.Icon.PLAYER_STOP, hint="stop; stored as aborted")
+            with gui.add_folder("Hand", visible=False) as self.hand_folder:
+                gui.add_markdown("Drag the gizmo: it is your hand on the handle. The blue ghost is where the handle is; "
+                                 "the red arrow the force you feel. Clutch: move the hand without the instrument.")
+                self.grip = gui.add_slider("Grip (0 open, 1 closed)", 0.0, 1.0, 0.01, 0.0)
+                self.clutch = gui.add_checkbox("Clutch pressed", False)
+                self.scaling = gui.add_slider("Motion scaling", 0.25, 2.0, 0.05, 1.0,
+                                              hint="instrument motion per gizmo motion (applies at the next reset or start)")
+            with gui.add_folder("State"):
+                self.state_md = gui.add_markdown("")
+                self.timeline_md = gui.add_markdown("")
+            with gui.add_folder("Live"):
+                empty = np.zeros(1)
+                self.plot = gui.add_uplot(
+                    data=(empty, empty, empty),
+                    series=(
+                        {"label": "t [s]"},
+                        {"label": "fixture force [N]", "stroke": "darkorange", "scale": "N"},
+                        {"label": "distance to target [mm]", "stroke": "royalblue", "scale": "mm"},
+                    ),
+                    scales={"x": {"time": False}, "N": {"auto": True}, "mm": {"auto": True}},
+                    axes=({}, {"scale": "N", "label": "N"}, {"scale": "mm", "side": 1, "label": "mm", "grid": {"show": False}}),
+                    aspect=1.6,
+                )
+                self.rate_md = gui.add_markdown("")
+            with gui.add_folder("Results"):
+                self.results_md = gui.add_markdown("No trial yet.")
+                self.rating = gui.add_slider("Overall workload (0-20)", 0, 20, 1, 10, visible=False)
+                self.rate_button = gui.add_button("Save rating", visible=False, icon=viser.Icon.DEVICE_FLOPPY)
+        session = tabs.add_tab("Session")
+        with session:
+            self.session_md = gui.add_markdown("")
+            self.report_button = gui.add_button("Write session report", icon=viser.Icon.REPORT)
+            self.report_md = gui.add_markdown("")
+            self.download_button = gui.add_button("Download report.html", visible=False, icon=viser.Icon.DOWNLOAD)
+        replay = tabs.add_tab("Replay")
+        with replay:
+            self.replay_choice = gui.add_dropdown("Stored trial", ("(none)",), initial_value="(none)")
+            self.replay_load = gui.add_button("Load", icon=viser.Icon.FOLDER_OPEN)
+            self.replay_play = gui.add_button("Play / pause", icon=viser.Icon.PLAYER_PLAY, disabled=True)
+            self.replay_time = gui.add_slider("Time [s]", 0.0, 1.0, 0.01, 0.0, disabled=True)
+            self.replay_speed = gui.add_dropdown("Speed", ("0.5x", "1x", "2x", "4x"), initial_value="1x")
+            self.replay_live = gui.add_button("Back to live", disabled=True, icon=viser.Icon.BROADCAST)
+            self.replay_md = gui.add_markdown("")
+        self.start_button.on_click(self._on_start)
+        self.reset_button.on_click(self._on_reset)
+        self.abort_button.on_click(self._on_abort)
+        self.pause_button.on_click(self._on_pause)
+        self.operator.on_update(self._on_operator)
+        for control in (self.benchmark, self.assist, self.operator, self.seed, self.scaling):
+            control.on_update(self._on_setting)
+        for control in (self.grip, self.clutch):
+            control.on_update(self._on_hand_control)
+        self.rate_button.on_click(self._on_rate)
+        self.report_button.on_click(self._on_report)
+        self.download_button.on_click(self._on_download)
+        self.replay_load.on_click(self._on_replay_load)
+        self.replay_play.on_click(self._on_replay_play)
+        self.replay_time.on_update(self._on_replay_time)
+        self.replay_live.on_click(self._on_replay_live)
+
+    def _settings(self) -> StationSettings:
+        person = self.operator.value == ME
+        return StationSettings(
+            benchmark=int(self.benchmark.value),  # type: ignore[arg-type]
+            assist=self.assist.value == "on",
+            operator="person" if person else "scripted",
+            trainee=self.name.value if person else self.operator.value,
+            group=self.group.value,  # type: ignore[arg-type]
+            seed=int(self.seed.value),
+            time_limit_s=float(self.time_limit.value),
+            motion_scaling=float(self.scaling.value),
+        )
+
+    def _tell(self, client: viser.ClientHandle | int | None, title: str, body: str, *, color: str = "red") -> None:
+        if isinstance(client, int):
+            client = self.server.get_clients().get(client)
+        if client is None:
+            return
+        try:
+            client.add_notification(title, body, auto_close_seconds=8.0, color=color)  # type: ignore[arg-type]
+        except Exception:  # noqa: BLE001 - the client left meanwhile
+            pass
+
+    def _tell_all(self, title: str, body: str, *, color: str = "blue") -> None:
+        for client in self.server.get_clients().values():
+            self._tell(client, title, body, color=color)
+
+    # ------------------------------------------------------------------ callbacks (viser's threads)
+    def _on_start(self, event: viser.GuiEvent) -> None:
+        try:
+            settings = self._settings()
+            self._end_replay()
+            self.station.start(settings, client=event.client_id)
+        except TwinscopeError as exc:
+            self._tell(event.client, "Cannot start", str(exc))
+
+    def _on_reset(self, event: viser.GuiEvent) -> None:
+        try:
+            settings = self._settings()
+            self._end_replay()
+            self.station.prepare(settings, client=event.client_id)
+        except TwinscopeError as exc:
+            self._tell(event.client, "Cannot reset", str(exc))
+
+    def _on_abort(self, event: viser.GuiEvent) -> None:
+        if self.station.phase == "idle":
+            self._tell(event.client, "Nothing to abort", "no trial is running", color="yellow")
+            return
+        try:
+            self.station.abort(f"aborted from the browser (client {event.client_id})")
+        except TwinscopeError as exc:
+            self._tell(event.client, "Cannot abort", str(exc))
+
+    def _on_pause(self, event: viser.GuiEvent) -> None:
+        snapshot = self._snapshot
+        if self.station.phase != "running" or snapshot is None:
+            self._tell(event.client, "Nothing to pause", "no trial is running", color="yellow")
+            return
+        self.station.pause(not snapshot.paused, client=event.client_id)
+
+    def _on_operator(self, event: viser.GuiEvent) -> None:
+        person = self.operator.value == ME
+        self.name.visible = person
+        self.hand_folder.visible = person
+
+    def _on_setting(self, event: viser.GuiEvent) -> None:
+        """A changed setting shows a fresh trial with it, unless one is running (then it applies to the next)."""
+        if event.client is None or self.station.phase != "idle" or self._replay is not None:
+            return
+        try:
+            self.station.prepare(self._settings(), client=event.client_id)
+        except TwinscopeError as exc:
+            self._tell(event.client, "Not applied", str(exc), color="yellow")
+
+    def _may_drive(self, client_id: int | None) -> bool:
+        driver = self.station.running_client
+        return driver is None or driver == client_id
+
+    def _send_hand(self) -> None:
+        try:
+            self.station.hand(np.asarray(self.gizmo.position), tuple(self.gizmo.wxyz), float(self.grip.value), bool(self.clutch.value))
+        except StationError:
+            pass  # the simulation is gone; the status line says so
+
+    def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
+        if self._may_drive(event.client.client_id if event.client is not None else None):
+            self._send_hand()
+
+    def _on_hand_control(self, event: viser.GuiEvent) -> None:
+        if self._may_drive(event.client_id):
+            self._send_hand()
+        else:
+            self._tell(event.client, "Watching", "another browser drives this trial")
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        self._tell(client, "twinscope", f"session {self.station.session_id}: you see the station live", color="blue")
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        snapshot = self._snapshot
+        if self.station.running_client == client.client_id and snapshot is not None and snapshot.settings.operator == "person":
+            try:
+                self.station.abort("the operator's browser disconnected")
+            except StationError:
+                pass
+
+    def _on_rate(self, event: viser.GuiEvent) -> None:
+        trial_id = self._rated_trial
+        if trial_id is None:
+            return
+        try:
+            with TrialStore.open(self.store_dir) as store:
+                save_workload_rating(store, trial_id, float(self.rating.value))
+        except TwinscopeError as exc:
+            self._tell(event.client, "Rating not saved", str(exc))
+            return
+        self._tell(event.client, "Rating saved", f"trial {trial_id}: overall workload {self.rating.value:g} of 20", color="green")
+        self._refresh_session()
+
+    def _on_report(self, event: viser.GuiEvent) -> None:
+        self.report_button.disabled = True
+        self.report_md.content = "Writing the report ..."
+
+        def write() -> None:
+            out = self.store_dir / "reports" / f"session-{self.station.session_id}"
+            try:
+                files = build_report(self.store_dir, out, session_id=self.station.session_id)
+            except TwinscopeError as exc:
+                self.report_md.content = f"No report: {html.escape(str(exc))}"
+                self._tell(event.client, "No report", str(exc))
+                return
+            finally:
+                self.report_button.disabled = False
+            self._report_html = files.html
+            problems = "".join(f"\n- {html.escape(p)}" for p in files.problems[:8])
+            more = f"\n- ... {len(files.problems) - 8} more" if len(files.problems) > 8 else ""
+            self.report_md.content = (
+                f"Report written to `{files.html}` ({files.trial_rows} trial x skill rows, {len(files.figures)} figures)."
+                + (f"\n\nProblems named in it:{problems}{more}" if files.problems else "")
+            )
+            self.download_button.visible = True
+            self._send_report(event.client)
+
+        threading.Thread(target=write, name="twinscope-report", daemon=True).start()
+
+    def _send_report(self, client: viser.ClientHandle | None) -> None:
+        if client is None or self._report_html is None:
+            return
+        client.send_file_download("report.html", self._report_html.read_bytes())
+
+    def _on_download(self, event: viser.GuiEvent) -> None:
+        self._send_report(event.client)
+
+    # ------------------------------------------------------------------ replay
+    def _refresh_replay_choices(self) -> None:
+        try:
+            with TrialStore.open(self.store_dir) as store:
+                records = store.trials()[-50:]
+        except TwinscopeError:
+            return
+        options = [
+            f"#{r.trial_id} b{r.benchmark} {'on' if r.assist else 'off'} {r.trainee} {r.outcome}" for r in reversed(records)
+        ] or ["(none)"]
+        self.replay_choice.options = tuple(options)
+
+    def _on_replay_load(self, event: viser.GuiEvent) -> None:
+        choice = self.replay_choice.value
+        if not choice.startswith("#"):
+            self._tell(event.client, "Nothing to replay", "no complete trial is stored yet", color="yellow")
+            return
+        if self.station.phase != "idle":
+            self._tell(event.client, "A trial is running", "replay when it has ended (or abort it)", color="yellow")
+            return
+        try:
+            replay = _Replay(self.store_dir, int(choice[1:].split()[0]), self._robot_twin)
+        except TwinscopeError as exc:
+            self._tell(event.client, "Cannot replay", str(exc))
+            return
+        with self._lock:
+            self._replay, self._replay_t, self._replay_playing = replay, 0.0, True
+        self.replay_time.max = max(replay.duration, 0.01)
+        self.replay_time.value = 0.0
+        for control in (self.replay_play, self.replay_time, self.replay_live):
+            control.disabled = False
+        self.replay_md.content = f"Replaying trial {replay.trial_id}: {replay.record.trainee}, {replay.duration:.1f} s, {replay.record.outcome}"
+        self._fixtures_key = -1
+        self._draw_fixtures(())
+
+    def _on_replay_play(self, event: viser.GuiEvent) -> None:
+        with self._lock:
+            self._replay_playing = not self._replay_playing
+
+    def _on_replay_time(self, event: viser.GuiEvent) -> None:
+        if event.client is None:
+            return  # the UI thread moved it while playing
+        with self._lock:
+            self._replay_t = float(self.replay_time.value)
+            self._replay_playing = False
+
+    def _on_replay_live(self, event: viser.GuiEvent) -> None:
+        self._end_replay()
+
+    def _end_replay(self) -> None:
+        with self._lock:
+            was = self._replay is not None
+            self._replay = None
+        if was:
+            for control in (self.replay_play, self.replay_time, self.replay_live):
+                control.disabled = True
+            self.replay_md.content = ""
+            self._seq = 0  # redraw the live scene
+            self._fixtures_key = -1
+            self._trace.clear()
+
+    # ------------------------------------------------------------------ events (the station's thread)
+    def _on_event(self, kind: str, payload: Mapping[str, Any]) -> None:
+        if kind == "started":
+            settings = payload["settings"]
+            self._trace.clear()
+            self._show_settings(settings)
+            self.rating.visible = self.rate_button.visible = False
+            self._tell_all("Trial started", f"trial {payload['trial_id']}: benchmark {settings.benchmark}, "
+                           f"assistance {'on' if settings.assist else 'off'}, {settings.trainee}", color="blue")
+        elif kind == "prepared":
+            settings = payload["settings"]
+            self._trace.clear()
+            mapping = GizmoMapping.of_spec(settings.spec(), settings.motion_scaling)
+            self.gizmo.position = tuple(mapping.p_world_tcp0)
+            self.gizmo.wxyz = _wxyz(mapping.R_world_tcp0)
+        elif kind == "finished":
+            summary = payload["summary"]
+            self._last_result = summary
+            self.results_md.content = _results_markdown(payload["trial_id"], summary)
+            person = summary.get("operator") == "person"
+            self._rated_trial = payload["trial_id"] if person else None
+            self.rating.visible = self.rate_button.visible = person
+            self._tell_all("Trial ended", f"trial {payload['trial_id']}: {summary['outcome']} after {summary['duration_s']:.1f} s",
+                           color="green")
+            self._refresh_session()
+            self._refresh_replay_choices()
+        elif kind == "aborted":
+            self.results_md.content = f"Trial {payload['trial_id']} aborted at {payload['t']:.1f} s: {html.escape(payload['reason'])}. " \
+                                      "It is stored as incomplete, with this reason."
+            self._tell_all("Trial aborted", f"trial {payload['trial_id']}: {payload['reason']}", color="yellow")
+            self._refresh_session()
+        elif kind == "refused":
+            self._tell(payload.get("client"), "Refused", payload["message"])
+        elif kind in ("fatal", "gone"):
+            self._tell_all("Simulation stopped", payload.get("message", kind) + "; restart twinscope serve", color="red")
+            self.status.content = f"**Simulation stopped**: {html.escape(payload.get('message', kind))}"
+
+    def _show_settings(self, settings: StationSettings) -> None:
+        """The controls show the running trial's settings (every tab sees what runs)."""
+        self.benchmark.value = str(settings.benchmark)
+        self.assist.value = "on" if settings.assist else "off"
+        self.operator.value = ME if settings.operator == "person" else settings.trainee
+        if settings.operator == "person":
+            self.name.value = settings.trainee
+        self.group.value = settings.group
+        self.seed.value = settings.seed
+        self.time_limit.value = settings.time_limit_s
+
+    def _refresh_session(self) -> None:
+        try:
+            with TrialStore.open(self.store_dir) as store:
+                records = store.trials(session_id=self.station.session_id, status=None)
+        except TwinscopeError as exc:
+            self.session_md.content = f"The trial store cannot be read: {html.escape(str(exc))}"
+            return
+        self.session_md.content = _session_markdown(self.station.session_id, records)
+
+    # ------------------------------------------------------------------ the UI thread
+    def run(self) -> None:
+        """Until :meth:`stop`: draw the newest snapshot (or the replay) at UI_RATE_HZ."""
+        period = 1.0 / UI_RATE_HZ
+        next_time = time.perf_counter()
+        last = time.perf_counter()
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            try:
+                self._ui_step(now, now - last)
+            except Exception as exc:  # noqa: BLE001 - the page must keep going; say what broke
+                print(f"twinscope serve: UI update failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+            last = now
+            next_time += period
+            delay = next_time - time.perf_counter()
+            if delay < 0:
+                next_time = time.perf_counter()
+            else:
+                self._stop.wait(delay)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _ui_step(self, now: float, elapsed: float) -> None:
+        with self._lock:
+            replay = self._replay
+            if replay is not None and self._replay_playing:
+                speed = float(self.replay_speed.value.rstrip("x"))
+                self._replay_t = min(replay.duration, self._replay_t + elapsed * speed)
+                if self._replay_t >= replay.duration:
+                    self._replay_playing = False
+            replay_t = self._replay_t
+        if replay is not None:
+            frame = replay.frame(replay_t)
+            with self.server.atomic():
+                self._draw(frame, person=False, mapping=replay.mapping)
+            if now - self._last_trace >= 1.0 / TRACE_RATE_HZ:
+                self._last_trace = now
+                self._draw_trace()
+                self.replay_time.value = round(replay_t, 2)
+                self.state_md.content = f"Replay of trial {replay.trial_id} · t **{frame.t:.2f} s** · state **{frame.state}**"
+            return
+        snapshot = self.station.snapshot(self._seq)
+        if snapshot is not None:
+            self._seq = snapshot.seq
+            self._snapshot = snapshot
+            person = snapshot.settings.operator == "person" and snapshot.phase in ("prepared", "running")
+            frame = _frame_of(snapshot)
+            with self.server.atomic():
+                if snapshot.fixtures_key != self._fixtures_key:
+                    self._fixtures_key = snapshot.fixtures_key
+                    self._draw_fixtures(snapshot.fixtures)
+                self._draw(frame, person=person, mapping=snapshot.mapping)
+            if snapshot.trial_id != self._plot_trial:
+                self._plot_trial = snapshot.trial_id
+                self._plot.clear()
+            if snapshot.phase == "running":
+                self._plot.append((snapshot.t, snapshot.fixture_force_N, 1e3 * snapshot.distance_to_target_m))
+                while self._plot and self._plot[0][0] < snapshot.t - PLOT_SECONDS:
+                    self._plot.popleft()
+        if now - self._last_trace >= 1.0 / TRACE_RATE_HZ:
+            self._last_trace = now
+            self._draw_trace()
+        if now - self._last_panel >= 1.0 / PANEL_RATE_HZ and self._snapshot is not None:
+            self._last_panel = now
+            self._draw_panels(self._snapshot)
+
+    def _draw_panels(self, s: Snapshot) -> None:
+        phase = {"prepared": "ready", "running": "running", "finished": "finished", "aborted": "aborted"}[s.phase]
+        if s.paused and s.phase == "running":
+            phase = "paused"
+        who = s.settings.trainee + (" (you)" if s.settings.operator == "person" else " (scripted)")
+        clients = len(self.server.get_clients())
+        status = (
+            f"**{phase}** · trial {s.trial_id if s.trial_id is not None else '-'} · benchmark {s.settings.benchmark} · "
+            f"assistance {'on' if s.settings.assist else 'off'} · {html.escape(who)} · session {self.station.session_id} · "
+            f"{clients} browser{'s' if clients != 1 else ''}"
+        )
+        _set(self.status, status)
+        outcome = f" · outcome **{s.outcome}**" if s.outcome else ""
+        fixtures = ", ".join(s.active_fixtures) or "none"
+        _set(self.state_md, f"SCT **{s.sct}** · state **{s.state}** · t {s.t:.1f} s{outcome}\n\nActive fixtures: {fixtures}"
+             + (" · clutch pressed" if s.clutched else ""))
+        rows = "\n".join(f"| {name} | {t:.2f} |" for name, t in s.visited)
+        _set(self.timeline_md, f"| state visited | entered [s] |\n|---|---|\n{rows}")
+        r = s.rate
+        if s.phase == "running" or r.hz > 0:
+            _set(self.rate_md, f"Loop {r.hz:.0f} Hz · period p50 {r.period_us_p50 / 1e3:.3f} ms, p99 {r.period_us_p99 / 1e3:.3f} ms · "
+                 f"tick p99 {r.tick_us_p99 / 1e3:.3f} ms · overruns {r.overruns} · slips {r.slips} · {r.scheduling}")
+        else:
+            _set(self.rate_md, f"Loop idle · {self.station.scheduling}")
+        if self._plot:
+            data = np.array(self._plot)
+            self.plot.data = (data[:, 0], data[:, 1], data[:, 2])
+
+
+def _set(handle: Any, content: str) -> None:
+    if handle.content != content:
+        handle.content = content
+
+
+def _results_markdown(trial_id: int, summary: Mapping[str, Any]) -> str:
+    skills = summary["skills"]
+    rows = "\n".join(
+        f"| {skill} | {v['duration_s']:.1f} | {v['force_sum']:.1f} | {v['torque_sum']:.2f} |"
+        for skill, v in skills.items()
+        if v["duration_s"] > 0
+    )
+    failures = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in summary["failures"].items())
+    workload = summary.get("workload")
+    if summary.get("operator") == "person":
+        rated = "rate it below (Overall Workload Scale, 0-20)"
+    else:
+        rated = f"{workload:.1f} of 20 (modelled, synthetic)" if workload is not None else "-"
+    return (
+        f"**Trial {trial_id}: {summary['outcome']}** after {summary['duration_s']:.1f} s\n\n"
+        f"| skill | duration [s] | deviation force sum [N] | torque sum [N m] |\n|---|---|---|---|\n{rows}\n\n"
+        f"Failures: {failures} · clutches {summary['clutch_count']} · largest rendered force {summary['max_rendered_force_N']:.2f} N"
+        f" · RCM error max {summary['rcm_error_max_mm']:.3f} mm\n\nWorkload: {rated}"
+    )
+
+
+def _session_markdown(session_id: int | None, records: Sequence[Any]) -> str:
+    if not records:
+        return f"Session {session_id}: no trials yet."
+    lines = [f"Session {session_id}: {len(records)} trials", "",
+             "| # | subject | b | assist | result | duration [s] | force sum [N] | failures | workload |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in records:
+        summary = r.summary or {}
+        if r.status == "complete":
+            result = r.outcome
+            duration = f"{summary.get('duration_s', math.nan):.1f}"
+            force = sum(v.get("force_sum", 0.0) for v in summary.get("skills", {}).values())
+            failures = sum(summary.get("failures", {}).get(k, 0) for k in ("grasp_failure", "drop_en_route", "dropoff_failure"))
+            workload = summary.get("workload")
+            shown = "-" if workload is None else f"{workload:.0f}" + (" (model)" if summary.get("workload_synthetic") else "")
+            lines.append(f"| {r.trial_id} | {html.escape(r.trainee)} | {r.benchmark} | {'on' if r.assist else 'off'} | {result} | "
+                         f"{duration} | {force:.0f} | {failures} | {shown} |")
+        else:
+            note = html.escape((r.status_note or r.status)[:60])
+            lines.append(f"| {r.trial_id} | {html.escape(r.trainee)} | {r.benchmark} | {'on' if r.assist else 'off'} | "
+                         f"{r.status}: {note} | | | | |")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------- serve
+
+
+def start_viser(host: str, port: int) -> viser.ViserServer:
+    """A viser server; its banner goes to stderr (stdout stays for what the command prints, e.g. --json)."""
+    with contextlib.redirect_stdout(sys.stderr):
+        return viser.ViserServer(host=host, port=port, verbose=False)
+
+
+def stop_viser(server: viser.ViserServer) -> None:
+    with contextlib.redirect_stdout(sys.stderr):
+        server.stop()
+
+
+def check_port(host: str, port: int) -> None:
+    """ServeError if (host, port) cannot be bound (viser would silently take the next port)."""
+    if port == 0:
+        return
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise ServeError(f"cannot resolve the host {host!r}: {exc}") from None
+    family, _, _, _, address = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the web server binds
+        try:
+            probe.bind(address)
+        except OSError as exc:
+            raise ServeError(
+                f"port {port} on {host} is in use ({exc.strerror}); another twinscope serve? choose one with --port"
+            ) from None
+
+
+def serve(host: str = "127.0.0.1", port: int = 8080, store: Path = Path("twinscope-data"), *, realtime: bool = True) -> int:
+    """Run the station until Ctrl-C or SIGTERM; a trial still running then is stored as aborted."""
+    store = Path(store)
+    TrialStore.open(store).close()  # StoreError (not writable, not a store) before anything starts
+    check_port(host, port)
+    if host not in LOOPBACK:
+        print(f"twinscope serve: warning: listening on {host}: anyone who can reach this machine can open the station "
+              "and drive trials (there is no login)", file=sys.stderr)
+    station = Station(store, realtime=realtime)
+    station.open()
+    server = None
+    ui = None
+    try:
+        server = start_viser(host, port)
+        bound = server.get_port()
+        if port != 0 and bound != port:
+            raise ServeError(f"port {port} on {host} is in use; another twinscope serve? choose one with --port")
+        ui = StationUi(server, station, store, load_scene("dlr"))
+        shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+        print(f"twinscope serve: open http://{shown}:{bound}/ in a browser (session {station.session_id}, store {store}, "
+              f"simulation: {station.scheduling}); Ctrl-C to stop", flush=True)
+        signal.signal(signal.SIGTERM, lambda *_: ui.stop() if ui is not None else None)
+        try:
+            ui.run()
+        except KeyboardInterrupt:
+            pass
+    finally:
+        if ui is not None:
+            ui.stop()
+        station.close()
+        if server is not None:
+            stop_viser(server)
+    print("twinscope serve: stopped", flush=True)
+    return 0

@@ -1,0 +1,204 @@
+"""`twinscope serve` in a real headless Chromium: the page draws the scene, a person's trial is aborted
+and stored as such when their tab closes, a second tab sees the trial live and cannot start another,
+and a benchmark-two trial started from the page's controls reaches `placed` and is stored with the
+summary `twinscope trial` gives for the same seed."""
+
+from __future__ import annotations
+
+import io
+import json
+import queue
+import re
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests.test_project import _twinscope
+from twinscope.app.headless import CHROMIUM
+from twinscope.app.store import TrialStore
+
+VOLATILE = ("wall_time_s", "tick_us_p50", "tick_us_p99")
+SEED = 1
+SMALL = {"width": 640, "height": 480}  # the extra tabs: software WebGL costs CPU per pixel
+
+
+@pytest.fixture
+def server(tmp_path: Path):
+    """`twinscope serve` on a free port; (url, store, process); stopped with SIGTERM afterwards."""
+    store = tmp_path / "store"
+    process = subprocess.Popen([*_twinscope(), "serve", "--port", "0", "--store", str(store)],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in process.stdout], daemon=True).start()  # type: ignore[union-attr]
+    url = None
+    deadline = time.time() + 120.0
+    seen = []
+    while url is None and time.time() < deadline:
+        try:
+            line = lines.get(timeout=1.0)
+        except queue.Empty:
+            assert process.poll() is None, "".join(seen)
+            continue
+        seen.append(line)
+        found = re.search(r"open (http://127\.0\.0\.1:\d+/)", line)
+        url = found.group(1) if found else None
+    assert url, "".join(seen)
+    try:
+        yield url, store, process, lines
+    finally:
+        if process.poll() is None:
+            process.send_signal(signal.SIGTERM)
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+
+
+def _choose(page: Any, label: str, option: str) -> None:
+    page.get_by_label(label, exact=True).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def _field(page: Any, label: str) -> Any:
+    """The input of a labelled row (viser links the label of a text input to nothing)."""
+    return page.locator(".mantine-Flex-root", has=page.get_by_text(label, exact=True)).last.locator("input").first
+
+
+def _not_blank(png: bytes) -> None:
+    from PIL import Image
+
+    image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    scene = image[:, : image.shape[1] * 2 // 3]  # left of the panel
+    colours = len(np.unique(scene.reshape(-1, 3), axis=0))
+    assert colours > 200, colours
+    assert scene.std() > 10.0
+
+
+def test_the_station_in_a_real_browser(server: tuple, tmp_path: Path) -> None:
+    pytest.importorskip("playwright.sync_api")
+    if not CHROMIUM.is_file():
+        pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)")
+    from twinscope.app.headless import chromium_page, wait_for_station
+
+    url, store, process, lines = server
+    reference = subprocess.Popen(  # the same trial headless, meanwhile
+        [*_twinscope(), "trial", "--benchmark", "2", "--assist", "on", "--trainee", "intermediate", "--seed", str(SEED),
+         "--store", str(tmp_path / "reference"), "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )
+    with chromium_page(url, viewport={"width": 1100, "height": 760}, timeout_s=120.0) as page:
+        wait_for_station(page)
+        _not_blank(page.screenshot())
+
+        # A person's trial in a second tab; the tab closes mid-trial: aborted, stored as such.
+        person = page.context.browser.new_page(viewport=SMALL)
+        person.set_default_timeout(120_000)
+        person.goto(url)
+        wait_for_station(person)
+        _choose(person, "Operator", "me (gizmo)")
+        _field(person, "Your name").fill("Dana")
+        _field(person, "Your name").press("Tab")
+        time.sleep(0.5)
+        person.get_by_role("button", name="Start").click()
+        page.get_by_text("running · trial").first.wait_for(timeout=60_000)
+        person.close()
+        page.get_by_text("the operator's browser disconnected").first.wait_for(timeout=60_000)
+
+        # Benchmark two, scripted intermediate trainee, from the page's controls.
+        _choose(page, "Benchmark", "2")
+        _choose(page, "Assistance", "on")
+        _choose(page, "Operator", "intermediate")
+        _field(page, "Seed").fill(str(SEED))
+        _field(page, "Seed").press("Tab")
+        time.sleep(0.5)
+        watcher = page.context.browser.new_page(viewport=SMALL)
+        watcher.set_default_timeout(120_000)
+        watcher.goto(url)
+        wait_for_station(watcher)
+        page.get_by_role("button", name="Start").click()
+        watcher.get_by_text("running · trial").first.wait_for(timeout=60_000)  # the second tab sees it live
+        watcher.get_by_role("button", name="Start").click()  # a second person pressing start
+        watcher.get_by_text("Cannot start").first.wait_for(timeout=30_000)
+        assert watcher.get_by_text("already running").count() >= 1
+        watcher.close()  # a watcher leaving does not stop the trial
+        _not_blank(page.screenshot())
+        page.get_by_text("state placed").first.wait_for(timeout=240_000)
+        page.get_by_text("finished · trial").first.wait_for(timeout=30_000)
+
+    process.send_signal(signal.SIGTERM)
+    assert process.wait(timeout=60) == 0
+    with TrialStore.open(store) as opened:
+        records = opened.trials(status=None)
+    assert len(records) == 2, records
+    aborted, placed = records
+    assert aborted.status == "incomplete" and aborted.trainee == "Dana"
+    assert "the operator's browser disconnected" in (aborted.status_note or "")
+    assert placed.status == "complete" and placed.outcome == "placed" and placed.seed == SEED
+    assert (placed.benchmark, placed.assist, placed.trainee, placed.subject_name) == (2, True, "intermediate", "intermediate")
+
+    out, _ = reference.communicate(timeout=600)
+    assert reference.returncode == 0
+    expected = json.loads(out)
+    summary = dict(placed.summary or {})
+    assert summary["station"]["period_us_p50"] == pytest.approx(1000.0, rel=0.05)
+    for key in (*VOLATILE, "trial_id", "station", "operator"):
+        expected.pop(key, None), summary.pop(key, None)
+    assert summary == expected
+
+
+def test_the_page_without_a_browser_draws_a_trial_and_replays_it(tmp_path: Path) -> None:
+    """viser.ViserServer(port=0) and the UI thread's steps, no browser: live frames, results, the
+    session table, and a replay whose arm (IK) puts the TCP where the stored trial had it."""
+    import viser
+
+    from twinscope.app.station import Station, StationSettings
+    from twinscope.app.web import StationUi, _Replay
+    from twinscope.twin.scene import load_scene
+
+    store = tmp_path / "store"
+    with Station(store) as station:
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        try:
+            ui = StationUi(server, station, store, load_scene("dlr"))
+            done = threading.Event()
+            station.listen(lambda kind, payload: done.set() if kind == "finished" else None)
+            station.start(StationSettings(benchmark=2, seed=2, time_limit_s=2.0))
+            deadline = time.time() + 60.0
+            while not done.is_set() and time.time() < deadline:
+                ui._ui_step(time.perf_counter(), 1.0 / 30.0)
+                time.sleep(1.0 / 30.0)
+            assert done.is_set()
+            ui._ui_step(time.perf_counter() + 1.0, 1.0 / 30.0)
+            assert "Trial 1: timeout" in ui.results_md.content
+            assert "| 1 | intermediate | 2 | on | timeout |" in ui.session_md.content
+            assert "state" in ui.state_md.content and ui.timeline_md.content.count("|") > 6
+            assert len(ui._trace) > 10
+            replay = _Replay(store, 1, ui._robot_twin)
+            frame = replay.frame(1.5)
+            T_stored = replay._pose(replay.series["tcp_pose"][int(np.searchsorted(replay.t, 1.5))])
+            ui.robot.update(frame.q)
+            p_drawn = ui._robot_twin.frame_pose("tcp")[:3, 3]
+            np.testing.assert_allclose(p_drawn, T_stored[:3, 3], atol=2e-4)
+        finally:
+            station.close()
+            server.stop()
+
+
+def test_bench_realtime_reports_its_fields_with_a_browser_connected() -> None:
+    pytest.importorskip("playwright.sync_api")
+    if not CHROMIUM.is_file():
+        pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)")
+    from twinscope.app.bench_realtime import run
+
+    figures = run(seconds=3.0, baseline_seconds=1.0)  # `twinscope bench realtime` runs 30 s + 60 s
+    for key in ("period_us_p50", "period_us_p99", "tick_us_p99_without_client", "tick_us_p99_with_client"):
+        assert isinstance(figures[key], float) and figures[key] > 0.0
+    assert isinstance(figures["overruns"], int) and figures["clients"] == 1
+    assert figures["period_us_p50"] == pytest.approx(1000.0, rel=0.05)
+    assert figures["seconds_with_client"] == pytest.approx(3.0, abs=0.01)
