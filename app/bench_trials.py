@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from twinscope.twin.errors import TwinscopeError
+
 TRAINEES = ("novice", "intermediate")
 HUMAN_DURATION_S = (25.0, 113.0)  # the study's trials (../shared/dlr-dataset README)
 
@@ -42,7 +44,7 @@ def human_tcp_volume(logs: Path) -> tuple[np.ndarray, np.ndarray, int]:
             if not logged.has("gripper_pos"):
                 continue
             _, poses = logged.tcp_poses()
-        except Exception:  # noqa: BLE001 - an unreadable trial is left out of the volume, as the report does
+        except TwinscopeError:  # an unreadable trial is left out of the volume, as the report does
             continue
         positions = poses[:, :3, 3]
         low, high, trials = np.minimum(low, positions.min(axis=0)), np.maximum(high, positions.max(axis=0)), trials + 1
