@@ -35,7 +35,6 @@ base frame, ``handle`` its handle, ``gizmo`` the browser's transform gizmo (draw
 from __future__ import annotations
 
 import ctypes
-import json
 import math
 import multiprocessing
 import multiprocessing.connection
@@ -72,7 +71,6 @@ __all__ = [
     "Station",
     "StationError",
     "StationSettings",
-    "save_workload_rating",
 ]
 
 PERIOD_S = 1e-3  # the loop's period [s]
@@ -482,29 +480,6 @@ def _assemble(seq: int, numbers: np.ndarray, static: Mapping[str, Any]) -> Snaps
     return Snapshot(seq=seq, **values, **fields)
 
 
-# --------------------------------------------------------------------------------- the store
-
-
-def save_workload_rating(store: TrialStore, trial_id: int, rating: float) -> None:
-    """A person's Overall Workload Scale rating (0..20) of a complete trial, into its summary and metrics.
-
-    The summary's ``workload`` becomes the rating and ``workload_synthetic`` False (the report reads
-    these); the metric ``workload_ows`` holds it too. A second rating replaces the first.
-    """
-    # TrialStore has no API to amend a finished trial; this is the one place that writes it
-    # (to move into TrialStore as `rate_workload`).
-    if not (isinstance(rating, (int, float)) and math.isfinite(rating) and 0.0 <= rating <= 20.0):
-        raise StationError(f"an Overall Workload Scale rating is 0 to 20, got {rating!r}")
-    record = store.trial(trial_id)
-    if record.status != "complete":
-        raise StationError(f"trial {trial_id} is {record.status}; only a complete trial can be rated")
-    summary = dict(record.summary or {})
-    summary.update(workload=float(rating), workload_synthetic=False)
-    with store._write() as db:  # noqa: SLF001 - see the comment above
-        db.execute("UPDATE trials SET summary_json = ? WHERE trial_id = ?", (json.dumps(summary), trial_id))
-        db.execute("INSERT OR REPLACE INTO metrics VALUES (?, ?, ?)", (trial_id, "workload_ows", float(rating)))
-
-
 # --------------------------------------------------------------------------------- the simulation process
 
 
@@ -669,7 +644,7 @@ class _Simulation:
         self.trial_id = handle.trial_id
         self.abort_reason = None
         self.paused = False
-        loop._recorder = handle  # noqa: SLF001 - TrialLoop.run(recorder) sets it; this loop is paced here
+        loop.attach(handle)
         self.phase = "running"
         self._send("started", trial_id=handle.trial_id, settings=settings, client=client)
         closed = False  # finish() or abandon() called: each marks the trial itself if it fails
@@ -694,22 +669,18 @@ class _Simulation:
             self.publish()
 
     def _tick_until_done(self, loop: TrialLoop) -> None:
-        """TrialLoop.run's loop (the same time-limit rule), one tick per period of the wall clock."""
-        limit_ticks = int(round(loop.spec.time_limit_s / loop.dt))
+        """TrialLoop.advance, one tick per period of the wall clock."""
         pacer = self.pacer
         clock = time.perf_counter
         pacer.start()
         wall_start = clock()
         next_rate = wall_start + 0.5
         while loop.outcome is None and self.abort_reason is None and not self.shutdown:
-            if loop.ticks >= limit_ticks:
-                loop.outcome = "timeout"
-                break
             if self.paused:
                 self._hold()
                 continue
             start = pacer.wait()
-            loop.tick()
+            loop.advance()
             pacer.worked(start, clock())
             self.handle_requests()
             if loop.ticks % SNAPSHOT_EVERY == 0:
@@ -741,7 +712,7 @@ class _Simulation:
             "slips": rate.slips, "scheduling": rate.scheduling, "motion_scaling": settings.motion_scaling,
             "teleop": loop.spec.teleop, "device": loop.spec.device,
         }
-        if settings.operator == "person":  # the person rates the trial afterwards (save_workload_rating)
+        if settings.operator == "person":  # the person rates the trial afterwards (TrialStore.rate_workload)
             summary["workload_modelled"] = summary["workload"]
             summary["workload"] = None
             summary["workload_synthetic"] = False
@@ -766,7 +737,7 @@ class _Simulation:
         twin = loop.twin
         state = twin.state
         device = loop.device
-        output = loop._output  # noqa: SLF001 - the last fixture output; TrialLoop exposes no public one
+        output = loop.output
         engine = loop.engine
         T_ring = twin.objects.pose("ring")
         p_tcp, p_ring = state.T_world_tcp[:3, 3], T_ring[:3, 3]

@@ -793,6 +793,23 @@ class TrialStore:
         rows = self._read("SELECT t_s, kind, data_json FROM events WHERE trial_id = ? ORDER BY seq", (trial_id,))
         return [TrialEvent(t_s=row["t_s"], kind=row["kind"], data=json.loads(row["data_json"])) for row in rows]
 
+    def rate_workload(self, trial_id: int, rating: float) -> None:
+        """A person's Overall Workload Scale rating (0 very low .. 20 very high) of a complete trial.
+
+        The summary's ``workload`` becomes the rating and ``workload_synthetic`` False (the report
+        reads these); the metric ``workload_ows`` holds it too. A second rating replaces the first.
+        """
+        if isinstance(rating, bool) or not (isinstance(rating, (int, float)) and math.isfinite(rating) and 0.0 <= rating <= 20.0):
+            raise StoreError(f"an Overall Workload Scale rating is a number from 0 to 20, got {rating!r}")
+        record = self.trial(trial_id)
+        if record.status != "complete":
+            raise StoreError(f"trial {trial_id} is {record.status}; only a complete trial can be rated")
+        summary = dict(record.summary or {})
+        summary.update(workload=float(rating), workload_synthetic=False)
+        with self._write() as db:
+            db.execute("UPDATE trials SET summary_json = ? WHERE trial_id = ?", (json.dumps(summary), trial_id))
+            db.execute("INSERT OR REPLACE INTO metrics VALUES (?, ?, ?)", (trial_id, "workload_ows", float(rating)))
+
     def metrics(self, trial_id: int) -> dict[str, float]:
         """Metrics by name (NaN stored as NULL reads back as NaN)."""
         self.trial(trial_id)

@@ -182,6 +182,7 @@ class TrialLoop:
 
         self.t = 0.0
         self.ticks = 0
+        self._limit_ticks = int(round(spec.time_limit_s / self.dt))
         self.outcome: Outcome | None = None
         self.invalid_reason = ""
         self.skills = {skill: _SkillAccumulator() for skill in SKILLS}
@@ -384,16 +385,33 @@ class TrialLoop:
         )
 
     # ------------------------------------------------------------------ running
+    @property
+    def output(self) -> FixtureOutput | None:
+        """The fixture pipeline's output of the last tick (None before the first)."""
+        return self._output
+
+    def attach(self, recorder: TrialHandle | None) -> None:
+        """Record the ticks from now on into a stored trial (None: record nothing)."""
+        self._recorder = recorder
+
+    def advance(self) -> bool:
+        """One tick unless the trial has ended; at the time limit the outcome becomes ``timeout``.
+
+        Returns whether the trial goes on. ``run`` and the paced browser station both step with it.
+        """
+        if self.outcome is None and self.ticks >= self._limit_ticks:
+            self.outcome = "timeout"
+        if self.outcome is not None:
+            return False
+        self.tick()
+        return self.outcome is None
+
     def run(self, recorder: TrialHandle | None = None) -> dict[str, Any]:
         """Run to the end (placed, time limit or invalid); returns the summary."""
-        self._recorder = recorder
+        self.attach(recorder)
         wall_start = time.perf_counter()
-        limit_ticks = int(round(self.spec.time_limit_s / self.dt))
-        while self.outcome is None:
-            if self.ticks >= limit_ticks:
-                self.outcome = "timeout"
-                break
-            self.tick()
+        while self.advance():
+            pass
         self.wall_time_s = time.perf_counter() - wall_start
         return self.summary()
 

@@ -50,7 +50,6 @@ from twinscope.app.station import (
     Station,
     StationError,
     StationSettings,
-    save_workload_rating,
 )
 from twinscope.app.store import TrialStore
 from twinscope.app.trainee import trainee_presets
@@ -628,7 +627,7 @@ class StationUi:
             return
         try:
             with TrialStore.open(self.store_dir) as store:
-                save_workload_rating(store, trial_id, float(self.rating.value))
+                store.rate_workload(trial_id, float(self.rating.value))
         except TwinscopeError as exc:
             self._tell(event.client, "Rating not saved", str(exc))
             return

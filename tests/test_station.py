@@ -24,9 +24,8 @@ from twinscope.app.station import (
     Station,
     StationError,
     StationSettings,
-    save_workload_rating,
 )
-from twinscope.app.store import TrialStore
+from twinscope.app.store import StoreError, TrialStore
 from twinscope.app.teleop import load_teleop
 from twinscope.app.trainee import TraineeParameters
 from twinscope.app.trial import SERIES_COLUMNS, TrialLoop
@@ -218,12 +217,12 @@ def test_a_persons_workload_rating_is_saved_with_the_trial(tmp_path: Path) -> No
                 loop.tick()
             summary = loop.summary() | {"workload": None, "workload_synthetic": False}
             handle.finish("timeout", summary, {})
-        save_workload_rating(store, handle.trial_id, 13)
+        store.rate_workload(handle.trial_id, 13)
         record = store.trial(handle.trial_id)
         assert record.summary["workload"] == 13.0 and record.summary["workload_synthetic"] is False
         assert store.metrics(handle.trial_id)["workload_ows"] == 13.0
-        with pytest.raises(StationError, match="0 to 20"):
-            save_workload_rating(store, handle.trial_id, 21)
+        with pytest.raises(StoreError, match="0 to 20"):
+            store.rate_workload(handle.trial_id, 21)
 
 
 def test_serve_refuses_a_port_in_use_and_a_store_that_is_not_a_folder(tmp_path: Path) -> None:
