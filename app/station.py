@@ -24,9 +24,9 @@ period is measured from tick start to tick start.
 
 A person holds the handle through :class:`BrowserHand`: the browser's transform gizmo is the hand's
 intent, mapped into the device frame by :class:`GizmoMapping`, and the hand's impedance turns it into
-a wrench on the virtual device, with the stiffness and damping of a trainee preset's hand (the
-same equations as :class:`~twinscope.app.trainee.ScriptedTrainee`). Fixture forces therefore move
-the handle away from the gizmo, and so the instrument: what the person feels, they see.
+a wrench on the virtual device: the scripted trainee's law (:class:`~twinscope.app.hand.HandImpedance`)
+with the stiffness and damping of a trainee preset's hand. Fixture forces therefore move the handle
+away from the gizmo, and so the instrument: what the person feels, they see.
 
 Legend: p_* positions [m], R_* rotations, world frame unless named; ``device`` is the haptic device's
 base frame, ``handle`` its handle, ``gizmo`` the browser's transform gizmo (drawn in world).
@@ -34,6 +34,7 @@ base frame, ``handle`` its handle, ``gizmo`` the browser's transform gizmo (draw
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import math
 import multiprocessing
@@ -53,6 +54,7 @@ import numpy as np
 import pinocchio as pin
 
 from twinscope.app.device import DeviceParameters, DeviceState, load_device
+from twinscope.app.hand import HandImpedance
 from twinscope.app.store import StoreError, TrialHandle, TrialStore
 from twinscope.app.teleop import TeleopParameters, load_teleop
 from twinscope.app.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
@@ -202,22 +204,17 @@ class GizmoMapping:
 class BrowserHand:
     """An operator (``reset``/``step``) driven by the browser: gizmo pose, grip and clutch -> the hand's wrench.
 
-    The hand is the scripted trainee's impedance (app/trainee.py, ``_act``), device frame, at the handle:
-
-        f = K (p_intent - p_handle) + D (v_intent - v_handle)
-        m = K_r log(R_intent R_handle^T) - D_r w_handle
-        f_grip = K_g (g_intent - g_handle) + D_g (dg_intent/dt - dg_handle/dt)
-
-    with K = ``hand_stiffness`` ... ``grip_damping`` of a trainee preset. The intent is the newest
-    gizmo pose through :class:`GizmoMapping`, low-passed with :data:`HAND_FILTER_TAU_S` (the gizmo
-    comes in steps at the browser's rate). Grip: 0 open (the teleoperation's fully-open device
+    The hand pushes through the scripted trainee's impedance law (:class:`~twinscope.app.hand.HandImpedance`)
+    with the stiffness and damping of a trainee preset. The intent is the newest gizmo pose through
+    :class:`GizmoMapping`, low-passed with :data:`HAND_FILTER_TAU_S` (the gizmo comes in steps at
+    the browser's rate). Grip: 0 open (the teleoperation's fully-open device
     angle) .. 1 closed (the device's closed end stop: a firm squeeze).
     """
 
     def __init__(
         self, hand: TraineeParameters, device: DeviceParameters, teleop: TeleopParameters, mapping: GizmoMapping, dt: float
     ) -> None:
-        self.params = hand
+        self._hand = HandImpedance.of(hand)
         self.mapping = mapping
         self.dt = dt
         self._grip_open = teleop.device_grip_open
@@ -267,14 +264,8 @@ class BrowserHand:
         g_new = self._g + a * (g_goal - self._g)
         self._g_rate = (g_new - self._g) / dt
         self._g = g_new
-        prm = self.params
-        T = device_state.T_device_handle
-        force = prm.hand_stiffness * (self._p - T[:3, 3]) + prm.hand_damping * (self._v - device_state.v_device_handle)
-        moment = prm.hand_rotational_stiffness * pin.log3(self._R.dot(T[:3, :3].T))
-        moment -= prm.hand_rotational_damping * device_state.w_device_handle
-        grip_force = prm.grip_stiffness * (self._g - device_state.grip_angle)
-        grip_force += prm.grip_damping * (self._g_rate - device_state.grip_velocity)
-        return OperatorAction(np.concatenate((force, moment)), float(grip_force), self.clutch)
+        wrench, grip_force = self._hand.push(self._p.tolist(), self._v.tolist(), self._R, self._g, self._g_rate, device_state)
+        return OperatorAction(wrench, grip_force, self.clutch)
 
 
 # --------------------------------------------------------------------------------- pacing
@@ -580,6 +571,9 @@ class _Simulation:
             self.abort_reason = self.abort_reason or "the station was shut down"
 
     def _busy_message(self) -> str:
+        if self.handle is None and self.pending_start is not None:
+            s = self.pending_start[0]
+            return f"a trial (benchmark {s.benchmark}, {s.trainee}) is starting; wait for it to end or abort it first"
         s = self.settings
         return (
             f"trial {self.trial_id} is running (benchmark {s.benchmark}, {s.trainee}); "
@@ -637,6 +631,9 @@ class _Simulation:
                 seed=spec.seed, scene=spec.scene, trial_index=len(done) + 1, synthetic=settings.operator == "scripted",
                 columns=SERIES_COLUMNS,
             )
+        except StoreError as exc:
+            self._send("refused", client=client, message=f"the trial was not started: {exc}")
+            return
         except TwinscopeError as exc:
             self._send("refused", client=client, message=str(exc))
             return
@@ -654,19 +651,30 @@ class _Simulation:
             if self.abort_reason is not None:
                 handle.abandon(f"aborted: {self.abort_reason}")
                 self.phase = "aborted"
-                self._send("aborted", trial_id=handle.trial_id, reason=self.abort_reason, t=loop.t, client=client)
+                self._send("aborted", trial_id=handle.trial_id, reason=self.abort_reason, t=loop.t, client=client,
+                           status="incomplete")
             else:
                 self._finish(loop, handle, settings, client)
         except BaseException as exc:
             if not closed:
-                handle.abandon(f"station error: {type(exc).__name__}: {exc}")
+                with contextlib.suppress(StoreError):  # an unwritable store: the status sent below says so
+                    handle.abandon(f"station error: {type(exc).__name__}: {exc}")
             self.phase = "aborted"
-            self._send("aborted", trial_id=handle.trial_id, reason=f"station error: {exc}", t=loop.t, client=client)
+            reason = f"the trial could not be saved: {exc}" if isinstance(exc, StoreError) else f"station error: {exc}"
+            self._send("aborted", trial_id=handle.trial_id, reason=reason, t=loop.t, client=client,
+                       status=self._stored_status(handle.trial_id))
             if not isinstance(exc, Exception):
                 raise
         finally:
             self.handle = None
             self.publish()
+
+    def _stored_status(self, trial_id: int) -> str:
+        """The trial's status in the store ("running" after a failed write: it becomes incomplete once this process ends)."""
+        try:
+            return self.store.trial(trial_id).status
+        except StoreError:
+            return "unknown"
 
     def _tick_until_done(self, loop: TrialLoop) -> None:
         """TrialLoop.advance, one tick per period of the wall clock."""

@@ -54,7 +54,8 @@ is. When a planned movement would take the hand past ``clutch_threshold`` of the
 radius, the trainee presses the clutch, brings its hand back to the workspace centre over
 ``clutch_duration`` (the plan waits) and releases it.
 
-The hand is an impedance holding the handle (device frame, at the handle origin):
+The hand is an impedance holding the handle (:class:`~twinscope.app.hand.HandImpedance`, the same
+law as a person's hand in the browser station; device frame, at the handle origin):
 
     f = K (p_intent - p_handle) + D (v_intent - v_handle)
     m = K_r log(R_intent R_handle^T) - D_r w_handle
@@ -186,6 +187,7 @@ from scipy.linalg import solve_discrete_lyapunov
 
 from twinscope.app.config import check_ranges, field_names, from_table, parameter
 from twinscope.app.device import DeviceParameters, DeviceState
+from twinscope.app.hand import HandImpedance
 from twinscope.app.teleop import TeleopParameters
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.scene import Scene
@@ -471,6 +473,7 @@ class ScriptedTrainee:
         self._R_dw = mapping.R_world_device.T.tolist()
         self._R_dw_scaled = tuple(tuple(v / mapping.motion_scaling for v in row) for row in self._R_dw)
         self._inv_dt = 1.0 / dt
+        self._hand = HandImpedance.of(params)
         self._workspace_radius = device.translation.workspace_radius
         self._grip_open = device.grip.angle_max
         self._grip_closed = device.grip.angle_min
@@ -996,18 +999,9 @@ class ScriptedTrainee:
         if not clutching:  # a steady push on the handle moves the hand's set point with it
             y = prm.guidance_yield * self.dt
             self._offset = [o0 + y * (T.item(0, 3) - i0), o1 + y * (T.item(1, 3) - i1), o2 + y * (T.item(2, 3) - i2)]
-        hv0, hv1, hv2 = device_state.v_device_handle.tolist()
-        K, D = prm.hand_stiffness, prm.hand_damping
-        f0 = K * (i0 - T.item(0, 3)) + D * (c0 + (t0 - p0) * inv_dt - hv0)
-        f1 = K * (i1 - T.item(1, 3)) + D * (c1 + (t1 - p1) * inv_dt - hv1)
-        f2 = K * (i2 - T.item(2, 3)) + D * (c2 + (t2 - p2) * inv_dt - hv2)
-        m0, m1, m2 = pin.log3(self._R_intent.dot(T[:3, :3].T)).tolist()
-        s0, s1, s2 = device_state.w_device_handle.tolist()
-        Kr, Dr = prm.hand_rotational_stiffness, prm.hand_rotational_damping
-        wrench = np.array((f0, f1, f2, Kr * m0 - Dr * s0, Kr * m1 - Dr * s1, Kr * m2 - Dr * s2))
+        v_intent = (c0 + (t0 - p0) * inv_dt, c1 + (t1 - p1) * inv_dt, c2 + (t2 - p2) * inv_dt)
         g_intent, g_rate = self._grip_intent(self._t)
-        grip_force = prm.grip_stiffness * (g_intent - device_state.grip_angle)
-        grip_force += prm.grip_damping * (g_rate - device_state.grip_velocity)
+        wrench, grip_force = self._hand.push(self._intent, v_intent, self._R_intent, g_intent, g_rate, device_state)
         return OperatorAction(wrench, grip_force, clutching)
 
 

@@ -13,7 +13,8 @@ handle as a ghost, the felt force on it (red) and the device's workspace (a fain
 Panels: the trial's settings and start / reset / abort; the SCT state with the visited states and
 their times; live plots (fixture force, distance to the target) and the loop's rate; the results
 of the last trial and, for a person, the Overall Workload Scale rating; this session's trials and
-the session report; replay of a stored trial.
+the session report; replay of a stored trial (the station's, ``twinscope trial``'s, or a human log
+replayed by ``twinscope replay``) with the fixtures that were active at each moment.
 
 Threads: viser's own; the UI thread (:meth:`StationUi.run`, 30 Hz: reads the newest snapshot, sends
 only what changed, inside ``server.atomic()``); the station's event thread; viser's callback pool.
@@ -43,6 +44,7 @@ import pinocchio as pin
 import trimesh
 import viser
 
+from twinscope.app.bench_scope import SCENE_OBJECTS
 from twinscope.app.report import build_report
 from twinscope.app.station import (
     GizmoMapping,
@@ -51,14 +53,16 @@ from twinscope.app.station import (
     StationError,
     StationSettings,
 )
-from twinscope.app.store import TrialStore
+from twinscope.app.store import TrialEvent, TrialRecord, TrialStore
 from twinscope.app.trainee import trainee_presets
+from twinscope.fixtures import FixtureParams
 from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
 from twinscope.fixtures.paths import PathParams
-from twinscope.scope.parametrize import workspace_limit
+from twinscope.scope.parametrize import FixtureFactory, workspace_limit
+from twinscope.scope.sct import load_benchmark
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.rdt import RobotTwin
-from twinscope.twin.scene import Scene, load_scene
+from twinscope.twin.scene import Scene, homogeneous, load_scene
 from twinscope.twin.transforms import matrix_from_quat_wxyz, quat_wxyz_from_matrix
 
 __all__ = ["ServeError", "StationUi", "check_port", "serve", "start_viser", "stop_viser"]
@@ -68,6 +72,8 @@ PANEL_RATE_HZ = 4.0  # text, plots
 TRACE_RATE_HZ = 10.0
 TRACE_SECONDS = 10.0  # of TCP trace, fading
 PLOT_SECONDS = 30.0
+REPLAY_CHOICES_PER_SOURCE = 40  # newest complete trials of each source offered for replay
+REPLAY_LIST_EVERY_S = 10.0  # the replay list is re-read this often (trials stored by other commands appear) [s]
 FORCE_SCALE = 0.04  # [m per N] of the force arrows
 MAX_ARROW = 0.1  # [m]: longer arrows are drawn this long
 RENDERED_ABOVE = np.array((0.0, 0.0, 0.015))  # the rendered-force arrow starts this far above the TCP (beside the computed one) [m]
@@ -161,8 +167,33 @@ class _Robot:
             frame.wxyz = _wxyz(M.rotation)
 
 
+@dataclass(frozen=True)
+class _RecordedPoses:
+    """What the fixture factory reads of SCOPE's context at a state change, taken from a stored series."""
+
+    T_world_ref: np.ndarray
+    T_world_tar: np.ndarray
+
+
+@dataclass(frozen=True)
+class _FixtureSet:
+    """The fixtures active from time t on in a replayed trial."""
+
+    t: float  # [s]
+    sct: str
+    state: str
+    names: tuple[str, ...]
+    fixtures: tuple[FixtureParams, ...]
+
+
 class _Replay:
-    """A stored trial's series, posed for drawing; the arm follows the stored TCP by the robot twin's IK."""
+    """A stored trial (the station's, ``twinscope trial``'s or a replayed human log), posed for drawing.
+
+    The arm follows the stored TCP by the robot twin's IK. The fixtures of each state are rebuilt as
+    the trial loop built them: the stored state events name them, the SCT files give their specs,
+    and :class:`~twinscope.scope.parametrize.FixtureFactory` poses them from the series row of the
+    change (SCOPE and the recorder both run on every fourth tick, so the row is the context's tick).
+    """
 
     COLUMNS = ("t", "tcp_pose", "gripper_angle", "ring_pose", "sct_state", "computed_wrench", "rendered_wrench",
                "contact_wrench", "device_pose")
@@ -171,10 +202,13 @@ class _Replay:
         with TrialStore.open(store_dir) as store:
             self.record = store.trial(trial_id)
             self.series = store.series(trial_id, self.COLUMNS)
+            events = store.events(trial_id)
         self.trial_id = trial_id
         self.t = np.asarray(self.series["t"], dtype=float)
         if len(self.t) == 0:
             raise StationError(f"trial {trial_id} has an empty series")
+        self.fixture_sets = self._fixture_sets(events)
+        self._set_times = np.array([item.t for item in self.fixture_sets])
         self.duration = float(self.t[-1])
         self.robot = robot
         self._index = -1
@@ -191,6 +225,46 @@ class _Replay:
         T[:3, 3] = row[:3]
         T[:3, :3] = matrix_from_quat_wxyz(tuple(row[3:7]))
         return T
+
+    def _fixture_sets(self, events: Sequence[TrialEvent]) -> list[_FixtureSet]:
+        """The fixtures of the start state, then of every stored state change, in time order."""
+        benchmark = load_benchmark(self.record.benchmark)
+        scene = load_scene(self.record.scene)
+        factory = FixtureFactory(scene)
+        first = benchmark.sequence[0]
+        changes = [(0.0, first, first.start, first.states[first.start])]
+        for event in events:
+            if event.kind == "state":
+                data = event.data
+                changes.append((event.t_s, benchmark.sct(data["sct"]), data["state"], tuple(data["fixtures"])))
+        sets = []
+        for t, sct, state, names in changes:
+            unknown = [name for name in names if name not in sct.fixtures]
+            if unknown:
+                raise StationError(
+                    f"trial {self.trial_id} names fixtures {', '.join(unknown)} in {sct.name}.toml, which has "
+                    f"{', '.join(sct.fixtures)}; it was recorded with other SCT files"
+                )
+            row = int(min(len(self.t) - 1, np.searchsorted(self.t, t - 1e-9)))
+            poses = _RecordedPoses(self._object_pose(sct.reference, row, scene), self._object_pose(sct.target, row, scene))
+            specs = tuple(sct.fixtures[name] for name in names)
+            built = factory.build(sct, specs, poses, self._pose(self.series["tcp_pose"][row]))  # type: ignore[arg-type]
+            enabled = tuple(params for params in built if params.enabled)  # as the fixture pipeline takes them
+            sets.append(_FixtureSet(t=t, sct=sct.name, state=state, names=names, fixtures=enabled))
+        return sets
+
+    def _object_pose(self, role: str, row: int, scene: Scene) -> np.ndarray:
+        """The pose of an SCT role (tcp, ring, goal_pin) at a series row: recorded, or the scene's pin."""
+        name = SCENE_OBJECTS[role]
+        if name == "tcp":
+            return self._pose(self.series["tcp_pose"][row])
+        if name == "ring":
+            return self._pose(self.series["ring_pose"][row])
+        return homogeneous(np.eye(3), scene.pin(name).base)
+
+    def fixtures_at(self, t: float) -> _FixtureSet:
+        """The fixture set active at time t [s]."""
+        return self.fixture_sets[max(0, int(np.searchsorted(self._set_times, t + 1e-9)) - 1)]
 
     def frame(self, t: float) -> _Frame:
         i = int(min(len(self.t) - 1, max(0, np.searchsorted(self.t, t))))
@@ -260,12 +334,13 @@ class StationUi:
         self._lock = threading.Lock()
         self._seq = 0
         self._snapshot: Snapshot | None = None
-        self._fixtures_key = -1
+        self._fixtures_drawn: tuple[Any, ...] | None = None  # which fixture set the scene shows (live or replayed)
         self._fixture_nodes: list[Any] = []
         self._trace: deque[tuple[float, np.ndarray]] = deque()
         self._plot: deque[tuple[float, float, float]] = deque()
         self._plot_trial: int | None = None
         self._last_panel = self._last_trace = 0.0
+        self._last_replay_list = time.perf_counter()
         self._replay: _Replay | None = None
         self._replay_t = 0.0
         self._replay_playing = False
@@ -670,15 +745,19 @@ class StationUi:
 
     # ------------------------------------------------------------------ replay
     def _refresh_replay_choices(self) -> None:
+        """The newest complete trials of each source (station, simulated, human logs), newest first."""
         try:
             with TrialStore.open(self.store_dir) as store:
-                records = store.trials()[-50:]
+                records = store.trials()
         except TwinscopeError:
             return
-        options = [
-            f"#{r.trial_id} b{r.benchmark} {'on' if r.assist else 'off'} {r.trainee} {r.outcome}" for r in reversed(records)
-        ] or ["(none)"]
-        self.replay_choice.options = tuple(options)
+        newest: list[TrialRecord] = []
+        for source in ("browser", "simulated", "human_log"):
+            newest += [r for r in records if r.source == source][-REPLAY_CHOICES_PER_SOURCE:]
+        newest.sort(key=lambda r: r.trial_id, reverse=True)
+        options = tuple(f"#{r.trial_id} {_trial_label(r)}" for r in newest) or ("(none)",)
+        if tuple(self.replay_choice.options) != options:
+            self.replay_choice.options = options
 
     def _on_replay_load(self, event: viser.GuiEvent) -> None:
         choice = self.replay_choice.value
@@ -699,9 +778,8 @@ class StationUi:
         self.replay_time.value = 0.0
         for control in (self.replay_play, self.replay_time, self.replay_live):
             control.disabled = False
-        self.replay_md.content = f"Replaying trial {replay.trial_id}: {replay.record.trainee}, {replay.duration:.1f} s, {replay.record.outcome}"
-        self._fixtures_key = -1
-        self._draw_fixtures(())
+        self.replay_md.content = f"Replaying trial {replay.trial_id}: {_trial_label(replay.record)}, {replay.duration:.1f} s"
+        self._fixtures_drawn = None
 
     def _on_replay_play(self, event: viser.GuiEvent) -> None:
         with self._lock:
@@ -726,7 +804,7 @@ class StationUi:
                 control.disabled = True
             self.replay_md.content = ""
             self._seq = 0  # redraw the live scene
-            self._fixtures_key = -1
+            self._fixtures_drawn = None
             self._trace.clear()
 
     # ------------------------------------------------------------------ events (the station's thread)
@@ -756,8 +834,12 @@ class StationUi:
             self._refresh_session()
             self._refresh_replay_choices()
         elif kind == "aborted":
-            self.results_md.content = f"Trial {payload['trial_id']} aborted at {payload['t']:.1f} s: {html.escape(payload['reason'])}. " \
-                                      "It is stored as incomplete, with this reason."
+            if payload["status"] == "incomplete":
+                stored = "It is stored as incomplete, with this reason."
+            else:
+                stored = ("The trial store could not record that: the trial stays marked running until twinscope serve "
+                          "stops; the next command that opens the store marks it incomplete.")
+            self.results_md.content = f"Trial {payload['trial_id']} aborted at {payload['t']:.1f} s: {html.escape(payload['reason'])}. {stored}"
             self._tell_all("Trial aborted", f"trial {payload['trial_id']}: {payload['reason']}", color="yellow")
             self._refresh_session()
         elif kind == "refused":
@@ -810,6 +892,9 @@ class StationUi:
         self._stop.set()
 
     def _ui_step(self, now: float, elapsed: float) -> None:
+        if now - self._last_replay_list >= REPLAY_LIST_EVERY_S:
+            self._last_replay_list = now
+            self._refresh_replay_choices()
         with self._lock:
             replay = self._replay
             if replay is not None and self._replay_playing:
@@ -820,13 +905,19 @@ class StationUi:
             replay_t = self._replay_t
         if replay is not None:
             frame = replay.frame(replay_t)
+            active = replay.fixtures_at(frame.t)
             with self.server.atomic():
+                key = ("replay", replay.trial_id, active.t)
+                if key != self._fixtures_drawn:
+                    self._fixtures_drawn = key
+                    self._draw_fixtures(active.fixtures)
                 self._draw(frame, person=False, mapping=replay.mapping)
             if now - self._last_trace >= 1.0 / TRACE_RATE_HZ:
                 self._last_trace = now
                 self._draw_trace()
                 self.replay_time.value = round(replay_t, 2)
-                self.state_md.content = f"Replay of trial {replay.trial_id} · t **{frame.t:.2f} s** · state **{frame.state}**"
+                self.state_md.content = (f"Replay of trial {replay.trial_id} · t **{frame.t:.2f} s** · SCT **{active.sct}** · "
+                                         f"state **{frame.state}**\n\nActive fixtures: {', '.join(active.names) or 'none'}")
             return
         snapshot = self.station.snapshot(self._seq)
         if snapshot is not None:
@@ -835,8 +926,9 @@ class StationUi:
             person = snapshot.settings.operator == "person" and snapshot.phase in ("prepared", "running")
             frame = _frame_of(snapshot)
             with self.server.atomic():
-                if snapshot.fixtures_key != self._fixtures_key:
-                    self._fixtures_key = snapshot.fixtures_key
+                key = ("live", snapshot.fixtures_key)
+                if key != self._fixtures_drawn:
+                    self._fixtures_drawn = key
                     self._draw_fixtures(snapshot.fixtures)
                 self._draw(frame, person=person, mapping=snapshot.mapping)
             if snapshot.trial_id != self._plot_trial:
@@ -906,6 +998,12 @@ def _results_markdown(trial_id: int, summary: Mapping[str, Any]) -> str:
         f"Failures: {failures} · clutches {summary['clutch_count']} · largest rendered force {summary['max_rendered_force_N']:.2f} N"
         f" · RCM error max {summary['rcm_error_max_mm']:.3f} mm\n\nWorkload: {rated}"
     )
+
+
+def _trial_label(record: TrialRecord) -> str:
+    """A stored trial in a few words: benchmark, assistance, who, outcome, and where it came from."""
+    origin = {"browser": "station", "simulated": "simulated", "human_log": "human log replay"}[record.source]
+    return f"b{record.benchmark} {'on' if record.assist else 'off'} {record.trainee} {record.outcome} ({origin})"
 
 
 def _session_markdown(session_id: int | None, records: Sequence[Any]) -> str:

@@ -3,17 +3,21 @@ time, aborts and shutdowns stored as such, the workload rating, and `twinscope s
 
 from __future__ import annotations
 
+import multiprocessing
 import socket
 import subprocess
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from tests.test_project import _twinscope
-from twinscope.app.device import load_device
+from twinscope.app.device import VirtualDevice, load_device
+from twinscope.app.hand import HandImpedance
 from twinscope.app.station import (
     NUMERIC_SIZE,
     PERIOD_S,
@@ -24,6 +28,7 @@ from twinscope.app.station import (
     Station,
     StationError,
     StationSettings,
+    _Simulation,
 )
 from twinscope.app.store import StoreError, TrialStore
 from twinscope.app.teleop import load_teleop
@@ -77,6 +82,40 @@ def test_the_browser_hand_moves_the_instrument_and_the_pad_guard_pushes_it_back(
             np.testing.assert_allclose(p_ghost, goal, atol=2e-4)
     assert depth[False] == pytest.approx(0.003, abs=2e-4)
     assert depth[True] < 0.5 * depth[False]
+
+
+def test_the_hand_law_is_a_spring_and_damper_toward_the_intent() -> None:
+    """At rest with the handle 2 mm beside the intent and the grip 0.1 rad short: K d and K_g e, nothing else."""
+    params = TraineeParameters.from_preset("intermediate")
+    hand = HandImpedance.of(params)
+    device = VirtualDevice(load_device(), PERIOD_S).reset()
+    p_intent = device.T_device_handle[:3, 3] + (0.002, 0.0, 0.0)
+    wrench, grip = hand.push(p_intent.tolist(), (0.0, 0.0, 0.0), device.T_device_handle[:3, :3], device.grip_angle + 0.1, 0.0, device)
+    np.testing.assert_allclose(wrench, (params.hand_stiffness * 0.002, 0.0, 0.0, 0.0, 0.0, 0.0), atol=1e-12)
+    assert grip == pytest.approx(params.grip_stiffness * 0.1)
+
+
+def test_the_scripted_trainee_and_the_browser_hand_push_through_the_one_hand_law(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Both operators' actions are HandImpedance.push's output, tick by tick (no second copy of the law)."""
+    pushed: list[tuple[np.ndarray, float]] = []
+    law = HandImpedance.push
+
+    def recording_push(self: HandImpedance, *args: object) -> tuple[np.ndarray, float]:
+        result = law(self, *args)
+        pushed.append(result)
+        return result
+
+    monkeypatch.setattr(HandImpedance, "push", recording_push)
+    scripted = TrialLoop(StationSettings(trainee="novice").spec())
+    person, hand, mapping = _hand_loop(assist=True)
+    hand.set_input(mapping.p_world_tcp0 + (0.003, 0.0, 0.0), quat_wxyz_from_matrix(mapping.R_world_tcp0), 0.5, False)
+    for loop in (scripted, person):
+        pushed.clear()
+        for _ in range(20):
+            loop.advance()
+            wrench, grip = pushed[-1]
+            assert loop._action.hand_wrench is wrench and loop._action.hand_grip_force == grip
+        assert len(pushed) == 20
 
 
 def test_the_clutch_holds_the_instrument_and_the_grip_closes_the_jaws() -> None:
@@ -243,3 +282,74 @@ def test_serve_refuses_a_port_in_use_and_a_store_that_is_not_a_folder(tmp_path: 
     assert [line for line in out.stderr.splitlines() if line.startswith("twinscope")] == [
         f"twinscope: error: trial store path {not_a_folder} is not a folder"
     ]
+
+
+def _in_process(store: TrialStore) -> tuple[_Simulation, Any, Any]:
+    """The simulation process's side driven in this process: (simulation, its events' end, its requests' end)."""
+    requests, server_requests = multiprocessing.Pipe(duplex=False)
+    events, events_sent = multiprocessing.Pipe(duplex=False)
+    simulation = _Simulation(store, store.create_session("test", "browser"), requests, events_sent, SnapshotSlot(), "normal")
+    return simulation, events, server_requests  # the server's end of the requests stays open: the server is there
+
+
+def _received(events: Any) -> list[tuple[str, dict]]:
+    got = []
+    while events.poll():
+        got.append(events.recv())
+    return got
+
+
+def test_an_unwritable_store_refuses_the_start_or_aborts_the_trial_and_the_station_goes_on(tmp_path: Path) -> None:
+    """A read-only store: the start is refused saying so; read-only when a trial ends: the trial is
+    aborted saying it could not be saved; writable again: the next trial is stored, the first one intact."""
+    settings = StationSettings(benchmark=1, trainee="expert", time_limit_s=0.2)
+    with TrialStore.open(tmp_path) as store:
+        simulation, events, _server = _in_process(store)
+        store._db.execute("PRAGMA query_only = ON")  # writes fail as on a read-only file system
+        simulation.run_trial(settings, client=1)
+        (kind, refused), *_ = [e for e in _received(events) if e[0] != "prepared"]
+        assert kind == "refused" and refused["client"] == 1
+        assert refused["message"].startswith("the trial was not started: trial store") and "readonly" in refused["message"]
+        store._db.execute("PRAGMA query_only = OFF")
+        simulation.run_trial(settings, client=1)
+        assert [kind for kind, _ in _received(events)] == ["prepared", "started", "finished"]
+
+        ticks = simulation._tick_until_done
+
+        def ticks_then_read_only(loop: TrialLoop) -> None:
+            ticks(loop)
+            store._db.execute("PRAGMA query_only = ON")
+
+        simulation._tick_until_done = ticks_then_read_only  # type: ignore[method-assign]
+        simulation.run_trial(replace(settings, seed=1), client=2)
+        kinds = dict(_received(events))
+        aborted = kinds["aborted"]
+        assert "finished" not in kinds and not simulation.shutdown
+        assert aborted["reason"].startswith("the trial could not be saved: trial store") and aborted["status"] == "running"
+        store._db.execute("PRAGMA query_only = OFF")
+        simulation._tick_until_done = ticks  # type: ignore[method-assign]
+        simulation.run_trial(replace(settings, seed=2), client=1)
+        assert "finished" in dict(_received(events))
+        complete = store.trials()
+        assert [r.seed for r in complete] == [0, 2] and len(store.series(complete[0].trial_id)["t"]) == 50
+
+
+def test_a_second_start_reaching_the_simulation_is_refused_naming_the_first(tmp_path: Path) -> None:
+    with TrialStore.open(tmp_path) as store:
+        simulation, events, _server = _in_process(store)
+        first, second = StationSettings(seed=1), StationSettings(benchmark=1, trainee="novice")
+        simulation._request("start", {"settings": first, "client": 1})
+        simulation._request("start", {"settings": second, "client": 2})
+        assert simulation.pending_start == (first, 1)
+        [(kind, refused)] = _received(events)
+    assert kind == "refused" and refused["client"] == 2
+    assert refused["message"] == "a trial (benchmark 2, intermediate) is starting; wait for it to end or abort it first"
+
+
+def test_a_store_path_that_cannot_be_created_stops_serve_before_it_starts(tmp_path: Path) -> None:
+    from twinscope.app.web import serve
+
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(StoreError, match=f"cannot create the trial store folder {blocker / 'store'}: Not a directory"):
+        serve(port=0, store=blocker / "store")

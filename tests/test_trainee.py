@@ -376,14 +376,18 @@ def test_a_misjudged_grasp_misses_and_is_retried(scene: Scene, device: DevicePar
 
 
 def test_the_trainee_reads_neither_scope_nor_fixtures() -> None:
-    """Assistance reaches the trainee only as force on the handle: it imports nothing that knows about it."""
-    source = Path(__file__).resolve().parents[1] / "app" / "trainee.py"
-    imported = set()
-    for node in ast.walk(ast.parse(source.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.module:
-            imported.add(node.module)
-        elif isinstance(node, ast.Import):
-            imported.update(alias.name for alias in node.names)
-    twinscope = {name for name in imported if name.startswith("twinscope")}
-    allowed = {"twinscope.app.config", "twinscope.app.device", "twinscope.app.teleop", "twinscope.twin.errors", "twinscope.twin.scene"}
-    assert twinscope <= allowed
+    """Assistance reaches the trainee only as force on the handle: it and its hand import nothing that knows about it."""
+    allowed = {
+        "twinscope.app.config", "twinscope.app.device", "twinscope.app.hand", "twinscope.app.teleop",
+        "twinscope.app.trainee", "twinscope.twin.errors", "twinscope.twin.scene",
+    }  # fmt: skip
+    for module in ("trainee", "hand"):
+        source = Path(__file__).resolve().parents[1] / "app" / f"{module}.py"
+        imported = set()
+        for node in ast.walk(ast.parse(source.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                imported.add(node.module)
+            elif isinstance(node, ast.Import):
+                imported.update(alias.name for alias in node.names)
+        twinscope = {name for name in imported if name.startswith("twinscope")}
+        assert twinscope <= allowed, module

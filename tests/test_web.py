@@ -1,10 +1,12 @@
 """`twinscope serve` in a real headless Chromium: the page draws the scene, a person's trial is aborted
 and stored as such when their tab closes, a second tab sees the trial live and cannot start another,
 and a benchmark-two trial started from the page's controls reaches `placed` and is stored with the
-summary `twinscope trial` gives for the same seed."""
+summary `twinscope trial` gives for the same seed; a stored trial and a replayed human log play back
+with the fixtures they had."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import queue
@@ -202,3 +204,149 @@ def test_bench_realtime_reports_its_fields_with_a_browser_connected() -> None:
     assert isinstance(figures["overruns"], int) and figures["clients"] == 1
     assert figures["period_us_p50"] == pytest.approx(1000.0, rel=0.05)
     assert figures["seconds_with_client"] == pytest.approx(3.0, abs=0.01)
+
+
+def _same_fixture(live: Any, replayed: Any) -> bool:
+    """Equal parameter objects: the same type and every field equal (poses to 1e-9)."""
+    if type(live) is not type(replayed):
+        return False
+    for field in dataclasses.fields(live):
+        a, b = getattr(live, field.name), getattr(replayed, field.name)
+        if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+            if not np.allclose(a, b, atol=1e-9):
+                return False
+        elif dataclasses.is_dataclass(a):
+            if not _same_fixture(a, b):
+                return False
+        elif a != b:
+            return False
+    return True
+
+
+def test_a_stored_trial_replays_with_the_fixtures_it_had_at_each_moment(tmp_path: Path) -> None:
+    """The trial loop's fixtures after every state change, rebuilt by the replay from the stored
+    state events and series: the same kinds, poses and parameters, and none missing."""
+    from twinscope.app.station import StationSettings
+    from twinscope.app.trial import SERIES_COLUMNS, TrialLoop
+    from twinscope.app.web import _Replay
+    from twinscope.twin.rdt import RobotTwin
+
+    settings = StationSettings(benchmark=1, trainee="expert", seed=3, time_limit_s=9.0)
+    loop = TrialLoop(settings.spec())
+    live = [(0.0, loop.engine.state, loop.pipeline.fixtures)]
+    with TrialStore.open(tmp_path) as store:
+        session = store.create_session("replay test", "simulated")
+        handle = store.begin_trial(session, None, benchmark=1, assist=True, trainee="expert", seed=3, scene="dlr",
+                                   trial_index=None, synthetic=True, columns=SERIES_COLUMNS)
+        loop.attach(handle)
+        while loop.advance():
+            if loop.engine.state != live[-1][1]:
+                live.append((loop.t, loop.engine.state, loop.pipeline.fixtures))
+        handle.finish(loop.outcome, loop.summary(), {})
+    assert any(len(fixtures) >= 2 for _, _, fixtures in live), live  # the ring's attractor came on
+    replay = _Replay(tmp_path, handle.trial_id, RobotTwin(loop.scene))
+    assert [s.state for s in replay.fixture_sets] == [state for _, state, _ in live]
+    np.testing.assert_allclose([s.t for s in replay.fixture_sets], [t for t, _, _ in live], atol=1e-9)
+    for t, state, fixtures in live:
+        replayed = replay.fixtures_at(t + 0.002)
+        assert replayed.state == state
+        assert len(replayed.fixtures) == len(fixtures), (state, replayed.fixtures, fixtures)
+        assert all(_same_fixture(a, b) for a, b in zip(fixtures, replayed.fixtures, strict=True)), state
+
+
+def test_a_human_log_replay_is_offered_and_played_with_its_fixtures(tmp_path: Path, dlr_dataset: Path) -> None:
+    """`twinscope replay` stores a logged trial; the station's replay list names it, loads it and,
+    at a moment of the log's close_to_ring, draws the pad guard and the ring's attractor."""
+    import viser
+
+    from twinscope.app.replay import replay_trial
+    from twinscope.app.station import Station
+    from twinscope.app.web import StationUi
+    from twinscope.twin.scene import load_scene
+
+    store = tmp_path / "store"
+    with TrialStore.open(store) as opened:
+        trial_id = replay_trial(dlr_dataset / "VP9" / "VP9_spline_with_1", store=opened)["trial_id"]
+        entered = next(e.t_s for e in opened.events(trial_id) if e.kind == "state" and e.data["state"] == "close_to_ring")
+    with Station(store, realtime=False) as station:
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        try:
+            ui = StationUi(server, station, store, load_scene("dlr"))
+            choice = next(o for o in ui.replay_choice.options if o.startswith(f"#{trial_id} "))
+            assert "VP9" in choice and "human log replay" in choice
+            ui.replay_choice.value = choice
+            ui._on_replay_load(_NoClient())
+            assert ui._replay is not None and ui._replay.trial_id == trial_id
+            ui._replay_t, ui._replay_playing = entered + 0.1, False
+            ui._ui_step(time.perf_counter() + 1.0, 0.0)
+            assert "Active fixtures: pad_guard, ring_attractor" in ui.state_md.content
+            assert len(ui._fixture_nodes) == 2  # the box and the cylinder
+            ui._replay_t = 0.1
+            ui._ui_step(time.perf_counter() + 2.0, 0.0)
+            assert "Active fixtures: none" in ui.state_md.content and ui._fixture_nodes == []
+        finally:
+            station.close()
+            server.stop()
+
+
+class _NoClient:
+    """A GUI event from no browser (a test pressing a button)."""
+
+    client = None
+    client_id = None
+
+
+def test_a_browser_leaving_mid_trial_aborts_only_a_persons_own_trial(tmp_path: Path) -> None:
+    """No browser needed: the disconnect callback with client ids. A watcher leaving changes nothing;
+    the person's own tab leaving aborts their trial, stored as such; a scripted trial whose starter
+    leaves runs to its end and is stored complete."""
+    from types import SimpleNamespace
+
+    import viser
+
+    from twinscope.app.station import Station, StationSettings
+    from twinscope.app.web import StationUi
+    from twinscope.twin.scene import load_scene
+
+    store = tmp_path / "store"
+    events: list[tuple[str, dict]] = []
+
+    def wait_for(kind: str) -> dict:
+        deadline = time.time() + 60.0
+        while time.time() < deadline:
+            ui._ui_step(time.perf_counter(), 1.0 / 30.0)
+            for got, payload in events:
+                if got == kind:
+                    return payload
+            time.sleep(1.0 / 30.0)
+        raise AssertionError(f"no {kind} event; got {[k for k, _ in events]}")
+
+    with Station(store, realtime=False) as station:
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        try:
+            ui = StationUi(server, station, store, load_scene("dlr"))
+            station.listen(lambda kind, payload: events.append((kind, payload)))
+            station.start(StationSettings(operator="person", trainee="Eve", time_limit_s=60.0), client=5)
+            wait_for("started")
+            while ui._snapshot is None or ui._snapshot.phase != "running":
+                ui._ui_step(time.perf_counter(), 1.0 / 30.0)
+            ui._on_disconnect(SimpleNamespace(client_id=7))  # a watcher
+            time.sleep(0.3)
+            assert station.phase == "running"
+            ui._on_disconnect(SimpleNamespace(client_id=5))  # the person
+            aborted = wait_for("aborted")
+            assert aborted["reason"] == "the operator's browser disconnected" and aborted["status"] == "incomplete"
+            assert "It is stored as incomplete" in ui.results_md.content
+            events.clear()
+            station.start(StationSettings(benchmark=1, trainee="expert", time_limit_s=1.0), client=6)
+            wait_for("started")
+            ui._on_disconnect(SimpleNamespace(client_id=6))
+            wait_for("finished")
+            assert not any(kind == "aborted" for kind, _ in events)
+        finally:
+            station.close()
+            server.stop()
+    with TrialStore.open(store) as opened:
+        person, scripted = opened.trials(status=None)
+    assert person.status == "incomplete" and "the operator's browser disconnected" in (person.status_note or "")
+    assert scripted.status == "complete" and scripted.outcome == "timeout"
