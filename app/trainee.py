@@ -73,7 +73,23 @@ Drift is a smoothed Ornstein-Uhlenbeck offset (time constant ``drift_time_consta
 std per axis ``drift_amplitude`` on gross moves and ``fine_drift_amplitude`` near objects, where
 the trainee moves slowly and carefully: motor noise grows with the motor command, Harris and Wolpert
 1998); on settling into careful work the drift so far stays as a posture error for the servo to
-find. The handle's orientation drifts by ``rotation_drift_amplitude``.
+find.
+
+The handle's orientation is a posture plus a wander, both world rotations of the TCP taken to the
+handle through the internal model of the mapping:
+
+    R_intent = exp(R_device_world (s(t) phi_posture + phi_wander)) R_rest
+
+People do not hold the jaws straight down. The posture phi_posture is drawn once a trial: the jaws
+tilted from the vertical (heading kept) by a rotation of ``posture_tilt`` about the horizontal axis
+at ``posture_tilt_azimuth`` from world x, plus ``posture_spread`` per horizontal axis; it is the
+turn from the TCP orientation seen at the start, so the same attitude whatever the start. The
+wrist turns to it on the first reach: s(t) goes from 0 to 1 as a minimum-jerk profile over
+``posture_turn_duration``. The wander phi_wander is a smoothed Ornstein-Uhlenbeck rotation (time
+constant ``rotation_drift_time_constant``, stationary std ``rotation_drift_amplitude`` about each
+horizontal world axis -- the tilt -- and ``heading_drift_amplitude`` about world z), the same near
+objects and on gross moves (the logs show no difference). While the clutch is pressed the hand
+holds the orientation (a turn would not reach the TCP) and the turn waits, on the plan's clock.
 
 Every random choice comes from the ``numpy.random.Generator`` passed in, in a fixed order: a seed
 fixes the trajectory.
@@ -109,6 +125,27 @@ What the logs show, median [range] per participant, benchmark 1 / benchmark 2:
   (VP9 2 of 11, VP3 1 of 9); VP3 re-entered ``valid_grasp_position`` 1.8 times a trial, VP9 1.2.
 - TCP working volume per trial: 63-82 x 46-67 x 33-53 mm; TCP height at release minus at grasp:
   VP9 7.5 mm [2.6-11.9].
+- TCP orientation, 16 trials with poses, written as the world rotation vector from the jaws
+  pointing straight down with the same heading: the attitude the logged pick / place fixture pulls
+  toward (the logged fixture torque lies along exactly that rotation, cosine median 1.00, 10th
+  percentile 0.98, heading taken at each state entry). Every trial starts at the system's start pose
+  (tilt VP3 29 deg, VP9 37.5 deg); the tilt settles during the reach, 10 % of the change 0.4 s after
+  the first movement, 90 % 3.05 s after it (10-90 % in 2.6 s), at the first ``close_to_ring``.
+  In the fixture states (``close_to_ring`` .. ``valid_grasp_position``, ``start_place`` ..
+  ``valid_release_position``): per-trial mean tilt VP3 8.1 deg, VP9 17.7, pooled 14.1 (per-trial
+  median 15.7), about an axis at azimuth VP3 -34, VP9 -40, pooled -38 deg from world x (the jaws
+  lean toward world +x +y); spread between trials 2.9 / 3.2 / 4.5 deg per axis (VP3 / VP9 /
+  pooled), within a trial 4.7 / 3.4 / 4.1 deg. Heading sd from the first ``close_to_ring`` on 10.4
+  / 7.6 / 8.8 deg. Orientation change over 1 s / 3 s: 3.6 / 7.3 deg rms near objects, 4.1 / 8.0
+  deg on gross moves. Angle from the fixture attitude, pick / place: median 14.8 / 16.4 deg, 90th
+  percentile 20.7 / 24.8, beyond 20 deg (0.35 rad) in 12 % / 23 % of the samples.
+- Rotational fixture torque (``fixture_forces_info1``, torques): non-zero in 42 % of the pick
+  samples (every fixture-state sample, down to angles under 5 deg) and 96 % of the place samples;
+  non-zero median 0.15 / 0.19 N m, 90th percentile 0.30 / 0.48, largest 0.46 / 0.75 (pick /
+  place); torque_sum per trial pick median 141 [14-235], place 273 [110-690]. Against the angle
+  theta the torque is about 0.57 N m/rad theta (pick) and 0.91 theta - 0.10 N m (place): the logged
+  fixture had no or a small (under 0.1 rad) rotational dead zone, where ``assets/sct`` has 0.35 rad
+  and 0.3 N m/rad (paper 001 gives no values).
 
 Each parameter and where it comes from:
 
@@ -146,11 +183,19 @@ Each parameter and where it comes from:
   (7.3 mm unassisted, 2.3 mm assisted, xy rms): 2 /s gives the novice 4.5 -> 1.9 mm over seeds 0-3
   (1 /s: 4.6 -> 2.5 mm; 0: the hand fights the fixture and the deviation drops by about 10%). The
   same for every preset: how people respond to guidance is not in the logs by skill level.
+- ``posture_tilt``, ``posture_tilt_azimuth``, ``posture_spread``: the per-trial mean tilt, its
+  axis and its spread between trials (novice VP3, intermediate pooled, expert VP9: the logs show no
+  trend with skill to extrapolate). ``posture_turn_duration`` 4 s: a minimum-jerk turn reaches 90 %
+  at 0.77 of its duration, the logs at 3.05 s. ``rotation_drift_amplitude`` and
+  ``heading_drift_amplitude``: the within-trial tilt and heading sds (novice VP3, intermediate
+  pooled, expert VP9). ``rotation_drift_time_constant`` 3 s: with those amplitudes the smoothed
+  Ornstein-Uhlenbeck wander (autocorrelation (1 + s / tau) exp(-s / tau)) changes by the logged
+  3.6 deg in 1 s (tau 2.7 s) and 7.3 deg in 3 s (tau 3.1 s).
 - Not calibrated: ``vision_rate`` (a 60 Hz video), ``fixation_interval`` (about three saccades a
   second), ``path_step`` (6 mm: a submovement every 0.7 s at 9 mm/s), ``min_movement_time``,
   ``correction_gain`` (2.5 /s: stable with a 0.2 s delay, gain times delay well below pi / 2),
-  ``drop_detect_distance``, ``carry_clearance``, ``retreat_height``, ``rotation_drift_amplitude``
-  and the rotational and grip impedances.
+  ``drop_detect_distance``, ``carry_clearance``, ``retreat_height`` and
+  the rotational and grip impedances.
 
 What the presets do (device and teleoperation in the loop, the TCP where commanded -- the robot
 twin tracks to micrometres --, a kinematic stand-in for the ring instead of the physics, 20 seeds,
@@ -243,7 +288,13 @@ class TraineeParameters:
     drift_amplitude: float = parameter("m", 0.0, 0.05)  # stationary std per axis of the intent, gross moves
     fine_drift_amplitude: float = parameter("m", 0.0, 0.05)  # the same near objects and at rest
     drift_time_constant: float = parameter("s", 0.01, 100.0)
-    rotation_drift_amplitude: float = parameter("rad", 0.0, 1.0)  # stationary std per axis
+    rotation_drift_amplitude: float = parameter("rad", 0.0, 1.0)  # stationary std about each horizontal world axis (tilt)
+    heading_drift_amplitude: float = parameter("rad", 0.0, 1.0)  # stationary std about world z (heading)
+    rotation_drift_time_constant: float = parameter("s", 0.01, 100.0)
+    posture_tilt: float = parameter("rad", 0.0, 1.0)  # mean tilt of the jaws from the vertical the wrist settles into
+    posture_tilt_azimuth: float = parameter("rad", -math.pi, math.pi)  # the tilt's rotation axis, from world x about z
+    posture_spread: float = parameter("rad", 0.0, 0.5)  # std per horizontal axis of a trial's posture
+    posture_turn_duration: float = parameter("s", 0.01, 30.0, low_open=True)  # the turn to the posture on the first reach
     hand_stiffness: float = parameter("N/m", 0.0, 5000.0, low_open=True)
     hand_damping: float = parameter("N s/m", 0.0, 100.0)
     hand_rotational_stiffness: float = parameter("N m/rad", 0.0, 20.0, low_open=True)
@@ -427,6 +478,15 @@ def _sub(a: list[float], b: list[float]) -> list[float]:
     return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 
 
+def _jaws_down(R_world_tcp: np.ndarray) -> np.ndarray:
+    """The TCP's orientation with the jaws (z) pointing straight down and the heading (x, levelled) kept."""
+    x = np.array([R_world_tcp[0, 0], R_world_tcp[1, 0], 0.0])
+    length = float(np.linalg.norm(x))
+    x = x / length if length > 1e-6 else np.array([1.0, 0.0, 0.0])
+    z = np.array([0.0, 0.0, -1.0])
+    return np.column_stack([x, np.cross(z, x), z])
+
+
 class ScriptedTrainee:
     """A synthetic person at the device; :meth:`reset` at the start of a trial, then :meth:`step` each tick."""
 
@@ -490,8 +550,10 @@ class ScriptedTrainee:
         # Drift: an Ornstein-Uhlenbeck state u smoothed by a first-order lag with the same time
         # constant, so the drift has no velocity jumps.
         self._drift_decay, self._drift_gain = _smoothed_drift(dt, params.drift_time_constant)
-        # The orientation drifts the same way, updated every frame.
-        self._rot_drift_decay, self._rot_drift_gain = _smoothed_drift(self._frame_dt, params.drift_time_constant)
+        # The orientation wanders the same way (world axes: tilt about x and y, heading about z), updated every frame.
+        self._rot_drift_decay, gain = _smoothed_drift(self._frame_dt, params.rotation_drift_time_constant)
+        tilt, heading = params.rotation_drift_amplitude, params.heading_drift_amplitude
+        self._rot_drift_gains = (gain * tilt, gain * tilt, gain * heading)
 
     # ------------------------------------------------------------------ public state
     @property
@@ -534,6 +596,8 @@ class ScriptedTrainee:
         self._R_rest = device_state.T_device_handle[:3, :3].copy()
         self._R_intent = self._R_rest.copy()
         self._rot_drift = ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])  # drift, its source
+        self._posture_turn = self._draw_posture_turn(observation.T_world_tcp[:3, :3])
+        self._posture_t0: float | None = None  # plan time [s] the turn to the posture began (the first reach)
         self._frames: deque[_Frame] = deque([frame] * (self._delay_frames + 1), maxlen=self._delay_frames + 1)
         self._noise = self._rng.standard_normal((self._NOISE_BLOCK, 6)).tolist()
         self._noise_row = 0
@@ -777,6 +841,8 @@ class ScriptedTrainee:
             case Phase.WAIT | Phase.ALIGN | Phase.OVER_PIN | Phase.DONE:
                 pass
             case Phase.REACH:
+                if self._posture_t0 is None:  # the wrist turns to its posture on the way to the ring
+                    self._posture_t0 = self._plan_t
                 self._grasp_target = self._grasp_point(frame)
                 self._ring_rest_z = frame.p_ring[2]
                 self._start_gross_move(self._hover(self._grasp_target), frame)
@@ -925,13 +991,32 @@ class ScriptedTrainee:
         span = self._grip_to - self._grip_from
         return self._grip_from + s * span, ds * span / self._grip_duration
 
+    def _draw_posture_turn(self, R_world_tcp: np.ndarray) -> list[float]:
+        """This trial's posture, as the world rotation vector [rad] that turns the seen TCP into it."""
+        prm = self.params
+        # A stream spawned from the trainee's generator: every other draw stays as it was without a posture.
+        spread = prm.posture_spread * self._rng.spawn(1)[0].standard_normal(2)
+        azimuth = prm.posture_tilt_azimuth
+        tilt = np.array([prm.posture_tilt * math.cos(azimuth) + spread[0], prm.posture_tilt * math.sin(azimuth) + spread[1], 0.0])
+        R_world_posture = pin.exp3(tilt).dot(_jaws_down(R_world_tcp))
+        return pin.log3(R_world_posture.dot(R_world_tcp.T)).tolist()
+
     def _drift_rotation(self) -> None:
-        a, b = self._rot_drift_decay, self._rot_drift_gain * self.params.rotation_drift_amplitude
+        """The handle's intended orientation: the turn to the posture plus the wander, world rotations mapped to the device."""
+        a, gains = self._rot_drift_decay, self._rot_drift_gains
         n = self._rng.standard_normal(3).tolist()
+        if self._clutch_until is not None:  # clutched: a turn of the handle would not reach the TCP, so the hand holds it
+            return
         drift, source = self._rot_drift
         drift = [a * drift[i] + (1.0 - a) * source[i] for i in range(3)]
-        self._rot_drift = (drift, [a * source[i] + b * n[i] for i in range(3)])
-        self._R_intent = pin.exp3(np.array(drift)).dot(self._R_rest)
+        self._rot_drift = (drift, [a * source[i] + gains[i] * n[i] for i in range(3)])
+        turned = 0.0
+        if self._posture_t0 is not None:
+            turned = _min_jerk(min(1.0, (self._plan_t - self._posture_t0) / self.params.posture_turn_duration))[0]
+        w = [turned * self._posture_turn[i] + drift[i] for i in range(3)]
+        R = self._R_dw
+        w_device = [R[i][0] * w[0] + R[i][1] * w[1] + R[i][2] * w[2] for i in range(3)]
+        self._R_intent = pin.exp3(np.array(w_device)).dot(self._R_rest)
 
     # ------------------------------------------------------------------ every tick: the hand
     def _to_device(self, p_world: list[float], offset: bool = True) -> list[float]:

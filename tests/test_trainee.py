@@ -248,6 +248,27 @@ def test_the_tremor_peaks_in_the_physiological_band(
         assert peak == pytest.approx(frequency, abs=1.0)
 
 
+def test_on_the_first_reach_the_jaws_tilt_to_the_trainees_posture(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
+    """People hold the jaws tilted from the vertical (logs: 14 deg pooled), which the pick / place fixtures feel."""
+    params = TraineeParameters.from_preset(
+        "intermediate",
+        overrides={"start_delay": 0.5, "posture_spread": 0.0, "rotation_drift_amplitude": 0.0, "heading_drift_amplitude": 0.0},
+    )
+    loop = ClosedLoop.start(scene, params, 1, 3, with_robot=False, device=device, station=station)
+
+    def jaws_tilt() -> tuple[float, float]:
+        """Angle of the jaws (TCP z) from straight down [rad] and the azimuth they lean toward [rad]."""
+        z = loop.T_world_tcp[:3, 2]
+        return math.acos(-z[2]), math.atan2(z[1], z[0])
+
+    loop.run(0.45)
+    assert jaws_tilt()[0] < math.radians(0.2)  # waiting: the jaws as at the start, straight down
+    loop.run(params.posture_turn_duration + 0.5)
+    tilt, lean = jaws_tilt()
+    assert tilt == pytest.approx(params.posture_tilt, abs=math.radians(0.5))
+    assert lean == pytest.approx(params.posture_tilt_azimuth + 0.5 * math.pi, abs=math.radians(2.0))  # perpendicular to the tilt's axis
+
+
 # --------------------------------------------------------------------- closed loops, no physics
 def grasp_points(scene: Scene) -> np.ndarray:
     """Where the jaws go across the ring's tube at its start: centre +- major radius along the jaws' x axis."""
