@@ -38,9 +38,9 @@ def skill_of_state() -> dict[str, str]:
         if path.name == "benchmarks.toml":
             continue
         sct = load_sct(path)
-        for state in sct.states:
-            if mapping.setdefault(state, sct.skill) != sct.skill:
-                raise AssetError(f"{path.name}: state {state!r} belongs to two skills, {mapping[state]} and {sct.skill}")
+        for state, skill in sct.state_skills.items():
+            if mapping.setdefault(state, skill) != skill:
+                raise AssetError(f"{path.name}: state {state!r} belongs to two skills, {mapping[state]} and {skill}")
     return mapping
 
 

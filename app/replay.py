@@ -27,10 +27,10 @@ fixture wrenches. The replay
 Criteria of :func:`replay_all` (issue 9): the skills in the logged order; the grasp
 (``ring_grasped``), ``goal_state`` and ``placed`` entries within :data:`TIMING_TOLERANCE_S` of the
 logged ones; the ring on the goal pin at the end (over trials whose log ends in ``placed``). The
-real SCOPE entered ``ring_grasped`` with the jaws still open, 1-6 s before they closed on the ring,
-while ours enters it when the ODT holds the ring, so a second timing figure compares our grasp with
-the log's close of the jaws (``grasp_physical``). A trial that lacks a file the replay needs, or
-whose files are cut short, is reported and skipped.
+real SCOPE entered ``ring_grasped`` as the open jaws came down to the ring, 1.5-6 s before they
+closed on it, and so does ours (``assets/sct/pick.toml``); a second timing figure compares the
+ODT's grasp, the jaws holding the ring, with the log's close of the jaws (``grasp_physical``). A
+trial that lacks a file the replay needs, or whose files are cut short, is reported and skipped.
 """
 
 from __future__ import annotations
@@ -53,6 +53,7 @@ from twinscope.app.scene_estimate import TrialEvents, grasp_height_offset, ring_
 from twinscope.app.store import TrialStore
 from twinscope.app.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.errors import TwinscopeError
+from twinscope.twin.odt import OdtEventKind
 from twinscope.twin.scene import Scene, load_scene
 
 __all__ = [
@@ -72,8 +73,7 @@ __all__ = [
 REQUIRED_STREAMS = ("sct_data", "gripper_pos", "gripper_angle")  # without them there is nothing to replay
 KEY_STATES = ("valid_grasp_position", "ring_grasped", "goal_state", "placed")  # first entries, both runs
 TIMED_STATES = ("ring_grasped", "goal_state", "placed")  # grasp, goal_state, placed: the timing criterion
-# The real SCOPE entered ring_grasped 1-6 s before the jaws closed (jaws still open); ours enters it
-# when the ODT holds the ring. ``grasp_physical`` compares ours with the log's close instead.
+# ``grasp_physical``: the ODT's first hold on the ring against the log's close of the jaws.
 TIMING_TOLERANCE_S = 1.0  # [s]
 MIN_CORRELATION_SAMPLES = 20
 TICK_S = 0.001  # [s] the twin's tick (IkSettings.dt)
@@ -488,9 +488,10 @@ def compare(motion: LoggedMotion, command: ResampledCommand, loop: TrialLoop, su
     for state in KEY_STATES:
         a, b = logged_first[state], our_first[state]
         transitions[state] = {"logged_s": a, "replayed_s": b, "delta_s": None if a is None or b is None else b - a}
-    # The jaws closing on the ring: the log's grasp close (scene_estimate.trial_events) vs our handover.
+    # The jaws closing on the ring: the log's grasp close (scene_estimate.trial_events) vs the ODT's hold.
     t_close = trial_events(trial).t_grasp
-    ours_grasp = our_first["ring_grasped"]
+    holds = [e.time for e in loop.twin.events if e.kind is OdtEventKind.GRASP]
+    ours_grasp = holds[0] if holds else None
     transitions["grasp_physical"] = {
         "logged_s": t_close, "replayed_s": ours_grasp,
         "delta_s": None if t_close is None or ours_grasp is None else ours_grasp - t_close,

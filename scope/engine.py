@@ -131,8 +131,13 @@ class ScopeEngine:
         return tuple(self._sct.fixtures[name] for name in self._sct.states[self._state])
 
     def visited(self) -> list[tuple[str, float]]:
-        """The visited states in order with their entry times [s]."""
-        return [(self.benchmark.sequence[0].start, self._start_time)] + [(c.target, c.time_s) for c in self.log]
+        """The visited states in order with their entry times [s].
+
+        A hand-over into the next SCT's state of the same name continues the visit (pick hands over
+        in ring_grasped to the transport SCT, which starts in ring_grasped).
+        """
+        first = (self.benchmark.sequence[0].start, self._start_time)
+        return [first] + [(c.target, c.time_s) for c in self.log if c.target != c.source]
 
     # ------------------------------------------------------------------ the tick
     def tick(self, time_s: float) -> StateChange | None:

@@ -156,6 +156,7 @@ class Sct:
     start: str
     goal: str
     states: dict[str, tuple[str, ...]]  # state -> names of the fixtures active in it
+    state_skills: dict[str, Skill]  # state -> the skill its samples count toward (the SCT's unless its table names another)
     fixtures: dict[str, FixtureSpec]
     transitions: tuple[Transition, ...]
     exits: tuple[Handover, ...]
@@ -307,9 +308,11 @@ def load_sct(path: Path, known_scts: tuple[str, ...] = ()) -> Sct:
         fixtures[fixture_name] = FixtureSpec(name=fixture_name, kind=kind, anchor=anchor, pois=pois, parameters=parameters)  # type: ignore[arg-type]
 
     states: dict[str, tuple[str, ...]] = {}
+    state_skills: dict[str, Skill] = {}
     for state_name, raw in top.get("states", dict).items():
         table = _Table(raw, path, f"states.{state_name}")
-        table.only(("fixtures",))
+        table.only(("fixtures", "skill"))
+        state_skills[state_name] = table.choice("skill", get_args(Skill), skill)  # type: ignore[assignment]
         active = tuple(table.get("fixtures", list, []))
         for fixture in active:
             if fixture not in fixtures:
@@ -358,6 +361,7 @@ def load_sct(path: Path, known_scts: tuple[str, ...] = ()) -> Sct:
         start=start,
         goal=goal,
         states=states,
+        state_skills=state_skills,
         fixtures=fixtures,
         transitions=tuple(transitions),
         exits=tuple(exits),

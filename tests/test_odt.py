@@ -170,7 +170,7 @@ def test_grasp_comes_from_contact_of_both_jaws_and_the_held_ring_weighs_on_the_t
     assert context.force == pytest.approx(ring.mass * G, rel=0.01)
 
 
-def test_hold_breaks_when_the_ring_is_pushed_onto_a_pin_and_the_ring_then_drops(scene: Scene) -> None:
+def test_a_ring_pushed_onto_a_pin_top_turns_in_the_jaws_stays_grasped_and_falls_beside_it_when_let_go(scene: Scene) -> None:
     twin = DigitalTwin(scene)
     operator = _grasp_and_lift(twin, lift=0.025)
     ring, pin = scene.rings[0], scene.pin("goal")
@@ -181,17 +181,20 @@ def test_hold_breaks_when_the_ring_is_pushed_onto_a_pin_and_the_ring_then_drops(
     over[2] = operator.T[2, 3]
     operator.move(over, 0.04)
     push = over.copy()
-    push[2] = pin.base[2] + pin.height + ring.tube_radius + offset[2] - 0.002  # 2 mm past touching the pin top
+    push[2] = pin.base[2] + pin.height + ring.tube_radius + offset[2] - 0.004  # 4 mm past touching the pin top
     operator.move(push, 0.02)
-    broken = [e for e in twin.events if e.kind is OdtEventKind.HOLD_BROKEN]
-    assert len(broken) == 1 and "exceeds the grasp's capacity" in broken[0].detail
-    assert odt.semantic("ring_grasped", ring.name) is False
+    assert odt.semantic("ring_grasped", ring.name) is True
+    assert not any(e.kind is OdtEventKind.HOLD_BROKEN for e in twin.events)
     tilt = math.degrees(math.acos(odt.pose(ring.name)[2, 2]))
-    assert tilt > 3.0  # the ring turned in the jaws
+    assert tilt > 3.0  # the pin's top turned the ring in the jaws
+    fastest = 0.0
     operator.grip(twin.robot.gripper_range[1], 0.2)
-    operator.wait(0.5)
+    for _ in range(500):
+        operator.tick(operator.T[:3, 3], operator.gripper)
+        fastest = max(fastest, float(np.linalg.norm(odt.velocity(ring.name)[:3])))
     assert odt.semantic("ring_dropped", ring.name) is True
     assert odt.semantic("ring_on_pin", ring.name) is None
+    assert fastest < 1.0  # it falls off the jaws and the pin's top; nothing flings it
 
 
 @pytest.mark.parametrize("run", [0, 7, 13])

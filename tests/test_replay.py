@@ -22,7 +22,9 @@ def test_a_vp9_trial_replays_its_skills_in_order_and_ends_on_the_pin(dlr_dataset
     assert result["skills"]["equal"]
     assert result["ring_on_goal_pin"] and result["criteria"]["ring_on_pin"]
     transitions = result["transitions"]
-    for state in ("goal_state", "placed", "grasp_physical"):  # the jaws close on the ring when the person closed them
+    # SCOPE hands over as the jaws come down to the ring, as the real one did; the ODT's jaws hold it
+    # when the person closed them.
+    for state in ("ring_grasped", "goal_state", "placed", "grasp_physical"):
         assert abs(transitions[state]["delta_s"]) <= TIMING_TOLERANCE_S, state
     assert result["ring_start"]["source"] == "grasp"
     # the logged pose is followed through the trocar: the orientation is reachable

@@ -107,8 +107,13 @@ def test_the_transition_log_says_what_fired() -> None:
     close = next(c for c in engine.log if c.target == "close_to_ring")
     assert close.source == "start_state" and close.sct == "pick"
     assert close.fired_by == {"d < 0.03": 0.02, "gripper > 0.1": 0.21}
-    handover = next(c for c in engine.log if c.target == "ring_grasped")
-    assert handover.sct == "pick" and handover.target_sct == "follow_path"
+    # The jaws came down to the ring, still open: ring_grasped, as the real SCOPE logged it ...
+    down = next(c for c in engine.log if c.target == "ring_grasped")
+    assert (down.sct, down.target_sct, down.source) == ("pick", "pick", "valid_grasp_position")
+    assert down.fired_by == {"dz > -0.0098": -0.002}
+    # ... and the jaws holding the ring hand over to the transport SCT.
+    handover = next(c for c in engine.log if c.target_sct == "follow_path")
+    assert (handover.sct, handover.source, handover.target) == ("pick", "ring_grasped", "ring_grasped")
     assert handover.fired_by["ring_grasped"] is True
 
 
@@ -125,7 +130,10 @@ def test_each_state_change_parameterises_its_fixtures() -> None:
     for sct_name, state, fixtures in seen:
         assert fixtures == benchmark.sct(sct_name).states[state]
     assert ("follow_path", "transition_with_spline", ("pad_guard", "path_guide")) in seen
-    assert len(seen) == len(engine.visited())
+    assert len(seen) == len(engine.log) + 1  # the start, then every change (a hand-over too)
+    # the hand-over from pick's ring_grasped into follow_path's continues one visit
+    assert [(sct, state) for sct, state, _ in seen].count(("follow_path", "ring_grasped")) == 1
+    assert len(engine.visited()) == len(seen) - 1
 
 
 def test_noise_around_a_threshold_does_not_make_states_chatter() -> None:

@@ -31,7 +31,8 @@ def test_benchmark_two_visits_every_state_once_in_order(run_two: ScriptedScopeRu
 
 def test_each_state_activates_the_fixtures_its_file_names(run_two: ScriptedScopeRun) -> None:
     benchmark = load_benchmark(2)
-    assert len(run_two.fixtures_by_state) == len(run_two.visited)
+    # one parametrisation per visit, and one more at the hand-over into follow_path's ring_grasped
+    assert len(run_two.fixtures_by_state) == len(run_two.visited) + 1
     for sct_name, state, kinds, built in run_two.fixtures_by_state:
         sct = benchmark.sct(sct_name)
         assert kinds == tuple(sct.fixtures[name].kind for name in sct.states[state])
@@ -39,6 +40,9 @@ def test_each_state_activates_the_fixtures_its_file_names(run_two: ScriptedScope
     by_state = {state: built for _, state, _, built in run_two.fixtures_by_state}
     assert "PathParams" in by_state["transition_with_spline"]
     assert "AttractiveParams" in by_state["x_y_perfectly_over_ring"]
+    pick_down = [built for sct, state, _, built in run_two.fixtures_by_state if (sct, state) == ("pick", "ring_grasped")]
+    assert pick_down and "AttractiveParams" in pick_down[0]  # guided until the jaws hold the ring
+    assert "AttractiveParams" not in by_state["ring_grasped"]  # the transport's ring_grasped: the last one seen
     assert by_state["placed"] == ()
 
 

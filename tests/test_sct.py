@@ -16,7 +16,9 @@ def test_shipped_benchmarks_load_with_the_log_state_names() -> None:
     assert [s.name for s in one.sequence] == ["pick", "carry", "place"]
     assert [s.name for s in two.sequence] == ["pick", "follow_path", "place"]
     pick = two.sct("pick")
-    assert list(pick.states) == ["init_state", "start_state", "close_to_ring", "x_y_perfectly_over_ring", "valid_grasp_position"]
+    assert list(pick.states) == ["init_state", "start_state", "close_to_ring", "x_y_perfectly_over_ring", "valid_grasp_position", "ring_grasped"]
+    # pick's ring_grasped (the jaws down at the ring, not yet closed) counts toward follow_path, as in the logs
+    assert pick.state_skills["ring_grasped"] == "follow_path" and pick.state_skills["valid_grasp_position"] == "pick"
     assert list(two.sct("follow_path").states) == ["ring_grasped", "transition_with_spline", "goal_state"]
     place = two.sct("place")
     assert list(place.states) == ["enter_place", "start_place", "close_to_pin_place", "over_pin", "valid_release_position", "placed"]

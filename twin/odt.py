@@ -19,14 +19,21 @@ How it is modelled
   joint), torques limited to the effort: they squeeze with a bounded grip and stop at what they
   close on. The servo acts on the jaw drive's reflected inertia (``jaw_drive_inertia``).
 - Grasp: a ring becomes grasped only when both jaws press on it with at least ``grasp_force`` while
-  the gripper is commanded closed below the jaws' actual opening (for ``grasp_ticks`` ticks). A fixed
+  the gripper is commanded closed below the jaws' actual opening (for ``grasp_ticks`` ticks); the
+  drives then squeeze with their full grip torque (the URDF effort) at where the jaws touch it. A fixed
   hold constraint (pivot at the TCP) then carries the ring, as in dVRK's PyBullet simulator; the
   jaws stay where they closed and their contacts with the ring pause, so that the squeeze does not
-  fight the constraint. The hold stands for the friction of the grasp: it breaks when its reaction
-  exceeds what the squeeze N measured at the grasp can carry (sliding mu N, and per clevis axis the
-  torques of spinning, rolling and tipping the tube in the jaws), or when the ring slips more than
-  ``hold_max_slip`` / ``hold_max_slip_angle``; the jaws then close on the ring again and only
-  friction holds it, so it can slip and drop. Opening the gripper past the jaws' opening releases it.
+  fight the constraint. The hold stands for the friction of the grasp, whose capacity follows from
+  that squeeze N: sliding mu N, and per clevis axis the torques of spinning, rolling and tipping the
+  tube in the jaws. A load beyond the sliding capacity pulls the ring out: the hold breaks. A torque
+  beyond its capacity, or a slip beyond ``hold_max_slip`` / ``hold_max_slip_angle`` (the ring pushed
+  onto the pad or a pin turns and slides between the jaw faces), moves the ring in the grasp: while
+  its tube is still between the faces the hold takes it where it went, and breaks only once the tube
+  has left them. After a break the jaws stay at the opening they held and only their contacts hold
+  the ring, so it can slip and drop. Opening the gripper past the held opening by
+  ``release_margin`` releases it. After a hold ends, the jaws' contacts with the ring come back only
+  once jaws and ring are apart: the ring may have turned in the jaws while the hold carried it, and
+  contacts switched on inside each other would fling the light ring out.
 - Small objects are handled at the physics boundary, never by scaling the world: PyBullet's default
   collision margin (1 mm) exceeds half a jaw's thickness (0.75 mm) and moves one of its faces by
   0.25 mm, so every box and cylinder gets ``collision_margin`` (capsules are their own margin).
@@ -122,6 +129,7 @@ class OdtSettings:
     squeeze_margin: float = 0.005  # [rad] command below the jaws' opening by this = closing on something
     hold_max_slip: float = 5e-4  # [m] displacement of the ring in the jaws that breaks the hold
     hold_max_slip_angle: float = 0.1  # [rad] rotation of the ring in the jaws that breaks the hold
+    release_margin: float = 0.02  # [rad] gripper command past the held opening that lets the ring go
     max_speed: float = 5.0  # [m/s] a ring faster than this is a physics blow-up
     max_angular_speed: float = 2000.0  # [rad/s]
     spawn_tolerance: float = 1e-5  # [m] penetration between objects tolerated at the start
@@ -131,6 +139,7 @@ class OdtSettings:
             "dt", "gravity", "collision_margin", "instrument_mass", "instrument_inertia", "jaw_drive_inertia",
             "jaw_bandwidth",
             "touch_force", "touch_distance", "grasp_force", "squeeze_margin", "hold_max_slip", "hold_max_slip_angle",
+            "release_margin",
             "max_speed", "max_angular_speed", "spawn_tolerance",
         )  # fmt: skip
         for name in positive:
@@ -394,14 +403,18 @@ class _Hold:
     def __init__(
         self, constraint: int, T_clevis_ring: np.ndarray, force_limit: float, torque_limits: tuple[float, float, float]
     ) -> None:
-        self.constraint = constraint
-        self.p_clevis_ring = T_clevis_ring[:3, 3].copy()
-        self.q_clevis_ring = quat_wxyz_from_matrix(T_clevis_ring[:3, :3])
+        self.anchor(constraint, T_clevis_ring)
         self.force_limit = force_limit  # [N]
         self.torque_limits = torque_limits  # [N m] about the clevis x, y, z axes
         # Wrench the ring exerts on the instrument through the hold, last step: force [N] in world
         # axes, moment [N m] about the TCP in clevis axes (PyBullet's convention for the parent).
         self.reaction: tuple[float, ...] = (0.0,) * 6
+
+    def anchor(self, constraint: int, T_clevis_ring: np.ndarray) -> None:
+        """The constraint now keeps the ring at T_clevis_ring."""
+        self.constraint = constraint
+        self.p_clevis_ring = T_clevis_ring[:3, 3].copy()
+        self.q_clevis_ring = quat_wxyz_from_matrix(T_clevis_ring[:3, :3])
 
 
 class _RingState:
@@ -413,8 +426,8 @@ class _RingState:
         self.jaw_forces = (0.0, 0.0)  # normal force of the upper and lower jaw on the ring [N]
         self.hold: _Hold | None = None
         self.armed = True  # a new grasp may start (after a break the jaws must let go first)
+        self.clearing = False  # a hold has ended; the jaws' contacts with the ring wait until they are apart
         self.grasp_count = 0
-        self.grasp_force_sum = 0.0
         self.released = False  # the ring has left a grasp since the last reset
 
 
@@ -433,6 +446,10 @@ class ObjectTwin:
         self._T_tcp_clevis = np.linalg.inv(self.instrument.T_clevis_tcp)
         self._p_clevis_tcp = self.instrument.T_clevis_tcp[:3, 3].copy()
         self._R_clevis_tcp = self.instrument.T_clevis_tcp[:3, :3].copy()
+        along = self.instrument.clevis_axes[2]
+        self._jaw_reach = max(  # [m] from the hinge to the jaws' tips, along their length
+            float(shape.T_link_shape[along, 3]) + _half_extent(shape, along) for jaw in self.instrument.jaws for shape in jaw.shapes
+        )
         upper, lower = self.instrument.jaws
         self.gripper_range = (upper.lower - lower.upper, upper.upper - lower.lower)
         self._client = _connect()
@@ -699,7 +716,10 @@ class ObjectTwin:
         api.reset_velocity(self._instrument, velocity, _angular_velocity(T0[:3, :3], T1[:3, :3], inv_dt))
         angle = self._gripper_command
         if self._held_opening is not None:
-            angle = max(angle, self._held_opening)  # the jaws stay where they closed on a held ring
+            if angle >= self._held_opening and not any(s.hold is not None for s in self._rings.values()):
+                self._held_opening = None  # opened past where they held the ring
+            else:
+                angle = max(angle, self._held_opening)  # the jaws stay where they closed on the ring
         rate = (angle - self._gripper_previous) * inv_dt
         q_u, q_l, w_u, w_l = self._jaw_state
         k_open, d_open, k_center, d_center = self._servo
@@ -738,6 +758,11 @@ class ObjectTwin:
             self.record_event(OdtEventKind.BLOWUP, name, self._invalid)
             return
         hold = state.hold
+        if hold is None and state.clearing:
+            if self._client.getClosestPoints(self._instrument, state.body, settings.touch_distance):
+                return
+            self._set_jaw_contacts(state.body, enabled=True)
+            state.clearing = False
         if hold is None:
             upper = lower = 0.0
             for point in api.contacts(self._instrument, state.body):
@@ -748,16 +773,15 @@ class ObjectTwin:
             state.jaw_forces = (upper, lower)
             if state.armed and closing and min(upper, lower) >= settings.grasp_force:
                 state.grasp_count += 1
-                state.grasp_force_sum += upper + lower
                 if state.grasp_count >= settings.grasp_ticks:
                     self._start_hold(name, state, position, orientation)
             else:
                 state.grasp_count = 0
-                state.grasp_force_sum = 0.0
                 if not state.armed and (not closing or max(upper, lower) < settings.touch_force):
                     state.armed = True
             return
-        if not closing:
+        assert self._held_opening is not None
+        if self._gripper_command > self._held_opening + settings.release_margin:
             self._end_hold(name, state, OdtEventKind.RELEASE, "the gripper opened")
             return
         reaction = api.constraint_state(hold.constraint)
@@ -773,38 +797,65 @@ class ObjectTwin:
         turn = 2.0 * math.acos(min(1.0, abs(sum(a * b for a, b in zip(expected, actual, strict=True)))))
         if force > hold.force_limit:
             reason = f"load {force:.3g} N exceeds the grasp's friction capacity {hold.force_limit:.3g} N"
-        elif overloaded is not None:
-            reason = (
-                f"torque {abs(reaction[3 + overloaded]):.3g} N m about the clevis {'xyz'[overloaded]} axis exceeds "
-                f"the grasp's capacity {hold.torque_limits[overloaded]:.3g} N m"
-            )
-        elif slip > settings.hold_max_slip:
-            reason = f"ring slipped {slip * 1e3:.2f} mm in the jaws"
-        elif turn > settings.hold_max_slip_angle:
-            reason = f"ring turned {math.degrees(turn):.1f} deg in the jaws"
+        elif overloaded is not None or slip > settings.hold_max_slip or turn > settings.hold_max_slip_angle:
+            # Pushed against the pad or a pin, the ring turns and slides between the jaw faces; the
+            # grasp holds it where it went as long as the tube is still between them.
+            if self._tube_between_jaws(state, position, orientation):
+                if slip > settings.hold_max_slip or turn > settings.hold_max_slip_angle:
+                    self._reanchor(state, position, orientation)
+                return
+            reason = f"the ring slid out of the jaws (slipped {slip * 1e3:.2f} mm, turned {math.degrees(turn):.1f} deg)"
         else:
             return
         self._end_hold(name, state, OdtEventKind.HOLD_BROKEN, reason)
         state.armed = False
 
-    def _start_hold(self, name: str, state: _RingState, position: tuple[float, ...], orientation: tuple[float, ...]) -> None:
-        c = self._client
-        T_world_clevis = self._start
+    def _tube_between_jaws(self, state: _RingState, position: tuple[float, ...], orientation: tuple[float, ...]) -> bool:
+        """Whether the ring's tube still passes between the jaw faces (within their width and length)."""
         T_world_ring = _from_bullet(position, orientation)
-        T_clevis_ring = np.linalg.solve(T_world_clevis, T_world_ring)
+        center, axis = T_world_ring[:3, 3], T_world_ring[:3, 2]
+        T_clevis = self._start
+        tcp = T_clevis[:3, :3].dot(self._p_clevis_tcp) + T_clevis[:3, 3]
+        radial = tcp - center
+        radial -= radial.dot(axis) * axis
+        length = float(np.linalg.norm(radial))
+        if length < 1e-9:
+            return False  # the TCP on the ring's axis: no tube at the jaws
+        tube = center + state.ring.major_radius * radial / length  # the tube's centre line nearest the TCP
+        p = T_clevis[:3, :3].T.dot(tube - T_clevis[:3, 3])
+        _, hinge, along = self.instrument.clevis_axes
+        return abs(p[hinge]) <= self.instrument.jaw_half_width and 0.0 <= p[along] <= self._jaw_reach
+
+    def _hold_constraint(self, state: _RingState, T_world_ring: np.ndarray) -> tuple[int, np.ndarray]:
+        """A fixed constraint (pivot at the TCP) that keeps the ring where it is in the jaws; and T_clevis_ring."""
+        T_clevis_ring = np.linalg.solve(self._start, T_world_ring)
         T_ring_tcp = np.linalg.solve(T_clevis_ring, self.instrument.T_clevis_tcp)
         parent_position, parent_orientation = _to_bullet(self.instrument.T_clevis_tcp)
         child_position, child_orientation = _to_bullet(T_ring_tcp)
-        constraint = c.createConstraint(
+        constraint = self._client.createConstraint(
             self._instrument, -1, state.body, -1, pybullet.JOINT_FIXED, [0.0, 0.0, 0.0],
             parent_position, child_position, parent_orientation, child_orientation,
         )  # fmt: skip
+        return constraint, T_clevis_ring
+
+    def _reanchor(self, state: _RingState, position: tuple[float, ...], orientation: tuple[float, ...]) -> None:
+        hold = state.hold
+        assert hold is not None
+        self._client.removeConstraint(hold.constraint)
+        constraint, T_clevis_ring = self._hold_constraint(state, _from_bullet(position, orientation))
+        self._client.changeConstraint(constraint, maxForce=2.0 * hold.force_limit)
+        hold.anchor(constraint, T_clevis_ring)
+
+    def _start_hold(self, name: str, state: _RingState, position: tuple[float, ...], orientation: tuple[float, ...]) -> None:
+        c = self._client
+        T_world_clevis = self._start
+        constraint, T_clevis_ring = self._hold_constraint(state, _from_bullet(position, orientation))
         # Capacity of the grasp from the squeeze N = N_upper + N_lower (the engine's friction
         # coefficient is the product of the two bodies'): sliding mu N; spinning in the jaw faces
         # mu N w (w the jaws' half width); rolling the tube between the jaws mu N r (r the tube
         # radius); tipping it out of the faces N w.
         mu = state.ring.friction * self.scene.instrument.jaw_friction
-        squeeze = state.grasp_force_sum / state.grasp_count
+        squeeze = self._full_grip(state.body, T_world_clevis)
         w, r = self.instrument.jaw_half_width, state.ring.tube_radius
         torque_limits = [0.0, 0.0, 0.0]
         normal, hinge, length = self.instrument.clevis_axes
@@ -818,17 +869,34 @@ class ObjectTwin:
         self._held_opening = self._gripper_previous = self._opening
         self._set_jaw_contacts(state.body, enabled=False)
         state.grasp_count = 0
-        state.grasp_force_sum = 0.0
         upper, lower = state.jaw_forces
         self.record_event(OdtEventKind.GRASP, name, f"jaw normal forces {upper:.3g} N and {lower:.3g} N")
+
+    def _full_grip(self, body: int, T_world_clevis: np.ndarray) -> float:
+        """Squeeze [N] of both jaws at their drives' grip torque, at where they touch the ring.
+
+        The grasp forms when both jaws press with grasp_force; the drive, commanded closed, then
+        tightens to its torque limit (the jaws' position servo alone would stop short of it).
+        """
+        squeeze = 0.0
+        for link, jaw in enumerate(self.instrument.jaws):
+            hinge = T_world_clevis[:3, :3].dot(jaw.T_clevis_joint[:3, 3]) + T_world_clevis[:3, 3]
+            axis = T_world_clevis[:3, :3].dot(jaw.T_clevis_joint[:3, :3].dot(jaw.axis))
+            levers = []
+            for point in self._api.contacts(self._instrument, body):
+                if point[3] == link:
+                    arm = np.asarray(point[5]) - hinge
+                    levers.append(float(np.linalg.norm(arm - arm.dot(axis) * axis)))
+            if levers:
+                squeeze += jaw.grip_torque / max(float(np.mean(levers)), 1e-3)
+        return squeeze
 
     def _end_hold(self, name: str, state: _RingState, kind: OdtEventKind, reason: str) -> None:
         assert state.hold is not None
         self._client.removeConstraint(state.hold.constraint)
-        self._set_jaw_contacts(state.body, enabled=True)
         state.hold = None
-        if not any(s.hold is not None for s in self._rings.values()):
-            self._held_opening = None
+        state.clearing = True
+        state.jaw_forces = (0.0, 0.0)
         state.released = True
         where = self._pin_through(state)
         self.record_event(kind, name, f"{reason}; ring {'on pin ' + repr(where) if where else 'away from the pins'}")
