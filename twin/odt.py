@@ -450,6 +450,8 @@ class ObjectTwin:
         self._jaw_reach = max(  # [m] from the hinge to the jaws' tips, along their length
             float(shape.T_link_shape[along, 3]) + _half_extent(shape, along) for jaw in self.instrument.jaws for shape in jaw.shapes
         )
+        opening = self.instrument.clevis_axes[0]
+        self._jaw_thickness = max(2.0 * _half_extent(shape, opening) for jaw in self.instrument.jaws for shape in jaw.shapes)
         upper, lower = self.instrument.jaws
         self.gripper_range = (upper.lower - lower.upper, upper.upper - lower.lower)
         self._client = _connect()
@@ -823,8 +825,13 @@ class ObjectTwin:
             return False  # the TCP on the ring's axis: no tube at the jaws
         tube = center + state.ring.major_radius * radial / length  # the tube's centre line nearest the TCP
         p = T_clevis[:3, :3].T.dot(tube - T_clevis[:3, 3])
-        _, hinge, along = self.instrument.clevis_axes
-        return abs(p[hinge]) <= self.instrument.jaw_half_width and 0.0 <= p[along] <= self._jaw_reach
+        opening, hinge, along = self.instrument.clevis_axes
+        if not (abs(p[hinge]) <= self.instrument.jaw_half_width and 0.0 <= p[along] <= self._jaw_reach):
+            return False
+        # across: within the gap the jaws hold open at that distance from the hinge, the tube's radius and
+        # a jaw's thickness more
+        gap = p[along] * math.tan(0.5 * (self._held_opening or 0.0))
+        return abs(p[opening]) <= gap + state.ring.tube_radius + self._jaw_thickness
 
     def _hold_constraint(self, state: _RingState, T_world_ring: np.ndarray) -> tuple[int, np.ndarray]:
         """A fixed constraint (pivot at the TCP) that keeps the ring where it is in the jaws; and T_clevis_ring."""
