@@ -23,15 +23,15 @@ How it is modelled
   drives then squeeze with their full grip torque (the URDF effort) at where the jaws touch it. A fixed
   hold constraint (pivot at the TCP) then carries the ring, as in dVRK's PyBullet simulator; the
   jaws stay where they closed and their contacts with the ring pause, so that the squeeze does not
-  fight the constraint. The hold stands for the friction of the grasp, whose capacity follows from
-  that squeeze N: sliding mu N, and per clevis axis the torques of spinning, rolling and tipping the
-  tube in the jaws. A load beyond the sliding capacity pulls the ring out: the hold breaks. A torque
-  beyond its capacity, or a slip beyond ``hold_max_slip`` / ``hold_max_slip_angle`` (the ring pushed
-  onto the pad or a pin turns and slides between the jaw faces), moves the ring in the grasp: while
-  its tube is still between the faces the hold takes it where it went, and breaks only once the tube
-  has left them. After a break the jaws stay at the opening they held and only their contacts hold
-  the ring, so it can slip and drop. Opening the gripper past the held opening by
-  ``release_margin`` releases it. After a hold ends, the jaws' contacts with the ring come back only
+  fight the constraint. The hold stands for the friction of the grasp: a load beyond the squeeze's
+  sliding capacity mu N pulls the ring out, and the hold breaks. A slip beyond ``hold_max_slip`` /
+  ``hold_max_slip_angle`` (the ring pushed onto the pad or a pin turns and slides between the jaw
+  faces) moves the ring in the grasp: while its tube is still between the faces the hold takes it
+  where it went, and breaks only once the tube has left them. The constraint itself carries the
+  torques of a grasp; a ring does not pivot in the jaws under them (the rigid constraint cannot), it
+  turns only as far as contacts push it. After a break the jaws stay at the opening they held and
+  only their contacts hold the ring, so it can slip and drop. Opening the gripper past the held
+  opening by ``release_margin`` releases it. After a hold ends, the jaws' contacts with the ring come back only
   once jaws and ring are apart: the ring may have turned in the jaws while the hold carried it, and
   contacts switched on inside each other would fling the light ring out.
 - Small objects are handled at the physics boundary, never by scaling the world: PyBullet's default
@@ -401,11 +401,10 @@ class _Hold:
     """The constraint that carries a grasped ring, and the limits that break it."""
 
     def __init__(
-        self, constraint: int, T_clevis_ring: np.ndarray, force_limit: float, torque_limits: tuple[float, float, float]
+        self, constraint: int, T_clevis_ring: np.ndarray, force_limit: float
     ) -> None:
         self.anchor(constraint, T_clevis_ring)
         self.force_limit = force_limit  # [N]
-        self.torque_limits = torque_limits  # [N m] about the clevis x, y, z axes
         # Wrench the ring exerts on the instrument through the hold, last step: force [N] in world
         # axes, moment [N m] about the TCP in clevis axes (PyBullet's convention for the parent).
         self.reaction: tuple[float, ...] = (0.0,) * 6
@@ -789,7 +788,6 @@ class ObjectTwin:
         reaction = api.constraint_state(hold.constraint)
         hold.reaction = reaction
         force = math.sqrt(reaction[0] ** 2 + reaction[1] ** 2 + reaction[2] ** 2)
-        overloaded = next((i for i in range(3) if abs(reaction[3 + i]) > hold.torque_limits[i]), None)
         # where the hold would keep the ring: T_world_clevis T_clevis_ring
         T_clevis = self._start
         ex, ey, ez = (T_clevis[:3, :3].dot(hold.p_clevis_ring) + T_clevis[:3, 3]).tolist()
@@ -799,12 +797,11 @@ class ObjectTwin:
         turn = 2.0 * math.acos(min(1.0, abs(sum(a * b for a, b in zip(expected, actual, strict=True)))))
         if force > hold.force_limit:
             reason = f"load {force:.3g} N exceeds the grasp's friction capacity {hold.force_limit:.3g} N"
-        elif overloaded is not None or slip > settings.hold_max_slip or turn > settings.hold_max_slip_angle:
+        elif slip > settings.hold_max_slip or turn > settings.hold_max_slip_angle:
             # Pushed against the pad or a pin, the ring turns and slides between the jaw faces; the
             # grasp holds it where it went as long as the tube is still between them.
             if self._tube_between_jaws(state, position, orientation):
-                if slip > settings.hold_max_slip or turn > settings.hold_max_slip_angle:
-                    self._reanchor(state, position, orientation)
+                self._reanchor(state, position, orientation)
                 return
             reason = f"the ring slid out of the jaws (slipped {slip * 1e3:.2f} mm, turned {math.degrees(turn):.1f} deg)"
         else:
@@ -858,18 +855,12 @@ class ObjectTwin:
         T_world_clevis = self._start
         constraint, T_clevis_ring = self._hold_constraint(state, _from_bullet(position, orientation))
         # Capacity of the grasp from the squeeze N = N_upper + N_lower (the engine's friction
-        # coefficient is the product of the two bodies'): sliding mu N; spinning in the jaw faces
-        # mu N w (w the jaws' half width); rolling the tube between the jaws mu N r (r the tube
-        # radius); tipping it out of the faces N w.
+        # coefficient is the product of the two bodies'): sliding mu N. The constraint may carry
+        # twice that, so the reaction it reports shows an overload.
         mu = state.ring.friction * self.scene.instrument.jaw_friction
         squeeze = self._full_grip(state.body, T_world_clevis)
-        w, r = self.instrument.jaw_half_width, state.ring.tube_radius
-        torque_limits = [0.0, 0.0, 0.0]
-        normal, hinge, length = self.instrument.clevis_axes
-        torque_limits[normal], torque_limits[hinge], torque_limits[length] = mu * squeeze * w, mu * squeeze * r, squeeze * w
-        # The constraint may carry twice the capacity, so the reaction it reports shows an overload.
         c.changeConstraint(constraint, maxForce=2.0 * mu * squeeze)
-        state.hold = _Hold(constraint, T_clevis_ring, mu * squeeze, tuple(torque_limits))  # type: ignore[arg-type]
+        state.hold = _Hold(constraint, T_clevis_ring, mu * squeeze)
         # The hold now carries the ring and the jaws stay where they closed on it; their contacts with
         # the ring are switched off so that they do not fight the constraint (the squeeze is internal
         # to the grasp and would only show in the constraint's reaction as solver noise).
