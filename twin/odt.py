@@ -31,9 +31,9 @@ How it is modelled
   torques of a grasp; a ring does not pivot in the jaws under them (the rigid constraint cannot), it
   turns only as far as contacts push it. After a break the jaws stay at the opening they held and
   only their contacts hold the ring, so it can slip and drop. Opening the gripper past the held
-  opening by ``release_margin`` releases it. After a hold ends, the jaws' contacts with the ring come back only
-  once jaws and ring are apart: the ring may have turned in the jaws while the hold carried it, and
-  contacts switched on inside each other would fling the light ring out.
+  opening by ``release_margin`` releases it. After a hold ends, the jaws' contacts with the ring
+  come back only once jaws and ring are apart: the ring may have turned in the jaws while the hold
+  carried it, and contacts switched on inside each other would fling the light ring out.
 - Small objects are handled at the physics boundary, never by scaling the world: PyBullet's default
   collision margin (1 mm) exceeds half a jaw's thickness (0.75 mm) and moves one of its faces by
   0.25 mm, so every box and cylinder gets ``collision_margin`` (capsules are their own margin).
@@ -263,6 +263,18 @@ class InstrumentModel:
         hinge = self.jaws[0].axis_index
         return min(max(_half_extent(shape, hinge) for shape in jaw.shapes) for jaw in self.jaws)
 
+    @property
+    def jaw_reach(self) -> float:
+        """Distance [m] from the hinge to the jaws' tips, along their length."""
+        along = self.clevis_axes[2]
+        return max(float(s.T_link_shape[along, 3]) + _half_extent(s, along) for jaw in self.jaws for s in jaw.shapes)
+
+    @property
+    def jaw_thickness(self) -> float:
+        """A jaw's thickness [m] along the opening direction."""
+        opening = self.clevis_axes[0]
+        return max(2.0 * _half_extent(s, opening) for jaw in self.jaws for s in jaw.shapes)
+
 
 def _half_extent(shape: CollisionShape, axis: int) -> float:
     """Half the extent [m] of a collision shape along an axis of its link frame."""
@@ -445,12 +457,6 @@ class ObjectTwin:
         self._T_tcp_clevis = np.linalg.inv(self.instrument.T_clevis_tcp)
         self._p_clevis_tcp = self.instrument.T_clevis_tcp[:3, 3].copy()
         self._R_clevis_tcp = self.instrument.T_clevis_tcp[:3, :3].copy()
-        along = self.instrument.clevis_axes[2]
-        self._jaw_reach = max(  # [m] from the hinge to the jaws' tips, along their length
-            float(shape.T_link_shape[along, 3]) + _half_extent(shape, along) for jaw in self.instrument.jaws for shape in jaw.shapes
-        )
-        opening = self.instrument.clevis_axes[0]
-        self._jaw_thickness = max(2.0 * _half_extent(shape, opening) for jaw in self.instrument.jaws for shape in jaw.shapes)
         upper, lower = self.instrument.jaws
         self.gripper_range = (upper.lower - lower.upper, upper.upper - lower.lower)
         self._client = _connect()
@@ -822,16 +828,20 @@ class ObjectTwin:
             return False  # the TCP on the ring's axis: no tube at the jaws
         tube = center + state.ring.major_radius * radial / length  # the tube's centre line nearest the TCP
         p = T_clevis[:3, :3].T.dot(tube - T_clevis[:3, 3])
-        opening, hinge, along = self.instrument.clevis_axes
-        if not (abs(p[hinge]) <= self.instrument.jaw_half_width and 0.0 <= p[along] <= self._jaw_reach):
+        instrument = self.instrument
+        opening, hinge, along = instrument.clevis_axes
+        if not (abs(p[hinge]) <= instrument.jaw_half_width and 0.0 <= p[along] <= instrument.jaw_reach):
             return False
         # across: within the gap the jaws hold open at that distance from the hinge, the tube's radius and
         # a jaw's thickness more
         gap = p[along] * math.tan(0.5 * (self._held_opening or 0.0))
-        return abs(p[opening]) <= gap + state.ring.tube_radius + self._jaw_thickness
+        return abs(p[opening]) <= gap + state.ring.tube_radius + instrument.jaw_thickness
 
-    def _hold_constraint(self, state: _RingState, T_world_ring: np.ndarray) -> tuple[int, np.ndarray]:
-        """A fixed constraint (pivot at the TCP) that keeps the ring where it is in the jaws; and T_clevis_ring."""
+    def _hold_constraint(self, state: _RingState, T_world_ring: np.ndarray, force_limit: float) -> tuple[int, np.ndarray]:
+        """A fixed constraint (pivot at the TCP) that keeps the ring where it is in the jaws; and T_clevis_ring.
+
+        It may carry twice the grasp's sliding capacity, so the reaction it reports shows an overload.
+        """
         T_clevis_ring = np.linalg.solve(self._start, T_world_ring)
         T_ring_tcp = np.linalg.solve(T_clevis_ring, self.instrument.T_clevis_tcp)
         parent_position, parent_orientation = _to_bullet(self.instrument.T_clevis_tcp)
@@ -840,27 +850,23 @@ class ObjectTwin:
             self._instrument, -1, state.body, -1, pybullet.JOINT_FIXED, [0.0, 0.0, 0.0],
             parent_position, child_position, parent_orientation, child_orientation,
         )  # fmt: skip
+        self._client.changeConstraint(constraint, maxForce=2.0 * force_limit)
         return constraint, T_clevis_ring
 
     def _reanchor(self, state: _RingState, position: tuple[float, ...], orientation: tuple[float, ...]) -> None:
         hold = state.hold
         assert hold is not None
         self._client.removeConstraint(hold.constraint)
-        constraint, T_clevis_ring = self._hold_constraint(state, _from_bullet(position, orientation))
-        self._client.changeConstraint(constraint, maxForce=2.0 * hold.force_limit)
+        constraint, T_clevis_ring = self._hold_constraint(state, _from_bullet(position, orientation), hold.force_limit)
         hold.anchor(constraint, T_clevis_ring)
 
     def _start_hold(self, name: str, state: _RingState, position: tuple[float, ...], orientation: tuple[float, ...]) -> None:
-        c = self._client
-        T_world_clevis = self._start
-        constraint, T_clevis_ring = self._hold_constraint(state, _from_bullet(position, orientation))
         # Capacity of the grasp from the squeeze N = N_upper + N_lower (the engine's friction
-        # coefficient is the product of the two bodies'): sliding mu N. The constraint may carry
-        # twice that, so the reaction it reports shows an overload.
+        # coefficient is the product of the two bodies'): sliding mu N.
         mu = state.ring.friction * self.scene.instrument.jaw_friction
-        squeeze = self._full_grip(state.body, T_world_clevis)
-        c.changeConstraint(constraint, maxForce=2.0 * mu * squeeze)
-        state.hold = _Hold(constraint, T_clevis_ring, mu * squeeze)
+        force_limit = mu * self._full_grip(state.body)
+        constraint, T_clevis_ring = self._hold_constraint(state, _from_bullet(position, orientation), force_limit)
+        state.hold = _Hold(constraint, T_clevis_ring, force_limit)
         # The hold now carries the ring and the jaws stay where they closed on it; their contacts with
         # the ring are switched off so that they do not fight the constraint (the squeeze is internal
         # to the grasp and would only show in the constraint's reaction as solver noise).
@@ -870,18 +876,20 @@ class ObjectTwin:
         upper, lower = state.jaw_forces
         self.record_event(OdtEventKind.GRASP, name, f"jaw normal forces {upper:.3g} N and {lower:.3g} N")
 
-    def _full_grip(self, body: int, T_world_clevis: np.ndarray) -> float:
+    def _full_grip(self, body: int) -> float:
         """Squeeze [N] of both jaws at their drives' grip torque, at where they touch the ring.
 
         The grasp forms when both jaws press with grasp_force; the drive, commanded closed, then
         tightens to its torque limit (the jaws' position servo alone would stop short of it).
         """
+        T_world_clevis = self._start
+        contacts = self._api.contacts(self._instrument, body)
         squeeze = 0.0
         for link, jaw in enumerate(self.instrument.jaws):
             hinge = T_world_clevis[:3, :3].dot(jaw.T_clevis_joint[:3, 3]) + T_world_clevis[:3, 3]
             axis = T_world_clevis[:3, :3].dot(jaw.T_clevis_joint[:3, :3].dot(jaw.axis))
             levers = []
-            for point in self._api.contacts(self._instrument, body):
+            for point in contacts:
                 if point[3] == link:
                     arm = np.asarray(point[5]) - hinge
                     levers.append(float(np.linalg.norm(arm - arm.dot(axis) * axis)))
