@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -222,6 +223,38 @@ def test_opening_the_jaws_mid_path_drops_the_ring(scene: Scene) -> None:
     assert twin.semantic("ring_grasped", "ring") is False
     release = [e for e in twin.events if e.kind is OdtEventKind.RELEASE]
     assert len(release) == 1 and "away from the pins" in release[0].detail
+
+
+def test_a_ring_pushed_off_the_pad_lands_on_the_table_under_it(scene: Scene) -> None:
+    odt = ObjectTwin(scene)
+    ring = scene.rings[0]
+    for _ in range(250):  # 2 mN toward -x, 2.5 times the sliding friction: off the pad's edge
+        odt.apply_external_force("ring", np.array([-2e-3, 0.0, 0.0]))
+        odt.step()
+    for _ in range(1500):
+        odt.step()
+    assert odt.valid
+    x, _, z = odt.pose("ring")[:3, 3]
+    assert x < scene.pad.center[0] - 0.5 * scene.pad.size[0]  # beside the pad
+    table_top = scene.pad.top_z - scene.pad.size[2]
+    assert z == pytest.approx(table_top + ring.tube_radius, abs=2e-4)  # lying flat on the table
+    assert odt.semantic("ring_on_pad", "ring") is False
+    assert np.linalg.norm(odt.velocity("ring")[:3]) < 1e-3
+
+
+def test_on_the_pad_the_physics_is_the_same_with_or_without_the_table(scene: Scene) -> None:
+    # A jaw pressing the tube's flank is knife-edge (the ring may squeeze out): a table in the
+    # physics from the start would change its outcome although it carries nothing.
+    runs = []
+    for variant in (scene, dataclasses.replace(scene, table=None)):
+        twin = DigitalTwin(variant)
+        runs.append((single_jaw_press(twin), twin.objects.pose("ring").tolist()))
+    assert runs[0] == runs[1]
+
+
+def test_a_table_smaller_than_the_pad_is_an_asset_error(tmp_path: Path, scene: Scene) -> None:
+    with pytest.raises(AssetError, match=r"\[table.size\] .* is smaller than the pad"):
+        _scene_variant(tmp_path, scene, "size = [1.2, 0.8, 0.04]", "size = [0.1, 0.8, 0.04]")
 
 
 def test_closed_jaws_lowered_onto_the_pad_touch_it_and_feel_its_push(scene: Scene) -> None:

@@ -6,7 +6,7 @@ One tick, ``DigitalTwin.step(T_world_tcp_command, gripper_angle)``:
    reached;
 2. the ODT's jaws are driven to that TCP pose and gripper angle, and the physics takes one step;
 3. the consistency check: the ODT's TCP must sit at the RDT's TCP within the sync tolerance. Off
-   by more while the jaws touch the pad or a pin, the instrument is blocked by a rigid object the
+   by more while the jaws touch the pad, the table under it or a pin, the instrument is blocked by a rigid object the
    robot twin does not know (the operator pushes into it): an ``instrument_blocked`` event, and
    :attr:`DigitalTwin.blocked` is set. Off by more in free space is :class:`TwinSyncError`.
 
@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from twinscope.twin.errors import AssetError, TwinscopeError, UnknownNameError
-from twinscope.twin.odt import INSTRUMENT, PAD, ObjectTwin, OdtEvent, OdtEventKind, OdtSettings
+from twinscope.twin.odt import INSTRUMENT, ObjectTwin, OdtEvent, OdtEventKind, OdtSettings
 from twinscope.twin.rdt import IkSettings, RdtState, RobotTwin
 from twinscope.twin.scene import Scene
 
@@ -153,8 +153,7 @@ class DigitalTwin:
         if position <= tolerance.position and orientation <= tolerance.orientation:
             self.blocked = False
             return position, orientation
-        touching_pad = objects.semantic("instrument_touching_pad", INSTRUMENT)
-        obstacle = PAD if touching_pad else objects.semantic("instrument_touching_pin", INSTRUMENT)
+        obstacle = objects.instrument_obstacle()
         if obstacle is not None:
             if not self.blocked:
                 detail = f"the jaws are held {position * 1e3:.3f} mm from the robot's TCP by {obstacle!r}"

@@ -67,6 +67,7 @@ from twinscope.twin.transforms import matrix_from_quat_wxyz, quat_wxyz_from_matr
 
 INSTRUMENT = "instrument"
 PAD = "pad"
+TABLE = "table"  # under the pad; not an object of SCOPE's (it is in no SCT)
 JAW_JOINTS = ("jaw_upper", "jaw_lower")  # the gripper opening is q_upper - q_lower, as in the RDT
 _MAX_COMPOUND_CHILDREN = 16  # PyBullet silently drops the children of a compound shape beyond this
 
@@ -456,12 +457,14 @@ class ObjectTwin:
         self.instrument = read_instrument(scene.robot.urdf_path, scene.robot.tcp_frame)
         self._T_tcp_clevis = np.linalg.inv(self.instrument.T_clevis_tcp)
         self._p_clevis_tcp = self.instrument.T_clevis_tcp[:3, 3].copy()
-        self._R_clevis_tcp = self.instrument.T_clevis_tcp[:3, :3].copy()
+        self._p_clevis_tcp_floats = tuple(self._p_clevis_tcp.tolist())
+        self._jaw_reach = self.instrument.jaw_reach
+        self._R_clevis_tcp_floats = tuple(tuple(row) for row in self.instrument.T_clevis_tcp[:3, :3].tolist())
         upper, lower = self.instrument.jaws
         self.gripper_range = (upper.lower - lower.upper, upper.upper - lower.lower)
         self._client = _connect()
         self._api = _Api(self._client)
-        reserved = {INSTRUMENT, PAD} & {o.name for o in (*scene.pins, *scene.rings)}
+        reserved = {INSTRUMENT, PAD, TABLE} & {o.name for o in (*scene.pins, *scene.rings)}
         if reserved:
             raise AssetError(f"{scene.source.name}: object names {sorted(reserved)} are reserved by the twin")
         self.reset(T_world_rings)
@@ -519,6 +522,8 @@ class ObjectTwin:
             T = poses.get(ring.name, homogeneous(np.eye(3), ring.center))
             self._rings[ring.name] = _RingState(ring, self._ring_body(ring, T))
         self._build_instrument()
+        self._table: int | None = None  # built once something comes over the pad's edge (see _bring_table)
+        self._table_waiting = scene.table is not None
         self._body_names = {self._pad: PAD, self._instrument: INSTRUMENT}
         self._body_names.update({body: name for name, body in self._pins.items()})
         self._body_names.update({state.body: name for name, state in self._rings.items()})
@@ -635,6 +640,27 @@ class ObjectTwin:
         inertia = 0.5 * (axis_inertia[0] + axis_inertia[1])
         self._servo = (0.5 * inertia * omega**2, inertia * omega, 2.0 * inertia * omega**2, 4.0 * inertia * omega)
 
+    def _near_pad_edge(self, x: float, y: float, reach: float) -> bool:
+        """Whether a point [m] (world x, y) is within `reach` of the pad's edge or beyond it."""
+        pad = self.scene.pad
+        return abs(x - pad.center[0]) > 0.5 * pad.size[0] - reach or abs(y - pad.center[1]) > 0.5 * pad.size[1] - reach
+
+    def _bring_table(self) -> None:
+        """Put the scene's table under the pad, once a ring or the jaws come over the pad's edge.
+
+        Bullet pairs every two bodies less than its contact-breaking distance (2 cm) apart, and the
+        table's pair with a ring lying on the pad (2 cm above the table) reorders the solver's contact
+        rows, which turns knife-edge outcomes (a ring squeezed out of a one-jaw press, a slipping
+        hold) although the table carries nothing. Until a ring or the instrument can reach it, the
+        table is left out of the physics, so the world on the pad is the same with or without it.
+        """
+        c, pad, table = self._client, self.scene.pad, self.scene.table
+        assert table is not None
+        shape = self._with_margin(c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[0.5 * v for v in table.size]))
+        center = (pad.center[0], pad.center[1], pad.center[2] - 0.5 * pad.size[2] - 0.5 * table.size[2])
+        self._table = self._static_body(shape, center, table.friction)
+        self._table_waiting = False
+
     def _check_overlaps(self) -> None:
         """Objects must not intersect at the start (pins stand on the pad); rings must be above the pad."""
         pad = self.scene.pad
@@ -737,6 +763,8 @@ class ObjectTwin:
         api.motors(self._instrument, self._jaw_links, pybullet.TORQUE_CONTROL, forces=torques)
         api.step()
         self._start, self._start_bullet = T1, self._target_bullet
+        if self._table_waiting and T1[2, 3] < self._T_world_pad[2, 3] + self._jaw_reach and self._near_pad_edge(T1[0, 3], T1[1, 3], self._jaw_reach):
+            self._bring_table()  # the jaws are low enough to reach under the pad's top, at its edge
         self._gripper_previous = angle
         self._tick += 1
         self.time = self._tick * settings.dt
@@ -764,6 +792,8 @@ class ObjectTwin:
             )
             self.record_event(OdtEventKind.BLOWUP, name, self._invalid)
             return
+        if self._table_waiting and self._near_pad_edge(position[0], position[1], state.ring.major_radius + state.ring.tube_radius):
+            self._bring_table()
         hold = state.hold
         if hold is None and state.clearing:
             if self._client.getClosestPoints(self._instrument, state.body, settings.touch_distance):
@@ -996,13 +1026,31 @@ class ObjectTwin:
         return T
 
     def instrument_offset(self, T_world_tcp: np.ndarray) -> tuple[float, float]:
-        """How far the physics' TCP is from a pose (4x4, world): position [m], orientation [rad]."""
+        """How far the physics' TCP is from a pose (4x4, world): position [m], orientation [rad].
+
+        Plain floats: the twin checks its sync with this on every tick.
+        """
         self._require_valid()
-        position, orientation = self._api.base_pose(self._instrument)
-        R_world_clevis = np.reshape(self._api.matrix_from_quaternion(orientation), (3, 3))
-        offset = R_world_clevis.dot(self._p_clevis_tcp) + position - T_world_tcp[:3, 3]
-        cosine = 0.5 * (float(np.vdot(R_world_clevis.dot(self._R_clevis_tcp), T_world_tcp[:3, :3])) - 1.0)
-        return math.sqrt(offset.dot(offset)), math.acos(min(1.0, max(-1.0, cosine)))
+        (px, py, pz), (x, y, z, w) = self._api.base_pose(self._instrument)
+        (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz), _ = T_world_tcp.tolist()
+        # R_world_clevis of the physics, from its unit quaternion
+        xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+        c00, c01, c02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
+        c10, c11, c12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
+        c20, c21, c22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
+        ax, ay, az = self._p_clevis_tcp_floats
+        dx = c00 * ax + c01 * ay + c02 * az + px - tx
+        dy = c10 * ax + c11 * ay + c12 * az + py - ty
+        dz = c20 * ax + c21 * ay + c22 * az + pz - tz
+        # trace((R_world_clevis R_clevis_tcp)^T R_world_tcp) = <R_world_clevis, R_world_tcp R_clevis_tcp^T>
+        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = self._R_clevis_tcp_floats
+        trace = (
+            c00 * (r00 * b00 + r01 * b01 + r02 * b02) + c01 * (r00 * b10 + r01 * b11 + r02 * b12) + c02 * (r00 * b20 + r01 * b21 + r02 * b22)
+            + c10 * (r10 * b00 + r11 * b01 + r12 * b02) + c11 * (r10 * b10 + r11 * b11 + r12 * b12) + c12 * (r10 * b20 + r11 * b21 + r12 * b22)
+            + c20 * (r20 * b00 + r21 * b01 + r22 * b02) + c21 * (r20 * b10 + r21 * b11 + r22 * b12) + c22 * (r20 * b20 + r21 * b21 + r22 * b22)
+        )  # fmt: skip
+        cosine = 0.5 * (trace - 1.0)
+        return math.sqrt(dx * dx + dy * dy + dz * dz), math.acos(min(1.0, max(-1.0, cosine)))
 
     def jaw_poses(self) -> dict[str, np.ndarray]:
         """4x4 world poses of the jaw links (URDF link frames), as the physics has them."""
@@ -1091,6 +1139,15 @@ class ObjectTwin:
 
     def _normal_force(self, body_a: int, body_b: int) -> float:
         return sum(p[9] for p in self._client.getContactPoints(body_a, body_b))
+
+    def instrument_obstacle(self) -> str | None:
+        """What keeps the instrument from its command: ``pad``, ``table`` (off the pad), a pin's name, or None."""
+        self._require_valid()
+        if self._touching(self._pad):
+            return PAD
+        if self._table is not None and self._touching(self._table):
+            return TABLE
+        return next((name for name, body in self._pins.items() if self._touching(body)), None)
 
     def _touching(self, body: int) -> bool:
         distance = self.settings.touch_distance

@@ -81,6 +81,14 @@ class Pad:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Table:
+    """The table the pad lies on: a box whose top is the pad's bottom face, centred under the pad."""
+
+    size: tuple[float, float, float]  # [m], edge lengths
+    friction: float
+
+
+@dataclass(frozen=True, kw_only=True)
 class Pin:
     """An upright cylinder standing on the pad."""
 
@@ -157,6 +165,7 @@ class Scene:
     start: StartPose
     instrument: Instrument
     pad: Pad
+    table: Table | None  # optional [table]; without one, what falls off the pad falls forever
     pins: tuple[Pin, ...]
     rings: tuple[Ring, ...]
     path: SinePath
@@ -337,6 +346,13 @@ def _parse_scene(data: dict[str, Any], source: Path) -> Scene:
         friction=pad_table.number("friction", nonnegative=True),
     )
 
+    table = None
+    if "table" in data:
+        table_table = top.table("table")
+        table = Table(size=table_table.vector3("size", positive=True), friction=table_table.number("friction", nonnegative=True))
+        if table.size[0] < pad.size[0] or table.size[1] < pad.size[1]:
+            raise AssetError(f"{source.name}: [table.size] {list(table.size)} is smaller than the pad {list(pad.size)} it carries")
+
     pins = tuple(
         Pin(
             name=t.string("name"),
@@ -393,6 +409,7 @@ def _parse_scene(data: dict[str, Any], source: Path) -> Scene:
         start=start,
         instrument=instrument,
         pad=pad,
+        table=table,
         pins=pins,
         rings=rings,
         path=path,
