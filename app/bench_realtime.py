@@ -7,7 +7,8 @@ then for `seconds` with a real headless Chromium showing the page (WebGL on the 
 inside trials count (not the store writes between them).
 
 Figures: ``period_us_p50``, ``period_us_p99`` and ``overruns`` (ticks that started more than 0.1 ms
-late) with the browser connected; ``tick_us_p99_without_client`` and ``tick_us_p99_with_client``
+after their deadline; a late tick keeps the schedule, so the ticks catching up after it count too)
+with the browser connected; ``tick_us_p99_without_client`` and ``tick_us_p99_with_client``
 (the time of `TrialLoop.tick`); ``tick_p99_ratio`` (with / without); the scheduling the simulation
 got and the machine's load average when the bench started.
 """

@@ -13,14 +13,19 @@ programs on the machine do not preempt a tick either. Three channels connect it 
 
 - requests, server -> simulation: a pipe, polled once per tick (one ``poll`` system call);
 - snapshots, simulation -> server: a seqlock slot in shared memory (:class:`SnapshotSlot`). The
-  simulation writes a pickled, immutable :class:`Snapshot` every :data:`SNAPSHOT_EVERY` ticks
-  (50 Hz) and never waits for a reader; a reader takes the newest whole one;
+  simulation writes a :class:`Snapshot` every :data:`SNAPSHOT_EVERY` ticks (50 Hz) and never waits
+  for a reader; a reader takes the newest whole one. The numbers (poses, forces, the loop's rate)
+  go as one float64 vector; the rest (phase, state, fixtures) is pickled only when it changes;
 - events, simulation -> server: a pipe of rare, small messages (ready, started, finished, ...).
 
 Pacing (:class:`Pacer`): sleep until :data:`SPIN_S` before the tick's deadline, then spin on the
-clock; a tick that starts more than :data:`LATE_S` after its deadline is an overrun; behind by more
-than :data:`MAX_LAG_S`, the schedule is reset to now (a slip) instead of racing to catch up. The
-period is measured from tick start to tick start.
+clock; a tick that starts more than :data:`LATE_S` after its deadline is an overrun; a late tick
+leaves the schedule as it was, so the next ones start as soon as they can until the loop is back on
+time; behind by more than :data:`MAX_LAG_S`, the schedule is reset to now (a slip) instead of racing
+to catch up. The period is measured from tick start to tick start. The work between ticks is kept
+off the heavy ones: a snapshot (:class:`SnapshotSchedule`) waits for a tick that leaves
+:data:`PUBLISH_SLACK_S` before the next deadline, and the cyclic garbage collector is off during a
+trial (the tick makes no reference cycles; the collector runs once the trial has ended).
 
 A person holds the handle through :class:`BrowserHand`: the browser's transform gizmo is the hand's
 intent, mapped into the device frame by :class:`GizmoMapping`, and the hand's impedance turns it into
@@ -36,11 +41,13 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import gc
 import math
 import multiprocessing
 import multiprocessing.connection
 import os
 import pickle
+import select
 import signal
 import threading
 import time
@@ -69,6 +76,7 @@ __all__ = [
     "LoopRate",
     "Pacer",
     "Snapshot",
+    "SnapshotSchedule",
     "SnapshotSlot",
     "Station",
     "StationError",
@@ -80,7 +88,9 @@ SPIN_S = 2e-4  # sleep until this long before a deadline, then spin [s]
 LATE_S = 1e-4  # a tick starting later than this after its deadline is an overrun [s]
 MAX_LAG_S = 5e-3  # further behind than this, the schedule restarts from now (a slip) [s]
 SNAPSHOT_EVERY = 20  # ticks per snapshot (50 Hz)
+PUBLISH_SLACK_S = 4e-4  # a due snapshot is written after a tick that leaves this long before the next deadline [s]
 RATE_WINDOW = 1000  # ticks over which the shown loop rate is measured
+RATE_EVERY_S = 0.5  # the shown loop rate is measured again this often [s]
 RT_PRIORITY = 20  # SCHED_FIFO priority of the simulation process (1..99)
 SNAPSHOT_CAPACITY = 1 << 20  # bytes of the shared snapshot slot
 _ZERO6 = np.zeros(6)
@@ -322,6 +332,10 @@ class Pacer:
         self._deadline = deadline + self.period_s
         return now
 
+    def time_left(self) -> float:
+        """From now to the next tick's deadline [s] (negative when the loop is behind)."""
+        return self._deadline - time.perf_counter()
+
     def worked(self, start: float, end: float) -> None:
         self.works.append(end - start)
 
@@ -329,16 +343,53 @@ class Pacer:
         periods = np.frombuffer(self.periods, dtype=float)[-window:] if self.periods else np.zeros(1)
         works = np.frombuffer(self.works, dtype=float)[-window:] if self.works else np.zeros(1)
         mean = float(periods.mean())
+        period_p50, period_p99 = _percentiles(periods, (50.0, 99.0))
+        tick_p50, tick_p99 = _percentiles(works, (50.0, 99.0))
         return LoopRate(
             hz=1.0 / mean if mean > 0 else 0.0,
-            period_us_p50=float(np.percentile(periods, 50)) * 1e6,
-            period_us_p99=float(np.percentile(periods, 99)) * 1e6,
-            tick_us_p50=float(np.percentile(works, 50)) * 1e6,
-            tick_us_p99=float(np.percentile(works, 99)) * 1e6,
+            period_us_p50=period_p50 * 1e6,
+            period_us_p99=period_p99 * 1e6,
+            tick_us_p50=tick_p50 * 1e6,
+            tick_us_p99=tick_p99 * 1e6,
             overruns=self.overruns,
             slips=self.slips,
             scheduling=scheduling,
         )
+
+
+def _percentiles(values: np.ndarray, qs: tuple[float, ...]) -> list[float]:
+    """``np.percentile(values, qs)`` (linear interpolation) from one partial sort, in a third of its time."""
+    n = len(values)
+    positions = [q / 100.0 * (n - 1) for q in qs]
+    below = [math.floor(x) for x in positions]
+    above = [min(i + 1, n - 1) for i in below]
+    ordered = np.partition(values, sorted(set(below + above)))
+    return [
+        float(ordered[lo] + (ordered[hi] - ordered[lo]) * (x - lo)) for x, lo, hi in zip(positions, below, above, strict=True)
+    ]
+
+
+class SnapshotSchedule:
+    """When the simulation writes a snapshot: every ``every`` ticks, after a tick that leaves time.
+
+    A due snapshot waits for a tick that leaves ``slack_s`` before the next deadline (the heavy
+    ticks, where SCOPE, the recorder and the semantic checks coincide, do not), for ``every`` - 1
+    ticks at most; the schedule stays on its grid, so a snapshot still comes every ``every`` ticks
+    on average. Asked after every tick.
+    """
+
+    def __init__(self, every: int = SNAPSHOT_EVERY, slack_s: float = PUBLISH_SLACK_S) -> None:
+        self.every, self.slack_s = every, slack_s
+        self._due = every  # the tick count at which the next snapshot is due
+
+    def due(self, ticks: int, time_left_s: float) -> bool:
+        """Whether to write a snapshot now, after tick number `ticks`, with `time_left_s` before the next deadline."""
+        if ticks < self._due:
+            return False
+        if time_left_s < self.slack_s and ticks < self._due + self.every - 1:
+            return False
+        self._due += self.every
+        return True
 
 
 # --------------------------------------------------------------------------------- snapshots
@@ -396,6 +447,7 @@ _NUMERIC_FIELDS: tuple[tuple[str, int], ...] = (
     ("fixture_force_N", 1),
     ("hand_inputs", 1),
     ("wall_s", 1),
+    ("rate", 7),  # LoopRate's numbers, in _RATE_NUMBERS' order
 )
 _OFFSETS: dict[str, slice] = {}
 _at = 0
@@ -405,13 +457,24 @@ for _name, _size in _NUMERIC_FIELDS:
 NUMERIC_SIZE = _at
 _MATRICES = ("T_world_tcp", "T_world_ring", "T_device_handle")
 _SCALARS = ("t", "gripper_angle", "device_grip", "distance_to_target_m", "fixture_force_N", "wall_s")
+_RATE_NUMBERS = ("hz", "period_us_p50", "period_us_p99", "tick_us_p50", "tick_us_p99", "overruns", "slips")
+
+
+def _rate_numbers(rate: LoopRate) -> tuple[float, ...]:
+    return tuple(float(getattr(rate, name)) for name in _RATE_NUMBERS)
+
+
+def _rate_of(numbers: np.ndarray, scheduling: str) -> LoopRate:
+    figures = dict(zip(_RATE_NUMBERS, numbers.tolist(), strict=True))
+    figures["overruns"], figures["slips"] = int(figures["overruns"]), int(figures["slips"])
+    return LoopRate(**figures, scheduling=scheduling)
 
 
 class SnapshotSlot:
     """Shared memory for the newest snapshot; the writer never waits, a reader retries a torn read.
 
     Two parts: the numbers of every tick (a float64 vector) and, rewritten only when it changes, the
-    pickled rest (phase, state, fixtures, rate). Seqlock: the writer makes the sequence number odd,
+    pickled rest (phase, state, fixtures). Seqlock: the writer makes the sequence number odd,
     copies, makes it even; a reader copies between two reads of the same even sequence number.
     """
 
@@ -467,7 +530,8 @@ def _assemble(seq: int, numbers: np.ndarray, static: Mapping[str, Any]) -> Snaps
     values["q"] = values["q"][: static["nq"]]
     values["clutched"] = bool(values["clutched"][0])
     values["hand_inputs"] = int(values["hand_inputs"][0])
-    fields = {k: v for k, v in static.items() if k != "nq"}
+    values["rate"] = _rate_of(values["rate"], static["scheduling"])
+    fields = {k: v for k, v in static.items() if k not in ("nq", "scheduling")}
     return Snapshot(seq=seq, **values, **fields)
 
 
@@ -504,6 +568,8 @@ class _Simulation:
     ) -> None:
         self.store, self.session_id = store, session_id
         self.requests, self.events, self.slot = requests, events, slot
+        self._requests_poll = select.poll()  # one system call a tick, without Connection.poll's selector set-up
+        self._requests_poll.register(requests.fileno(), select.POLLIN)
         self.scheduling = scheduling
         self.settings = StationSettings()
         self.loop: TrialLoop | None = None
@@ -532,7 +598,7 @@ class _Simulation:
             self.shutdown = True
 
     def handle_requests(self) -> None:
-        while not self.shutdown and self.requests.poll():
+        while not self.shutdown and self._requests_poll.poll(0):
             try:
                 kind, payload = self.requests.recv()
             except (EOFError, OSError):
@@ -668,6 +734,7 @@ class _Simulation:
         finally:
             self.handle = None
             self.publish()
+            gc.collect()  # between trials: the collector was off during the ticks
 
     def _stored_status(self, trial_id: int) -> str:
         """The trial's status in the store ("running" after a failed write: it becomes incomplete once this process ends)."""
@@ -677,27 +744,32 @@ class _Simulation:
             return "unknown"
 
     def _tick_until_done(self, loop: TrialLoop) -> None:
-        """TrialLoop.advance, one tick per period of the wall clock."""
+        """TrialLoop.advance, one tick per period of the wall clock, with the cyclic garbage collector off."""
         pacer = self.pacer
+        snapshots = SnapshotSchedule()
         clock = time.perf_counter
-        pacer.start()
-        wall_start = clock()
-        next_rate = wall_start + 0.5
-        while loop.outcome is None and self.abort_reason is None and not self.shutdown:
-            if self.paused:
-                self._hold()
-                continue
-            start = pacer.wait()
-            loop.advance()
-            pacer.worked(start, clock())
-            self.handle_requests()
-            if loop.ticks % SNAPSHOT_EVERY == 0:
-                now = clock()
-                if now >= next_rate:
-                    self._rate = pacer.rate(scheduling=self.scheduling)
-                    next_rate = now + 0.5
-                self.publish()
-        loop.wall_time_s = clock() - wall_start
+        gc.disable()  # a collection costs up to a few ms on a tick; run_trial collects once the trial has ended
+        try:
+            pacer.start()
+            wall_start = clock()
+            next_rate = wall_start + RATE_EVERY_S
+            while loop.outcome is None and self.abort_reason is None and not self.shutdown:
+                if self.paused:
+                    self._hold()
+                    continue
+                start = pacer.wait()
+                loop.advance()
+                pacer.worked(start, clock())
+                self.handle_requests()
+                if snapshots.due(loop.ticks, pacer.time_left()):
+                    now = clock()
+                    if now >= next_rate:
+                        self._rate = pacer.rate(scheduling=self.scheduling)
+                        next_rate = now + RATE_EVERY_S
+                    self.publish()
+            loop.wall_time_s = clock() - wall_start
+        finally:
+            gc.enable()
 
     def _hold(self) -> None:
         """A paused trial: no ticks, requests still served, the schedule restarts on resume."""
@@ -738,7 +810,7 @@ class _Simulation:
 
     # -------------------------------------------------------------- snapshots
     def publish(self) -> None:
-        """Write the snapshot: the numbers always, the rest when it changed (a state, the fixtures, the rate)."""
+        """Write the snapshot: the numbers always, the rest when it changed (the phase, a state, the fixtures)."""
         loop, mapping = self.loop, self.mapping
         if loop is None or mapping is None:
             return
@@ -773,12 +845,13 @@ class _Simulation:
         numbers[offsets["fixture_force_N"]] = math.sqrt(float(f.dot(f)))
         numbers[offsets["hand_inputs"]] = self.hand.inputs if self.hand is not None else 0
         numbers[offsets["wall_s"]] = time.time()
+        numbers[offsets["rate"]] = _rate_numbers(self._rate)
         fixtures = loop.pipeline.fixtures
         ids = tuple(id(x) for x in fixtures)
         if ids != self._fixture_ids:
             self._fixture_ids = ids
             self._fixtures_key += 1
-        key = (self.phase, self.paused, self.trial_id, loop.outcome, engine.sct.name, engine.state, self._fixtures_key, self._rate, self.settings)
+        key = (self.phase, self.paused, self.trial_id, loop.outcome, engine.sct.name, engine.state, self._fixtures_key, self.settings)
         static = None
         if key != self._static_key:
             self._static_key = key
@@ -797,7 +870,7 @@ class _Simulation:
                     "fixtures": fixtures,
                     "fixtures_key": self._fixtures_key,
                     "mapping": mapping,
-                    "rate": self._rate,
+                    "scheduling": self.scheduling,
                 },
                 protocol=pickle.HIGHEST_PROTOCOL,
             )

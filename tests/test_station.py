@@ -3,11 +3,14 @@ time, aborts and shutdowns stored as such, the workload rating, and `twinscope s
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
+import pickle
 import socket
 import subprocess
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -23,12 +26,16 @@ from twinscope.app.station import (
     PERIOD_S,
     BrowserHand,
     GizmoMapping,
+    LoopRate,
     Pacer,
+    SnapshotSchedule,
     SnapshotSlot,
     Station,
     StationError,
     StationSettings,
     _Simulation,
+    _assemble,
+    _percentiles,
 )
 from twinscope.app.store import StoreError, TrialStore
 from twinscope.app.teleop import load_teleop
@@ -153,6 +160,27 @@ def test_the_pacer_holds_its_period_and_counts_late_ticks() -> None:
     assert rate.period_us_p50 == pytest.approx(1000.0, rel=0.05)
     assert rate.overruns >= 1
     assert len(pacer.periods) == 299
+
+
+def test_the_loops_percentiles_are_numpys_linear_ones() -> None:
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 7, 1000, 1001):
+        values = rng.exponential(1e-3, n)
+        np.testing.assert_allclose(_percentiles(values, (50.0, 99.0)), np.percentile(values, (50.0, 99.0)), rtol=1e-12)
+        np.testing.assert_allclose(_percentiles(values, (0.0, 100.0)), (values.min(), values.max()), rtol=1e-12)
+
+
+def test_a_due_snapshot_waits_for_a_tick_that_leaves_time_and_stays_on_its_grid() -> None:
+    """Every 20 ticks, after a tick leaving 0.4 ms; the heavy tick at each multiple of 20 passes it
+    on to the next; an overloaded loop (never any time left) still gets one every 20 ticks, 19 late."""
+
+    def published(time_left_s: Callable[[int], float]) -> list[int]:
+        schedule = SnapshotSchedule(every=20, slack_s=4e-4)
+        return [tick for tick in range(1, 101) if schedule.due(tick, time_left_s(tick))]
+
+    assert published(lambda tick: 5e-4) == [20, 40, 60, 80, 100]
+    assert published(lambda tick: 1e-4 if tick % 20 == 0 else 5e-4) == [21, 41, 61, 81]
+    assert published(lambda tick: -1e-3) == [39, 59, 79, 99]
 
 
 def test_the_snapshot_slot_gives_the_newest_numbers_and_the_rest_only_when_it_changed() -> None:
@@ -297,6 +325,56 @@ def _received(events: Any) -> list[tuple[str, dict]]:
     while events.poll():
         got.append(events.recv())
     return got
+
+
+def test_the_loops_rate_goes_with_the_numbers_and_leaves_the_pickled_part_alone(tmp_path: Path) -> None:
+    """A new rate figure (twice a second) rewrites no pickled part; a reader gets it whole, with the scheduling."""
+    with TrialStore.open(tmp_path) as store:
+        simulation, _events, _server = _in_process(store)
+        simulation._prepare(StationSettings())
+        seq, numbers, version, static = simulation.slot.read()
+        fields = pickle.loads(static)
+        assert _assemble(seq, numbers, fields).rate == LoopRate(scheduling="normal")
+        rate = LoopRate(hz=998.5, period_us_p50=1000.2, period_us_p99=1093.0, tick_us_p50=431.0, tick_us_p99=870.5,
+                        overruns=12, slips=1, scheduling="normal")
+        simulation._rate = rate
+        simulation.publish()
+        seq2, numbers2, version2, static2 = simulation.slot.read(seq, version)
+        assert seq2 > seq and version2 == version and static2 is None
+        assert _assemble(seq2, numbers2, fields).rate == rate
+
+
+def test_a_trial_ticks_without_the_cyclic_collector_and_leaves_no_cycles_to_collect(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The collector is off for every tick (a collection costs a tick up to about 2 ms), on again
+    after the trial; the collections then find no garbage cycles: none piled up while it was off."""
+    collector_on_at_tick: set[bool] = set()
+    advance = TrialLoop.advance
+
+    def watched_advance(self: TrialLoop) -> bool:
+        collector_on_at_tick.add(gc.isenabled())
+        return advance(self)
+
+    monkeypatch.setattr(TrialLoop, "advance", watched_advance)
+    collected: list[int] = []
+
+    def count(phase: str, info: dict[str, int]) -> None:
+        if phase == "stop":
+            collected.append(info["collected"])
+
+    with TrialStore.open(tmp_path) as store:
+        simulation, events, _server = _in_process(store)
+        simulation._prepare(StationSettings(seed=2, time_limit_s=2.0))
+        gc.collect()
+        gc.callbacks.append(count)
+        try:
+            simulation.run_trial(StationSettings(seed=2, time_limit_s=2.0), client=None)
+        finally:
+            gc.callbacks.remove(count)
+        assert [kind for kind, _ in _received(events)][-1] == "finished"
+    assert collector_on_at_tick == {False} and gc.isenabled()
+    assert collected and not any(collected)  # every collection during run_trial, its last one included
 
 
 def test_an_unwritable_store_refuses_the_start_or_aborts_the_trial_and_the_station_goes_on(tmp_path: Path) -> None:
