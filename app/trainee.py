@@ -21,7 +21,9 @@ The intended TCP path is a sum of minimum-jerk submovements in world (Flash and 
 and Henis 1991); one of length L lasts ``max(min_movement_time, 1.875 L / v)``, v = ``peak_speed``
 on gross moves, ``fine_speed`` near objects. A gross move (reach, lift, to the path, transport) is
 a series of submovements of at most ``move_chunk``, each aimed at the target as seen when it
-starts, ``reaction_time`` apart (intermittent visual control). Phases (:class:`Phase`):
+starts, ``reaction_time`` apart (intermittent visual control); it is planned from where the TCP is
+seen, so a TCP error the servo's deadband lets stand is not carried to the next target. Phases
+(:class:`Phase`):
 
 wait ``start_delay`` -> reach (above the grasp point on the ring's tube, the jaws across the tube,
 ``hover_height`` up) -> align (corrective submovements until the seen error is within
@@ -38,7 +40,9 @@ over ``grip_open_duration``) -> retreat (``retreat_height``; a last look: if the
 With probability ``misjudged_grasp_probability`` a descent aims ``misjudged_grasp_error`` beside
 the tube (toward or away from the ring's centre). A ring seen ``drop_detect_distance`` from where it
 should hang in the jaws has dropped. Both lead to regrasp: open, back off, wait until the ring lies
-still, reach again, and carry on (on benchmark two from where the ring was lost on the path).
+still, reach again, and carry on (on benchmark two from where the ring was lost on the path). The
+task is on the pad: a ring seen off it (beside the pad or below its top) is not reached for; the
+trainee waits, as a person would for the instructor to put it back, until the trial's time limit.
 
 How it moves the handle
 -----------------------
@@ -123,8 +127,12 @@ What the logs show, median [range] per participant, benchmark 1 / benchmark 2:
 - gripper: largest closing rate VP9 1.85 rad/s, VP3 1.45, pooled 1.84; opening VP9 2.5, VP3 3.6,
   pooled 2.8. Failed closes (closed > 0.3 s, reopened before the transport): 3 of 20 attempts
   (VP9 2 of 11, VP3 1 of 9); VP3 re-entered ``valid_grasp_position`` 1.8 times a trial, VP9 1.2.
-- TCP working volume per trial: 63-82 x 46-67 x 33-53 mm; TCP height at release minus at grasp:
-  VP9 7.5 mm [2.6-11.9].
+- TCP working volume: per trial 63-82 x 46-67 x 33-53 mm; over all 16 trials with poses x 323-411,
+  y -405 to -338, z 176-231 mm. The box is tight around the path: its start (x 326.8) and trough
+  (y -401.9) lie 3.8 and 3.4 mm inside it. At the path's start (TCP x lowest while carrying, before
+  the path) people were at x 323.0-331.5, none more than 4 mm past it, assisted or not; at the
+  trough they strayed at most 7.5 mm outward (VP3, unassisted); no ring left the pad. TCP height at
+  release minus at grasp: VP9 7.5 mm [2.6-11.9].
 - TCP orientation, 16 trials with poses, written as the world rotation vector from the jaws
   pointing straight down with the same heading: the attitude the logged pick / place fixture pulls
   toward (the logged fixture torque lies along exactly that rotation, cosine median 1.00, 10th
@@ -191,6 +199,14 @@ Each parameter and where it comes from:
   pooled, expert VP9). ``rotation_drift_time_constant`` 3 s: with those amplitudes the smoothed
   Ornstein-Uhlenbeck wander (autocorrelation (1 + s / tau) exp(-s / tau)) changes by the logged
   3.6 deg in 1 s (tau 2.7 s) and 7.3 deg in 3 s (tau 3.1 s).
+- Gross moves planned from the seen TCP (no parameter): planned from where the plan was, the move
+  to the path's start carried what the gross deadband leaves of a drifting hand, or of one that
+  gave way to the path fixture during the lift, past the start: TCP x 316-322 mm (5-11 mm past the
+  start; 19 of the 28 trials outside the people's volume in the 160-trial matrix before the wrist
+  posture, up to 7.4 mm), where people stopped at most 3.8 mm past it. Planned from the seen TCP,
+  novice assisted, seeds 0-19: lowest TCP x median 322.0 -> 326.5 mm (people 323.0-331.5), trials
+  inside the people's volume 5 -> 16 of 20 (of the other four, two chased a ring the jaws had
+  pushed across the pad: 21 and 26 mm out).
 - Not calibrated: ``vision_rate`` (a 60 Hz video), ``fixation_interval`` (about three saccades a
   second), ``path_step`` (6 mm: a submovement every 0.7 s at 9 mm/s), ``min_movement_time``,
   ``correction_gain`` (2.5 /s: stable with a 0.2 s delay, gain times delay well below pi / 2),
@@ -517,6 +533,7 @@ class ScriptedTrainee:
         self._ring = scene.ring(ring)
         pin_ = scene.pin(goal_pin)
         self._pad_top = scene.pad.top_z
+        self._pad_center, self._pad_size = scene.pad.center, scene.pad.size
         self._pin_xy = (pin_.base[0], pin_.base[1])
         self._pin_radius = pin_.radius
         self._pin_top = pin_.base[2] + pin_.height
@@ -792,7 +809,9 @@ class ScriptedTrainee:
                 if not self._goal_reached and idle_for >= prm.reaction_time:
                     self._gross_chunk(frame)
             case Phase.REGRASP:
-                if self._jaws_seen_open(frame) and idle_for >= prm.reaction_time and self._ring_is_still():
+                # A ring that fell off the pad is out of the task: the trainee waits for it to be put back.
+                ready = self._jaws_seen_open(frame) and idle_for >= prm.reaction_time and self._ring_is_still()
+                if ready and self._on_pad(frame.p_ring):
                     self._enter(Phase.REACH)
             case Phase.TO_PATH:
                 self._gross_move(frame, idle_for, Phase.FOLLOW_PATH)
@@ -885,9 +904,21 @@ class ScriptedTrainee:
                 assert_never(phase)
 
     def _start_gross_move(self, goal: list[float], frame: _Frame) -> None:
+        self._plan_from_seen_tcp(frame)
         self._goal = goal
         self._goal_reached = False
         self._gross_chunk(frame)
+
+    def _plan_from_seen_tcp(self, frame: _Frame) -> None:
+        """A new movement starts where the TCP is seen: the seen error the servo's deadband lets stand (a
+        drifting hand, or one that gave way to a fixture) moves the plan, and the offset with it, so the
+        hand stays where it is and the error is not carried to the next target."""
+        error = _sub(frame.p_plan, self._perceived(frame.p_tcp, 0.0, self._fix_tcp))
+        pending = self._servo_error(frame)
+        unnoticed = [error[i] - pending[i] for i in range(3)]
+        self._plan.base = _sub(self._plan.base, unnoticed)
+        shift = self._to_device(unnoticed, offset=False)
+        self._offset = [self._offset[i] + shift[i] for i in range(3)]
 
     def _gross_chunk(self, frame: _Frame) -> None:
         """One submovement toward the goal as now seen, at most move_chunk long."""
@@ -961,6 +992,11 @@ class ScriptedTrainee:
         """The drawn path's point at arc length [m] from its start (clamped to its end)."""
         arc = self._path_arc
         return self._path_points[min(int(np.searchsorted(arc, min(length, float(arc[-1])))), len(arc) - 1)].tolist()
+
+    def _on_pad(self, p: list[float]) -> bool:
+        """A position above the pad's top face (not beside the pad, not below its top)."""
+        (x0, y0, _), (sx, sy, _) = self._pad_center, self._pad_size
+        return abs(p[0] - x0) <= 0.5 * sx and abs(p[1] - y0) <= 0.5 * sy and p[2] >= self._pad_top
 
     def _ring_seen_on_pin(self, frame: _Frame) -> bool:
         """The ring's centre is around the goal pin's axis, below its top."""

@@ -387,6 +387,43 @@ def test_a_ring_that_lands_beside_the_pin_is_picked_up_again(
     assert loop.trainee.done and loop.ring.on_pin
 
 
+def test_a_ring_that_falls_off_the_pad_is_not_chased(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
+    """The task is on the pad: a ring on the table beside it is left there (the trial runs into its time limit)."""
+    params = TraineeParameters.from_preset("intermediate", overrides={"misjudged_grasp_probability": 0.0})
+    loop = ClosedLoop.start(scene, params, 1, 2, with_robot=False, device=device, station=station)
+    while loop.trainee.phase is not Phase.TRANSPORT and loop.t < 40.0:
+        loop.run(0.01)
+    assert loop.ring.held
+    loop.ring.drop()
+    beside_pad = np.array([scene.pad.center[0] - 0.5 * scene.pad.size[0] - 0.02, scene.pad.center[1], scene.pad.top_z - scene.pad.size[2]])
+    loop.ring.T_world_ring = homogeneous(np.eye(3), beside_pad)  # it fell over the pad's edge onto the table
+    dropped_at = len(loop.tcp)
+    loop.run(20.0)
+    assert loop.trainee.phase is Phase.REGRASP  # it saw the drop, opened the jaws, and waits
+    assert "reach" not in loop.phase_names()[loop.phase_names().index("transport") :]
+    assert np.min(np.array(loop.tcp[dropped_at:])[:, 0]) > scene.pad.center[0] - 0.5 * scene.pad.size[0]
+
+
+def test_a_gross_move_starts_from_where_the_tcp_is_seen(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
+    """A push early in the lift (a fixture the hand gives way to) leaves the TCP off the plan within the deadband;
+    the move to the path's start is planned from the seen TCP, so it does not carry that error past the start."""
+    params = TraineeParameters.from_preset("novice", overrides={"misjudged_grasp_probability": 0.0, "drift_amplitude": 0.0})
+    push = np.zeros(6)
+    push[:3] = station.R_world_device.T @ np.array([-1.0, 0.0, 0.0])  # [N], toward world -x, the way to the path's start
+    loop = ClosedLoop.start(scene, params, 2, 1, with_robot=False, device=device, station=station)
+    while loop.trainee.phase is not Phase.TO_PATH and loop.t < 60.0:
+        # The first second of the lift: then the spring of the hand has relaxed, what the hand gave way stays.
+        loop.run(0.01, rendered=lambda t: push if loop.trainee.phase is Phase.LIFT and t < loop.phases[-1][0] + 1.0 else None)
+    lifted = len(loop.tcp)
+    while loop.trainee.phase is Phase.TO_PATH:
+        loop.run(0.01)
+    assert loop.trainee.phase is Phase.FOLLOW_PATH
+    start = scene.path.point(np.array([0.0]))[0]
+    grasped = round(next(t for t, phase in loop.phases if phase is Phase.LIFT) / DT)
+    assert loop.tcp[lifted - 1][0] - loop.tcp[grasped][0] < -0.004  # [m] the hand gave way during the lift
+    assert abs(loop.tcp[-1][0] - start[0]) < 0.002  # [m] perception noise; planned from the plan: the error above
+
+
 def test_a_misjudged_grasp_misses_and_is_retried(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
     params = TraineeParameters.from_preset("expert", overrides={"misjudged_grasp_probability": 1.0})
     loop = ClosedLoop.start(scene, params, 1, 4, with_robot=False, device=device, station=station)
