@@ -358,12 +358,17 @@ def test_a_yielding_hand_lets_a_steady_push_lead_the_tcp(
     assert deflections[2.0] > 0.5  # the yielding hand lets it lead, the servo holds it within a spring's give
 
 
-def test_the_trainee_regrasps_a_ring_it_sees_drop(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
-    params = TraineeParameters.from_preset("intermediate", overrides={"misjudged_grasp_probability": 0.0})
-    loop = ClosedLoop.start(scene, params, 1, 2, with_robot=False, device=device, station=station)
+def _run_until_carrying(loop: ClosedLoop) -> None:
+    """Run until the trainee carries the ring (its transport phase), at most 40 s."""
     while loop.trainee.phase is not Phase.TRANSPORT and loop.t < 40.0:
         loop.run(0.01)
     assert loop.ring.held
+
+
+def test_the_trainee_regrasps_a_ring_it_sees_drop(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
+    params = TraineeParameters.from_preset("intermediate", overrides={"misjudged_grasp_probability": 0.0})
+    loop = ClosedLoop.start(scene, params, 1, 2, with_robot=False, device=device, station=station)
+    _run_until_carrying(loop)
     loop.run(0.5)
     loop.ring.drop()  # the ring slips out of the jaws mid-transport
     loop.run(60.0)
@@ -391,9 +396,7 @@ def test_a_ring_that_falls_off_the_pad_is_not_chased(scene: Scene, device: Devic
     """The task is on the pad: a ring on the table beside it is left there (the trial runs into its time limit)."""
     params = TraineeParameters.from_preset("intermediate", overrides={"misjudged_grasp_probability": 0.0})
     loop = ClosedLoop.start(scene, params, 1, 2, with_robot=False, device=device, station=station)
-    while loop.trainee.phase is not Phase.TRANSPORT and loop.t < 40.0:
-        loop.run(0.01)
-    assert loop.ring.held
+    _run_until_carrying(loop)
     loop.ring.drop()
     beside_pad = np.array([scene.pad.center[0] - 0.5 * scene.pad.size[0] - 0.02, scene.pad.center[1], scene.pad.top_z - scene.pad.size[2]])
     loop.ring.T_world_ring = homogeneous(np.eye(3), beside_pad)  # it fell over the pad's edge onto the table
