@@ -1147,6 +1147,10 @@ class ObjectTwin:
             return PAD
         if self._table is not None and self._touching(self._table):
             return TABLE
+        return self._pin_touched()
+
+    def _pin_touched(self) -> str | None:
+        """The pin the instrument touches, or None."""
         return next((name for name, body in self._pins.items() if self._touching(body)), None)
 
     def _touching(self, body: int) -> bool:
@@ -1187,7 +1191,7 @@ class ObjectTwin:
                 raise UnknownNameError(f"object for {state}", obj, [INSTRUMENT])
             if state == "instrument_touching_pad":
                 return self._touching(self._pad)
-            return next((name for name, body in self._pins.items() if self._touching(body)), None)
+            return self._pin_touched()
         ring = self._ring_state(obj)
         if state == "ring_on_pad":
             return self._normal_force(ring.body, self._pad) >= touch
