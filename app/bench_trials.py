@@ -51,6 +51,11 @@ def human_tcp_volume(logs: Path) -> tuple[np.ndarray, np.ndarray, int]:
     return low, high, trials
 
 
+def _label(result: dict[str, Any]) -> list[Any]:
+    """Which trial of the matrix: trainee, benchmark, assistance, seed."""
+    return [result["trainee"], result["benchmark"], result["assist"], result["seed"]]
+
+
 def jobs(seeds: range) -> list[tuple[str, int, bool, int]]:
     """(trainee, benchmark, assistance, seed) of every trial of the matrix."""
     return [(t, b, a, s) for t in TRAINEES for b in (1, 2) for a in (True, False) for s in seeds]
@@ -84,7 +89,9 @@ def summarise(results: list[dict[str, Any]], seeds: range, logs: Path | None = N
     figures["novice_b2_follow_path_force_integral_Ns_on"] = integral_on
     figures["novice_b2_follow_path_force_integral_Ns_off"] = integral_off
     figures["novice_b2_follow_path_reduction_percent"] = 100.0 * (1.0 - integral_on / integral_off)
-    figures["rcm_error_max_mm"] = max(r["rcm_error_max_mm"] for r in results)
+    worst_rcm = max(results, key=lambda r: r["rcm_error_max_mm"])
+    figures["rcm_error_max_mm"] = worst_rcm["rcm_error_max_mm"]
+    figures["rcm_error_max_trial"] = _label(worst_rcm)
     figures["max_rendered_force_N"] = max(r["max_rendered_force_N"] for r in results)
     extents = np.array([np.subtract(*r["tcp_box_m"][::-1]) for r in results])
     figures["tcp_extent_mm_max"] = (extents.max(axis=0) * 1e3).tolist()
@@ -98,7 +105,8 @@ def summarise(results: list[dict[str, Any]], seeds: range, logs: Path | None = N
         ]
         figures["trials_inside_human_volume"] = f"{sum(e == 0.0 for e in excess)}/{len(excess)}"
         figures["worst_excess_outside_human_volume_mm"] = max(excess) * 1e3
-    figures["invalid"] = [[r["trainee"], r["benchmark"], r["assist"], r["seed"], r["invalid_reason"]] for r in results if r["outcome"] == "invalid"]
-    figures["failed"] = [[r["trainee"], r["benchmark"], r["assist"], r["seed"], r["outcome"], r["failures"]] for r in results if r["outcome"] != "placed"]
+        figures["outside_human_volume_mm"] = [[*_label(r), round(e * 1e3, 1)] for r, e in zip(results, excess, strict=True) if e > 0.0]
+    figures["invalid"] = [[*_label(r), r["invalid_reason"]] for r in results if r["outcome"] == "invalid"]
+    figures["failed"] = [[*_label(r), r["outcome"], r["failures"]] for r in results if r["outcome"] != "placed"]
     figures["wall_time_s_per_trial_median"] = float(np.median([r["wall_time_s"] for r in results]))
     return figures
