@@ -11,6 +11,7 @@ import pinocchio as pin
 import pytest
 
 from twinscope.app.bench_rdt import Lissajous, track
+from twinscope.twin import ik_kernel
 from twinscope.twin.errors import (
     AssetError,
     InvalidCommandError,
@@ -286,3 +287,27 @@ def test_a_target_deeper_than_the_instrument_reaches_is_pulled_back(robot: Robot
     depth = (state.T_world_tcp[:3, 3] - np.array(scene.trocar.position)) @ np.array(scene.trocar.axis)
     assert depth <= robot.max_tcp_depth + 1e-6
     assert state.rcm_error < 1e-6  # still through the trocar
+
+
+@pytest.mark.parametrize(("low", "high"), [(0.0, 1e-5), (1e-5, 1e-2), (1e-2, 3.0), (math.pi - 2e-3, math.pi)])
+def test_the_compiled_rotation_log_matches_pinocchio_from_zero_to_a_half_turn(low: float, high: float) -> None:
+    rng = np.random.default_rng(7)
+    out = np.empty(3)
+    for _ in range(200):
+        axis = rng.standard_normal(3)
+        angle = rng.uniform(low, high)
+        R = pin.exp3(angle * axis / np.linalg.norm(axis))
+        ik_kernel.log3(R, out)
+        np.testing.assert_allclose(out, pin.log3(R), rtol=0.0, atol=1e-12)
+
+
+def test_the_compiled_cholesky_solve_matches_numpy() -> None:
+    rng = np.random.default_rng(3)
+    J = rng.standard_normal((8, 9))
+    L = np.empty((8, 8))
+    manipulability = ik_kernel.fill_and_factor(np.vstack([J[:6], np.zeros((6, 9))]), np.vstack([J[6:], np.zeros((4, 9))]), np.arange(9), np.zeros(3), np.empty((8, 9)), L)
+    M = J @ J.T
+    assert manipulability == pytest.approx(math.sqrt(np.linalg.det(M)), rel=1e-10)
+    b, x = rng.standard_normal(8), np.empty(8)
+    ik_kernel.cholesky_solve(L, b, x)
+    np.testing.assert_allclose(x, np.linalg.solve(M, b), rtol=1e-10)

@@ -25,8 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg.lapack import dposv, dpotrf, dpotrs
 
+from twinscope.twin import ik_kernel
 from twinscope.twin.errors import (
     AssetError,
     InvalidCommandError,
@@ -161,15 +161,18 @@ class RobotTwin:
         self.shaft_length = float(np.linalg.norm(origin["shaft_tip"] - origin[scene.robot.shaft_frame]))
         tip_to_tcp = float(np.linalg.norm(origin[scene.robot.tcp_frame] - origin["shaft_tip"]))
         self.max_tcp_depth = self.shaft_length + tip_to_tcp
-        self._rhs = np.empty((8, 2))
+        self._active_columns = active.astype(np.int64)
         self._Ja = np.empty((8, active.size))
+        self._factor = np.zeros((8, 8))  # lower Cholesky factor of J_a J_a^T
         self._task_error = np.empty(8)
+        self._report_error = np.empty(8)
+        self._dq = np.empty(active.size)
+        self._q_next = np.empty(active.size)
+        self._no_pull = np.zeros(active.size)
         self._damped = False
         self._max_tcp_step_sq = (self.settings.max_tcp_speed * self.settings.dt) ** 2
         self._max_rotation_step_sq = (self.settings.max_tcp_angular_speed * self.settings.dt) ** 2
         self._limit_row_weights = np.array([1.0, 1.0, 1.0, 0.05, 0.05, 0.05, 100.0, 100.0])  # trocar over TCP
-        self._trocar_coupling = np.zeros((2, 6))
-        self._trocar_coupling[0, 0] = self._trocar_coupling[1, 1] = 1.0
 
         self.q = pin.neutral(model)
         self.reset()
@@ -252,13 +255,10 @@ class RobotTwin:
         R_des = T_world_tcp[:3, :3]
         dq, _ = self._solve(p_des, R_des, nullspace=True)
 
-        ratio = float((np.abs(dq) * self._inv_step_limit).max())
-        velocity_limited = ratio > 1.0
-        if velocity_limited:
-            dq /= ratio
-        q_active = self.q[self._active] + dq
-        clipped = np.minimum(np.maximum(q_active, self._q_lower), self._q_upper)
-        position_limited = bool((clipped != q_active).any())
+        clipped = self._q_next
+        velocity_limited, position_limited = ik_kernel.limit_step(
+            self.q, self._active_columns, dq, self._inv_step_limit, self._q_lower, self._q_upper, clipped
+        )
         if position_limited:
             clipped = self._q_at_limits(clipped)
         self.q[self._active] = clipped
@@ -314,42 +314,27 @@ class RobotTwin:
 
         dq = J_a^T (J_a J_a^T + lambda^2 I)^-1 (e - J_a z) + z, with z the null-space pull (zero for
         `nullspace=False`); lambda grows from 0 as the manipulability sqrt(det(J_a J_a^T)) falls below
-        its threshold. Returns dq [rad] of the motion joints and the task error e.
+        its threshold. With the pull, a far target moves the TCP at most at the task speed limits
+        while the trocar error is corrected in full (scaling the whole joint step down instead would
+        scale the trocar's correction with it and let the shaft drift off the trocar). Returns dq
+        [rad] of the motion joints and the task error e.
         """
-        J_a, task_error = self._augmented(p_des, R_des)
+        J_a, task_error = self._Ja, self._task_error
+        ik_kernel.task_error(p_des, R_des, self._p_tcp, self._R_tcp, self._trocar_in_shaft, task_error)
         if nullspace:
-            # A far target moves the TCP at most at the task speed limits, while the trocar error is
-            # corrected in full: scaling the whole joint step down instead would scale the trocar's
-            # correction with it and let the shaft drift off the trocar.
-            e = task_error
-            p2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
-            if p2 > self._max_tcp_step_sq:
-                e[:3] *= math.sqrt(self._max_tcp_step_sq / p2)
-            w2 = e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
-            if w2 > self._max_rotation_step_sq:
-                e[3:6] *= math.sqrt(self._max_rotation_step_sq / w2)
-        rhs = self._rhs
-        rhs[:, 0] = task_error
-        if nullspace:
-            z = self._nullspace_scale * (self.q[self._active] - self._q_rest)
-            rhs[:, 1] = J_a.dot(z)
+            pull, max_step_sq, max_rotation_sq = self._nullspace_scale, self._max_tcp_step_sq, self._max_rotation_step_sq
         else:
-            z = None
-            rhs[:, 1] = 0.0
+            pull, max_step_sq, max_rotation_sq = self._no_pull, math.inf, math.inf
         threshold = self.settings.manipulability_threshold
         self._damped = self._manipulability < threshold
-        if self._damped:
-            damping = self.settings.damping_max * (1.0 - self._manipulability / threshold)
-            M = J_a.dot(J_a.T)
-            M.flat[::9] += damping * damping
-            _, solution, info = dposv(M, rhs)
-            if info != 0:  # only reachable with damping_max = 0 at an exact singularity
-                solution = np.linalg.lstsq(M, rhs, rcond=None)[0]
-        else:
-            solution, _ = dpotrs(self._cholesky, rhs)
-        dq = J_a.T.dot(solution[:, 0] - solution[:, 1])
-        if z is not None:
-            dq += z
+        damping = self.settings.damping_max * (1.0 - self._manipulability / threshold) if self._damped else 0.0
+        dq = self._dq
+        q, columns, q_rest = self.q, self._active_columns, self._q_rest
+        if not ik_kernel.ik_step(
+            J_a, self._factor, self._manipulability > 0.0, damping, task_error, q, columns, q_rest, pull, max_step_sq, max_rotation_sq, dq
+        ):  # only reachable with damping_max = 0 at an exact singularity
+            z = pull * (q[self._active] - q_rest)
+            dq[:] = J_a.T.dot(np.linalg.lstsq(J_a.dot(J_a.T), task_error - J_a.dot(z), rcond=None)[0]) + z
         return dq, task_error
 
     def _update_kinematics(self) -> None:
@@ -366,39 +351,15 @@ class RobotTwin:
         self._R_tcp = T_tcp.rotation
         # The trocar point in shaft coordinates: (x, y) is its lateral offset from the shaft axis.
         self._trocar_in_shaft = pin.updateFramePlacement(model, data, self._shaft_id).actInv(self._r_trocar)
-        J_a = self._fill_augmented_jacobian()
-        cholesky, info = dpotrf(J_a.dot(J_a.T))
-        self._cholesky = cholesky if info == 0 else None
-        # sqrt(det(J_a J_a^T)) = product of the factor's diagonal.
-        self._manipulability = float(cholesky.diagonal().prod()) if info == 0 else 0.0
-
-    def _fill_augmented_jacobian(self) -> np.ndarray:
-        """J_a (8 x 9) at the cached kinematics, into a reused buffer.
-
-        The trocar rows are the velocity of the shaft point at the trocar, v = v_s + w x r (shaft
-        axes, r the trocar in shaft coordinates), keeping its x and y components.
-        """
-        model, data = self.model, self.data
-        J_a = self._Ja
-        J_a[:6] = pin.getFrameJacobian(model, data, self._tcp_id, _LWA)[:, self._active]
-        J_shaft = pin.getFrameJacobian(model, data, self._shaft_id, _LOCAL)[:, self._active]
-        rx, ry, rz = self._trocar_in_shaft.tolist()
-        coupling = self._trocar_coupling  # rows [1, 0, 0, 0, rz, -ry] and [0, 1, 0, -rz, 0, rx]
-        coupling[0, 4] = rz
-        coupling[0, 5] = -ry
-        coupling[1, 3] = -rz
-        coupling[1, 5] = rx
-        J_a[6:] = coupling.dot(J_shaft)
-        return J_a
-
-    def _augmented(self, p_des: np.ndarray, R_des: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """J_a (8 x 9, cached) and the task error [p_des - p; log(R_des R^T); trocar lateral offset]."""
-        J_a = self._Ja
-        error = self._task_error
-        error[:3] = p_des - self._p_tcp
-        error[3:6] = pin.log3(R_des.dot(self._R_tcp.T))
-        error[6:] = self._trocar_in_shaft[:2]
-        return J_a, error
+        # sqrt(det(J_a J_a^T)), the product of the factor's diagonal; 0 where J_a is singular.
+        self._manipulability = ik_kernel.fill_and_factor(
+            pin.getFrameJacobian(model, data, self._tcp_id, _LWA),
+            pin.getFrameJacobian(model, data, self._shaft_id, _LOCAL),
+            self._active_columns,
+            self._trocar_in_shaft,
+            self._Ja,
+            self._factor,
+        )
 
     def _report(
         self,
@@ -409,16 +370,16 @@ class RobotTwin:
         gripper_limited: bool,
         insertion_limited: bool,
     ) -> RdtState:
-        rotation_error = pin.log3(R_des.dot(self._R_tcp.T))
-        position_error = p_des - self._p_tcp
-        trocar = self._trocar_in_shaft
+        error = self._report_error
+        ik_kernel.task_error(p_des, R_des, self._p_tcp, self._R_tcp, self._trocar_in_shaft, error)
+        e0, e1, e2, e3, e4, e5, e6, e7 = error.tolist()
         return RdtState(
             q=self.q.copy(),
             T_world_tcp=self._T_tcp.homogeneous,
             gripper_angle=self._gripper_angle,
-            rcm_error=math.hypot(trocar.item(0), trocar.item(1)),
-            tcp_position_error=math.sqrt(position_error.dot(position_error)),
-            tcp_orientation_error=math.sqrt(rotation_error.dot(rotation_error)),
+            rcm_error=math.hypot(e6, e7),
+            tcp_position_error=math.sqrt(e0 * e0 + e1 * e1 + e2 * e2),
+            tcp_orientation_error=math.sqrt(e3 * e3 + e4 * e4 + e5 * e5),
             velocity_limited=velocity_limited,
             position_limited=position_limited,
             gripper_limited=gripper_limited,
@@ -503,7 +464,8 @@ class RobotTwin:
             tau = tau_poi if tau is None else tau + tau_poi
         if tau is None:
             tau = np.zeros(self._Ja.shape[1])
-        if self._cholesky is None:
+        if self._manipulability == 0.0:
             raise TwinscopeError("the augmented Jacobian is singular here: eq. (1) has no unique mapping")
-        w_a, _ = dpotrs(self._cholesky, self._Ja.dot(tau))
+        w_a = np.empty(8)
+        ik_kernel.cholesky_solve(self._factor, self._Ja.dot(tau), w_a)
         return w_a[:6], w_a[6:]
