@@ -684,7 +684,9 @@ class ScriptedTrainee:
         return self._perceived(p, _norm(_sub(p, frame.p_tcp)), self._fix_target)
 
     def _grasp_point(self, frame: _Frame) -> list[float]:
-        """TCP position for grasping the ring's tube with the jaws across it, nearest the seen TCP."""
+        """TCP position for grasping the ring's tube with the jaws across it: on the tube's side where the
+        ring's centre lies along the jaws' +x, as the people of the logs grasped it (the scene's
+        ``[logs] tcp_yaw``), ``grasp_height`` above the tube's centre."""
         n, x = frame.z_ring, frame.x_tcp
         along = x[0] * n[0] + x[1] * n[1] + x[2] * n[2]
         u = [x[0] - along * n[0], x[1] - along * n[1], x[2] - along * n[2]]
@@ -693,10 +695,7 @@ class ScriptedTrainee:
             u, length = [1.0, 0.0, 0.0], 1.0
         r = self._ring.major_radius / length
         c = frame.p_ring
-        candidates = ([c[i] + r * u[i] for i in range(3)], [c[i] - r * u[i] for i in range(3)])
-        best = min(candidates, key=lambda q: _norm(_sub(q, frame.p_tcp)))
-        best[2] += self.params.grasp_height
-        return best
+        return [c[0] - r * u[0], c[1] - r * u[1], c[2] - r * u[2] + self.params.grasp_height]
 
     # ------------------------------------------------------------------ vision frame: decide
     def _look(self, obs: Observation) -> None:

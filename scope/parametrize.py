@@ -7,9 +7,14 @@ scene and from the context C at the moment the state is entered:
   orientation the jaws pointing down with the TCP's current heading (the user keeps the yaw);
 - ``attractive`` at ``target_via_reference`` (place): the same, moved by the reference-to-TCP
   offset, so that the TCP inside it puts the reference (the ring) on the target (the pin);
+- ``attractive`` at ``target_tube`` (pick): the same on the vertical axis through the grasp point
+  on the ring's tube (:func:`tube_point`), where the jaws will close, instead of the ring's centre;
 - ``repulsive`` at ``pad``: the pad's box, grown by ``margin``;
 - ``path`` at ``scene_path``: the scene's benchmark path;
 - ``gripper_wall``: a detent on the gripper angle.
+
+An attractive or path fixture takes the SCT's s_f table when it gives one, else the fixture
+library's default scale; ``height`` raises an attractive pose above its anchor [m].
 
 Fixtures whose pose does not depend on the context are built once per distinct spec and reused,
 so one that stays active across a state (or SCT) change keeps its state in the pipeline.
@@ -41,6 +46,19 @@ def workspace_limit(scene: Scene) -> WorkspaceLimitParams:
     return WorkspaceLimitParams(normal=(0.0, 0.0, 1.0), offset=bottom, pois=("tcp", "wrist"))
 
 
+def tube_point(T_world_ring: np.ndarray, major_radius: float, T_world_tcp: np.ndarray) -> np.ndarray:
+    """Grasp point [m, world] on the tube's centre circle, where the jaws will close: one major radius
+    [m] from the ring's centre along minus the TCP's x axis (the jaws' closing axis) projected onto the
+    ring's plane, so that the ring's centre lies on the jaws' +x side as at the grasps of the human
+    logs (the scene's ``[logs] tcp_yaw``).
+    """
+    n = T_world_ring[:3, 2]
+    x = T_world_tcp[:3, 0] - np.dot(T_world_tcp[:3, 0], n) * n
+    if np.linalg.norm(x) < 1e-6:  # the jaws close along the ring's axis: take the ring's own x
+        x = T_world_ring[:3, 0]
+    return T_world_ring[:3, 3] - major_radius * x / np.linalg.norm(x)
+
+
 def _jaws_down(T_world_tcp: np.ndarray) -> np.ndarray:
     """Rotation with z pointing down and x along the TCP's current x, levelled."""
     x = T_world_tcp[:3, 0].copy()
@@ -57,6 +75,7 @@ class FixtureFactory:
 
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
+        self._major_radius = scene.ring("ring").major_radius  # [m] of the ring the SCTs' `ring` target is
         self._static: dict[tuple[object, ...], FixtureParams] = {}
 
     def build(self, sct: Sct, specs: tuple[FixtureSpec, ...], context: ContextView, T_world_tcp: np.ndarray) -> list[FixtureParams]:
@@ -67,8 +86,11 @@ class FixtureFactory:
         if spec.kind == "attractive":
             T_world_af = np.eye(4)
             T_world_af[:3, :3] = _jaws_down(T_world_tcp)
-            target = np.asarray(context.T_world_tar)[:3, 3]  # type: ignore[attr-defined]
-            if spec.anchor == "target_via_reference":
+            T_world_tar = np.asarray(context.T_world_tar)  # type: ignore[attr-defined]
+            target = T_world_tar[:3, 3]
+            if spec.anchor == "target_tube":
+                target = tube_point(T_world_tar, self._major_radius, T_world_tcp)
+            elif spec.anchor == "target_via_reference":
                 reference = np.asarray(context.T_world_ref)[:3, 3]  # type: ignore[attr-defined]
                 target = target + (T_world_tcp[:3, 3] - reference)
             T_world_af[:3, 3] = target
@@ -79,8 +101,9 @@ class FixtureFactory:
                 rd_af=p["rd_af"],
                 poi="tcp",
                 **{k: p[k] for k in ("stiffness", "damping", "rotational_stiffness") if k in p},
+                **({} if spec.s_f is None else {"s_f": spec.s_f}),
             )
-        key = (spec.kind, spec.anchor, spec.pois, tuple(sorted(p.items())))
+        key = (spec.kind, spec.anchor, spec.pois, tuple(sorted(p.items())), spec.s_f)
         if key in self._static:
             return self._static[key]
         built: FixtureParams
@@ -102,6 +125,7 @@ class FixtureFactory:
                 td_af=p["td_af"],
                 poi="tcp",
                 **{k: p[k] for k in ("stiffness", "damping") if k in p},
+                **({} if spec.s_f is None else {"s_f": spec.s_f}),
             )
         elif spec.kind == "gripper_wall":
             built = GripperWallParams(angle=p["angle"], force=p["force"], width=p["width"])

@@ -13,6 +13,11 @@ Conditions are short strings:
   a millimetre slip ("d < 20") is caught;
 - ``"SEMANTIC"`` or ``"not SEMANTIC"`` with SEMANTIC one of :data:`SEMANTIC_STATES`, about the SCT's
   ring; ``"ring_on_pin == NAME"`` for a particular pin.
+
+An attractive or path fixture may give its force scale s_f(d) as a table, ``s_f_distances`` [m]
+(strictly increasing, from 0) and ``s_f_scales`` (in [0, 1]), one scale per distance, linear in
+between (:class:`~twinscope.fixtures.TableScale`); without them the fixture library's default
+scale applies.
 """
 
 from __future__ import annotations
@@ -23,9 +28,11 @@ import tomllib
 from collections import deque
 from dataclasses import dataclass
 from importlib import resources
+from itertools import pairwise
 from pathlib import Path
 from typing import Any, Literal, get_args
 
+from twinscope.fixtures.params import TableScale
 from twinscope.twin.errors import TwinscopeError
 
 
@@ -80,10 +87,15 @@ FIXTURE_PARAMETERS: dict[str, dict[str, tuple[str, float, float]]] = {
         "width": ("rad", 0.0, 0.1),
     },
 }
+# The s_f(d) table of an attractive or path fixture: distances [m] (their plausible range) and scales.
+SCALE_TABLE_KINDS = ("attractive", "path")
+SCALE_TABLE_KEYS = ("s_f_distances", "s_f_scales")
+SCALE_TABLE_MAX_DISTANCE = 0.5  # [m]
 # Where a fixture sits: the SCT's target (for place: shifted so that the reference, the ring, would
-# sit on the target when the TCP is at the fixture), or a scene object named by kind.
+# sit on the target when the TCP is at the fixture; target_tube: the grasp point on a ring target's
+# tube), or a scene object named by kind.
 FIXTURE_ANCHORS: dict[str, tuple[str, ...]] = {
-    "attractive": ("target", "target_via_reference"),
+    "attractive": ("target", "target_via_reference", "target_tube"),
     "repulsive": ("pad",),
     "path": ("scene_path",),
     "gripper_wall": ("gripper",),
@@ -126,6 +138,7 @@ class FixtureSpec:
     anchor: str
     pois: tuple[str, ...]
     parameters: dict[str, float]
+    s_f: TableScale | None = None  # the force scale's table; None: the fixture library's default
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -259,11 +272,41 @@ class _Table:
             raise SctError(f"{self.where(key)} must be between 0 and 10 s, got {value!r}")
         return value
 
+    def numbers(self, key: str) -> tuple[float, ...]:
+        values = self.get(key, list)
+        if not values or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+            raise SctError(f"{self.where(key)} must be a non-empty list of finite numbers, got {values!r}")
+        return tuple(float(v) for v in values)
+
     def conditions(self, key: str) -> tuple[Condition, ...]:
         values = self.get(key, list)
         if not values:
             raise SctError(f"{self.where(key)} must list at least one condition")
         return tuple(parse_condition(v, self.where(key)) for v in values)
+
+
+def _scale_table(table: _Table) -> TableScale | None:
+    """The fixture's s_f table (``s_f_distances``, ``s_f_scales``); None when it gives neither key."""
+    given = [key for key in SCALE_TABLE_KEYS if key in table.data]
+    if not given:
+        return None
+    if len(given) == 1:
+        missing = next(key for key in SCALE_TABLE_KEYS if key not in given)
+        raise SctError(f"{table.where(missing)} is missing: {given[0]} needs it (one scale per distance)")
+    distances = table.numbers("s_f_distances")
+    scales = table.numbers("s_f_scales")
+    if len(scales) != len(distances):
+        raise SctError(f"{table.where('s_f_scales')} has {len(scales)} values but s_f_distances has {len(distances)}; give one scale per distance")
+    if distances[0] < 0.0 or any(b <= a for a, b in pairwise(distances)):
+        raise SctError(f"{table.where('s_f_distances')} must be >= 0 and strictly increasing, got {list(distances)}")
+    if distances[-1] > SCALE_TABLE_MAX_DISTANCE:
+        raise SctError(
+            f"{table.where('s_f_distances')}: {distances[-1]:g} m is outside the plausible range [0, {SCALE_TABLE_MAX_DISTANCE:g}] m (SI units)"
+        )
+    bad = [s for s in scales if not 0.0 <= s <= 1.0]
+    if bad:
+        raise SctError(f"{table.where('s_f_scales')} must lie in [0, 1], got {bad[0]!r}")
+    return TableScale(distances=distances, scales=scales)
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
@@ -292,8 +335,10 @@ def load_sct(path: Path, known_scts: tuple[str, ...] = ()) -> Sct:
         table = _Table(raw, path, f"fixtures.{fixture_name}")
         kind = table.choice("kind", get_args(FixtureKind))
         allowed = FIXTURE_PARAMETERS[kind]
-        table.only(("kind", "anchor", "pois", *allowed))
+        table.only(("kind", "anchor", "pois", *allowed, *(SCALE_TABLE_KEYS if kind in SCALE_TABLE_KINDS else ())))
         anchor = table.choice("anchor", FIXTURE_ANCHORS[kind], FIXTURE_ANCHORS[kind][0])
+        if anchor == "target_tube" and target != "ring":
+            raise SctError(f"{table.where('anchor')} is 'target_tube', which needs [sct.target] = 'ring', not {target!r}")
         pois = tuple(table.get("pois", list, ["tcp"]))
         for poi in pois:
             if poi not in POINTS_OF_INTEREST:
@@ -305,7 +350,9 @@ def load_sct(path: Path, known_scts: tuple[str, ...] = ()) -> Sct:
                 if not (math.isfinite(value) and low <= value <= high):
                     raise SctError(f"{table.where(key)} = {value!r} {unit} is outside [{low:g}, {high:g}] {unit}")
                 parameters[key] = float(value)
-        fixtures[fixture_name] = FixtureSpec(name=fixture_name, kind=kind, anchor=anchor, pois=pois, parameters=parameters)  # type: ignore[arg-type]
+        fixtures[fixture_name] = FixtureSpec(
+            name=fixture_name, kind=kind, anchor=anchor, pois=pois, parameters=parameters, s_f=_scale_table(table)  # type: ignore[arg-type]
+        )
 
     states: dict[str, tuple[str, ...]] = {}
     state_skills: dict[str, Skill] = {}

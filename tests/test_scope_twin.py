@@ -1,17 +1,25 @@
-"""SCOPE on the real digital twin: the ODT issue's scripted motion, states in order, fixtures per state."""
+"""SCOPE on the real digital twin: the ODT issue's scripted motion, states in order, fixtures per state;
+the calibrated pick fixture as the factory poses it."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import numpy as np
 import pytest
 
 from tests.test_scope_engine import BENCHMARK_TWO_STATES
 from twinscope.app.bench_odt import pick_and_place
 from twinscope.app.bench_scope import SCENE_OBJECTS, ScriptedScopeRun, scripted_scope_run
 from twinscope.app.paper_metrics import skill_of_state
+from twinscope.fixtures import AttractiveParams, LorentzianScale, attractive_wrench
 from twinscope.scope.engine import ScopeEngine
+from twinscope.scope.parametrize import FixtureFactory, tube_point
 from twinscope.scope.sct import load_benchmark
 from twinscope.twin.digital_twin import DigitalTwin
-from twinscope.twin.scene import Scene
+from twinscope.twin.scene import Scene, homogeneous, rpy_to_matrix
 
 KIND_CLASS = {"attractive": "AttractiveParams", "repulsive": "RepulsiveParams", "path": "PathParams", "gripper_wall": "GripperWallParams"}
 
@@ -43,7 +51,7 @@ def test_each_state_activates_the_fixtures_its_file_names(run_two: ScriptedScope
     pick_down = [built for sct, state, _, built in run_two.fixtures_by_state if (sct, state) == ("pick", "ring_grasped")]
     assert pick_down and "AttractiveParams" in pick_down[0]  # guided until the jaws hold the ring
     assert "AttractiveParams" not in by_state["ring_grasped"]  # the transport's ring_grasped: the last one seen
-    assert by_state["placed"] == ()
+    assert by_state["placed"] == ("RepulsiveParams", "AttractiveParams")  # the pin attractor stays on after the release
 
 
 def test_benchmark_one_carries_without_the_path_fixture(scene: Scene) -> None:
@@ -69,3 +77,82 @@ def test_a_drop_on_the_path_leads_back_to_pick(scene: Scene) -> None:
     after = states[states.index("transition_with_spline") + 1 :]
     assert after and after[0] == "init_state"  # back to pick's start: a regrasp is needed
     assert engine.sct.name == "pick"
+
+
+def _ring_and_tcp(scene: Scene, tcp_yaw: float, tcp_tilt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The scene's ring turned about its axis, and a TCP 25 mm above and beside it, jaws down but tilted."""
+    ring = scene.ring("ring")
+    T_world_ring = homogeneous(rpy_to_matrix((0.0, 0.0, 0.7)), ring.center)
+    T_world_tcp = homogeneous(rpy_to_matrix((math.pi + tcp_tilt, 0.0, tcp_yaw)), np.add(ring.center, (0.006, -0.004, 0.025)))
+    return T_world_ring, T_world_tcp
+
+
+def _pick_fixture(scene: Scene, T_world_ring: np.ndarray, T_world_tcp: np.ndarray) -> AttractiveParams:
+    """The attractive fixture of pick's close_to_ring as the factory builds it on entering the state."""
+    pick = load_benchmark(1).sct("pick")
+    context = SimpleNamespace(T_world_ref=T_world_tcp, T_world_tar=T_world_ring)
+    specs = tuple(pick.fixtures[name] for name in pick.states["close_to_ring"] if pick.fixtures[name].kind == "attractive")
+    (af,) = FixtureFactory(scene).build(pick, specs, context, T_world_tcp)  # type: ignore[arg-type]
+    assert isinstance(af, AttractiveParams)
+    return af
+
+
+@pytest.mark.parametrize(("tcp_yaw", "tcp_tilt"), [(0.0, 0.0), (-2.0, 0.2), (2.5, -0.3)])
+def test_target_tube_is_the_grasp_point_on_the_tube_along_the_tcp_x_axis(scene: Scene, tcp_yaw: float, tcp_tilt: float) -> None:
+    ring = scene.ring("ring")
+    T_world_ring, T_world_tcp = _ring_and_tcp(scene, tcp_yaw, tcp_tilt)
+    point = tube_point(T_world_ring, ring.major_radius, T_world_tcp)
+    centre = T_world_ring[:3, 3]
+    assert point[2] == pytest.approx(centre[2], abs=1e-12)  # on the tube's centre circle: the ring lies flat
+    assert np.linalg.norm(point - centre) == pytest.approx(ring.major_radius, abs=1e-12)
+    x = T_world_tcp[:3, 0].copy()
+    x[2] = 0.0
+    np.testing.assert_allclose((centre - point) / ring.major_radius, x / np.linalg.norm(x), atol=1e-12)  # centre on the jaws' +x side
+    af = _pick_fixture(scene, T_world_ring, T_world_tcp)
+    np.testing.assert_allclose(af.T_world_af[:3, 3], point + (0.0, 0.0, 0.020), atol=1e-12)  # 20 mm above the grasp point
+    np.testing.assert_allclose(af.T_world_af[:3, 2], (0.0, 0.0, -1.0), atol=1e-12)  # a vertical axis
+
+
+def test_the_pick_fixture_pulls_horizontally_toward_the_grasp_axis(scene: Scene) -> None:
+    ring = scene.ring("ring")
+    T_world_ring, T_world_entry = _ring_and_tcp(scene, -2.0, 0.2)
+    af = _pick_fixture(scene, T_world_ring, T_world_entry)
+    axis = tube_point(T_world_ring, ring.major_radius, T_world_entry)[:2]
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        T = T_world_entry.copy()
+        T[:3, 3] = (*(axis + rng.uniform(-0.012, 0.012, 2)), af.T_world_af[2, 3] + rng.uniform(-0.02, 0.02))
+        f = attractive_wrench(T, np.zeros(6), af)[:3]
+        radial = axis - T[:2, 3]
+        if np.linalg.norm(radial) <= af.td_af:
+            assert np.array_equal(f, np.zeros(3))
+            continue
+        assert f[2] == pytest.approx(0.0, abs=1e-9)  # horizontal
+        np.testing.assert_allclose(f[:2] / np.linalg.norm(f[:2]), radial / np.linalg.norm(radial), atol=1e-9)  # toward the axis
+
+
+def test_the_pick_fixture_falls_off_by_its_table(scene: Scene) -> None:
+    T_world_ring, T_world_tcp = _ring_and_tcp(scene, 0.3, 0.0)
+    af = _pick_fixture(scene, T_world_ring, T_world_tcp)
+    table = load_benchmark(1).sct("pick").fixtures["ring_attractor"].s_f
+    assert table is not None and af.s_f == table
+    origin, rho = af.T_world_af[:3, 3], 0.005  # the POI 5 mm off the axis, moved along it
+    distances = np.array(table.distances)
+    expected = np.array(table.scales)
+    middles = 0.5 * (distances[1:] + distances[:-1])
+    for d, scale in (*zip(distances, expected, strict=True), *zip(middles, 0.5 * (expected[1:] + expected[:-1]), strict=True)):
+        if d < rho:
+            continue
+        T = T_world_tcp.copy()
+        T[:3, 3] = origin + (rho, 0.0, -math.sqrt(d * d - rho * rho))
+        f = np.linalg.norm(attractive_wrench(T, np.zeros(6), af)[:3])
+        assert f == pytest.approx(2400.0 * (rho - 0.001) * scale, rel=1e-9, abs=1e-12)
+
+
+def test_an_attractive_fixture_without_a_table_keeps_the_default_scale(scene: Scene) -> None:
+    pick = load_benchmark(1).sct("pick")
+    spec = dataclasses.replace(pick.fixtures["ring_attractor"], s_f=None)
+    T_world_ring, T_world_tcp = _ring_and_tcp(scene, 0.0, 0.0)
+    context = SimpleNamespace(T_world_ref=T_world_tcp, T_world_tar=T_world_ring)
+    (af,) = FixtureFactory(scene).build(pick, (spec,), context, T_world_tcp)  # type: ignore[arg-type]
+    assert isinstance(af, AttractiveParams) and af.s_f == LorentzianScale()

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from twinscope.fixtures import TableScale
 from twinscope.scope.sct import SctError, load_benchmark, load_sct, parse_condition, sct_folder
 
 
@@ -62,7 +63,16 @@ BROKEN_VARIANTS = [
     ('"d > 0.04"', '"distance > 0.04"', "unknown quantity 'distance'.*quantities are: d, dxy"),
     ('"not ring_grasped"', '"not ring_flying"', "unknown condition 'not ring_flying'; semantic states are: ring_grasped"),
     ('dwell = 0.05\n', 'dwel = 0.05\n', '\\[transitions\\[1\\]\\.dwel\\] is not a known key; valid keys are: from, to, when, dwell'),
-    ('stiffness = 400.0', 'stiffness = 5000.0', '\\[fixtures.ring_attractor.stiffness\\] = 5000.0 N/m is outside \\[0, 4000\\] N/m'),
+    ('stiffness = 2400.0', 'stiffness = 5000.0', '\\[fixtures.ring_attractor.stiffness\\] = 5000.0 N/m is outside \\[0, 4000\\] N/m'),
+    ('anchor = "target_tube"', 'anchor = "ring_tube"', "\\[fixtures.ring_attractor.anchor\\] is 'ring_tube'; valid choices are: target, target_via_reference, target_tube"),
+    ('s_f_scales = [1.0, 0.85,', 's_f_scales = [0.85,', "\\[fixtures.ring_attractor.s_f_scales\\] has 11 values but s_f_distances has 12"),
+    ('s_f_distances = [0.0, 0.0025,', 's_f_distances = [0.0, 0.0,', "\\[fixtures.ring_attractor.s_f_distances\\] must be >= 0 and strictly increasing"),
+    ('s_f_distances = [0.0,', 's_f_distances = [-0.001,', "\\[fixtures.ring_attractor.s_f_distances\\] must be >= 0 and strictly increasing"),
+    ('0.025, 0.0275]', '0.025, 27.5]', "\\[fixtures.ring_attractor.s_f_distances\\]: 27.5 m is outside the plausible range \\[0, 0.5\\] m"),
+    ('s_f_scales = [1.0,', 's_f_scales = [1.5,', "\\[fixtures.ring_attractor.s_f_scales\\] must lie in \\[0, 1\\], got 1.5"),
+    ('s_f_scales = [1.0,', 's_f_scales = ["full",', "\\[fixtures.ring_attractor.s_f_scales\\] must be a non-empty list of finite numbers"),
+    ('s_f_scales = [1.0, 0.85, 0.68, 0.52, 0.37, 0.24, 0.155, 0.095, 0.052, 0.023, 0.006, 0.0]\n', '', "\\[fixtures.ring_attractor.s_f_scales\\] is missing: s_f_distances needs it"),
+    ('pd_rf = 0.004\n', 'pd_rf = 0.004\ns_f_scales = [1.0]\n', "\\[fixtures.pad_guard.s_f_scales\\] is not a known key"),
     ('kind = "attractive"', 'kind = "magnetic"', "\\[fixtures.ring_attractor.kind\\] is 'magnetic'; valid choices are: attractive, repulsive, path, gripper_wall"),
     ('start = "init_state"', 'start = "begin"', "\\[sct.start\\] is 'begin'; valid choices are: init_state, start_state"),
     ('pois = ["tcp", "wrist", "shaft_tip"]', 'pois = ["tcp", "elbow"]', "unknown point of interest 'elbow'; valid ones are: tcp, wrist"),
@@ -85,6 +95,29 @@ def test_a_broken_sct_file_gives_one_clear_error(tmp_path: Path, original: str, 
     with pytest.raises(SctError, match=message) as caught:
         load_benchmark(2, folder)
     assert "pick.toml" in str(caught.value)
+
+
+def test_the_shipped_scale_tables_are_read() -> None:
+    two = load_benchmark(2)
+    ring = two.sct("pick").fixtures["ring_attractor"]
+    assert ring.anchor == "target_tube" and ring.parameters["height"] == 0.020
+    assert ring.s_f == TableScale(
+        distances=(0.0, 0.0025, 0.005, 0.0075, 0.01, 0.0125, 0.015, 0.0175, 0.02, 0.0225, 0.025, 0.0275),
+        scales=(1.0, 0.85, 0.68, 0.52, 0.37, 0.24, 0.155, 0.095, 0.052, 0.023, 0.006, 0.0),
+    )
+    assert two.sct("place").fixtures["pin_attractor"].s_f == ring.s_f
+    assert two.sct("place").states["placed"] == ("pad_guard", "pin_attractor")  # on after the release, as logged
+    assert two.sct("follow_path").fixtures["path_guide"].s_f == TableScale(distances=(0.0,), scales=(1.0,))
+    assert two.sct("pick").fixtures["pad_guard"].s_f is None
+
+
+def test_target_tube_needs_a_ring_target(tmp_path: Path) -> None:
+    folder = tmp_path / "sct"
+    shutil.copytree(sct_folder(), folder)
+    place = folder / "place.toml"
+    place.write_text(place.read_text().replace('anchor = "target_via_reference"', 'anchor = "target_tube"'))
+    with pytest.raises(SctError, match=r"place.toml: \[fixtures.pin_attractor.anchor\] is 'target_tube', which needs \[sct.target\] = 'ring', not 'goal_pin'"):
+        load_sct(place)
 
 
 def test_a_goal_without_a_path_to_it_is_rejected(tmp_path: Path) -> None:

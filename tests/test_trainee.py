@@ -270,13 +270,14 @@ def test_on_the_first_reach_the_jaws_tilt_to_the_trainees_posture(scene: Scene, 
 
 
 # --------------------------------------------------------------------- closed loops, no physics
-def grasp_points(scene: Scene) -> np.ndarray:
-    """Where the jaws go across the ring's tube at its start: centre +- major radius along the jaws' x axis."""
+def grasp_point(scene: Scene) -> np.ndarray:
+    """Where the jaws go across the ring's tube at its start, as in the logs: the ring's centre one
+    major radius along the jaws' +x axis."""
     ring = scene.ring("ring")
     x = scene.start.T_world_tcp[:3, 0].copy()
     x[2] = 0.0
     x /= np.linalg.norm(x)
-    return np.array([np.array(ring.center) + s * ring.major_radius * x for s in (1.0, -1.0)])
+    return np.array(ring.center) - ring.major_radius * x
 
 
 def distance_to_path(scene: Scene, points: np.ndarray) -> np.ndarray:
@@ -301,9 +302,9 @@ def test_through_the_robot_twin_the_trainee_reaches_the_ring_and_follows_the_pat
     phases = np.empty(len(tcp), dtype=object)
     for (t0, phase), (t1, _) in zip(loop.phases, [*loop.phases[1:], (loop.t, None)]):
         phases[round(t0 / DT) : round(t1 / DT)] = phase
-    # Reached above the ring, over one of the two grasp points, and grasped it.
+    # Reached above the ring, over the grasp point on the side the people grasped, and grasped it.
     above = tcp[:, 2] > scene.ring("ring").center[2] + 0.005
-    over = np.min(np.linalg.norm(tcp[above, None, :2] - grasp_points(scene)[None, :, :2], axis=2), axis=1)
+    over = np.linalg.norm(tcp[above, :2] - grasp_point(scene)[:2], axis=1)
     assert over.min() < 0.0008
     assert loop.ring.grasps >= 1
     # Then along the drawn path.
@@ -452,3 +453,21 @@ def test_the_trainee_reads_neither_scope_nor_fixtures() -> None:
                 imported.update(alias.name for alias in node.names)
         twinscope = {name for name in imported if name.startswith("twinscope")}
         assert twinscope <= allowed, module
+
+
+def test_the_trainee_grasps_the_tube_on_the_peoples_side_from_whichever_side_it_comes(
+    scene: Scene, device: DeviceParameters, station: TeleopParameters
+) -> None:
+    ring = scene.ring("ring")
+    x = scene.start.T_world_tcp[:3, 0].copy()
+    x[2] = 0.0
+    x /= np.linalg.norm(x)
+    # The TCP starts 20 mm along the jaws' +x from the ring's centre, nearer the tube point the people did not grasp.
+    start = np.array(ring.center) + 0.020 * x + [0.0, 0.0, 0.03]
+    elsewhere = dataclasses.replace(scene, start=dataclasses.replace(scene.start, tcp_position=tuple(start)))
+    loop = ClosedLoop.start(elsewhere, TraineeParameters.from_preset("intermediate"), 1, 0, with_robot=False, device=device, station=station)
+    while loop.trainee.phase is not Phase.CLOSE and loop.t < 30.0:
+        loop.run(0.1)
+    assert loop.trainee.phase is Phase.CLOSE
+    people_side = np.array(ring.center) - ring.major_radius * x
+    assert np.linalg.norm(loop.tcp[-1][:2] - people_side[:2]) < 0.003
