@@ -275,6 +275,24 @@ def test_closed_jaws_lowered_onto_the_pad_touch_it_and_feel_its_push(scene: Scen
     assert min(pushes[-40:]) > 0.0  # then the pad pushes the jaws up
 
 
+def test_the_pad_gives_under_the_jaws_like_silicone(scene: Scene) -> None:
+    """Pressed 0.2 and 0.5 mm into the pad, the jaws feel a push that grows with the depth, a few newtons,
+    not the tens of newtons of a rigid pad that stops them within a step."""
+    odt = ObjectTwin(scene)
+    T = scene.start.T_world_tcp.copy()
+    T[:3, 3] = (0.37, -0.40, scene.pad.top_z + 0.003)  # jaw tips 2 mm above the pad, away from ring and pins
+    odt.place_instrument(T, 0.002)
+    pushes = []
+    for _ in range(250):  # down at 10 mm/s: the tips reach the pad after 2 mm, then 0.5 mm into it
+        T[2, 3] -= 1e-5
+        odt.drive_jaws(T, 0.002)
+        odt.step()
+        pushes.append(odt.wrench(INSTRUMENT, "pad")[2])
+    shallow, deep = pushes[219], pushes[249]
+    assert 0.0 < shallow < deep < 20.0
+    assert deep / shallow > 1.5
+
+
 # ---------------------------------------------------------------------------------- determinism
 def _drop(scene: Scene, seed: int, others: list[ObjectTwin] | None = None) -> np.ndarray:
     """A ring let fall from a seeded pose 5 mm above the pad; poses every 10 ms for 0.6 s."""
@@ -374,6 +392,11 @@ def test_overlapping_pins_and_a_ring_off_the_pad_are_refused(tmp_path: Path, sce
 def test_negative_jaw_friction_in_the_scene_is_an_asset_error(tmp_path: Path, scene: Scene) -> None:
     with pytest.raises(AssetError, match=r"\[instrument.jaw_friction\] must be"):
         _scene_variant(tmp_path, scene, "jaw_friction = 1.0", "jaw_friction = -1.0")
+
+
+def test_a_pad_with_half_of_its_compliance_is_an_asset_error(tmp_path: Path, scene: Scene) -> None:
+    with pytest.raises(AssetError, match=r"\[pad\] needs both contact_stiffness and contact_damping"):
+        _scene_variant(tmp_path, scene, "contact_damping = 20.0\n", "")
 
 
 @pytest.mark.parametrize(

@@ -509,6 +509,8 @@ class ObjectTwin:
         half = [0.5 * s for s in pad.size]
         pad_shape = self._with_margin(c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half))
         self._pad = self._static_body(pad_shape, pad.center, pad.friction)
+        if pad.contact_stiffness is not None and pad.contact_damping is not None:
+            c.changeDynamics(self._pad, -1, contactStiffness=pad.contact_stiffness, contactDamping=pad.contact_damping)
         self._T_world_pad = homogeneous(np.eye(3), (pad.center[0], pad.center[1], pad.top_z))
         self._pins: dict[str, int] = {}
         self._T_world_pins: dict[str, np.ndarray] = {}

@@ -69,11 +69,17 @@ class Instrument:
 
 @dataclass(frozen=True, kw_only=True)
 class Pad:
-    """The training pad, a box."""
+    """The training pad, a box.
+
+    The pad gives under what presses on it: each contact point with it is a spring of
+    ``contact_stiffness`` [N/m] and a damper of ``contact_damping`` [N s/m] (None: a rigid pad).
+    """
 
     center: Vector3  # [m], world, centre of the box
     size: Vector3  # [m], edge lengths
     friction: float
+    contact_stiffness: float | None = None  # [N/m] per contact point
+    contact_damping: float | None = None  # [N s/m] per contact point
 
     @property
     def top_z(self) -> float:
@@ -340,10 +346,15 @@ def _parse_scene(data: dict[str, Any], source: Path) -> Scene:
     instrument = Instrument(jaw_friction=top.table("instrument").number("jaw_friction", nonnegative=True))
 
     pad_table = top.table("pad")
+    compliance = [key for key in ("contact_stiffness", "contact_damping") if key in pad_table.data]
+    if len(compliance) == 1:
+        raise AssetError(f"{source.name}: [pad] needs both contact_stiffness and contact_damping, or neither; it has only {compliance[0]}")
     pad = Pad(
         center=pad_table.vector3("center"),
         size=pad_table.vector3("size", positive=True),
         friction=pad_table.number("friction", nonnegative=True),
+        contact_stiffness=pad_table.number("contact_stiffness", positive=True) if compliance else None,
+        contact_damping=pad_table.number("contact_damping", positive=True) if compliance else None,
     )
 
     table = None
