@@ -7,9 +7,16 @@ the ODT never moves the robot.
 
 How it is modelled
 - One PyBullet client per twin (DIRECT mode, no global state), fixed step ``dt``, gravity along -z.
-- Pad: a static box; pins: static cylinders. A ring: a torus built from ``ring_segments`` capsules
-  whose axes form a regular polygon of mean radius = the major radius (a capsule is an exact swept
-  sphere in Bullet, so the tube radius is exact); a free body with the torus's mass and inertia.
+- Pad: a static box whose contacts are a spring and a damper per contact point (scene [pad]
+  contact_stiffness, contact_damping: silicone gives under a jaw tip); pins: static cylinders. The
+  compliance matters because the jaws follow the robot kinematically: against a rigid pad the
+  solver's penetration correction pushes the heavy clevis back with instrument_mass x contact ERP x
+  depth / dt^2 (about 20 N at 0.3 mm, an artefact of the solver, not of the pad), and on a tilted
+  jaw tip that is the grip torque, so open jaws touching the pad were forced shut onto the ring,
+  squeezed it until the jaws passed into the tube and pushed it up along them.
+- A ring: a torus built from ``ring_segments`` capsules whose axes form a regular polygon of mean
+  radius = the major radius (a capsule is an exact swept sphere in Bullet, so the tube radius is
+  exact); a free body with the torus's mass and inertia.
 - Instrument: one body made of the clevis (the URDF's jaw parent link) and the two jaws on their
   revolute joints, geometry, masses and grip torque (the joints' effort limit) read from the URDF.
   The clevis is driven kinematically: every tick it starts at the last commanded pose with the twist
