@@ -293,6 +293,50 @@ def test_the_pad_gives_under_the_jaws_like_silicone(scene: Scene) -> None:
     assert deep / shallow > 1.5
 
 
+def test_open_jaws_pressed_onto_the_pad_across_the_tube_stay_open_and_leave_the_ring_on_the_pad(scene: Scene) -> None:
+    """Novice seed 0's descent (benchmark one, assistance off): jaws open and tilted 13 deg, the TCP on
+    the tube's centre line, lowered at 5 mm/s to 0.2 mm below it, so that the tips press into the pad.
+
+    A rigid pad pushed the jaws, which follow the robot, back with the solver's penetration correction
+    (35 N here): on the tilted tips that closed them to 0.12 rad onto the tube, and the squeezed ring
+    climbed the jaws by 24 mm at up to 0.5 m/s. The silicone pad gives: a few N, the jaws stay open.
+    """
+    c, s = math.cos(0.0481), math.sin(0.0481)
+    T_ring = homogeneous(np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]), (0.334174, -0.38126, scene.rings[0].center[2]))
+    R = np.array([[-0.605451, -0.772599, 0.191102], [-0.762473, 0.631906, 0.139035], [-0.228177, -0.061531, -0.971673]])
+    u, _, vt = np.linalg.svd(R)
+    bottom = T_ring[2, 3] - 2e-4
+    T = homogeneous(u @ vt, (0.337344, -0.374647, bottom + 0.005))
+    odt = ObjectTwin(scene, T_world_rings={"ring": T_ring})
+    odt.place_instrument(T, 0.21)
+    rest = odt.pose("ring")[2, 3]
+    opening, rise, fastest, push = odt.jaw_opening, 0.0, 0.0, 0.0
+    for _ in range(2500):  # 1 s down, 1.5 s pressed
+        T[2, 3] = max(bottom, T[2, 3] - 5e-6)
+        odt.drive_jaws(T, 0.21)
+        odt.step()
+        opening = min(opening, odt.jaw_opening)
+        rise = max(rise, odt.pose("ring")[2, 3] - rest)
+        fastest = max(fastest, float(np.linalg.norm(odt.velocity("ring")[:3])))
+        push = max(push, odt.wrench(INSTRUMENT, "pad")[2])
+    assert odt.semantic("instrument_touching_pad", INSTRUMENT) is True
+    assert 0.5 < push < 5.0  # the tips are in the pad and it pushes back like silicone, not with tens of N
+    assert opening > 0.2  # commanded 0.21
+    assert rise < 1e-4 and fastest < 0.02  # the ring stays lying on the pad
+    assert odt.semantic("ring_on_pad", "ring") is True
+
+
+def test_a_pad_with_a_contact_stiffness_but_no_damping_is_an_asset_error(tmp_path: Path, scene: Scene) -> None:
+    stiffness = f"contact_stiffness = {scene.pad.contact_stiffness}\n"
+    damping = f"contact_damping = {scene.pad.contact_damping}\n"
+    with pytest.raises(AssetError, match=r"\[pad\] needs both contact_stiffness and contact_damping"):
+        _scene_variant(tmp_path, scene, damping, "")
+    rigid = _scene_variant(tmp_path, scene, stiffness + damping, "")
+    assert rigid.pad.contact_stiffness is None and rigid.pad.contact_damping is None
+    with pytest.raises(AssetError, match=r"\[pad.contact_damping\] must be > 0"):
+        _scene_variant(tmp_path, scene, damping, "contact_damping = 0.0\n")
+
+
 # ---------------------------------------------------------------------------------- determinism
 def _drop(scene: Scene, seed: int, others: list[ObjectTwin] | None = None) -> np.ndarray:
     """A ring let fall from a seeded pose 5 mm above the pad; poses every 10 ms for 0.6 s."""
@@ -392,11 +436,6 @@ def test_overlapping_pins_and_a_ring_off_the_pad_are_refused(tmp_path: Path, sce
 def test_negative_jaw_friction_in_the_scene_is_an_asset_error(tmp_path: Path, scene: Scene) -> None:
     with pytest.raises(AssetError, match=r"\[instrument.jaw_friction\] must be"):
         _scene_variant(tmp_path, scene, "jaw_friction = 1.0", "jaw_friction = -1.0")
-
-
-def test_a_pad_with_half_of_its_compliance_is_an_asset_error(tmp_path: Path, scene: Scene) -> None:
-    with pytest.raises(AssetError, match=r"\[pad\] needs both contact_stiffness and contact_damping"):
-        _scene_variant(tmp_path, scene, "contact_damping = 20.0\n", "")
 
 
 @pytest.mark.parametrize(
