@@ -187,15 +187,15 @@ class TrialLoop:
         self.invalid_reason = ""
         self.skills = {skill: _SkillAccumulator() for skill in SKILLS}
         self.failures = _Failures()
-        self._skill_of = skill_of_state()
+        self._skill_accumulators = {state: self.skills[skill] for state, skill in skill_of_state().items()}
         self._next_log_sample = 0.0
         self._tick_ns: list[int] = []
         self._rcm_max = self._tcp_error_max = self._rendered_max = 0.0
         self._path_length = 0.0
-        self._tcp_low = self.twin.state.T_world_tcp[:3, 3].copy()  # the TCP's bounding box [m], world
-        self._tcp_high = self._tcp_low.copy()
+        self._tcp_low = self.twin.state.T_world_tcp[:3, 3].tolist()  # the TCP's bounding box [m], world
+        self._tcp_high = list(self._tcp_low)
         self._hand_force_sum = 0.0
-        self._p_tcp_prev = self.twin.state.T_world_tcp[:3, 3].copy()
+        self._p_tcp_prev = tuple(self._tcp_low)
         self._grasped = False
         self._touching_pad = False
         self._close_started: float | None = None
@@ -283,31 +283,39 @@ class TrialLoop:
 
     def _measure(self, state: Any, device_state: DeviceState, output: FixtureOutput, action: OperatorAction) -> None:
         dt = self.dt
-        skill = self._skill_of.get(self.engine.state)
-        wrench = output.wrench_tcp
-        fx, fy, fz, mx, my, mz = wrench.tolist()
+        fx, fy, fz, mx, my, mz = output.wrench_tcp.tolist()
         force, torque = math.sqrt(fx * fx + fy * fy + fz * fz), math.sqrt(mx * mx + my * my + mz * mz)
-        if skill is not None:
-            acc = self.skills[skill]
+        log_sample = self.t >= self._next_log_sample
+        acc = self._skill_accumulators.get(self.engine.state)
+        if acc is not None:
             acc.duration_s += dt
             acc.force_integral_Ns += force * dt
             acc.torque_integral_Nms += torque * dt
-            if self.t >= self._next_log_sample:
+            if log_sample:
                 acc.force_sum += force
                 acc.torque_sum += torque
-        if self.t >= self._next_log_sample:
+        if log_sample:
             self._next_log_sample += 1.0 / LOG_RATE_HZ
-        self._rcm_max = max(self._rcm_max, state.rcm_error)
-        self._tcp_error_max = max(self._tcp_error_max, state.tcp_position_error)
+        if state.rcm_error > self._rcm_max:
+            self._rcm_max = state.rcm_error
+        if state.tcp_position_error > self._tcp_error_max:
+            self._tcp_error_max = state.tcp_position_error
         rx, ry, rz = device_state.rendered_wrench[:3].tolist()
-        self._rendered_max = max(self._rendered_max, math.sqrt(rx * rx + ry * ry + rz * rz))
-        p = state.T_world_tcp[:3, 3]
-        step = p - self._p_tcp_prev
-        self._path_length += math.sqrt(step.dot(step))
-        self._p_tcp_prev = p
+        rendered = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if rendered > self._rendered_max:
+            self._rendered_max = rendered
+        T_tcp = state.T_world_tcp
+        px, py, pz = T_tcp.item(0, 3), T_tcp.item(1, 3), T_tcp.item(2, 3)
+        qx, qy, qz = self._p_tcp_prev
+        self._path_length += math.sqrt((px - qx) * (px - qx) + (py - qy) * (py - qy) + (pz - qz) * (pz - qz))
+        self._p_tcp_prev = (px, py, pz)
         if self.ticks % RECORD_EVERY == 0:
-            np.minimum(self._tcp_low, p, out=self._tcp_low)
-            np.maximum(self._tcp_high, p, out=self._tcp_high)
+            low, high = self._tcp_low, self._tcp_high
+            for axis, value in enumerate((px, py, pz)):
+                if value < low[axis]:
+                    low[axis] = value
+                elif value > high[axis]:
+                    high[axis] = value
         hx, hy, hz = action.hand_wrench[:3].tolist()
         self._hand_force_sum += math.sqrt(hx * hx + hy * hy + hz * hz) * dt
         self._watch_gripper(state)
@@ -461,7 +469,7 @@ class TrialLoop:
             "tcp_error_max_mm": self._tcp_error_max * 1e3,
             "max_rendered_force_N": self._rendered_max,
             "tcp_path_length_m": self._path_length,
-            "tcp_box_m": [self._tcp_low.tolist(), self._tcp_high.tolist()],  # lowest and highest x, y, z
+            "tcp_box_m": [list(self._tcp_low), list(self._tcp_high)],  # lowest and highest x, y, z
             "workload": workload,
             "workload_synthetic": True,
             "synthetic": isinstance(self.operator, ScriptedTrainee),  # a person's or a log's motion: False

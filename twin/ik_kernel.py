@@ -124,14 +124,14 @@ def fill_and_factor(
 
 
 @njit(cache=True)
-def task_error(p_des: np.ndarray, R_des: np.ndarray, p: np.ndarray, R: np.ndarray, trocar: np.ndarray, e: np.ndarray) -> None:
-    """e = [p_des - p; log(R_des R^T); trocar x, y] (8,)."""
+def task_error(T_des: np.ndarray, T: np.ndarray, trocar: np.ndarray, e: np.ndarray) -> None:
+    """e = [p_des - p; log(R_des R^T); trocar x, y] (8,), from the desired and the reached TCP pose (4 x 4)."""
     for i in range(3):
-        e[i] = p_des[i] - p[i]
+        e[i] = T_des[i, 3] - T[i, 3]
     R_err = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
-            R_err[i, j] = R_des[i, 0] * R[j, 0] + R_des[i, 1] * R[j, 1] + R_des[i, 2] * R[j, 2]
+            R_err[i, j] = T_des[i, 0] * T[j, 0] + T_des[i, 1] * T[j, 1] + T_des[i, 2] * T[j, 2]
     log3(R_err, e[3:6])
     e[6], e[7] = trocar[0], trocar[1]
 
@@ -219,3 +219,36 @@ def limit_step(
         position_limited = position_limited or clipped != value
         out[i] = clipped
     return velocity_limited, position_limited
+
+
+@njit(cache=True)
+def tick(
+    T_des: np.ndarray,
+    T: np.ndarray,
+    trocar: np.ndarray,
+    J_a: np.ndarray,
+    L: np.ndarray,
+    factor_ok: bool,
+    damping: float,
+    q: np.ndarray,
+    columns: np.ndarray,
+    q_rest: np.ndarray,
+    pull: np.ndarray,
+    max_tcp_step_sq: float,
+    max_rotation_step_sq: float,
+    inv_step_limit: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    e: np.ndarray,
+    dq: np.ndarray,
+    out: np.ndarray,
+) -> int:
+    """One tick's IK: task_error, ik_step and limit_step in one call (the arguments are theirs).
+
+    Returns -1 if the step could not be solved, else velocity limited + 2 x position limited.
+    """
+    task_error(T_des, T, trocar, e)
+    if not ik_step(J_a, L, factor_ok, damping, e, q, columns, q_rest, pull, max_tcp_step_sq, max_rotation_step_sq, dq):
+        return -1
+    velocity_limited, position_limited = limit_step(q, columns, dq, inv_step_limit, lower, upper, out)
+    return int(velocity_limited) + 2 * int(position_limited)

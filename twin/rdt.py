@@ -155,6 +155,7 @@ class RobotTwin:
         self._r_trocar = np.array(scene.trocar.position)
         self._trocar_axis = np.array(scene.trocar.axis)
         self._trocar_depth_offset = float(self._r_trocar @ self._trocar_axis)
+        self._trocar_axis_floats = tuple(self._trocar_axis.tolist())
         # Deepest TCP target along the trocar axis: the whole shaft inserted, wrist straight.
         pin.framesForwardKinematics(model, self.data, pin.neutral(model))
         origin = {name: self.data.oMf[self.frame_id(name)].translation for name in (scene.robot.shaft_frame, "shaft_tip", scene.robot.tcp_frame)}
@@ -214,9 +215,9 @@ class RobotTwin:
         self._set_gripper(angle)
         self._update_kinematics()
         settings = self.settings
-        p_des, R_des = T[:3, 3].copy(), T[:3, :3].copy()
+        T_des = np.array(T)
         for _ in range(settings.reset_max_iterations):
-            dq, task_error = self._solve(p_des, R_des, nullspace=False)
+            dq, task_error = self._solve(T_des, nullspace=False)
             error_norm = float(np.linalg.norm(task_error))
             if error_norm < settings.reset_tolerance:
                 break
@@ -227,17 +228,17 @@ class RobotTwin:
             self._update_kinematics()
         else:
             raise UnreachableTargetError(
-                f"no posture reaches the TCP target {np.round(p_des, 4).tolist()} through the trocar "
+                f"no posture reaches the TCP target {np.round(T_des[:3, 3], 4).tolist()} through the trocar "
                 f"{self._r_trocar.tolist()} (residual {error_norm:.3g}) within the joint limits"
             )
         insertion = float(self._trocar_in_shaft[2])
         if not 0.0 < insertion < self.shaft_length:
             raise UnreachableTargetError(
-                f"the posture found for TCP target {np.round(p_des, 4).tolist()} has the trocar {insertion * 1e3:.0f} mm "
+                f"the posture found for TCP target {np.round(T_des[:3, 3], 4).tolist()} has the trocar {insertion * 1e3:.0f} mm "
                 f"along a {self.shaft_length * 1e3:.0f} mm shaft: the shaft does not pass through the trocar"
             )
         self._q_rest = self.q[self._active].copy()
-        return self._report(p_des, R_des, False, False, False, False)
+        return self._report(T_des, False, False, False, False)
 
     # ------------------------------------------------------------------ the tick
     def step(self, T_world_tcp: np.ndarray, gripper_angle: float) -> RdtState:
@@ -246,25 +247,31 @@ class RobotTwin:
         An unreachable command gives a best-effort motion flagged in the returned state; non-finite
         commands and targets outside the patient raise.
         """
-        T_world_tcp = np.asarray(T_world_tcp, dtype=float)
-        depth = self._check_command(T_world_tcp, gripper_angle)
-        p_des = T_world_tcp[:3, 3]
+        T_des = np.asarray(T_world_tcp, dtype=float)
+        depth = self._check_command(T_des, gripper_angle)
         insertion_limited = depth > self.max_tcp_depth
         if insertion_limited:
-            p_des = p_des - (depth - self.max_tcp_depth) * self._trocar_axis
-        R_des = T_world_tcp[:3, :3]
-        dq, _ = self._solve(p_des, R_des, nullspace=True)
-
+            T_des = T_des.copy()
+            T_des[:3, 3] -= (depth - self.max_tcp_depth) * self._trocar_axis
+        pull, damping = self._nullspace_scale, self._damping()
         clipped = self._q_next
-        velocity_limited, position_limited = ik_kernel.limit_step(
-            self.q, self._active_columns, dq, self._inv_step_limit, self._q_lower, self._q_upper, clipped
-        )
+        limited = ik_kernel.tick(
+            T_des, self._T_world_tcp, self._trocar_in_shaft, self._Ja, self._factor, self._manipulability > 0.0, damping,
+            self.q, self._active_columns, self._q_rest, pull, self._max_tcp_step_sq, self._max_rotation_step_sq,
+            self._inv_step_limit, self._q_lower, self._q_upper, self._task_error, self._dq, clipped,
+        )  # fmt: skip
+        if limited < 0:  # only reachable with damping_max = 0 at an exact singularity
+            velocity_limited, position_limited = ik_kernel.limit_step(
+                self.q, self._active_columns, self._singular_step(pull), self._inv_step_limit, self._q_lower, self._q_upper, clipped
+            )
+        else:
+            velocity_limited, position_limited = bool(limited & 1), bool(limited & 2)
         if position_limited:
             clipped = self._q_at_limits(clipped)
         self.q[self._active] = clipped
         gripper_limited = self._set_gripper(gripper_angle)
         self._update_kinematics()
-        return self._report(p_des, R_des, velocity_limited, position_limited, gripper_limited, insertion_limited)
+        return self._report(T_des, velocity_limited, position_limited, gripper_limited, insertion_limited)
 
     def _q_at_limits(self, q_clipped: np.ndarray) -> np.ndarray:
         """Joints at a limit stay there; the others take up the task, the trocar rows first.
@@ -291,9 +298,11 @@ class RobotTwin:
         """Reject malformed commands and targets outside the patient; returns the TCP depth [m]."""
         if T_world_tcp.shape != (4, 4):
             raise InvalidCommandError(f"TCP command must be a 4x4 homogeneous transform, got shape {T_world_tcp.shape}")
-        if not (math.isfinite(T_world_tcp.sum()) and math.isfinite(gripper_angle)):
+        values = T_world_tcp.ravel().tolist()
+        if not (math.isfinite(sum(values)) and math.isfinite(gripper_angle)):
             raise InvalidCommandError("TCP command or gripper angle contains NaN or inf")
-        depth = float(T_world_tcp[:3, 3].dot(self._trocar_axis)) - self._trocar_depth_offset
+        ax, ay, az = self._trocar_axis_floats
+        depth = values[3] * ax + values[7] * ay + values[11] * az - self._trocar_depth_offset
         if depth < self.scene.trocar.min_tcp_depth:
             raise TargetBehindTrocarError(
                 f"TCP target {np.round(T_world_tcp[:3, 3], 4).tolist()} is {depth * 1e3:.1f} mm past the trocar; "
@@ -309,7 +318,7 @@ class RobotTwin:
         self._gripper_angle = clamped
         return clamped != angle
 
-    def _solve(self, p_des: np.ndarray, R_des: np.ndarray, *, nullspace: bool) -> tuple[np.ndarray, np.ndarray]:
+    def _solve(self, T_des: np.ndarray, *, nullspace: bool) -> tuple[np.ndarray, np.ndarray]:
         """One damped-least-squares step of the augmented task from the current (cached) kinematics.
 
         dq = J_a^T (J_a J_a^T + lambda^2 I)^-1 (e - J_a z) + z, with z the null-space pull (zero for
@@ -317,25 +326,34 @@ class RobotTwin:
         its threshold. With the pull, a far target moves the TCP at most at the task speed limits
         while the trocar error is corrected in full (scaling the whole joint step down instead would
         scale the trocar's correction with it and let the shaft drift off the trocar). Returns dq
-        [rad] of the motion joints and the task error e.
+        [rad] of the motion joints and the task error e. The tick does the same in one kernel call
+        (``ik_kernel.tick``), joint limits included.
         """
         J_a, task_error = self._Ja, self._task_error
-        ik_kernel.task_error(p_des, R_des, self._p_tcp, self._R_tcp, self._trocar_in_shaft, task_error)
+        ik_kernel.task_error(T_des, self._T_world_tcp, self._trocar_in_shaft, task_error)
         if nullspace:
             pull, max_step_sq, max_rotation_sq = self._nullspace_scale, self._max_tcp_step_sq, self._max_rotation_step_sq
         else:
             pull, max_step_sq, max_rotation_sq = self._no_pull, math.inf, math.inf
+        dq, q, columns, q_rest = self._dq, self.q, self._active_columns, self._q_rest
+        if not ik_kernel.ik_step(
+            J_a, self._factor, self._manipulability > 0.0, self._damping(), task_error, q, columns, q_rest, pull, max_step_sq, max_rotation_sq, dq
+        ):
+            self._singular_step(pull)
+        return dq, task_error
+
+    def _damping(self) -> float:
+        """The IK's damping lambda at the current posture (0 above the manipulability threshold)."""
         threshold = self.settings.manipulability_threshold
         self._damped = self._manipulability < threshold
-        damping = self.settings.damping_max * (1.0 - self._manipulability / threshold) if self._damped else 0.0
-        dq = self._dq
-        q, columns, q_rest = self.q, self._active_columns, self._q_rest
-        if not ik_kernel.ik_step(
-            J_a, self._factor, self._manipulability > 0.0, damping, task_error, q, columns, q_rest, pull, max_step_sq, max_rotation_sq, dq
-        ):  # only reachable with damping_max = 0 at an exact singularity
-            z = pull * (q[self._active] - q_rest)
-            dq[:] = J_a.T.dot(np.linalg.lstsq(J_a.dot(J_a.T), task_error - J_a.dot(z), rcond=None)[0]) + z
-        return dq, task_error
+        return self.settings.damping_max * (1.0 - self._manipulability / threshold) if self._damped else 0.0
+
+    def _singular_step(self, pull: np.ndarray) -> np.ndarray:
+        """The least-squares step into self._dq where J_a J_a^T has no factor (damping_max = 0 at an exact singularity)."""
+        J_a, task_error = self._Ja, self._task_error
+        z = pull * (self.q[self._active] - self._q_rest)
+        self._dq[:] = J_a.T.dot(np.linalg.lstsq(J_a.dot(J_a.T), task_error - J_a.dot(z), rcond=None)[0]) + z
+        return self._dq
 
     def _update_kinematics(self) -> None:
         """Forward kinematics, Jacobians, J_a and the Cholesky factor of J_a J_a^T at self.q.
@@ -345,10 +363,9 @@ class RobotTwin:
         """
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, self.q)
-        T_tcp = pin.updateFramePlacement(model, data, self._tcp_id)
-        self._T_tcp = T_tcp
-        self._p_tcp = T_tcp.translation
-        self._R_tcp = T_tcp.rotation
+        T_world_tcp = pin.updateFramePlacement(model, data, self._tcp_id).homogeneous
+        T_world_tcp.flags.writeable = False  # handed out in the RdtState of this posture
+        self._T_world_tcp = T_world_tcp
         # The trocar point in shaft coordinates: (x, y) is its lateral offset from the shaft axis.
         self._trocar_in_shaft = pin.updateFramePlacement(model, data, self._shaft_id).actInv(self._r_trocar)
         # sqrt(det(J_a J_a^T)), the product of the factor's diagonal; 0 where J_a is singular.
@@ -363,19 +380,18 @@ class RobotTwin:
 
     def _report(
         self,
-        p_des: np.ndarray,
-        R_des: np.ndarray,
+        T_des: np.ndarray,
         velocity_limited: bool,
         position_limited: bool,
         gripper_limited: bool,
         insertion_limited: bool,
     ) -> RdtState:
         error = self._report_error
-        ik_kernel.task_error(p_des, R_des, self._p_tcp, self._R_tcp, self._trocar_in_shaft, error)
+        ik_kernel.task_error(T_des, self._T_world_tcp, self._trocar_in_shaft, error)
         e0, e1, e2, e3, e4, e5, e6, e7 = error.tolist()
         return RdtState(
             q=self.q.copy(),
-            T_world_tcp=self._T_tcp.homogeneous,
+            T_world_tcp=self._T_world_tcp,
             gripper_angle=self._gripper_angle,
             rcm_error=math.hypot(e6, e7),
             tcp_position_error=math.sqrt(e0 * e0 + e1 * e1 + e2 * e2),
