@@ -116,7 +116,8 @@ class DigitalTwin:
         self.sync_tolerance = sync_tolerance or SyncTolerance()
         self._frames = {str(frame.name) for frame in self.robot.model.frames}
         self._rings = {ring.name for ring in scene.rings}
-        clash = sorted(self._frames & set(self.objects.object_names))
+        self._objects = frozenset(self.objects.object_names)  # the scene's: the same after every reset
+        clash = sorted(self._frames & self._objects)
         if clash:
             raise AssetError(f"{scene.source.name}: names {clash} are both robot frames and scene objects")
         self.state = self.robot.reset()
@@ -206,34 +207,45 @@ class DigitalTwin:
         return OdtUpdate(T_world_ref=T_world_robot_ref, T_world_tar=T_world_tar, wrench_ref_tar=wrench)
 
     def context(self, reference: str, target: str) -> Context:
-        """getContextInformation(O_ref, O_tar), Algorithm 2 of paper 001."""
-        robot = self.is_robot_component(reference)
+        """getContextInformation(O_ref, O_tar), Algorithm 2 of paper 001.
+
+        What :meth:`get_update_rdt` and :meth:`get_update_odt` report, read without building them
+        (SCOPE asks for the context every few ticks).
+        """
+        robot = reference in self._frames
+        if target not in self._objects or not (robot or reference in self._objects):
+            self._check_name(reference)
+            self._check_name(target)
+            raise UnknownNameError("target object", target, list(self.objects.object_names))
+        objects, state = self.objects, self.state
+        T_world_tar = objects.pose(target)
         if robot:
-            rdt = self.get_update_rdt(reference)
-            odt = self._odt_update(reference, target, rdt.T_world_ref)
-            T_world_ref, gripper = rdt.T_world_ref, rdt.gripper_angle
+            T_world_ref = self.robot.frame_pose(reference)
+            wrench = objects.wrench(INSTRUMENT, target)
+            # The ODT takes the instrument's wrench about the TCP the RDT reached; moved to the
+            # reference's origin: m_ref = m_tcp + (p_tcp - p_ref) x f.
+            (_, _, _, tx), (_, _, _, ty), (_, _, _, tz), _ = state.T_world_tcp.tolist()
+            (_, _, _, px), (_, _, _, py), (_, _, _, pz), _ = T_world_ref.tolist()
+            rx, ry, rz = tx - px, ty - py, tz - pz
+            fx, fy, fz, mx, my, mz = wrench.tolist()
+            mx += ry * fz - rz * fy
+            my += rz * fx - rx * fz
+            mz += rx * fy - ry * fx
+            wrench[3], wrench[4], wrench[5] = mx, my, mz
+            squeeze = min(objects.jaw_forces(target)) if target in self._rings else 0.0
         else:
-            odt = self._odt_update(reference, target, None)
-            T_world_ref, gripper = odt.T_world_ref, self.state.gripper_angle
-        dx, dy, dz = (odt.T_world_tar[:3, 3] - T_world_ref[:3, 3]).tolist()
-        fx, fy, fz, mx, my, mz = odt.wrench_ref_tar.tolist()
-        squeeze = min(self.objects.jaw_forces(target)) if robot and target in self._rings else 0.0
+            T_world_ref = objects.pose(reference)
+            wrench = objects.wrench(reference, target)
+            fx, fy, fz, mx, my, mz = wrench.tolist()
+            squeeze = 0.0
+            (_, _, _, px), (_, _, _, py), (_, _, _, pz), _ = T_world_ref.tolist()
+        (_, _, _, qx), (_, _, _, qy), (_, _, _, qz), _ = T_world_tar.tolist()
+        dx, dy, dz = qx - px, qy - py, qz - pz
         return Context(
-            reference=reference,
-            target=target,
-            T_world_ref=T_world_ref,
-            T_world_tar=odt.T_world_tar,
-            wrench_ref_tar=odt.wrench_ref_tar,
-            gripper=gripper,
-            d=math.sqrt(dx * dx + dy * dy + dz * dz),
-            dxy=math.hypot(dx, dy),
-            dx=dx,
-            dy=dy,
-            dz=dz,
-            force=math.sqrt(fx * fx + fy * fy + fz * fz),
-            torque=math.sqrt(mx * mx + my * my + mz * mz),
-            squeeze=squeeze,
-        )
+            reference, target, T_world_ref, T_world_tar, wrench, state.gripper_angle,
+            math.sqrt(dx * dx + dy * dy + dz * dz), math.hypot(dx, dy), dx, dy, dz,
+            math.sqrt(fx * fx + fy * fy + fz * fz), math.sqrt(mx * mx + my * my + mz * mz), squeeze,
+        )  # fmt: skip
 
     def semantic(self, state: str, obj: str) -> bool | str | None:
         """A semantic state of an object (see :meth:`ObjectTwin.semantic`)."""

@@ -48,8 +48,9 @@ How it is modelled
 Legend: ``T_a_b`` is the 4x4 pose of frame b in frame a. Wrenches are ``[f; m]`` [N, N m] in world
 axes; ``wrench(ref, tar)`` is what ``tar`` exerts on ``ref``, the moment taken about ``ref``'s point:
 the TCP for the instrument, the centre for a ring, the base centre for a pin, the top-face centre for
-the pad. PyBullet's quaternions (x, y, z, w) are reordered in :func:`_wxyz` and :func:`_xyzw`
-only (the PyBullet boundary section below); the rest of the module holds matrices or w-x-y-z.
+the pad. PyBullet's quaternions (x, y, z, w) are read and made only at the PyBullet boundary (the
+section below, and the compiled arithmetic of the tick in :mod:`twinscope.twin.odt_kernel`, whose
+arguments in that order are named ``xyzw``); the rest of the module holds matrices or w-x-y-z.
 """
 
 from __future__ import annotations
@@ -69,8 +70,9 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from twinscope.twin.errors import AssetError, InvalidCommandError, TwinscopeError, UnknownNameError
+from twinscope.twin.odt_kernel import clevis_twist, command_pose, hold_slip, tcp_offset
 from twinscope.twin.scene import Ring, Scene, homogeneous, rpy_to_matrix
-from twinscope.twin.transforms import matrix_from_quat_wxyz, quat_wxyz_from_matrix
+from twinscope.twin.transforms import quat_wxyz_from_matrix
 
 INSTRUMENT = "instrument"
 PAD = "pad"
@@ -181,12 +183,6 @@ def _connect() -> BulletClient:
         os.close(devnull)
 
 
-def _wxyz(xyzw: tuple[float, ...]) -> tuple[float, float, float, float]:
-    """PyBullet's quaternion (x, y, z, w) in the project's order (w, x, y, z)."""
-    x, y, z, w = xyzw
-    return (w, x, y, z)
-
-
 def _xyzw(wxyz: tuple[float, ...]) -> tuple[float, float, float, float]:
     """The project's quaternion (w, x, y, z) in PyBullet's order (x, y, z, w)."""
     w, x, y, z = wxyz
@@ -199,8 +195,24 @@ def _to_bullet(T: np.ndarray) -> tuple[list[float], tuple[float, float, float, f
 
 
 def _from_bullet(position: tuple[float, ...], xyzw: tuple[float, ...]) -> np.ndarray:
-    """PyBullet (position, quaternion x y z w) -> 4x4 pose."""
-    return homogeneous(matrix_from_quat_wxyz(_wxyz(xyzw)), position)
+    """PyBullet (position, quaternion x y z w) -> 4x4 pose; the quaternion is normalised first.
+
+    The rotation is that of :func:`twinscope.twin.transforms.matrix_from_quat_wxyz`, in plain floats.
+    """
+    x, y, z, w = xyzw
+    px, py, pz = position
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    return np.array(
+        (
+            (1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y), px),
+            (s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x), py),
+            (s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y), pz),
+            (0.0, 0.0, 0.0, 1.0),
+        )
+    )
+
+
+_NOT_FINITE = "instrument: the TCP pose or gripper angle contains NaN or inf"
 
 
 class _Api:
@@ -442,6 +454,7 @@ class _RingState:
     def __init__(self, ring: Ring, body: int) -> None:
         self.ring = ring
         self.body = body
+        self.reach = ring.major_radius + ring.tube_radius  # [m] from its centre to its outer edge
         self.jaw_forces = (0.0, 0.0)  # normal force of the upper and lower jaw on the ring [N]
         self.hold: _Hold | None = None
         self.armed = True  # a new grasp may start (after a break the jaws must let go first)
@@ -466,7 +479,10 @@ class ObjectTwin:
         self._p_clevis_tcp = self.instrument.T_clevis_tcp[:3, 3].copy()
         self._p_clevis_tcp_floats = tuple(self._p_clevis_tcp.tolist())
         self._jaw_reach = self.instrument.jaw_reach
-        self._R_clevis_tcp_floats = tuple(tuple(row) for row in self.instrument.T_clevis_tcp[:3, :3].tolist())
+        self._inv_dt = 1.0 / self.settings.dt
+        self._gravity_dt = self.settings.gravity * self.settings.dt  # [m/s] gravity's pull on the clevis in one step
+        self._max_speed2 = self.settings.max_speed**2
+        self._max_spin2 = self.settings.max_angular_speed**2
         upper, lower = self.instrument.jaws
         self.gripper_range = (upper.lower - lower.upper, upper.upper - lower.lower)
         self._client = _connect()
@@ -509,8 +525,12 @@ class ObjectTwin:
         self._invalid: str | None = None
         self._contacts_tick = -1
         self._contacts: tuple[tuple, ...] = ()
-        self._poses: dict[str, np.ndarray] = {}  # poses read from the physics since the last step
-        self._wrenches: dict[tuple[str, str], np.ndarray] = {}  # the same for wrenches
+        # What was read from the physics since it last changed (see _forget): PyBullet's base poses by
+        # body, poses and wrenches by name, the instrument's contacts with a free ring by its body.
+        self._base_poses: dict[int, tuple[tuple[float, ...], tuple[float, ...]]] = {}
+        self._poses: dict[str, np.ndarray] = {}
+        self._wrenches: dict[tuple[str, str], np.ndarray] = {}
+        self._ring_contacts: dict[int, tuple[tuple, ...]] = {}
 
         pad = scene.pad
         half = [0.5 * s for s in pad.size]
@@ -519,6 +539,8 @@ class ObjectTwin:
         if pad.contact_stiffness is not None and pad.contact_damping is not None:
             c.changeDynamics(self._pad, -1, contactStiffness=pad.contact_stiffness, contactDamping=pad.contact_damping)
         self._T_world_pad = homogeneous(np.eye(3), (pad.center[0], pad.center[1], pad.top_z))
+        self._pad_box = (pad.center[0], pad.center[1], 0.5 * pad.size[0], 0.5 * pad.size[1])  # centre, half size [m]
+        self._jaws_below_z = pad.top_z + self._jaw_reach  # [m] the clevis lower than this: the jaws reach below the top
         self._pins: dict[str, int] = {}
         self._T_world_pins: dict[str, np.ndarray] = {}
         for pin in scene.pins:
@@ -651,8 +673,8 @@ class ObjectTwin:
 
     def _near_pad_edge(self, x: float, y: float, reach: float) -> bool:
         """Whether a point [m] (world x, y) is within `reach` of the pad's edge or beyond it."""
-        pad = self.scene.pad
-        return abs(x - pad.center[0]) > 0.5 * pad.size[0] - reach or abs(y - pad.center[1]) > 0.5 * pad.size[1] - reach
+        cx, cy, half_x, half_y = self._pad_box
+        return abs(x - cx) > half_x - reach or abs(y - cy) > half_y - reach
 
     def _bring_table(self) -> None:
         """Put the scene's table under the pad, once a ring or the jaws come over the pad's edge.
@@ -705,8 +727,7 @@ class ObjectTwin:
         T = T_world_tcp @ self._T_tcp_clevis
         self._target, self._target_bullet = T, _to_bullet(T)
         self._start, self._start_bullet = self._target, self._target_bullet
-        self._poses.clear()
-        self._wrenches.clear()
+        self._forget()
         angle = self._clamp_gripper(gripper_angle)
         self._gripper_command = self._gripper_previous = angle
         c = self._client
@@ -725,17 +746,27 @@ class ObjectTwin:
         The clevis reaches the pose at the end of the step; the jaws move toward the opening with a
         grip torque limited to the URDF effort, so they stop at what they close on.
         """
-        self._check_command(T_world_tcp, gripper_angle)
-        T = T_world_tcp.dot(self._T_tcp_clevis)
-        self._target, self._target_bullet = T, _to_bullet(T)
-        self._gripper_command = self._clamp_gripper(gripper_angle)
+        self._check_shape(T_world_tcp)
+        if T_world_tcp.dtype != np.float64:
+            T_world_tcp = T_world_tcp.astype(np.float64)
+        T = np.empty((4, 4))
+        finite, position, xyzw = command_pose(T_world_tcp, self._T_tcp_clevis, T)
+        if not (finite and math.isfinite(gripper_angle)):
+            raise InvalidCommandError(_NOT_FINITE)
+        self._target, self._target_bullet = T, (position, xyzw)
+        low, high = self.gripper_range
+        self._gripper_command = min(max(float(gripper_angle), low), high)
+
+    @classmethod
+    def _check_command(cls, T_world_tcp: np.ndarray, gripper_angle: float) -> None:
+        cls._check_shape(T_world_tcp)
+        if not (math.isfinite(T_world_tcp.sum()) and math.isfinite(gripper_angle)):
+            raise InvalidCommandError(_NOT_FINITE)
 
     @staticmethod
-    def _check_command(T_world_tcp: np.ndarray, gripper_angle: float) -> None:
+    def _check_shape(T_world_tcp: np.ndarray) -> None:
         if not isinstance(T_world_tcp, np.ndarray) or T_world_tcp.shape != (4, 4):
             raise InvalidCommandError(f"instrument: the TCP pose must be a 4x4 array, got {getattr(T_world_tcp, 'shape', T_world_tcp)!r}")
-        if not (math.isfinite(T_world_tcp.sum()) and math.isfinite(gripper_angle)):
-            raise InvalidCommandError("instrument: the TCP pose or gripper angle contains NaN or inf")
 
     def _clamp_gripper(self, angle: float) -> float:
         low, high = self.gripper_range
@@ -749,69 +780,78 @@ class ObjectTwin:
         """Advance the physics by one step dt and update grasps, releases and the blow-up check."""
         if self._invalid is not None:
             raise PhysicsBlowupError(f"the object twin is invalid since t = {self.time:.3f} s: {self._invalid}")
-        api, settings = self._api, self.settings
-        inv_dt = 1.0 / settings.dt
+        api, instrument = self._api, self._instrument
         T0, T1 = self._start, self._target
-        velocity = ((T1[:3, 3] - T0[:3, 3]) * inv_dt).tolist()
-        velocity[2] += settings.gravity * settings.dt  # gravity acts on the clevis during the step
-        api.reset_base(self._instrument, *self._start_bullet)
-        api.reset_velocity(self._instrument, velocity, _angular_velocity(T0[:3, :3], T1[:3, :3], inv_dt))
+        velocity, spin = clevis_twist(T0, T1, self._inv_dt, self._gravity_dt)  # gravity acts on the clevis during the step
+        api.reset_base(instrument, *self._start_bullet)
+        api.reset_velocity(instrument, velocity, spin)
         angle = self._gripper_command
-        if self._held_opening is not None:
-            if angle >= self._held_opening and not any(s.hold is not None for s in self._rings.values()):
+        held = self._held_opening
+        if held is not None:
+            if angle >= held and not any(s.hold is not None for s in self._rings.values()):
                 self._held_opening = None  # opened past where they held the ring
             else:
-                angle = max(angle, self._held_opening)  # the jaws stay where they closed on the ring
-        rate = (angle - self._gripper_previous) * inv_dt
+                angle = max(angle, held)  # the jaws stay where they closed on the ring
+        rate = (angle - self._gripper_previous) * self._inv_dt
         q_u, q_l, w_u, w_l = self._jaw_state
         k_open, d_open, k_center, d_center = self._servo
         opening = k_open * (angle - q_u + q_l) + d_open * (rate - w_u + w_l)
         center = -k_center * 0.5 * (q_u + q_l) - d_center * 0.5 * (w_u + w_l)
         limit_u, limit_l = self._grip_torques
         torques = (min(max(0.5 * center + opening, -limit_u), limit_u), min(max(0.5 * center - opening, -limit_l), limit_l))
-        api.motors(self._instrument, self._jaw_links, pybullet.TORQUE_CONTROL, forces=torques)
+        api.motors(instrument, self._jaw_links, pybullet.TORQUE_CONTROL, forces=torques)
         api.step()
         self._start, self._start_bullet = T1, self._target_bullet
-        if self._table_waiting and T1[2, 3] < self._T_world_pad[2, 3] + self._jaw_reach and self._near_pad_edge(T1[0, 3], T1[1, 3], self._jaw_reach):
-            self._bring_table()  # the jaws are low enough to reach under the pad's top, at its edge
+        if self._table_waiting:
+            x, y, z = self._start_bullet[0]
+            if z < self._jaws_below_z and self._near_pad_edge(x, y, self._jaw_reach):
+                self._bring_table()  # the jaws are low enough to reach under the pad's top, at its edge
         self._gripper_previous = angle
         self._tick += 1
-        self.time = self._tick * settings.dt
-        self._poses.clear()
-        self._wrenches.clear()
-        upper, lower = api.joint_states(self._instrument, self._jaw_links)
+        self.time = self._tick * self.settings.dt
+        self._forget()
+        upper, lower = api.joint_states(instrument, self._jaw_links)
         self._jaw_state = (upper[0], lower[0], upper[1], lower[1])
-        self._opening = upper[0] - lower[0]
-        closing = self._gripper_command < self._opening - settings.squeeze_margin
+        self._opening = opening = upper[0] - lower[0]
+        closing = self._gripper_command < opening - self.settings.squeeze_margin
         for name, state in self._rings.items():
             self._update_ring(name, state, closing)
             if self._invalid is not None:
                 return
 
+    def _forget(self) -> None:
+        """Drop what was read from the physics since it last changed."""
+        self._base_poses.clear()
+        self._poses.clear()
+        self._wrenches.clear()
+        self._ring_contacts.clear()
+
     def _update_ring(self, name: str, state: _RingState, closing: bool) -> None:
-        api, settings = self._api, self.settings
-        position, orientation = api.base_pose(state.body)
-        linear, angular = api.base_velocity(state.body)
-        speed2 = linear[0] ** 2 + linear[1] ** 2 + linear[2] ** 2
-        spin2 = angular[0] ** 2 + angular[1] ** 2 + angular[2] ** 2
-        if not (speed2 <= settings.max_speed**2 and spin2 <= settings.max_angular_speed**2 and math.isfinite(sum(position))):
+        api, settings, body = self._api, self.settings, state.body
+        position, orientation = pose = api.base_pose(body)
+        self._base_poses[body] = pose
+        (vx, vy, vz), (wx, wy, wz) = api.base_velocity(body)
+        speed2 = vx * vx + vy * vy + vz * vz
+        spin2 = wx * wx + wy * wy + wz * wz
+        if not (speed2 <= self._max_speed2 and spin2 <= self._max_spin2 and math.isfinite(position[0] + position[1] + position[2])):
             self._invalid = (
                 f"ring {name!r} moves at {math.sqrt(speed2):.3g} m/s and {math.sqrt(spin2):.3g} rad/s "
                 f"(limits {settings.max_speed:g} m/s, {settings.max_angular_speed:g} rad/s)"
             )
             self.record_event(OdtEventKind.BLOWUP, name, self._invalid)
             return
-        if self._table_waiting and self._near_pad_edge(position[0], position[1], state.ring.major_radius + state.ring.tube_radius):
+        if self._table_waiting and self._near_pad_edge(position[0], position[1], state.reach):
             self._bring_table()
         hold = state.hold
         if hold is None and state.clearing:
-            if self._client.getClosestPoints(self._instrument, state.body, settings.touch_distance):
+            if self._client.getClosestPoints(self._instrument, body, settings.touch_distance):
                 return
-            self._set_jaw_contacts(state.body, enabled=True)
+            self._set_jaw_contacts(body, enabled=True)
             state.clearing = False
         if hold is None:
             upper = lower = 0.0
-            for point in api.contacts(self._instrument, state.body):
+            contacts = self._ring_contacts[body] = api.contacts(self._instrument, body)
+            for point in contacts:
                 if point[3] == 0:
                     upper += point[9]
                 elif point[3] == 1:
@@ -833,13 +873,8 @@ class ObjectTwin:
         reaction = api.constraint_state(hold.constraint)
         hold.reaction = reaction
         force = math.sqrt(reaction[0] ** 2 + reaction[1] ** 2 + reaction[2] ** 2)
-        # where the hold would keep the ring: T_world_clevis T_clevis_ring
-        T_clevis = self._start
-        ex, ey, ez = (T_clevis[:3, :3].dot(hold.p_clevis_ring) + T_clevis[:3, 3]).tolist()
-        slip = math.sqrt((position[0] - ex) ** 2 + (position[1] - ey) ** 2 + (position[2] - ez) ** 2)
-        expected = _quat_multiply(_wxyz(self._start_bullet[1]), hold.q_clevis_ring)
-        actual = _wxyz(orientation)
-        turn = 2.0 * math.acos(min(1.0, abs(sum(a * b for a, b in zip(expected, actual, strict=True)))))
+        # against where the hold would keep the ring: T_world_clevis T_clevis_ring
+        slip, turn = hold_slip(self._start, hold.p_clevis_ring, hold.q_clevis_ring, self._start_bullet[1], position, orientation)
         if force > hold.force_limit:
             reason = f"load {force:.3g} N exceeds the grasp's friction capacity {hold.force_limit:.3g} N"
         elif slip > settings.hold_max_slip or turn > settings.hold_max_slip_angle:
@@ -1020,46 +1055,38 @@ class ObjectTwin:
 
         Read-only: one array serves every reader until the next step.
         """
-        self._require_valid()
+        if self._invalid is not None:
+            self._require_valid()
+        T = self._poses.get(name)
+        if T is not None:
+            return T
         if name == PAD:
             return self._T_world_pad.copy()
         if name in self._pins:
             return self._T_world_pins[name].copy()
-        T = self._poses.get(name)
-        if T is None:
-            T = _from_bullet(*self._api.base_pose(self._body(name)))
-            if name == INSTRUMENT:
-                T = T.dot(self.instrument.T_clevis_tcp)
-            T.flags.writeable = False  # shared by every reader until the next step
-            self._poses[name] = T
+        T = _from_bullet(*self._base_pose(self._body(name)))
+        if name == INSTRUMENT:
+            T = T.dot(self.instrument.T_clevis_tcp)
+        T.flags.writeable = False  # shared by every reader until the next step
+        self._poses[name] = T
         return T
+
+    def _base_pose(self, body: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """PyBullet's (position, quaternion x y z w) of a body's base, read once after each step."""
+        pose = self._base_poses.get(body)
+        if pose is None:
+            pose = self._base_poses[body] = self._api.base_pose(body)
+        return pose
 
     def instrument_offset(self, T_world_tcp: np.ndarray) -> tuple[float, float]:
         """How far the physics' TCP is from a pose (4x4, world): position [m], orientation [rad].
 
-        Plain floats: the twin checks its sync with this on every tick.
+        Compiled (:func:`twinscope.twin.odt_kernel.tcp_offset`): the twin checks its sync with this on every tick.
         """
-        self._require_valid()
-        (px, py, pz), (x, y, z, w) = self._api.base_pose(self._instrument)
-        (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz), _ = T_world_tcp.tolist()
-        # R_world_clevis of the physics, from its unit quaternion
-        xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
-        c00, c01, c02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
-        c10, c11, c12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
-        c20, c21, c22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
-        ax, ay, az = self._p_clevis_tcp_floats
-        dx = c00 * ax + c01 * ay + c02 * az + px - tx
-        dy = c10 * ax + c11 * ay + c12 * az + py - ty
-        dz = c20 * ax + c21 * ay + c22 * az + pz - tz
-        # trace((R_world_clevis R_clevis_tcp)^T R_world_tcp) = <R_world_clevis, R_world_tcp R_clevis_tcp^T>
-        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = self._R_clevis_tcp_floats
-        trace = (
-            c00 * (r00 * b00 + r01 * b01 + r02 * b02) + c01 * (r00 * b10 + r01 * b11 + r02 * b12) + c02 * (r00 * b20 + r01 * b21 + r02 * b22)
-            + c10 * (r10 * b00 + r11 * b01 + r12 * b02) + c11 * (r10 * b10 + r11 * b11 + r12 * b12) + c12 * (r10 * b20 + r11 * b21 + r12 * b22)
-            + c20 * (r20 * b00 + r21 * b01 + r22 * b02) + c21 * (r20 * b10 + r21 * b11 + r22 * b12) + c22 * (r20 * b20 + r21 * b21 + r22 * b22)
-        )  # fmt: skip
-        cosine = 0.5 * (trace - 1.0)
-        return math.sqrt(dx * dx + dy * dy + dz * dz), math.acos(min(1.0, max(-1.0, cosine)))
+        if self._invalid is not None:
+            self._require_valid()
+        position, xyzw = self._api.base_pose(self._instrument)
+        return tcp_offset(position, xyzw, T_world_tcp, self.instrument.T_clevis_tcp)  # type: ignore[no-any-return]
 
     def jaw_poses(self) -> dict[str, np.ndarray]:
         """4x4 world poses of the jaw links (URDF link frames), as the physics has them."""
@@ -1089,7 +1116,8 @@ class ObjectTwin:
         reaction of the hold constraint when one is a ring grasped by the instrument. The
         instrument's point is the TCP as commanded (the RDT's).
         """
-        self._require_valid()
+        if self._invalid is not None:
+            self._require_valid()
         key = (ref, tar)
         cached = self._wrenches.get(key)
         if cached is None:
@@ -1102,7 +1130,13 @@ class ObjectTwin:
         fx = fy = fz = mx = my = mz = 0.0
         # Without a body filter PyBullet reports each contact in the order the solver used: the force
         # on body A is N n + f1 d1 + f2 d2 (with a filter, the friction directions are not re-signed).
-        for contact in self._all_contacts():
+        # The filtered list, shorter to fetch than all contacts, tells whether there are any.
+        instrument = self._instrument
+        ring_body = tar_body if ref_body == instrument else ref_body if tar_body == instrument else None
+        pair = self._ring_contacts.get(ring_body) if ring_body is not None else None
+        if pair is None:
+            pair = self._api.contacts(ref_body, tar_body)
+        for contact in self._all_contacts() if pair else ():
             if contact[1] == ref_body and contact[2] == tar_body:
                 sign, (rx, ry, rz) = 1.0, contact[5]
             elif contact[1] == tar_body and contact[2] == ref_body:
@@ -1133,10 +1167,11 @@ class ObjectTwin:
     def _reference_point(self, name: str) -> tuple[float, float, float]:
         """The point [m] a wrench on an object is taken about (see the module docstring)."""
         if name == INSTRUMENT:
-            T = self._start
-            return tuple((T[:3, :3].dot(self.instrument.T_clevis_tcp[:3, 3]) + T[:3, 3]).tolist())  # type: ignore[return-value]
+            (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz), _ = self._start.tolist()
+            ax, ay, az = self._p_clevis_tcp_floats
+            return (r00 * ax + r01 * ay + r02 * az + tx, r10 * ax + r11 * ay + r12 * az + ty, r20 * ax + r21 * ay + r22 * az + tz)
         if name in self._rings:
-            return self._api.base_pose(self._rings[name].body)[0]
+            return self._base_pose(self._rings[name].body)[0]  # type: ignore[return-value]
         T = self._T_world_pad if name == PAD else self._T_world_pins[name]
         return tuple(T[:3, 3].tolist())  # type: ignore[return-value]
 
@@ -1168,17 +1203,19 @@ class ObjectTwin:
 
     def _pin_through(self, state: _RingState) -> str | None:
         """The pin that passes through the ring's hole within its height, or None."""
-        T = _from_bullet(*self._client.getBasePositionAndOrientation(state.body))
-        center, normal = T[:3, 3], T[:3, 2]
-        if abs(normal[2]) < 0.5:
+        (cx, cy, cz), (x, y, z, w) = self._base_pose(state.body)
+        # the ring's axis (its z) in world, from the quaternion as in _from_bullet
+        s = 2.0 / (w * w + x * x + y * y + z * z)
+        nx, ny, nz = s * (x * z + w * y), s * (y * z - w * x), 1.0 - s * (x * x + y * y)
+        if abs(nz) < 0.5:
             return None  # a ring standing on edge is on no pin
         ring = state.ring
         for pin in self.scene.pins:
-            base = np.asarray(pin.base)
-            height = float(normal.dot(center - base)) / normal[2]  # where the pin's axis crosses the ring's plane
-            crossing = base + np.array([0.0, 0.0, height])
-            clearance = ring.major_radius - ring.tube_radius - pin.radius / abs(normal[2])
-            if 0.0 <= height <= pin.height and np.linalg.norm(crossing - center) < clearance:
+            bx, by, bz = pin.base
+            height = (nx * (cx - bx) + ny * (cy - by) + nz * (cz - bz)) / nz  # where the pin's axis crosses the ring's plane
+            dx, dy, dz = bx - cx, by - cy, bz + height - cz  # from the centre to that crossing
+            clearance = ring.major_radius - ring.tube_radius - pin.radius / abs(nz)
+            if 0.0 <= height <= pin.height and math.sqrt(dx * dx + dy * dy + dz * dz) < clearance:
                 return pin.name
         return None
 
@@ -1209,28 +1246,3 @@ class ObjectTwin:
         if state == "ring_on_pin":
             return self._pin_through(ring)
         return ring.released and ring.hold is None and max(ring.jaw_forces) < touch and self._pin_through(ring) is None
-
-
-def _quat_multiply(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
-    """Hamilton product of two quaternions (w, x, y, z)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def _angular_velocity(R0: np.ndarray, R1: np.ndarray, inv_dt: float) -> tuple[float, float, float]:
-    """Angular velocity [rad/s], world axes, that turns R0 into R1 in time 1 / inv_dt."""
-    dR = R1.dot(R0.T)
-    x = 0.5 * (dR[2, 1] - dR[1, 2])
-    y = 0.5 * (dR[0, 2] - dR[2, 0])
-    z = 0.5 * (dR[1, 0] - dR[0, 1])
-    sine = math.sqrt(x * x + y * y + z * z)
-    if sine < 1e-12:
-        return (0.0, 0.0, 0.0)
-    scale = math.atan2(sine, 0.5 * (dR[0, 0] + dR[1, 1] + dR[2, 2] - 1.0)) / sine * inv_dt
-    return (x * scale, y * scale, z * scale)

@@ -4,7 +4,7 @@ Rotation matrices are what the twins exchange; quaternions appear only where a l
 Every quaternion held by twinscope is ``(w, x, y, z)`` with ``w >= 0``. PyBullet's ``(x, y, z, w)``
 is converted in one place only, in :mod:`twinscope.twin.odt`.
 
-The functions use plain floats (no NumPy dispatch) because the physics tick calls them at 1 kHz.
+The functions use plain floats or are compiled (no NumPy dispatch) because the physics tick calls them at 1 kHz.
 """
 
 from __future__ import annotations
@@ -12,13 +12,22 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 QuatWxyz = tuple[float, float, float, float]
 
 
 def quat_wxyz_from_matrix(R: np.ndarray) -> QuatWxyz:
     """Unit quaternion (w, x, y, z), w >= 0, of a 3x3 rotation matrix (Shepperd's method)."""
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R.tolist()
+    return quat_wxyz_of_rotation(np.asarray(R, dtype=float))
+
+
+@njit(cache=True)
+def quat_wxyz_of_rotation(R: np.ndarray) -> QuatWxyz:
+    """:func:`quat_wxyz_from_matrix` compiled, for kernels: R (3x3, or a pose whose rotation block is read)."""
+    m00, m01, m02 = R[0, 0], R[0, 1], R[0, 2]
+    m10, m11, m12 = R[1, 0], R[1, 1], R[1, 2]
+    m20, m21, m22 = R[2, 0], R[2, 1], R[2, 2]
     trace = m00 + m11 + m22
     if trace > 0.0:
         s = 2.0 * math.sqrt(1.0 + trace)
