@@ -8,6 +8,7 @@ sphere for translation, a limit on each component of the rotation vector for rot
 for the grip. One tick of ``dt`` is a semi-implicit (symplectic) Euler step: velocities first from
 the forces at the current state, then positions from the new velocities. The walls are integrated
 implicitly (backward Euler along their normal), so a wall never returns more energy than it took.
+The tick's arithmetic is one compiled kernel, :func:`twinscope.app.device_kernel.device_step`.
 At construction the walls must be resolved in time (omega dt <= 0.5 with omega = sqrt(stiffness /
 inertia): a bounce spans at least six ticks) and the explicit damping must stay far inside its
 stability bound.
@@ -35,6 +36,7 @@ import numpy as np
 import pinocchio as pin
 
 from twinscope.app.config import check_ranges, from_table, parameter
+from twinscope.app.device_kernel import DEVICE_CONSTANTS, DEVICE_OUT_SIZE, DEVICE_POSE, DEVICE_SIZE, device_step
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 
 # A wall contact resolved over several ticks (omega dt), and explicit damping far inside the
@@ -179,27 +181,6 @@ def _parse_device(data: dict[str, Any], source: str) -> DeviceParameters:
         raise AssetError(str(exc)) from None
 
 
-def _wall_speed(depth: float, speed: float, dt: float, inertia: float, stiffness: float, damping: float) -> float:
-    """Velocity into a one-sided spring-damper wall after a tick, by backward Euler.
-
-    depth: how far the body is in the wall now (negative: outside) [m or rad]; speed: its velocity
-    into the wall after the other forces of the tick. Solves inertia (v' - speed) / dt =
-    -stiffness (depth + dt v') - damping v' (implicit: the discrete wall dissipates energy, it never
-    creates any), with the wall only ever pushing: if its damper would pull the spring acts alone,
-    and a body that would stop short of the wall just reaches it.
-    """
-    if depth + dt * speed <= 0.0:
-        return speed
-    b = dt * dt * stiffness / inertia
-    pushed = speed - b * depth / dt
-    new = pushed / (1.0 + dt * damping / inertia + b)
-    if new > speed:
-        new = pushed / (1.0 + b)
-    if depth + dt * new < 0.0:
-        new = -depth / dt
-    return new
-
-
 class VirtualDevice:
     """The simulated device; :meth:`step` advances it by one tick of dt [s]."""
 
@@ -222,36 +203,42 @@ class VirtualDevice:
                     f"(omega dt = {omega_dt:.3g}, damping dt / inertia = {damping_dt:.3g}; both must be <= 0.5 "
                     "so that a contact spans several ticks)"
                 )
-        self._translation_constants = (tr.damping, tr.workspace_radius, dt / tr.mass)
-        self._dt_inertia = dt / rot.inertia
         self._rot_limits = tuple(float(v) for v in rot.limits)
         # Below this rotation angle (trace of R above 1 + 2 cos(angle)) no rotation wall can be touched
         # within a tick (the margin covers turning up to 100 rad/s).
-        self._rot_free_trace = 1.0 + 2.0 * math.cos(max(0.0, min(self._rot_limits) - 100.0 * dt))
+        rot_free_trace = 1.0 + 2.0 * math.cos(max(0.0, min(self._rot_limits) - 100.0 * dt))
+        self._buf = np.zeros(DEVICE_SIZE)  # state, pose and constants: see device_step
+        self._buf[DEVICE_CONSTANTS:] = (
+            dt, tr.damping, tr.workspace_radius, dt / tr.mass, tr.mass, tr.wall_stiffness, tr.wall_damping, tr.force_limit,
+            rot.damping, dt / rot.inertia, rot.inertia, rot.wall_stiffness, rot.wall_damping, rot.torque_limit,
+            *self._rot_limits, rot_free_trace,
+            grip.lever_arm, grip.damping, grip.inertia, grip.angle_min, grip.angle_max, grip.wall_stiffness,
+            grip.wall_damping, grip.force_limit,
+        )  # fmt: skip
+        self._state = self._buf[:DEVICE_POSE]  # p, v, w, grip angle, grip rate
+        self._T = self._buf[DEVICE_POSE:DEVICE_CONSTANTS].reshape(4, 4)  # T_device_handle
+        self._no_render = np.zeros(6)  # the rendered-wrench input while assistance is off (never written)
         self.reset()
 
     def reset(self) -> DeviceState:
         """Handle at the workspace centre, at rest, axes along the device's; grip at its rest angle."""
-        self._T = np.eye(4)  # T_device_handle
-        self._p = [0.0, 0.0, 0.0]
-        self._v = [0.0, 0.0, 0.0]
-        self._w = [0.0, 0.0, 0.0]
-        self._grip = self.params.grip.rest_angle
-        self._grip_rate = 0.0
+        self._T[:] = np.eye(4)
+        self._state[:] = 0.0
+        self._state[9] = self.params.grip.rest_angle
         self._rendered = _ZERO_WRENCH
-        self._rendering = False  # whether self._rendered may be non-zero
         self._rendered_grip = 0.0
         self._at_limit = False
         return self.state
 
     @property
     def state(self) -> DeviceState:
+        s = self._state
         return DeviceState(
             T_device_handle=self._T.copy(),
-            v_device_handle=np.array(self._v),
-            w_device_handle=np.array(self._w),
-            grip_angle=self._grip,
-            grip_velocity=self._grip_rate,
+            v_device_handle=s[3:6].copy(),
+            w_device_handle=s[6:9].copy(),
+            grip_angle=s.item(9),
+            grip_velocity=s.item(10),
             rendered_wrench=self._rendered,
             rendered_grip_force=self._rendered_grip,
             at_workspace_limit=self._at_limit,
@@ -260,10 +247,11 @@ class VirtualDevice:
     def kinetic_and_wall_energy(self) -> float:
         """Kinetic energy plus the energy stored in the workspace walls [J] (for passivity checks)."""
         tr, rot, grip = self.params.translation, self.params.rotation, self.params.grip
-        v, w = self._v, self._w
+        p, v, w = self._state[0:3].tolist(), self._state[3:6].tolist(), self._state[6:9].tolist()
+        g, g_rate = self._state.item(9), self._state.item(10)
         energy = 0.5 * tr.mass * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2) + 0.5 * rot.inertia * (w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
-        energy += 0.5 * grip.inertia * self._grip_rate**2
-        depth = math.sqrt(self._p[0] ** 2 + self._p[1] ** 2 + self._p[2] ** 2) - tr.workspace_radius
+        energy += 0.5 * grip.inertia * g_rate**2
+        depth = math.sqrt(p[0] ** 2 + p[1] ** 2 + p[2] ** 2) - tr.workspace_radius
         if depth > 0.0:
             energy += 0.5 * tr.wall_stiffness * depth**2
         phi = pin.log3(self._T[:3, :3])
@@ -271,7 +259,7 @@ class VirtualDevice:
             excess = abs(phi[i]) - self._rot_limits[i]
             if excess > 0.0:
                 energy += 0.5 * rot.wall_stiffness * excess**2
-        for excess in (grip.angle_min - self._grip, self._grip - grip.angle_max):
+        for excess in (grip.angle_min - g, g - grip.angle_max):
             if excess > 0.0:
                 energy += 0.5 * grip.wall_stiffness * excess**2
         return energy
@@ -288,96 +276,26 @@ class VirtualDevice:
         Pass `rendered_wrench` (device axes, [f; m]) only when assistance is on; it is limited to the
         device's force and torque limits keeping its direction, the grip force to its limit.
         """
-        hand = hand_wrench.tolist()
-        if len(hand) != 6:
-            raise InvalidCommandError(f"the hand wrench must have 6 entries [f; m], got {len(hand)}")
-        tr, rot, grip = self.params.translation, self.params.rotation, self.params.grip
-        dt = self.dt
-        damping, radius, dt_mass = self._translation_constants
+        if hand_wrench.shape != (6,):
+            raise InvalidCommandError(f"the hand wrench must have 6 entries [f; m], got {hand_wrench.size}")
+        out = np.empty(DEVICE_OUT_SIZE)
         if rendered_wrench is None:
-            fx = fy = fz = mx = my = mz = 0.0
-            if self._rendering:
-                self._rendered = _ZERO_WRENCH
-                self._rendering = False
+            ok, at_limit, grip, grip_rate, g_render = device_step(
+                self._buf, hand_wrench, hand_grip_force, self._no_render, rendered_grip_force, out
+            )
+            rendered = _ZERO_WRENCH
         else:
-            rendered = rendered_wrench.tolist()
-            if len(rendered) != 6:
-                raise InvalidCommandError(f"the rendered wrench must have 6 entries [f; m], got {len(rendered)}")
-            # Actuator limits on the rendered wrench, direction kept.
-            fx, fy, fz, mx, my, mz = rendered
-            f_norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-            if f_norm > tr.force_limit:
-                s = tr.force_limit / f_norm
-                fx, fy, fz = fx * s, fy * s, fz * s
-            m_norm = math.sqrt(mx * mx + my * my + mz * mz)
-            if m_norm > rot.torque_limit:
-                s = rot.torque_limit / m_norm
-                mx, my, mz = mx * s, my * s, mz * s
-            self._rendered = np.array((fx, fy, fz, mx, my, mz))
-            self._rendered.flags.writeable = False  # handed out in every DeviceState without a copy
-            self._rendering = True
-        if not math.isfinite(sum(hand) + fx + fy + fz + mx + my + mz + hand_grip_force + rendered_grip_force):
+            if rendered_wrench.shape != (6,):
+                raise InvalidCommandError(f"the rendered wrench must have 6 entries [f; m], got {rendered_wrench.size}")
+            ok, at_limit, grip, grip_rate, g_render = device_step(
+                self._buf, hand_wrench, hand_grip_force, rendered_wrench, rendered_grip_force, out
+            )
+            rendered = out[22:]
+            rendered.flags.writeable = False  # handed out in every DeviceState without a copy
+        if not ok:
             raise InvalidCommandError("device input contains NaN or inf")
-        g_render = max(-grip.force_limit, min(grip.force_limit, rendered_grip_force))
-        self._rendered_grip = g_render
-
-        # Translation: free motion first, then the workspace wall along the outward normal.
-        px, py, pz = self._p
-        vx, vy, vz = self._v
-        vx += dt_mass * (fx + hand[0] - damping * vx)
-        vy += dt_mass * (fy + hand[1] - damping * vy)
-        vz += dt_mass * (fz + hand[2] - damping * vz)
-        at_limit = False
-        qx, qy, qz = px + dt * vx, py + dt * vy, pz + dt * vz
-        r = math.sqrt(qx * qx + qy * qy + qz * qz)
-        if r > radius:
-            nx, ny, nz = qx / r, qy / r, qz / r
-            speed = vx * nx + vy * ny + vz * nz
-            depth = px * nx + py * ny + pz * nz - radius
-            change = _wall_speed(depth, speed, dt, tr.mass, tr.wall_stiffness, tr.wall_damping) - speed
-            if change != 0.0:
-                vx, vy, vz = vx + change * nx, vy + change * ny, vz + change * nz
-                at_limit = True
-        p = self._p = [px + dt * vx, py + dt * vy, pz + dt * vz]
-        self._v = [vx, vy, vz]
-
-        # Rotation: torques about the device axes; the walls act on the rotation vector's components.
-        w = self._w
-        rot_damping, k = rot.damping, self._dt_inertia
-        w = [
-            w[0] + k * (hand[3] + mx - rot_damping * w[0]),
-            w[1] + k * (hand[4] + my - rot_damping * w[1]),
-            w[2] + k * (hand[5] + mz - rot_damping * w[2]),
-        ]
-        T = self._T
-        R = T[:3, :3]
-        if T.item(0, 0) + T.item(1, 1) + T.item(2, 2) < self._rot_free_trace:
-            phi = pin.log3(R).tolist()
-            for i in range(3):
-                sign = 1.0 if phi[i] + dt * w[i] > 0.0 else -1.0
-                if sign * (phi[i] + dt * w[i]) > self._rot_limits[i]:
-                    speed = sign * w[i]
-                    depth = sign * phi[i] - self._rot_limits[i]
-                    new = _wall_speed(depth, speed, dt, rot.inertia, rot.wall_stiffness, rot.wall_damping)
-                    if new != speed:
-                        w[i] = sign * new
-                        at_limit = True
-        self._w = w
-        T[:3, :3] = pin.exp3(np.array((w[0] * dt, w[1] * dt, w[2] * dt))).dot(R)
-        T[:3, 3] = p
-
-        # Grip: the lever, then its end stops.
-        g = self._grip
-        g_torque = grip.lever_arm * (hand_grip_force + g_render) - grip.damping * self._grip_rate
-        g_rate = self._grip_rate + dt * g_torque / grip.inertia
-        if g + dt * g_rate < grip.angle_min:
-            g_rate = -_wall_speed(grip.angle_min - g, -g_rate, dt, grip.inertia, grip.wall_stiffness, grip.wall_damping)
-        elif g + dt * g_rate > grip.angle_max:
-            g_rate = _wall_speed(g - grip.angle_max, g_rate, dt, grip.inertia, grip.wall_stiffness, grip.wall_damping)
-        self._grip_rate = g_rate
-        self._grip = g + dt * g_rate
-        self._at_limit = at_limit
-        return self.state
+        self._rendered, self._rendered_grip, self._at_limit = rendered, g_render, at_limit
+        return DeviceState(out[:16].reshape(4, 4), out[16:19], out[19:22], grip, grip_rate, rendered, g_render, at_limit)
 
 
 __all__ = [

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
+
+from twinscope.app.device_kernel import hand_wrench
 
 if TYPE_CHECKING:
     from twinscope.app.device import DeviceState
@@ -64,20 +65,16 @@ class HandImpedance:
     ) -> tuple[np.ndarray, float]:
         """The hand's wrench on the handle (6,) [N, N m] and its force on the grip [N, positive opening].
 
-        Plain floats (it runs every tick): p_intent and v_intent are 3 numbers each, device frame.
+        p_intent and v_intent are 3 numbers each, device frame (it runs every tick: one compiled kernel).
         """
-        T = device_state.T_device_handle
         i0, i1, i2 = p_intent
         c0, c1, c2 = v_intent
-        hv0, hv1, hv2 = device_state.v_device_handle.tolist()
-        K, D = self.stiffness, self.damping
-        f0 = K * (i0 - T.item(0, 3)) + D * (c0 - hv0)
-        f1 = K * (i1 - T.item(1, 3)) + D * (c1 - hv1)
-        f2 = K * (i2 - T.item(2, 3)) + D * (c2 - hv2)
-        m0, m1, m2 = pin.log3(R_intent.dot(T[:3, :3].T)).tolist()
-        s0, s1, s2 = device_state.w_device_handle.tolist()
-        Kr, Dr = self.rotational_stiffness, self.rotational_damping
-        wrench = np.array((f0, f1, f2, Kr * m0 - Dr * s0, Kr * m1 - Dr * s1, Kr * m2 - Dr * s2))
+        wrench = np.empty(6)
+        hand_wrench(
+            device_state.T_device_handle, device_state.v_device_handle, device_state.w_device_handle, R_intent,
+            i0, i1, i2, c0, c1, c2,
+            self.stiffness, self.damping, self.rotational_stiffness, self.rotational_damping, wrench,
+        )  # fmt: skip
         grip_force = self.grip_stiffness * (g_intent - device_state.grip_angle)
         grip_force += self.grip_damping * (g_rate_intent - device_state.grip_velocity)
         return wrench, grip_force

@@ -34,6 +34,7 @@ from typing import NamedTuple
 import numpy as np
 
 from twinscope.app.config import check_ranges, from_table, parameter
+from twinscope.app.device_kernel import MAPPING_SIZE, insertion_clamp, jaw_opening, teleop_command
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.scene import Trocar, rpy_to_matrix
 
@@ -115,18 +116,21 @@ class Teleoperation:
         self.params = params
         self._R_wd = params.R_world_device
         self._R_dw = self._R_wd.T.copy()
-        self._scale_R_wd = (params.motion_scaling * self._R_wd).tolist()
-        self._axis_list = list(trocar.axis)
-        self._depth_offset = float(np.dot(trocar.position, trocar.axis))
-        self._min_depth = trocar.min_tcp_depth + params.insertion_margin
-        self._max_depth = params.max_insertion_depth
-        if not self._min_depth < self._max_depth:
+        min_depth = trocar.min_tcp_depth + params.insertion_margin
+        if not min_depth < params.max_insertion_depth:
             raise ParameterError(
-                f"TeleopParameters.max_insertion_depth {self._max_depth!r} m must exceed the trocar's minimum depth "
-                f"plus insertion_margin ({self._min_depth!r} m)"
+                f"TeleopParameters.max_insertion_depth {params.max_insertion_depth!r} m must exceed the trocar's minimum depth "
+                f"plus insertion_margin ({min_depth!r} m)"
             )
         g = params
-        self._grip_gain = (g.gripper_angle_open - g.gripper_angle_closed) / (g.device_grip_open - g.device_grip_closed)
+        grip_gain = (g.gripper_angle_open - g.gripper_angle_closed) / (g.device_grip_open - g.device_grip_closed)
+        # The mapping's numbers for teleop_command; the anchors (entries 9-14, 34-42) are set by _anchor.
+        self._mapping = np.zeros(MAPPING_SIZE)
+        self._mapping[0:9] = (params.motion_scaling * self._R_wd).ravel()
+        self._mapping[15:18] = trocar.axis
+        self._mapping[18:21] = float(np.dot(trocar.position, trocar.axis)), min_depth, params.max_insertion_depth
+        self._mapping[21:25] = g.gripper_angle_closed, g.gripper_angle_open, grip_gain, g.device_grip_closed
+        self._mapping[25:34] = self._R_wd.ravel()
         self._clutch_count = 0
         self._clutched = False
         self._reset_done = False
@@ -142,9 +146,7 @@ class Teleoperation:
 
     def gripper_angle(self, device_grip_angle: float) -> float:
         """Instrument jaw opening [rad] for a device grip angle [rad] (linear, clamped)."""
-        g = self.params
-        angle = g.gripper_angle_closed + self._grip_gain * (device_grip_angle - g.device_grip_closed)
-        return min(g.gripper_angle_open, max(g.gripper_angle_closed, angle))
+        return jaw_opening(self._mapping, device_grip_angle)
 
     def reset(self, T_device_handle: np.ndarray, T_world_tcp: np.ndarray, device_grip_angle: float) -> TeleopCommand:
         """Anchor the mapping: the handle pose now corresponds to the TCP pose T_world_tcp."""
@@ -154,7 +156,7 @@ class Teleoperation:
         self._clutched = False
         self._reset_done = True
         command = T_tcp.copy()
-        clamped = self._clamp(command)
+        clamped = insertion_clamp(self._mapping, command)
         self._anchor(T_handle, command)
         self._held = TeleopCommand(command, self.gripper_angle(device_grip_angle), False, clamped)
         return self._held
@@ -174,22 +176,11 @@ class Teleoperation:
         if self._clutched:
             self._clutched = False
             self._anchor(T_device_handle, self._held.T_world_tcp)
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = self._scale_R_wd
-        h0, h1, h2 = self._p_anchor_handle
-        d0, d1, d2 = T_device_handle.item(0, 3) - h0, T_device_handle.item(1, 3) - h1, T_device_handle.item(2, 3) - h2
-        c0, c1, c2 = self._p_anchor_tcp
         command = np.empty((4, 4))
-        command[:3, :3] = self._R_wd.dot(T_device_handle[:3, :3]).dot(self._R_orientation)
-        command[:3, 3] = (
-            c0 + a00 * d0 + a01 * d1 + a02 * d2,
-            c1 + a10 * d0 + a11 * d1 + a12 * d2,
-            c2 + a20 * d0 + a21 * d1 + a22 * d2,
-        )
-        command[3] = (0.0, 0.0, 0.0, 1.0)
-        if not math.isfinite(command.item(0, 3) + command.item(1, 3) + command.item(2, 3) + device_grip_angle):
+        clamped, gripper_angle = teleop_command(T_device_handle, self._mapping, device_grip_angle, command)
+        if clamped < 0:
             raise InvalidCommandError("the device handle position or grip angle is NaN or inf")
-        clamped = self._clamp(command)
-        self._held = TeleopCommand(command, self.gripper_angle(device_grip_angle), False, clamped)
+        self._held = TeleopCommand(command, gripper_angle, False, clamped == 1)
         return self._held
 
     def _anchor(self, T_device_handle: np.ndarray, T_world_tcp: np.ndarray) -> None:
@@ -198,22 +189,9 @@ class Teleoperation:
         R_world_tcp = R_world_device R_device_handle (R_anchor_handle^T R_world_device^T R_anchor_tcp);
         the bracket is constant until the next anchor.
         """
-        self._p_anchor_handle = T_device_handle[:3, 3].tolist()
-        self._p_anchor_tcp = T_world_tcp[:3, 3].tolist()
-        self._R_orientation = T_device_handle[:3, :3].T.dot(self._R_dw).dot(T_world_tcp[:3, :3])
-
-    def _clamp(self, command: np.ndarray) -> bool:
-        """Move the commanded position along the trocar axis into the safe depth range, in place."""
-        ax, ay, az = self._axis_list
-        x, y, z = command.item(0, 3), command.item(1, 3), command.item(2, 3)
-        depth = x * ax + y * ay + z * az - self._depth_offset
-        if self._min_depth <= depth <= self._max_depth:
-            return False
-        shift = (self._min_depth if depth < self._min_depth else self._max_depth) - depth
-        command[0, 3] = x + shift * ax
-        command[1, 3] = y + shift * ay
-        command[2, 3] = z + shift * az
-        return True
+        self._mapping[9:12] = T_device_handle[:3, 3]
+        self._mapping[12:15] = T_world_tcp[:3, 3]
+        self._mapping[34:43] = T_device_handle[:3, :3].T.dot(self._R_dw).dot(T_world_tcp[:3, :3]).ravel()
 
     @staticmethod
     def _checked(T: np.ndarray, name: str) -> np.ndarray:

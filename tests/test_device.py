@@ -12,7 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from twinscope.app.device import DeviceParameters, VirtualDevice, device_names, load_device
+from twinscope.app import device_kernel
+from twinscope.app.device import DeviceParameters, DeviceState, VirtualDevice, device_names, load_device
+from twinscope.app.hand import HandImpedance
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 
 DT = 0.001
@@ -241,3 +243,44 @@ def test_a_wall_too_stiff_for_the_time_step_is_rejected(params: DeviceParameters
     stiff = dataclasses.replace(params.translation, wall_stiffness=1e6)
     with pytest.raises(ParameterError, match="translation wall is too stiff or too damped for dt = 0.001 s"):
         VirtualDevice(dataclasses.replace(params, translation=stiff), DT)
+
+
+def random_rotations(rng: np.random.Generator, n: int) -> list[np.ndarray]:
+    """Rotations at every scale of angle, exact half turns and slightly non-orthonormal matrices."""
+    rotations = []
+    for scale in (1e-9, 1e-6, 1e-4, 1e-2, 0.3, 1.0, 3.0):
+        rotations += [pin.exp3(rng.normal(size=3) * scale) for _ in range(n)]
+    for _ in range(n):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        rotations.append(pin.exp3(axis * (math.pi - abs(rng.normal()) * 1e-3)))
+        rotations.append(pin.exp3(axis * math.pi))
+        rotations.append(pin.exp3(axis * rng.uniform(0.0, math.pi)) + rng.normal(size=(3, 3)) * 1e-12)
+    return rotations
+
+
+def test_the_compiled_log3_and_exp3_agree_with_pinocchio() -> None:
+    rng = np.random.default_rng(3)
+    for R in random_rotations(rng, 200):
+        assert np.allclose(device_kernel.log3(*R.ravel().tolist()), pin.log3(R), rtol=0.0, atol=1e-12)
+    for scale in (0.0, 1e-9, 1e-4, 1e-2, 1.0, 3.0):
+        for _ in range(200):
+            v = rng.normal(size=3) * scale
+            assert np.allclose(np.reshape(device_kernel.exp3(*v.tolist()), (3, 3)), pin.exp3(v), rtol=0.0, atol=1e-15)
+
+
+def test_the_hand_law_is_a_spring_damper_toward_the_intent() -> None:
+    """HandImpedance.push against the law written with NumPy and Pinocchio, on random poses."""
+    hand = HandImpedance(stiffness=150.0, damping=3.0, rotational_stiffness=0.4, rotational_damping=0.004, grip_stiffness=2.0, grip_damping=0.05)
+    rng = np.random.default_rng(5)
+    for R_intent in random_rotations(rng, 20):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.05
+        R_intent = R_intent @ T[:3, :3]
+        state = DeviceState(T, rng.normal(size=3) * 0.1, rng.normal(size=3), 0.4, 0.2, np.zeros(6), 0.0, False)
+        p_intent, v_intent = rng.normal(size=3) * 0.05, rng.normal(size=3) * 0.1
+        wrench, grip_force = hand.push(p_intent.tolist(), tuple(v_intent), R_intent, 0.5, -0.1, state)
+        force = 150.0 * (p_intent - T[:3, 3]) + 3.0 * (v_intent - state.v_device_handle)
+        moment = 0.4 * pin.log3(R_intent @ T[:3, :3].T) - 0.004 * state.w_device_handle
+        assert np.allclose(wrench, np.concatenate([force, moment]), rtol=0.0, atol=1e-12)
+        assert grip_force == pytest.approx(2.0 * (0.5 - 0.4) + 0.05 * (-0.1 - 0.2), abs=1e-15)
