@@ -96,7 +96,8 @@ objects and on gross moves (the logs show no difference). While the clutch is pr
 holds the orientation (a turn would not reach the TCP) and the turn waits, on the plan's clock.
 
 Every random choice comes from the ``numpy.random.Generator`` passed in, in a fixed order: a seed
-fixes the trajectory.
+fixes the trajectory. The per-tick arithmetic (plan, tremor, drift, offset, intent) is compiled, in
+:mod:`twinscope.app.trainee_kernel`; the decisions, once a video frame, stay here.
 
 How the presets were calibrated (``assets/trainees.toml``)
 -----------------------------------------------------------
@@ -246,6 +247,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import solve_discrete_lyapunov
 
+import twinscope.app.trainee_kernel as kernel
 from twinscope.app.config import check_ranges, field_names, from_table, parameter
 from twinscope.app.device import DeviceParameters, DeviceState
 from twinscope.app.hand import HandImpedance
@@ -409,68 +411,68 @@ _FINE_PHASES = frozenset(
 _CARRYING_PHASES = frozenset({Phase.TO_PATH, Phase.FOLLOW_PATH, Phase.TRANSPORT, Phase.OVER_PIN, Phase.LOWER})
 
 
-def _min_jerk(tau: float) -> tuple[float, float]:
-    """Minimum-jerk profile and its derivative at normalised time tau in [0, 1]."""
-    t2 = tau * tau
-    return t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), 30.0 * t2 * (1.0 - 2.0 * tau + t2)
-
-
 class _Submovements:
-    """A position as a base plus overlapping minimum-jerk displacements, on the plan's own clock."""
+    """A position as a base plus overlapping minimum-jerk displacements, on the plan's own clock.
+
+    Stored as the float64 array ``rows`` the compiled tick evaluates (layout in
+    :mod:`twinscope.app.trainee_kernel`): row 0 the base and the bounds of the active rows, then one row
+    (t0, T, dx, dy, dz) per submovement.
+    """
 
     def __init__(self, start: list[float]) -> None:
-        self.base = list(start)
-        self.active: list[tuple[float, float, float, float, float]] = []  # (t0, T, dx, dy, dz)
+        self.rows = np.zeros((17, 5))
+        self.rows[0, :3] = start
+        self.rows[0, kernel.FIRST] = self.rows[0, kernel.END] = 1.0
+
+    @property
+    def base(self) -> list[float]:
+        return self.rows[0, :3].tolist()
+
+    @base.setter
+    def base(self, p: list[float]) -> None:
+        self.rows[0, :3] = p
 
     def add(self, t0: float, duration: float, delta: list[float]) -> None:
-        self.active.append((t0, duration, delta[0], delta[1], delta[2]))
+        rows = self.rows
+        end = int(rows[0, kernel.END])
+        if end == len(rows):  # full: the active rows move up front, into a larger array if need be
+            first = int(rows[0, kernel.FIRST])
+            n = end - first
+            if n + 1 >= len(rows):
+                rows = self.rows = np.concatenate([rows, np.zeros_like(rows)])
+            rows[1 : n + 1] = rows[first:end].copy()
+            rows[0, kernel.FIRST], rows[0, kernel.END] = 1.0, n + 1.0
+            end = n + 1
+        rows[end] = (t0, duration, delta[0], delta[1], delta[2])
+        rows[0, kernel.END] = end + 1.0
 
     def end(self) -> list[float]:
         """Where the plan ends when every submovement is done."""
-        x, y, z = self.base
-        for _, _, dx, dy, dz in self.active:
-            x, y, z = x + dx, y + dy, z + dz
-        return [x, y, z]
+        return list(kernel.plan_end(self.rows))
 
     def idle(self) -> bool:
-        return not self.active
+        rows = self.rows
+        return bool(rows[0, kernel.FIRST] == rows[0, kernel.END])
 
     def evaluate(self, t: float) -> tuple[list[float], list[float]]:
         """Position [m] and velocity [m/s] at plan time t; finished submovements fold into the base."""
-        base = self.base
-        while self.active and t >= self.active[0][0] + self.active[0][1]:
-            _, _, dx, dy, dz = self.active.pop(0)
-            base[0] += dx
-            base[1] += dy
-            base[2] += dz
-        x, y, z = base
-        vx = vy = vz = 0.0
-        for t0, duration, dx, dy, dz in self.active:
-            if t <= t0:
-                continue
-            if t >= t0 + duration:
-                x, y, z = x + dx, y + dy, z + dz
-                continue
-            s, ds = _min_jerk((t - t0) / duration)
-            ds /= duration
-            x, y, z = x + s * dx, y + s * dy, z + s * dz
-            vx, vy, vz = vx + ds * dx, vy + ds * dy, vz + ds * dz
+        x, y, z, vx, vy, vz = kernel.evaluate_plan(self.rows, t)
         return [x, y, z], [vx, vy, vz]
 
     def freeze(self, t: float) -> None:
         """Stop where the plan is at time t."""
         self.base = self.evaluate(t)[0]
-        self.active = []
+        self.rows[0, kernel.FIRST] = self.rows[0, kernel.END] = 1.0
 
 
 class _Frame(NamedTuple):
     """One video frame as stored by the trainee (world positions and axes)."""
 
     p_plan: list[float]  # where the trainee meant the TCP to be when the frame was shown
-    p_tcp: list[float]
-    x_tcp: list[float]  # the jaws' closing direction
-    p_ring: list[float]
-    z_ring: list[float]  # the ring's axis
+    p_tcp: tuple[float, float, float]
+    x_tcp: tuple[float, float, float]  # the jaws' closing direction
+    p_ring: tuple[float, float, float]
+    z_ring: tuple[float, float, float]  # the ring's axis
     gripper_angle: float
 
 
@@ -505,8 +507,6 @@ def _jaws_down(R_world_tcp: np.ndarray) -> np.ndarray:
 
 class ScriptedTrainee:
     """A synthetic person at the device; :meth:`reset` at the start of a trial, then :meth:`step` each tick."""
-
-    _NOISE_BLOCK = 1024  # ticks of tremor and drift noise drawn at once
 
     def __init__(
         self,
@@ -548,8 +548,12 @@ class ScriptedTrainee:
         # Internal model of the mapping and of the device.
         self._scale = mapping.motion_scaling
         self._R_dw = mapping.R_world_device.T.tolist()
-        self._R_dw_scaled = tuple(tuple(v / mapping.motion_scaling for v in row) for row in self._R_dw)
-        self._inv_dt = 1.0 / dt
+        # The per-tick state the compiled tick works on (slots in trainee_kernel); the constants first.
+        state = self._state = np.zeros(kernel.STATE_SIZE)
+        state[kernel.R_DW_SCALED : kernel.R_DW_SCALED + 9] = [v / mapping.motion_scaling for row in self._R_dw for v in row]
+        state[kernel.DT], state[kernel.INV_DT] = dt, 1.0 / dt
+        state[kernel.YIELD] = params.guidance_yield * dt
+        state[kernel.CLUTCH_DURATION] = params.clutch_duration
         self._hand = HandImpedance.of(params)
         self._workspace_radius = device.translation.workspace_radius
         self._grip_open = device.grip.angle_max
@@ -560,13 +564,14 @@ class ScriptedTrainee:
         self._delay_frames = round(params.visual_delay / self._frame_dt)
         # Tremor: an AR(2) resonator per axis, x_n = a1 x_{n-1} + a2 x_{n-2} + g w_n, scaled to its RMS.
         radius = math.exp(-math.pi * params.tremor_bandwidth * dt)
-        self._a1 = 2.0 * radius * math.cos(2.0 * math.pi * params.tremor_frequency * dt)
-        self._a2 = -radius * radius
-        unit_variance = (1.0 - self._a2) / ((1.0 + self._a2) * ((1.0 - self._a2) ** 2 - self._a1**2))
-        self._tremor_gain = params.tremor_amplitude / math.sqrt(unit_variance)
+        a1 = 2.0 * radius * math.cos(2.0 * math.pi * params.tremor_frequency * dt)
+        a2 = -radius * radius
+        unit_variance = (1.0 - a2) / ((1.0 + a2) * ((1.0 - a2) ** 2 - a1**2))
+        state[kernel.A1], state[kernel.A2] = a1, a2
+        state[kernel.TREMOR_GAIN] = params.tremor_amplitude / math.sqrt(unit_variance)
         # Drift: an Ornstein-Uhlenbeck state u smoothed by a first-order lag with the same time
         # constant, so the drift has no velocity jumps.
-        self._drift_decay, self._drift_gain = _smoothed_drift(dt, params.drift_time_constant)
+        state[kernel.DRIFT_DECAY], self._drift_gain = _smoothed_drift(dt, params.drift_time_constant)
         # The orientation wanders the same way (world axes: tilt about x and y, heading about z), updated every frame.
         self._rot_drift_decay, gain = _smoothed_drift(self._frame_dt, params.rotation_drift_time_constant)
         tilt, heading = params.rotation_drift_amplitude, params.heading_drift_amplitude
@@ -589,12 +594,12 @@ class ScriptedTrainee:
     @property
     def p_device_intent(self) -> np.ndarray:
         """The hand's intended handle position, device frame [m] (tremor and drift included)."""
-        return np.array(self._intent)
+        return self._state[kernel.INTENT : kernel.INTENT + 3].copy()
 
     @property
     def p_world_plan(self) -> np.ndarray:
         """Where the trainee means the TCP to be now, world [m]."""
-        return np.array(self._p_plan)
+        return self._state[kernel.P_PLAN : kernel.P_PLAN + 3].copy()
 
     # ------------------------------------------------------------------ trial
     def reset(self, observation: Observation, device_state: DeviceState) -> OperatorAction:
@@ -605,31 +610,28 @@ class ScriptedTrainee:
         self._plan_t = 0.0
         self._tick = 0
         self._plan = _Submovements(p_tcp)
-        self._p_plan, self._v_plan = list(p_tcp), [0.0, 0.0, 0.0]
+        state = self._state
+        state[kernel.DRIFT_GAIN : kernel.NOISE] = 0.0
+        state[kernel.P_PLAN : kernel.P_PLAN + 3] = p_tcp
         p_handle = device_state.T_device_handle[:3, 3].tolist()
         ideal = self._to_device(p_tcp, offset=False)
-        self._offset = [p_handle[i] - ideal[i] for i in range(3)]
-        self._intent = list(p_handle)
+        state[kernel.OFFSET : kernel.OFFSET + 3] = [p_handle[i] - ideal[i] for i in range(3)]
+        state[kernel.INTENT : kernel.INTENT + 3] = p_handle
         self._R_rest = device_state.T_device_handle[:3, :3].copy()
         self._R_intent = self._R_rest.copy()
-        self._rot_drift = ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])  # drift, its source
+        self._rot_drift = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # drift, its source
         self._posture_turn = self._draw_posture_turn(observation.T_world_tcp[:3, :3])
         self._posture_t0: float | None = None  # plan time [s] the turn to the posture began (the first reach)
         self._frames: deque[_Frame] = deque([frame] * (self._delay_frames + 1), maxlen=self._delay_frames + 1)
-        self._noise = self._rng.standard_normal((self._NOISE_BLOCK, 6)).tolist()
-        self._noise_row = 0
-        self._tremor = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # x_{n-1}, x_{n-2} per axis
-        self._drift = (0.0, 0.0, 0.0)
-        self._drift_source = (0.0, 0.0, 0.0)
-        self._offset_rate = [0.0, 0.0, 0.0]
+        self._draw_noise()
         self._fixation_until = -math.inf
         self._fix_target = [0.0, 0.0, 0.0]
         self._fix_tcp = [0.0, 0.0, 0.0]
-        self._grip_from = self._grip_to = device_state.grip_angle
-        self._grip_t0, self._grip_duration = self._t, 1.0
+        state[kernel.GRIP_FROM] = state[kernel.GRIP_TO] = device_state.grip_angle
+        state[kernel.GRIP_T0], state[kernel.GRIP_DURATION] = self._t, 1.0
+        self._grip_done = self._t + 1.0
         self._clutch_until: float | None = None
-        self._clutch_t0 = self._t
-        self._clutch_delta: list[float] = [0.0, 0.0, 0.0]
+        state[kernel.CLUTCH_T0] = self._t
         self._reaction: tuple[float, Phase] | None = None
         self._regrasps = 0
         self._ring_offset = [0.0, 0.0, -self.params.grasp_height]
@@ -639,6 +641,7 @@ class ScriptedTrainee:
         self._path_index = 0
         self._goal, self._goal_reached = list(p_tcp), True
         self._phase = Phase.WAIT
+        self._fine = True  # the phase is one near objects (_FINE_PHASES)
         self._enter(Phase.WAIT)
         return self._act(device_state)
 
@@ -658,17 +661,14 @@ class ScriptedTrainee:
         return [T.item(0, 3), T.item(1, 3), T.item(2, 3)]
 
     def _frame_of(self, obs: Observation, p_plan: list[float]) -> _Frame:
+        """The frame shown now, stored with p_plan (a list the frame keeps)."""
         T_tcp, T_ring = obs.T_world_tcp, obs.T_world_ring
-        if T_tcp.shape != (4, 4) or T_ring.shape != (4, 4) or not math.isfinite(T_tcp.sum() + T_ring.sum() + obs.gripper_angle):
+        finite = T_tcp.shape == (4, 4) and T_ring.shape == (4, 4) and math.isfinite(obs.gripper_angle)
+        if finite:
+            finite, p_tcp, x_tcp, p_ring, z_ring = kernel.seen_poses(T_tcp, T_ring)
+        if not finite:
             raise InvalidCommandError("the trainee's observation must hold finite 4x4 poses and a finite gripper angle")
-        return _Frame(
-            p_plan=list(p_plan),
-            p_tcp=self._p_of(T_tcp),
-            x_tcp=[T_tcp.item(0, 0), T_tcp.item(1, 0), T_tcp.item(2, 0)],
-            p_ring=self._p_of(T_ring),
-            z_ring=[T_ring.item(0, 2), T_ring.item(1, 2), T_ring.item(2, 2)],
-            gripper_angle=obs.gripper_angle,
-        )
+        return _Frame(p_plan, p_tcp, x_tcp, p_ring, z_ring, obs.gripper_angle)
 
     def _perceived(self, p: list[float], distance: float, unit_error: list[float]) -> list[float]:
         """A position as perceived at a distance [m] from the instrument, with this fixation's error."""
@@ -700,7 +700,7 @@ class ScriptedTrainee:
     # ------------------------------------------------------------------ vision frame: decide
     def _look(self, obs: Observation) -> None:
         prm = self.params
-        self._frames.append(self._frame_of(obs, self._p_plan))
+        self._frames.append(self._frame_of(obs, self._state[kernel.P_PLAN : kernel.P_PLAN + 3].tolist()))
         frame = self._frames[0]  # the delayed frame the trainee acts on
         if self._t >= self._fixation_until:
             self._fixation_until = self._t + prm.fixation_interval
@@ -709,8 +709,9 @@ class ScriptedTrainee:
         self._drift_rotation()
         if self._clutch_until is not None:
             if self._t >= self._clutch_until:
-                self._offset = [self._offset[i] + self._clutch_delta[i] for i in range(3)]
+                self._state[kernel.OFFSET : kernel.OFFSET + 3] += self._state[kernel.CLUTCH_DELTA : kernel.CLUTCH_DELTA + 3]
                 self._clutch_until = None
+                self._state[kernel.CLUTCHING] = 0.0
             return
         self._correct(frame)
         self._check_clutch()
@@ -725,18 +726,21 @@ class ScriptedTrainee:
     def _servo_error(self, frame: _Frame) -> list[float]:
         """The seen TCP error (plan minus seen TCP, world) beyond the deadband: what the servo will remove."""
         prm = self.params
-        e = _sub(frame.p_plan, self._perceived(frame.p_tcp, 0.0, self._fix_tcp))
-        size = math.sqrt(e[0] * e[0] + e[1] * e[1] + (e[2] / prm.depth_perception_factor) ** 2)
-        band = prm.fine_deadband if self._phase in _FINE_PHASES else prm.correction_deadband
+        x, y, z = frame.p_plan
+        c0, c1, c2 = self._perceived(frame.p_tcp, 0.0, self._fix_tcp)
+        e0, e1, e2 = x - c0, y - c1, z - c2
+        size = math.sqrt(e0 * e0 + e1 * e1 + (e2 / prm.depth_perception_factor) ** 2)
+        band = prm.fine_deadband if self._fine else prm.correction_deadband
         if size <= band:
             return [0.0, 0.0, 0.0]
-        return [c * (1.0 - band / size) for c in e]
+        k = 1.0 - band / size
+        return [e0 * k, e1 * k, e2 * k]
 
     def _correct(self, frame: _Frame) -> None:
         """Integrate the seen TCP error beyond the deadband into the offset (the visual servo)."""
         k = self.params.correction_gain
         d = self._to_device(self._servo_error(frame), offset=False)
-        self._offset_rate = [k * d[0], k * d[1], k * d[2]]
+        self._state[kernel.OFFSET_RATE : kernel.OFFSET_RATE + 3] = [k * d[0], k * d[1], k * d[2]]
 
     def _correction(self, wanted: list[float], frame: _Frame) -> list[float]:
         """A corrective submovement: the seen TCP displacement wanted, less what the servo will do anyway."""
@@ -750,19 +754,21 @@ class ScriptedTrainee:
         end = self._to_device(self._plan.end())
         if self._phase is Phase.DONE or _norm(end) <= reach:
             return
-        nominal = self._to_device(self._p_plan)
+        nominal = self._to_device(self._state[kernel.P_PLAN : kernel.P_PLAN + 3].tolist())
         if _norm(_sub(end, nominal)) > reach:  # re-centring would not make room: carry on to the wall
             return
         self._clutch_until = self._t + prm.clutch_duration
-        self._offset_rate = [0.0, 0.0, 0.0]
-        self._clutch_delta = [-nominal[0], -nominal[1], -nominal[2]]
-        self._clutch_t0 = self._t
+        state = self._state
+        state[kernel.OFFSET_RATE : kernel.OFFSET_RATE + 3] = 0.0
+        state[kernel.CLUTCH_DELTA : kernel.CLUTCH_DELTA + 3] = [-nominal[0], -nominal[1], -nominal[2]]
+        state[kernel.CLUTCH_T0] = self._t
+        state[kernel.CLUTCHING] = 1.0
 
     def _decide(self, frame: _Frame) -> None:
         prm = self.params
         phase = self._phase
         idle_for = self._plan_t - self._idle_since if self._plan.idle() else -1.0
-        if phase in _CARRYING_PHASES:
+        if self._carrying:
             expected = [frame.p_tcp[i] + self._ring_offset[i] for i in range(3)]
             if _norm(_sub(frame.p_ring, expected)) > prm.drop_detect_distance:
                 self._react(Phase.REGRASP)
@@ -792,7 +798,7 @@ class ScriptedTrainee:
                     else:
                         self._move([0.0, 0.0, self._correction([0.0, 0.0, error_z], frame)[2]], prm.fine_speed)
             case Phase.CLOSE:
-                if self._t >= self._grip_t0 + self._grip_duration:
+                if self._t >= self._grip_done:
                     self._enter(Phase.LIFT)
             case Phase.LIFT:
                 rise = frame.p_tcp[2] - self._grasp_target[2]
@@ -848,12 +854,15 @@ class ScriptedTrainee:
         """Start a phase: plan its movement from the latest (delayed) frame."""
         prm = self.params
         frame = self._frames[0]
-        if phase in _FINE_PHASES and self._phase not in _FINE_PHASES:
+        fine = phase in _FINE_PHASES
+        state = self._state
+        if fine and not self._fine:
             # Settling into careful work: the hand's drift so far stays as a posture error (kept in the
             # offset, for the servo to find) and stops wandering.
-            self._offset = [self._offset[i] + self._drift[i] for i in range(3)]
-            self._drift = self._drift_source = (0.0, 0.0, 0.0)
-        self._phase = phase
+            state[kernel.OFFSET : kernel.OFFSET + 3] += state[kernel.DRIFT : kernel.DRIFT + 3]
+            state[kernel.DRIFT : kernel.DRIFT + 6] = 0.0  # the drift and its source
+        self._phase, self._fine, self._carrying = phase, fine, phase in _CARRYING_PHASES
+        state[kernel.DRIFT_GAIN] = self._drift_gain * (prm.fine_drift_amplitude if fine else prm.drift_amplitude)
         self._idle_since = self._plan_t
         match phase:
             case Phase.WAIT | Phase.ALIGN | Phase.OVER_PIN | Phase.DONE:
@@ -917,7 +926,7 @@ class ScriptedTrainee:
         unnoticed = [error[i] - pending[i] for i in range(3)]
         self._plan.base = _sub(self._plan.base, unnoticed)
         shift = self._to_device(unnoticed, offset=False)
-        self._offset = [self._offset[i] + shift[i] for i in range(3)]
+        self._state[kernel.OFFSET : kernel.OFFSET + 3] += shift
 
     def _gross_chunk(self, frame: _Frame) -> None:
         """One submovement toward the goal as now seen, at most move_chunk long."""
@@ -955,7 +964,7 @@ class ScriptedTrainee:
 
     def _jaws_seen_open(self, frame: _Frame) -> bool:
         """The grip has been opened and the jaws are seen (nearly) as open as at the start."""
-        return self._t >= self._grip_t0 + self._grip_duration and frame.gripper_angle >= 0.9 * self._jaws_open
+        return self._t >= self._grip_done and frame.gripper_angle >= 0.9 * self._jaws_open
 
     def _ring_is_still(self) -> bool:
         oldest, newest = self._frames[0].p_ring, self._frames[-1].p_ring
@@ -1012,19 +1021,11 @@ class ScriptedTrainee:
 
     def _grip(self, angle: float, duration: float, start: float | None = None) -> None:
         now = self._t if start is None else start
-        self._grip_from = self._grip_intent(now)[0]
-        self._grip_to = angle
-        self._grip_t0, self._grip_duration = now, duration
-
-    def _grip_intent(self, t: float) -> tuple[float, float]:
-        tau = (t - self._grip_t0) / self._grip_duration
-        if tau <= 0.0:
-            return self._grip_from, 0.0
-        if tau >= 1.0:
-            return self._grip_to, 0.0
-        s, ds = _min_jerk(tau)
-        span = self._grip_to - self._grip_from
-        return self._grip_from + s * span, ds * span / self._grip_duration
+        state = self._state
+        state[kernel.GRIP_FROM] = kernel.grip_intent(state, now)[0]
+        state[kernel.GRIP_TO] = angle
+        state[kernel.GRIP_T0], state[kernel.GRIP_DURATION] = now, duration
+        self._grip_done = now + duration  # when the grip's move ends [s]
 
     def _draw_posture_turn(self, R_world_tcp: np.ndarray) -> list[float]:
         """This trial's posture, as the world rotation vector [rad] that turns the seen TCP into it."""
@@ -1042,87 +1043,48 @@ class ScriptedTrainee:
         n = self._rng.standard_normal(3).tolist()
         if self._clutch_until is not None:  # clutched: a turn of the handle would not reach the TCP, so the hand holds it
             return
-        drift, source = self._rot_drift
-        drift = [a * drift[i] + (1.0 - a) * source[i] for i in range(3)]
-        self._rot_drift = (drift, [a * source[i] + gains[i] * n[i] for i in range(3)])
+        (d0, d1, d2), (u0, u1, u2) = self._rot_drift
+        c = 1.0 - a
+        d0, d1, d2 = a * d0 + c * u0, a * d1 + c * u1, a * d2 + c * u2
+        self._rot_drift = ((d0, d1, d2), (a * u0 + gains[0] * n[0], a * u1 + gains[1] * n[1], a * u2 + gains[2] * n[2]))
         turned = 0.0
         if self._posture_t0 is not None:
-            turned = _min_jerk(min(1.0, (self._plan_t - self._posture_t0) / self.params.posture_turn_duration))[0]
-        w = [turned * self._posture_turn[i] + drift[i] for i in range(3)]
-        R = self._R_dw
-        w_device = [R[i][0] * w[0] + R[i][1] * w[1] + R[i][2] * w[2] for i in range(3)]
+            turned = kernel.min_jerk(min(1.0, (self._plan_t - self._posture_t0) / self.params.posture_turn_duration))[0]
+        p0, p1, p2 = self._posture_turn
+        w0, w1, w2 = turned * p0 + d0, turned * p1 + d1, turned * p2 + d2
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_dw
+        w_device = (r00 * w0 + r01 * w1 + r02 * w2, r10 * w0 + r11 * w1 + r12 * w2, r20 * w0 + r21 * w1 + r22 * w2)
         self._R_intent = pin.exp3(np.array(w_device)).dot(self._R_rest)
 
     # ------------------------------------------------------------------ every tick: the hand
     def _to_device(self, p_world: list[float], offset: bool = True) -> list[float]:
         """Internal model: device position for a world TCP position (offset=False: a displacement)."""
-        R, k = self._R_dw, 1.0 / self._scale
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_dw
+        k = 1.0 / self._scale
         x, y, z = p_world
-        d = [k * (R[i][0] * x + R[i][1] * y + R[i][2] * z) for i in range(3)]
+        d0, d1, d2 = k * (r00 * x + r01 * y + r02 * z), k * (r10 * x + r11 * y + r12 * z), k * (r20 * x + r21 * y + r22 * z)
         if offset:
-            d = [d[i] + self._offset[i] for i in range(3)]
-        return d
+            o0, o1, o2 = self._state[kernel.OFFSET : kernel.OFFSET + 3].tolist()
+            return [d0 + o0, d1 + o1, d2 + o2]
+        return [d0, d1, d2]
+
+    def _draw_noise(self) -> None:
+        """The next block of tremor and drift noise: six unit normal draws a tick."""
+        self._state[kernel.NOISE :] = self._rng.standard_normal((kernel.NOISE_ROWS, 6)).ravel()
+        self._noise_row = 0
 
     def _act(self, device_state: DeviceState) -> OperatorAction:
-        """The hand's wrench on the handle this tick (the hot path: plain floats, unrolled)."""
-        prm = self.params
+        """The hand's wrench on the handle this tick (the hot path: one compiled call and the hand's push)."""
         row = self._noise_row
-        if row == self._NOISE_BLOCK:
-            self._noise = self._rng.standard_normal((self._NOISE_BLOCK, 6)).tolist()
+        if row == kernel.NOISE_ROWS:
+            self._draw_noise()
             row = 0
-        w0, w1, w2, w3, w4, w5 = self._noise[row]
         self._noise_row = row + 1
-        # Tremor: resonator per device axis.
-        a1, a2, g = self._a1, self._a2, self._tremor_gain
-        (p0, p1, p2), (q0, q1, q2) = self._tremor
-        t0, t1, t2 = a1 * p0 + a2 * q0 + g * w0, a1 * p1 + a2 * q1 + g * w1, a1 * p2 + a2 * q2 + g * w2
-        self._tremor = ((t0, t1, t2), (p0, p1, p2))
-        # Drift: smoothed Ornstein-Uhlenbeck per device axis.
-        a, c = self._drift_decay, 1.0 - self._drift_decay
-        b = self._drift_gain * (prm.fine_drift_amplitude if self._phase in _FINE_PHASES else prm.drift_amplitude)
-        d0, d1, d2 = self._drift
-        u0, u1, u2 = self._drift_source
-        d0, d1, d2 = a * d0 + c * u0, a * d1 + c * u1, a * d2 + c * u2
-        self._drift = (d0, d1, d2)
-        self._drift_source = (a * u0 + b * w3, a * u1 + b * w4, a * u2 + b * w5)
-        # Planned TCP motion through the internal model of the mapping.
-        self._p_plan, self._v_plan = self._plan.evaluate(self._plan_t)
-        x, y, z = self._p_plan
-        vx, vy, vz = self._v_plan
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_dw_scaled
-        o0, o1, o2 = self._offset
-        clutching = self._clutch_until is not None
-        if not clutching:
-            dt = self.dt
-            k0, k1, k2 = self._offset_rate
-            o0, o1, o2 = o0 + k0 * dt, o1 + k1 * dt, o2 + k2 * dt
-            self._offset = [o0, o1, o2]
-        b0 = r00 * x + r01 * y + r02 * z + o0
-        b1 = r10 * x + r11 * y + r12 * z + o1
-        b2 = r20 * x + r21 * y + r22 * z + o2
-        if clutching:  # re-centring: the hand moves back to the workspace centre while the plan waits
-            duration = prm.clutch_duration
-            sj, dsj = _min_jerk(min(1.0, (self._t - self._clutch_t0) / duration))
-            dsj /= duration
-            e0, e1, e2 = self._clutch_delta
-            b0, b1, b2 = b0 + sj * e0, b1 + sj * e1, b2 + sj * e2
-            c0, c1, c2 = dsj * e0, dsj * e1, dsj * e2
-        else:
-            c0 = r00 * vx + r01 * vy + r02 * vz
-            c1 = r10 * vx + r11 * vy + r12 * vz
-            c2 = r20 * vx + r21 * vy + r22 * vz
-        i0, i1, i2 = b0 + d0 + t0, b1 + d1 + t1, b2 + d2 + t2
-        self._intent = (i0, i1, i2)
-        inv_dt = self._inv_dt
-        # The hand's impedance on the handle.
-        T = device_state.T_device_handle
-        if not clutching:  # a steady push on the handle moves the hand's set point with it
-            y = prm.guidance_yield * self.dt
-            self._offset = [o0 + y * (T.item(0, 3) - i0), o1 + y * (T.item(1, 3) - i1), o2 + y * (T.item(2, 3) - i2)]
-        v_intent = (c0 + (t0 - p0) * inv_dt, c1 + (t1 - p1) * inv_dt, c2 + (t2 - p2) * inv_dt)
-        g_intent, g_rate = self._grip_intent(self._t)
-        wrench, grip_force = self._hand.push(self._intent, v_intent, self._R_intent, g_intent, g_rate, device_state)
-        return OperatorAction(wrench, grip_force, clutching)
+        p_intent, v_intent, g_intent, g_rate = kernel.hand_intent(
+            self._state, self._plan.rows, device_state.T_device_handle, row, self._t, self._plan_t
+        )
+        wrench, grip_force = self._hand.push(p_intent, v_intent, self._R_intent, g_intent, g_rate, device_state)
+        return OperatorAction(wrench, grip_force, self._clutch_until is not None)
 
 
 __all__ = [

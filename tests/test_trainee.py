@@ -17,7 +17,8 @@ import pytest
 
 from twinscope.app.device import DeviceParameters, VirtualDevice, load_device
 from twinscope.app.teleop import TeleopParameters, Teleoperation, load_teleop
-from twinscope.app.trainee import Observation, OperatorAction, Phase, ScriptedTrainee, TraineeParameters, trainee_presets
+from twinscope.app import trainee_kernel as kernel
+from twinscope.app.trainee import Observation, OperatorAction, Phase, ScriptedTrainee, TraineeParameters, _Submovements, trainee_presets
 from twinscope.twin.errors import ParameterError, UnknownNameError
 from twinscope.twin.rdt import RobotTwin
 from twinscope.twin.scene import Scene, homogeneous
@@ -440,10 +441,11 @@ def test_a_misjudged_grasp_misses_and_is_retried(scene: Scene, device: DevicePar
 def test_the_trainee_reads_neither_scope_nor_fixtures() -> None:
     """Assistance reaches the trainee only as force on the handle: it and its hand import nothing that knows about it."""
     allowed = {
-        "twinscope.app.config", "twinscope.app.device", "twinscope.app.hand", "twinscope.app.teleop",
-        "twinscope.app.trainee", "twinscope.twin.errors", "twinscope.twin.scene",
+        "twinscope.app.config", "twinscope.app.device", "twinscope.app.device_kernel", "twinscope.app.hand",
+        "twinscope.app.teleop", "twinscope.app.trainee", "twinscope.app.trainee_kernel", "twinscope.twin.errors",
+        "twinscope.twin.numerics", "twinscope.twin.scene",
     }  # fmt: skip
-    for module in ("trainee", "hand"):
+    for module in ("trainee", "trainee_kernel", "hand", "device_kernel"):
         source = Path(__file__).resolve().parents[1] / "app" / f"{module}.py"
         imported = set()
         for node in ast.walk(ast.parse(source.read_text())):
@@ -471,3 +473,92 @@ def test_the_trainee_grasps_the_tube_on_the_peoples_side_from_whichever_side_it_
     assert loop.trainee.phase is Phase.CLOSE
     people_side = np.array(ring.center) - ring.major_radius * x
     assert np.linalg.norm(loop.tcp[-1][:2] - people_side[:2]) < 0.003
+
+
+# ---------------------------------------------------------------------------------------- the compiled tick
+def _min_jerk_reference(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    tau = np.clip(tau, 0.0, 1.0)
+    return 10.0 * tau**3 - 15.0 * tau**4 + 6.0 * tau**5, 30.0 * tau**2 - 60.0 * tau**3 + 30.0 * tau**4
+
+
+def test_the_plan_is_the_sum_of_its_minimum_jerk_submovements() -> None:
+    """The compiled evaluation on 40 overlapping submovements, 20 at once at the start (more than the plan's first array holds)."""
+    rng = np.random.default_rng(3)
+    n = 40
+    start = rng.uniform(-0.1, 0.1, 3)
+    t0 = np.sort(np.concatenate([rng.uniform(0.0, 0.5, 20), rng.uniform(0.5, 10.0, 20)]))
+    duration = rng.uniform(0.6, 3.0, n)
+    delta = rng.uniform(-0.02, 0.02, (n, 3))
+    plan = _Submovements(start.tolist())
+    added = 0
+    for t in np.linspace(0.0, 14.0, 1401):
+        while added < n and t0[added] <= t:  # each submovement is added when it starts, as the trainee adds them
+            plan.add(float(t0[added]), float(duration[added]), delta[added].tolist())
+            added += 1
+        p, v = plan.evaluate(float(t))
+        s, ds = _min_jerk_reference((t - t0[:added]) / duration[:added])
+        np.testing.assert_allclose(p, start + s @ delta[:added], rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(v, (ds / duration[:added]) @ delta[:added], rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(plan.end(), start + delta[:added].sum(axis=0), rtol=0.0, atol=1e-12)
+    assert plan.idle()
+    plan.add(14.0, 1.0, [0.01, 0.0, 0.0])
+    plan.freeze(14.5)  # stops halfway
+    assert plan.idle()
+    np.testing.assert_allclose(plan.end(), start + delta.sum(axis=0) + [0.005, 0.0, 0.0], rtol=0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("clutching", [False, True])
+def test_the_compiled_hand_intent_is_the_models_arithmetic(clutching: bool) -> None:
+    """Tremor resonator, smoothed drift, plan through the internal model of the mapping, re-centring, yielding offset, grip."""
+    rng = np.random.default_rng(5)
+    state = rng.uniform(-1.0, 1.0, kernel.STATE_SIZE)
+    state[kernel.NOISE :] = rng.standard_normal(6 * kernel.NOISE_ROWS)
+    state[kernel.CLUTCHING] = 1.0 if clutching else 0.0
+    dt = 0.001
+    state[kernel.DT], state[kernel.INV_DT] = dt, 1.0 / dt
+    state[kernel.CLUTCH_DURATION], state[kernel.CLUTCH_T0] = 0.4, 1.1
+    state[kernel.GRIP_T0], state[kernel.GRIP_DURATION] = 1.0, 0.5
+    T_device_handle = homogeneous(np.eye(3), rng.uniform(-0.05, 0.05, 3))
+    plan = _Submovements([0.3, -0.4, 0.2])
+    plan.add(0.5, 2.0, [0.01, -0.02, 0.005])
+    t, plan_t = 1.25, 1.0
+    before = state.copy()
+    p_intent, v_intent, g, g_rate = kernel.hand_intent(state, plan.rows, T_device_handle, 2, t, plan_t)
+
+    def slot(i: int, n: int = 3) -> np.ndarray:
+        return before[i : i + n]
+
+    w = slot(kernel.NOISE + 6 * 2, 6)  # row 2
+    previous, older = slot(kernel.TREMOR), slot(kernel.TREMOR + 3)
+    tremor = before[kernel.A1] * previous + before[kernel.A2] * older + before[kernel.TREMOR_GAIN] * w[:3]
+    a = before[kernel.DRIFT_DECAY]
+    drift = a * slot(kernel.DRIFT) + (1.0 - a) * slot(kernel.DRIFT_SOURCE)
+    source = a * slot(kernel.DRIFT_SOURCE) + before[kernel.DRIFT_GAIN] * w[3:]
+    s, ds = _min_jerk_reference(np.array([(plan_t - 0.5) / 2.0]))
+    p_plan = np.array([0.3, -0.4, 0.2]) + s[0] * np.array([0.01, -0.02, 0.005])
+    v_plan = ds[0] / 2.0 * np.array([0.01, -0.02, 0.005])
+    R = slot(kernel.R_DW_SCALED, 9).reshape(3, 3)
+    offset = slot(kernel.OFFSET)
+    if clutching:
+        sj, dsj = _min_jerk_reference(np.array([(t - 1.1) / 0.4]))
+        base = R @ p_plan + offset + sj[0] * slot(kernel.CLUTCH_DELTA)
+        v_base = dsj[0] / 0.4 * slot(kernel.CLUTCH_DELTA)
+    else:
+        offset = offset + dt * slot(kernel.OFFSET_RATE)
+        base, v_base = R @ p_plan + offset, R @ v_plan
+    intent = base + drift + tremor
+    if not clutching:
+        offset = offset + before[kernel.YIELD] * (T_device_handle[:3, 3] - intent)
+    sg, dsg = _min_jerk_reference(np.array([(t - 1.0) / 0.5]))
+    span = before[kernel.GRIP_TO] - before[kernel.GRIP_FROM]
+
+    close = {"rtol": 1e-12, "atol": 1e-12}
+    np.testing.assert_allclose(p_intent, intent, **close)
+    np.testing.assert_allclose(v_intent, v_base + (tremor - previous) / dt, rtol=1e-9)
+    np.testing.assert_allclose([g, g_rate], [before[kernel.GRIP_FROM] + sg[0] * span, dsg[0] * span / 0.5], **close)
+    np.testing.assert_allclose(state[kernel.TREMOR : kernel.TREMOR + 6], np.concatenate([tremor, previous]), **close)
+    np.testing.assert_allclose(state[kernel.DRIFT : kernel.DRIFT + 3], drift, **close)
+    np.testing.assert_allclose(state[kernel.DRIFT_SOURCE : kernel.DRIFT_SOURCE + 3], source, **close)
+    np.testing.assert_allclose(state[kernel.OFFSET : kernel.OFFSET + 3], offset, **close)
+    np.testing.assert_allclose(state[kernel.P_PLAN : kernel.P_PLAN + 6], np.concatenate([p_plan, v_plan]), **close)
+    np.testing.assert_allclose(state[kernel.INTENT : kernel.INTENT + 3], intent, **close)
