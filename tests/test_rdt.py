@@ -199,7 +199,7 @@ def test_non_finite_commands_are_rejected(robot: RobotTwin, bad: float) -> None:
 
 
 def test_target_behind_the_trocar_is_rejected(robot: RobotTwin, scene: Scene) -> None:
-    T = robot.frame_pose("tcp")
+    T = robot.frame_pose("tcp").copy()
     T[:3, 3] = np.array(scene.trocar.position) - 0.01 * np.array(scene.trocar.axis)
     with pytest.raises(TargetBehindTrocarError, match="inside the patient"):
         robot.step(T, 0.1)

@@ -366,6 +366,7 @@ class RobotTwin:
         T_world_tcp = pin.updateFramePlacement(model, data, self._tcp_id).homogeneous
         T_world_tcp.flags.writeable = False  # handed out in the RdtState of this posture
         self._T_world_tcp = T_world_tcp
+        self._frame_poses = {self.scene.robot.tcp_frame: T_world_tcp}  # the poses of this posture read so far
         # The trocar point in shaft coordinates: (x, y) is its lateral offset from the shaft axis.
         self._trocar_in_shaft = pin.updateFramePlacement(model, data, self._shaft_id).actInv(self._r_trocar)
         # sqrt(det(J_a J_a^T)), the product of the factor's diagonal; 0 where J_a is singular.
@@ -417,8 +418,16 @@ class RobotTwin:
         return T
 
     def frame_pose(self, name: str) -> np.ndarray:
-        """4x4 pose of a robot frame in world at the current joint positions."""
-        return pin.updateFramePlacement(self.model, self.data, self.frame_id(name)).homogeneous
+        """4x4 pose of a robot frame in world at the current joint positions.
+
+        Read-only: one array serves every reader until the posture changes.
+        """
+        T = self._frame_poses.get(name)
+        if T is None:
+            T = pin.updateFramePlacement(self.model, self.data, self.frame_id(name)).homogeneous
+            T.flags.writeable = False
+            self._frame_poses[name] = T
+        return T
 
     def poi_poses(self) -> dict[str, np.ndarray]:
         """Poses of the points of interest along the instrument (TCP, wrist, shaft points)."""
