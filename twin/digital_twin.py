@@ -196,15 +196,22 @@ class DigitalTwin:
         T_world_tar = self.objects.pose(tar)
         if T_world_robot_ref is None:
             return OdtUpdate(T_world_ref=self.objects.pose(ref), T_world_tar=T_world_tar, wrench_ref_tar=self.objects.wrench(ref, tar))
-        wrench = self.objects.wrench(INSTRUMENT, tar)
-        # The ODT takes the instrument's wrench about the TCP the RDT reached; moved to the
-        # reference's origin: m_ref = m_tcp + (p_tcp - p_ref) x f.
-        rx, ry, rz = (self.state.T_world_tcp[:3, 3] - T_world_robot_ref[:3, 3]).tolist()
-        fx, fy, fz = wrench[:3].tolist()
-        wrench[3] += ry * fz - rz * fy
-        wrench[4] += rz * fx - rx * fz
-        wrench[5] += rx * fy - ry * fx
+        wrench = self._instrument_wrench_about(tar, T_world_robot_ref)
         return OdtUpdate(T_world_ref=T_world_robot_ref, T_world_tar=T_world_tar, wrench_ref_tar=wrench)
+
+    def _instrument_wrench_about(self, tar: str, T_world_ref: np.ndarray) -> np.ndarray:
+        """What tar exerts on the instrument, the moment about a robot component's origin (pose T_world_ref).
+
+        The ODT takes the instrument's wrench about the TCP the RDT reached; moved to the
+        reference's origin: m_ref = m_tcp + (p_tcp - p_ref) x f.
+        """
+        wrench = self.objects.wrench(INSTRUMENT, tar)
+        (_, _, _, tx), (_, _, _, ty), (_, _, _, tz), _ = self.state.T_world_tcp.tolist()
+        (_, _, _, px), (_, _, _, py), (_, _, _, pz), _ = T_world_ref.tolist()
+        rx, ry, rz = tx - px, ty - py, tz - pz
+        fx, fy, fz, mx, my, mz = wrench.tolist()
+        wrench[3], wrench[4], wrench[5] = mx + (ry * fz - rz * fy), my + (rz * fx - rx * fz), mz + (rx * fy - ry * fx)
+        return wrench
 
     def context(self, reference: str, target: str) -> Context:
         """getContextInformation(O_ref, O_tar), Algorithm 2 of paper 001.
@@ -221,24 +228,14 @@ class DigitalTwin:
         T_world_tar = objects.pose(target)
         if robot:
             T_world_ref = self.robot.frame_pose(reference)
-            wrench = objects.wrench(INSTRUMENT, target)
-            # The ODT takes the instrument's wrench about the TCP the RDT reached; moved to the
-            # reference's origin: m_ref = m_tcp + (p_tcp - p_ref) x f.
-            (_, _, _, tx), (_, _, _, ty), (_, _, _, tz), _ = state.T_world_tcp.tolist()
-            (_, _, _, px), (_, _, _, py), (_, _, _, pz), _ = T_world_ref.tolist()
-            rx, ry, rz = tx - px, ty - py, tz - pz
-            fx, fy, fz, mx, my, mz = wrench.tolist()
-            mx += ry * fz - rz * fy
-            my += rz * fx - rx * fz
-            mz += rx * fy - ry * fx
-            wrench[3], wrench[4], wrench[5] = mx, my, mz
+            wrench = self._instrument_wrench_about(target, T_world_ref)
             squeeze = min(objects.jaw_forces(target)) if target in self._rings else 0.0
         else:
             T_world_ref = objects.pose(reference)
             wrench = objects.wrench(reference, target)
-            fx, fy, fz, mx, my, mz = wrench.tolist()
             squeeze = 0.0
-            (_, _, _, px), (_, _, _, py), (_, _, _, pz), _ = T_world_ref.tolist()
+        fx, fy, fz, mx, my, mz = wrench.tolist()
+        (_, _, _, px), (_, _, _, py), (_, _, _, pz), _ = T_world_ref.tolist()
         (_, _, _, qx), (_, _, _, qy), (_, _, _, qz), _ = T_world_tar.tolist()
         dx, dy, dz = qx - px, qy - py, qz - pz
         return Context(
