@@ -261,11 +261,9 @@ class TrialLoop:
             return
         if self.ticks % SCOPE_EVERY == 0:
             self.engine.tick(self.t)
-        pipeline = self.pipeline
-        robot = self.twin.robot
-        frames = {name: robot.frame_pose(name) for name in pipeline.required_frames}
         T_handle = device_state.T_device_handle
-        output = pipeline.tick(frames, state.gripper_angle, DeviceSample(T_handle[:3, 3], T_handle[:3, :3], device_state.grip_angle))
+        # the fixtures read their frames' poses from the robot twin, at the posture of this tick
+        output = self.pipeline.tick(None, state.gripper_angle, DeviceSample(T_handle[:3, 3], T_handle[:3, :3], device_state.grip_angle))
         self._output = output
         self._device_state = device_state
         self._measure(state, device_state, output, action)
