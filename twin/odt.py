@@ -754,8 +754,7 @@ class ObjectTwin:
         if not (finite and math.isfinite(gripper_angle)):
             raise InvalidCommandError(_NOT_FINITE)
         self._target, self._target_bullet = T, (position, xyzw)
-        low, high = self.gripper_range
-        self._gripper_command = min(max(float(gripper_angle), low), high)
+        self._gripper_command = self._clamp_gripper(gripper_angle)
 
     @classmethod
     def _check_command(cls, T_world_tcp: np.ndarray, gripper_angle: float) -> None:
