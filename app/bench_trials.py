@@ -82,6 +82,11 @@ def summarise(results: list[dict[str, Any]], seeds: range, logs: Path | None = N
         figures[f"{trainee}_duration_s_range"] = [min(placed), max(placed)] if placed else None
         inside = [HUMAN_DURATION_S[0] <= d <= HUMAN_DURATION_S[1] for d in placed]
         figures[f"{trainee}_durations_in_human_range"] = f"{sum(inside)}/{len(inside)}"
+    figures["durations_outside_human_range_s"] = [
+        [*_label(r), r["duration_s"]]
+        for r in results
+        if r["outcome"] == "placed" and not HUMAN_DURATION_S[0] <= r["duration_s"] <= HUMAN_DURATION_S[1]
+    ]
     on = {r["seed"]: r for r in results if (r["trainee"], r["benchmark"], r["assist"]) == ("novice", 2, True)}
     off = {r["seed"]: r for r in results if (r["trainee"], r["benchmark"], r["assist"]) == ("novice", 2, False)}
     integral_on = float(np.mean([on[s]["follow_path_force_integral_Ns"] for s in seeds]))

@@ -22,13 +22,17 @@ and Henis 1991); one of length L lasts ``max(min_movement_time, 1.875 L / v)``, 
 on gross moves, ``fine_speed`` near objects. A gross move (reach, lift, to the path, transport) is
 a series of submovements of at most ``move_chunk``, each aimed at the target as seen when it
 starts, ``reaction_time`` apart (intermittent visual control); it is planned from where the TCP is
-seen, so a TCP error the servo's deadband lets stand is not carried to the next target. Phases
+seen, so a TCP error the servo's deadband lets stand is not carried to the next target. Its last
+submovement, the one that reaches the target, is watched closely (homing in, the current-control phase
+of an aimed movement: Woodworth 1899; Elliott, Helsen and Chua 2001): the drift so far stays as a
+posture error and the servo works with ``fine_deadband``, so the TCP arrives on the target. Phases
 (:class:`Phase`):
 
 wait ``start_delay`` -> reach (above the grasp point on the ring's tube, the jaws across the tube,
 ``hover_height`` up) -> align (corrective submovements until the seen error is within
-``grasp_tolerance``) -> descend (straight down to ``grasp_height`` above the ring's centre, depth
-corrected from close by, at least ``grasp_dwell`` still) -> close (the grip closes over
+``grasp_tolerance``) -> descend (straight down to ``grasp_height`` above the ring's centre, the
+depth judged again at each fixation on the way down and once more from close by, at least
+``grasp_dwell`` still) -> close (the grip closes over
 ``grip_close_duration``) -> lift (checking that the ring comes up; if not: regrasp) -> benchmark
 1: transport above the goal pin at ``carry_clearance`` over the highest pin; benchmark 2: to the
 start of the drawn path, along it in overlapping submovements of ``path_step`` at ``path_speed``
@@ -625,6 +629,7 @@ class ScriptedTrainee:
         self._frames: deque[_Frame] = deque([frame] * (self._delay_frames + 1), maxlen=self._delay_frames + 1)
         self._draw_noise()
         self._fixation_until = -math.inf
+        self._depth_judged_at = math.inf  # [m] the TCP's distance from the grasp point when the depth was last judged
         self._fix_target = [0.0, 0.0, 0.0]
         self._fix_tcp = [0.0, 0.0, 0.0]
         state[kernel.GRIP_FROM] = state[kernel.GRIP_TO] = device_state.grip_angle
@@ -797,6 +802,12 @@ class ScriptedTrainee:
                         self._enter(Phase.CLOSE)
                     else:
                         self._move([0.0, 0.0, self._correction([0.0, 0.0, error_z], frame)[2]], prm.fine_speed)
+                elif not self._plan.idle() and _norm(_sub(self._grasp_target, frame.p_tcp)) <= 0.5 * self._depth_judged_at:
+                    # Watching the jaws come down: at half the distance of the last judgement, the depth is judged again.
+                    self._depth_judged_at = _norm(_sub(self._grasp_target, frame.p_tcp))
+                    error_z = self._seen_target(self._grasp_target, frame)[2] - self._plan.end()[2]
+                    if abs(error_z) > prm.grasp_tolerance * prm.depth_perception_factor:
+                        self._move([0.0, 0.0, error_z], prm.fine_speed)
             case Phase.CLOSE:
                 if self._t >= self._grip_done:
                     self._enter(Phase.LIFT)
@@ -855,14 +866,10 @@ class ScriptedTrainee:
         prm = self.params
         frame = self._frames[0]
         fine = phase in _FINE_PHASES
-        state = self._state
         if fine and not self._fine:
-            # Settling into careful work: the hand's drift so far stays as a posture error (kept in the
-            # offset, for the servo to find) and stops wandering.
-            state[kernel.OFFSET : kernel.OFFSET + 3] += state[kernel.DRIFT : kernel.DRIFT + 3]
-            state[kernel.DRIFT : kernel.DRIFT + 6] = 0.0  # the drift and its source
+            self._settle()
         self._phase, self._fine, self._carrying = phase, fine, phase in _CARRYING_PHASES
-        state[kernel.DRIFT_GAIN] = self._drift_gain * (prm.fine_drift_amplitude if fine else prm.drift_amplitude)
+        self._state[kernel.DRIFT_GAIN] = self._drift_gain * (prm.fine_drift_amplitude if fine else prm.drift_amplitude)
         self._idle_since = self._plan_t
         match phase:
             case Phase.WAIT | Phase.ALIGN | Phase.OVER_PIN | Phase.DONE:
@@ -875,6 +882,7 @@ class ScriptedTrainee:
                 self._start_gross_move(self._hover(self._grasp_target), frame)
             case Phase.DESCEND:
                 # Straight down from the aligned hover point to the seen grasp height.
+                self._depth_judged_at = _norm(_sub(self._grasp_target, frame.p_tcp))
                 delta = [0.0, 0.0, self._seen_target(self._grasp_target, frame)[2] - self._plan.end()[2]]
                 if self._rng.random() < prm.misjudged_grasp_probability:  # beside the tube, inside or outside
                     radial = _sub(self._grasp_target, frame.p_ring)
@@ -911,6 +919,15 @@ class ScriptedTrainee:
             case _:
                 assert_never(phase)
 
+    def _settle(self) -> None:
+        """Settle into careful work: the hand's drift so far stays as a posture error (kept in the offset,
+        for the servo to find), stops wandering and the servo watches with the fine deadband."""
+        state = self._state
+        state[kernel.OFFSET : kernel.OFFSET + 3] += state[kernel.DRIFT : kernel.DRIFT + 3]
+        state[kernel.DRIFT : kernel.DRIFT + 6] = 0.0  # the drift and its source
+        state[kernel.DRIFT_GAIN] = self._drift_gain * self.params.fine_drift_amplitude
+        self._fine = True
+
     def _start_gross_move(self, goal: list[float], frame: _Frame) -> None:
         self._plan_from_seen_tcp(frame)
         self._goal = goal
@@ -936,7 +953,9 @@ class ScriptedTrainee:
         # A submovement also fits in the device's workspace after a re-centring clutch.
         longest = min(prm.move_chunk, prm.clutch_threshold * self._workspace_radius * self._scale)
         self._goal_reached = distance <= longest
-        if not self._goal_reached:
+        if self._goal_reached:
+            self._settle()  # homing in on the target: the last submovement is watched closely
+        else:
             delta = [c * longest / distance for c in delta]
         self._move(delta, prm.peak_speed)
 

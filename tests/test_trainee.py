@@ -411,7 +411,8 @@ def test_a_ring_that_falls_off_the_pad_is_not_chased(scene: Scene, device: Devic
 
 def test_a_gross_move_starts_from_where_the_tcp_is_seen(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
     """A push early in the lift (a fixture the hand gives way to) leaves the TCP off the plan within the deadband;
-    the move to the path's start is planned from the seen TCP, so it does not carry that error past the start."""
+    the move to the path's start is planned from the seen TCP and homes in on it, so it does not carry that error
+    past the start."""
     params = TraineeParameters.from_preset("novice", overrides={"misjudged_grasp_probability": 0.0, "drift_amplitude": 0.0})
     push = np.zeros(6)
     push[:3] = station.R_world_device.T @ np.array([-1.0, 0.0, 0.0])  # [N], toward world -x, the way to the path's start
@@ -425,8 +426,35 @@ def test_a_gross_move_starts_from_where_the_tcp_is_seen(scene: Scene, device: De
     assert loop.trainee.phase is Phase.FOLLOW_PATH
     start = scene.path.point(np.array([0.0]))[0]
     grasped = round(next(t for t, phase in loop.phases if phase is Phase.LIFT) / DT)
-    assert loop.tcp[lifted - 1][0] - loop.tcp[grasped][0] < -0.004  # [m] the hand gave way during the lift
+    assert min(p[0] for p in loop.tcp[grasped:lifted]) - loop.tcp[grasped][0] < -0.004  # [m] the hand gave way in the lift
     assert abs(loop.tcp[-1][0] - start[0]) < 0.002  # [m] perception noise; planned from the plan: the error above
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_drifting_hand_homes_in_on_the_paths_start(scene: Scene, device: DeviceParameters, station: TeleopParameters, seed: int) -> None:
+    """Twice the novice's drift on gross moves, a deadband of 12 mm: the last submovement of the move to the
+    path's start is watched closely, so the TCP starts the path within 4 mm of its start, as people did."""
+    params = TraineeParameters.from_preset("novice", overrides={"misjudged_grasp_probability": 0.0, "drift_amplitude": 0.032})
+    loop = ClosedLoop.start(scene, params, 2, seed, with_robot=False, device=device, station=station)
+    while loop.trainee.phase is not Phase.FOLLOW_PATH and loop.t < 60.0:
+        loop.run(0.01)
+    start = scene.path.point(np.array([0.0]))[0]
+    assert np.linalg.norm(loop.tcp[-1][:2] - start[:2]) < 0.004  # [m]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_descent_judges_depth_again_on_the_way_down(
+    scene: Scene, device: DeviceParameters, station: TeleopParameters, seed: int
+) -> None:
+    """Depth judged from the hover height is poor (here 3 mm std, and 1.5 times that along z); re-judged at each
+    fixation as the jaws come down, the TCP never goes more than 2 mm below the grasp height on the way."""
+    params = TraineeParameters.from_preset("novice", overrides={"misjudged_grasp_probability": 0.0, "perception_noise_ratio": 0.2})
+    loop = ClosedLoop.start(scene, params, 1, seed, with_robot=False, device=device, station=station)
+    while loop.trainee.phase is not Phase.CLOSE and loop.t < 60.0:
+        loop.run(0.01)
+    descended = round(next(t for t, phase in loop.phases if phase is Phase.DESCEND) / DT)
+    grasp_z = scene.ring("ring").center[2] + params.grasp_height
+    assert min(p[2] for p in loop.tcp[descended:]) > grasp_z - 0.002  # [m]
 
 
 def test_a_misjudged_grasp_misses_and_is_retried(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
