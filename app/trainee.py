@@ -31,15 +31,17 @@ posture error and the servo works with ``fine_deadband``, so the TCP arrives on 
 wait ``start_delay`` -> reach (above the grasp point on the ring's tube, the jaws across the tube,
 ``hover_height`` up) -> align (corrective submovements until the seen error is within
 ``grasp_tolerance``) -> descend (straight down to ``grasp_height`` above the ring's centre, the
-depth judged again at each fixation on the way down and once more from close by, at least
-``grasp_dwell`` still) -> close (the grip closes over
-``grip_close_duration``) -> lift (checking that the ring comes up; if not: regrasp) -> benchmark
-1: transport above the goal pin at ``carry_clearance`` over the highest pin; benchmark 2: to the
-start of the drawn path, along it in overlapping submovements of ``path_step`` at ``path_speed``
-(lifting the ring over any pin it comes near), then above the pin -> over_pin (the ring's centre over the pin within ``place_tolerance``) -> lower
-(ring centre to ``release_height`` above the pad, corrected until within ``place_tolerance`` times
-``depth_perception_factor``) -> release (``release_dwell``, then the grip opens
-over ``grip_open_duration``) -> retreat (``retreat_height``; a last look: if the ring is not on the pin, regrasp) -> done.
+depth judged again each time the distance to the grasp point has halved, and once more from close
+by, at least ``grasp_dwell`` still) -> close (the grip closes over ``grip_close_duration``) -> lift
+(checking that the ring comes up, and that it does not stand in the jaws so steeply that its hole,
+seen from above, leaves the pin less than ``place_tolerance`` of room; if either: regrasp) ->
+benchmark 1: transport above the goal pin at ``carry_clearance`` over the highest pin; benchmark 2:
+to the start of the drawn path, along it in overlapping submovements of ``path_step`` at
+``path_speed`` (lifting the ring over any pin it comes near), then above the pin -> over_pin (the
+ring's centre over the pin within ``place_tolerance``) -> lower (ring centre to ``release_height``
+above the pad, corrected until within ``place_tolerance`` times ``depth_perception_factor``) ->
+release (``release_dwell``, then the grip opens over ``grip_open_duration``) -> retreat
+(``retreat_height``; a last look: if the ring is not on the pin, regrasp) -> done.
 
 With probability ``misjudged_grasp_probability`` a descent aims ``misjudged_grasp_error`` beside
 the tube (toward or away from the ring's centre). A ring seen ``drop_detect_distance`` from where it
@@ -180,8 +182,14 @@ Each parameter and where it comes from:
   frequency is the middle of the physiological 8-12 Hz band (the logs' 160 Hz TCP shows no clear
   peak of its own).
 - ``grip_close_duration``, ``grip_open_duration``: the largest gripper rates.
-- ``misjudged_grasp_probability``: the failed closes (pooled 15% of attempts, part of which the
-  object twin's physics adds by itself: intermediate 0.10; novice 0.15; expert 0.03).
+- ``misjudged_grasp_probability``: the failed closes (logs: 3 of 20 attempts, 15%; VP3 1 of 9, VP9
+  2 of 11, too few to tell the two apart). In the object twin 9 (novice) and 11 (intermediate) of
+  16 misjudged first grasps fail (benchmark one, seeds 0-15; in the others a jaw still takes the tube);
+  other grasps rarely fail since the descent judges depth from close by (before, over-deep descents
+  squeezed the ring out and the physics made most of the failures). Novice 0.2, intermediate 0.17
+  (the novice fumbles more: VP3 re-entered ``valid_grasp_position`` 1.8 times a trial, VP9 1.2),
+  expert 0.05; the 160-trial matrix (seeds 0-19) then has 17% (novice) and 6% (intermediate) of
+  attempts fail.
 - ``release_height``: VP9's release-minus-grasp height plus the ring's resting height (tube radius);
   ``grasp_height`` and ``hover_height`` from the instrument (TCP 1 mm short of the jaw tips) and the
   logged slow final descent.
@@ -193,9 +201,15 @@ Each parameter and where it comes from:
   the hand-device pair well damped (zeta about 0.6). Clutch parameters: no clutching was logged
   (paper 003 reports 2-3 clutches a task); a re-centring takes ``clutch_duration``.
 - ``guidance_yield``: the one assisted-against-unassisted pair in the logs, VP3's path deviation
-  (7.3 mm unassisted, 2.3 mm assisted, xy rms): 2 /s gives the novice 4.5 -> 1.9 mm over seeds 0-3
-  (1 /s: 4.6 -> 2.5 mm; 0: the hand fights the fixture and the deviation drops by about 10%). The
-  same for every preset: how people respond to guidance is not in the logs by skill level.
+  (7.3 mm unassisted, 2.3 mm assisted, xy rms): 2 /s gave the novice 4.5 -> 1.9 mm over seeds 0-3
+  (1 /s: 4.6 -> 2.5 mm; 0: the hand fights the fixture and the deviation drops by about 10%) with
+  the fixtures of the time. The same for every preset: how people respond to guidance is not in the
+  logs by skill level. Since the path fixture follows the logged force law (1300 N/m), 2 /s gives
+  the novice 0.5 mm assisted against 4.2 mm unassisted (seeds 0-19, the follow_path phase
+  at x 0.330-0.393 m; VP3: 2.3 and 7.3) and a 72% lower follow_path force integral (the paper:
+  about 60%). 0.2-0.25 /s would give 2.6 mm (0.2 /s, seeds 0-9) and 66% (0.25 /s), but a hand that
+  yields that slowly winds its set point up against the fixture and, when the fixture lets go near
+  the path's start, lunges up to 25 mm off the path; people did not, so the rate stays at 2 /s.
 - ``posture_tilt``, ``posture_tilt_azimuth``, ``posture_spread``: the per-trial mean tilt, its
   axis and its spread between trials (novice VP3, intermediate pooled, expert VP9: the logs show no
   trend with skill to extrapolate). ``posture_turn_duration`` 4 s: a minimum-jerk turn reaches 90 %
@@ -212,6 +226,16 @@ Each parameter and where it comes from:
   novice assisted, seeds 0-19: lowest TCP x median 322.0 -> 326.5 mm (people 323.0-331.5), trials
   inside the people's volume 5 -> 16 of 20 (of the other four, two chased a ring the jaws had
   pushed across the pad: 21 and 26 mm out).
+- Homing in, the descent's depth, a ring standing in the jaws (no parameter): before, the last
+  submovement of a gross move kept the gross deadband, so the move to the path's start and the one
+  over the pin ended up to 12 mm (novice) beyond the target (lowest TCP x on benchmark two down to
+  317 mm, highest up to 414 mm: people 323-411); the descent went to the depth judged from the hover
+  height (novice 1.3 mm std), up to 2.5 mm below the grasp height, where the jaw tips pressed into
+  the soft pad and squeezed the ring up the jaws (once 20 mm up, round the instrument) or threw it
+  17-37 mm across the pad; and a ring held standing up was carried to the pin it could not go over.
+  In the 160-trial matrix, trials inside the people's volume 142 -> 153, the worst excursion 21.5
+  -> 4.9 mm (the other six: the unassisted path's trough, up to 2.6 mm, and the assisted path's
+  start, up to 0.7 mm).
 - Not calibrated: ``vision_rate`` (a 60 Hz video), ``fixation_interval`` (about three saccades a
   second), ``path_step`` (6 mm: a submovement every 0.7 s at 9 mm/s), ``min_movement_time``,
   ``correction_gain`` (2.5 /s: stable with a 0.2 s delay, gain times delay well below pi / 2),
@@ -230,6 +254,15 @@ median [range]; b1 / b2):
   37-38 mm/s; b2: path deviation xy 3.1 mm rms, z sd 3.6 mm; tremor 3.9-4.6 um; gripper 1.86 / 2.79
   rad/s; TCP volume at most 85 x 40 x 42 mm; 2-4 clutches a trial.
 - novice: path deviation xy 5.7 mm, z sd 3.8 mm; tremor 6.5 um; peaks 49-50 mm/s.
+
+In the whole twin (robot, physics, SCOPE, fixtures; ``twinscope bench trials``, seeds 0-19, median):
+
+- time to ``placed`` [s], b1 / b2, assistance on / off: novice 46.3 / 48.1, 66.0 / 70.0;
+  intermediate 29.5 / 29.6, 40.2 / 39.7 (logs: VP3 36.6 / 49.9, pooled 29.2 / 36.3).
+- path deviation, follow_path phase at x 0.330-0.393 m, xy rms [range], unassisted: novice 4.2
+  [2.2-6.2] mm, intermediate 2.4 [1.4-4.9] (logs: VP3 7.3, VP9 3.8 [2.0-5.2]); assisted 0.5 and
+  0.4 mm (VP3: 2.3).
+- failed closes: novice 17%, intermediate 6% of grasp attempts (logs: 15%).
 
 Legend: p_* positions [m], R_* rotations, v_* [m/s], world frame unless named; ``device`` is the
 haptic device's base frame, ``handle`` its handle.
@@ -630,6 +663,7 @@ class ScriptedTrainee:
         self._draw_noise()
         self._fixation_until = -math.inf
         self._depth_judged_at = math.inf  # [m] the TCP's distance from the grasp point when the depth was last judged
+        self._descent_end: list[float] = list(p_tcp)  # where the descent goes
         self._fix_target = [0.0, 0.0, 0.0]
         self._fix_tcp = [0.0, 0.0, 0.0]
         state[kernel.GRIP_FROM] = state[kernel.GRIP_TO] = device_state.grip_angle
@@ -805,9 +839,11 @@ class ScriptedTrainee:
                 elif not self._plan.idle() and _norm(_sub(self._grasp_target, frame.p_tcp)) <= 0.5 * self._depth_judged_at:
                     # Watching the jaws come down: at half the distance of the last judgement, the depth is judged again.
                     self._depth_judged_at = _norm(_sub(self._grasp_target, frame.p_tcp))
-                    error_z = self._seen_target(self._grasp_target, frame)[2] - self._plan.end()[2]
-                    if abs(error_z) > prm.grasp_tolerance * prm.depth_perception_factor:
-                        self._move([0.0, 0.0, error_z], prm.fine_speed)
+                    seen_z = self._seen_target(self._grasp_target, frame)[2]
+                    if abs(seen_z - self._descent_end[2]) > prm.grasp_tolerance * prm.depth_perception_factor:
+                        self._descent_end[2] = seen_z  # a new submovement from where the plan is, to the new depth
+                        self._plan.freeze(self._plan_t)
+                        self._move(_sub(self._descent_end, self._plan.end()), prm.fine_speed)
             case Phase.CLOSE:
                 if self._t >= self._grip_done:
                     self._enter(Phase.LIFT)
@@ -818,6 +854,9 @@ class ScriptedTrainee:
                         self._react(Phase.REGRASP)
                         return
                     if idle_for >= 0.0 and self._goal_reached:
+                        if not self._ring_fits_over_pin(frame):  # held standing up in the jaws: put it down, grasp again
+                            self._react(Phase.REGRASP)
+                            return
                         self._ring_offset = _sub(frame.p_ring, frame.p_tcp)
                         path_left = self.benchmark == 2 and self._path_index * prm.path_step < self._path_arc[-1]
                         self._enter(Phase.TO_PATH if path_left else Phase.TRANSPORT)
@@ -891,6 +930,7 @@ class ScriptedTrainee:
                     delta[0] += side * radial[0]
                     delta[1] += side * radial[1]
                 self._move(delta, prm.fine_speed)
+                self._descent_end = self._plan.end()
             case Phase.CLOSE:
                 self._grip(self._grip_closed, prm.grip_close_duration)
             case Phase.LIFT:
@@ -980,6 +1020,12 @@ class ScriptedTrainee:
         pin_at_ring_height = [self._pin_xy[0], self._pin_xy[1], frame.p_ring[2]]
         pin_xy = self._perceived(pin_at_ring_height, _norm(_sub(frame.p_ring, pin_at_ring_height)), self._fix_target)
         return [pin_xy[0] - ring[0], pin_xy[1] - ring[1], 0.0]
+
+    def _ring_fits_over_pin(self, frame: _Frame) -> bool:
+        """The held ring's hole, seen from above, leaves the pin ``place_tolerance`` of room on each side."""
+        ring = self._ring
+        half_width = (ring.major_radius - ring.tube_radius) * abs(frame.z_ring[2])  # the hole's short half-axis
+        return half_width - self._pin_radius >= self.params.place_tolerance
 
     def _jaws_seen_open(self, frame: _Frame) -> bool:
         """The grip has been opened and the jaws are seen (nearly) as open as at the start."""

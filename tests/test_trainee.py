@@ -380,6 +380,25 @@ def test_the_trainee_regrasps_a_ring_it_sees_drop(scene: Scene, device: DevicePa
     assert loop.trainee.done and loop.ring.on_pin
 
 
+@pytest.mark.parametrize(("roll_deg", "regrasps"), [(70.0, True), (15.0, False)])
+def test_a_ring_standing_up_in_the_jaws_is_put_down_and_grasped_again(
+    scene: Scene, device: DeviceParameters, station: TeleopParameters, roll_deg: float, regrasps: bool
+) -> None:
+    """A ring that rolls up in the jaws as they close (70 deg) would not go over the pin: the trainee sees it on
+    the lift and grasps again; a ring held at 15 deg is carried on."""
+    params = TraineeParameters.from_preset("intermediate", overrides={"misjudged_grasp_probability": 0.0})
+    loop = ClosedLoop.start(scene, params, 1, 2, with_robot=False, device=device, station=station)
+    while not loop.ring.held and loop.t < 40.0:
+        loop.run(0.01)
+    assert loop.ring.held
+    c, s = math.cos(math.radians(roll_deg)), math.sin(math.radians(roll_deg))
+    roll_about_tube = homogeneous(np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]), np.zeros(3))  # about the TCP's y
+    loop.ring.T_tcp_ring = roll_about_tube @ loop.ring.T_tcp_ring
+    while loop.trainee.phase in (Phase.CLOSE, Phase.LIFT) and loop.t < 60.0:
+        loop.run(0.01)
+    assert (loop.trainee.phase is Phase.REGRASP) is regrasps
+
+
 def test_a_ring_that_lands_beside_the_pin_is_picked_up_again(
     scene: Scene, device: DeviceParameters, station: TeleopParameters
 ) -> None:
@@ -442,19 +461,25 @@ def test_a_drifting_hand_homes_in_on_the_paths_start(scene: Scene, device: Devic
     assert np.linalg.norm(loop.tcp[-1][:2] - start[:2]) < 0.004  # [m]
 
 
-@pytest.mark.parametrize("seed", range(4))
 def test_the_descent_judges_depth_again_on_the_way_down(
-    scene: Scene, device: DeviceParameters, station: TeleopParameters, seed: int
+    scene: Scene, device: DeviceParameters, station: TeleopParameters, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Depth judged from the hover height is poor (here 3 mm std, and 1.5 times that along z); re-judged at each
-    fixation as the jaws come down, the TCP never goes more than 2 mm below the grasp height on the way."""
-    params = TraineeParameters.from_preset("novice", overrides={"misjudged_grasp_probability": 0.0, "perception_noise_ratio": 0.2})
-    loop = ClosedLoop.start(scene, params, 1, seed, with_robot=False, device=device, station=station)
+    """A grasp point seen too deep by 30% of its distance (4.5 mm from the hover height): judged again each time
+    the distance has halved, the jaws come down to within 1.5 mm of the grasp height, not 4.5 mm below it."""
+
+    def seen_deeper(trainee: ScriptedTrainee, p: list[float], frame: object) -> list[float]:
+        distance = math.dist(p, frame.p_tcp)  # type: ignore[attr-defined]
+        return [p[0], p[1], p[2] - 0.3 * distance]
+
+    monkeypatch.setattr(ScriptedTrainee, "_seen_target", seen_deeper)
+    exact = {"misjudged_grasp_probability": 0.0, "perception_noise": 0.0, "perception_noise_ratio": 0.0}
+    params = TraineeParameters.from_preset("novice", overrides=exact)
+    loop = ClosedLoop.start(scene, params, 1, 0, with_robot=False, device=device, station=station)
     while loop.trainee.phase is not Phase.CLOSE and loop.t < 60.0:
         loop.run(0.01)
     descended = round(next(t for t, phase in loop.phases if phase is Phase.DESCEND) / DT)
     grasp_z = scene.ring("ring").center[2] + params.grasp_height
-    assert min(p[2] for p in loop.tcp[descended:]) > grasp_z - 0.002  # [m]
+    assert min(p[2] for p in loop.tcp[descended:]) > grasp_z - 0.0015  # [m]
 
 
 def test_a_misjudged_grasp_misses_and_is_retried(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
