@@ -234,8 +234,8 @@ Each parameter and where it comes from:
   the soft pad and squeezed the ring up the jaws (once 20 mm up, round the instrument) or threw it
   17-37 mm across the pad; and a ring held standing up was carried to the pin it could not go over.
   In the 160-trial matrix, trials inside the people's volume 142 -> 153, the worst excursion 21.5
-  -> 4.9 mm (the other six: the unassisted path's trough, up to 2.6 mm, and the assisted path's
-  start, up to 0.7 mm).
+  -> 4.9 mm (a standing ring put down rolled toward the box's edge; the other six: four at the
+  unassisted path's trough, up to 2.6 mm, two at the assisted path's start, up to 0.7 mm).
 - Not calibrated: ``vision_rate`` (a 60 Hz video), ``fixation_interval`` (about three saccades a
   second), ``path_step`` (6 mm: a submovement every 0.7 s at 9 mm/s), ``min_movement_time``,
   ``correction_gain`` (2.5 /s: stable with a 0.2 s delay, gain times delay well below pi / 2),
@@ -828,6 +828,7 @@ class ScriptedTrainee:
                     else:
                         self._move(self._correction(error, frame), prm.fine_speed)
             case Phase.DESCEND:
+                distance = _norm(_sub(self._grasp_target, frame.p_tcp))
                 if idle_for >= max(prm.visual_delay, prm.grasp_dwell):
                     # Depth is judged again from close by; the lateral aim is not questioned.
                     seen_z = self._seen_target(self._grasp_target, frame)[2]
@@ -836,9 +837,9 @@ class ScriptedTrainee:
                         self._enter(Phase.CLOSE)
                     else:
                         self._move([0.0, 0.0, self._correction([0.0, 0.0, error_z], frame)[2]], prm.fine_speed)
-                elif not self._plan.idle() and _norm(_sub(self._grasp_target, frame.p_tcp)) <= 0.5 * self._depth_judged_at:
+                elif not self._plan.idle() and distance <= 0.5 * self._depth_judged_at:
                     # Watching the jaws come down: at half the distance of the last judgement, the depth is judged again.
-                    self._depth_judged_at = _norm(_sub(self._grasp_target, frame.p_tcp))
+                    self._depth_judged_at = distance
                     seen_z = self._seen_target(self._grasp_target, frame)[2]
                     if abs(seen_z - self._descent_end[2]) > prm.grasp_tolerance * prm.depth_perception_factor:
                         self._descent_end[2] = seen_z  # a new submovement from where the plan is, to the new depth
