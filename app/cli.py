@@ -15,13 +15,13 @@ from twinscope.twin.errors import TwinscopeError
 
 # Benchmark name -> module with `run() -> dict` (figures) and a module docstring (what it measures).
 BENCHMARKS = {
-    "rdt": "twinscope.app.bench_rdt",
-    "odt": "twinscope.app.bench_odt",
-    "fixtures": "twinscope.app.bench_fixtures",
-    "scope": "twinscope.app.bench_scope",
-    "trial": "twinscope.app.bench_trial",
-    "trials": "twinscope.app.bench_trials",
-    "realtime": "twinscope.app.bench_realtime",
+    "rdt": "twinscope.app.bench.rdt",
+    "odt": "twinscope.app.bench.odt",
+    "fixtures": "twinscope.app.bench.fixtures",
+    "scope": "twinscope.app.bench.scope",
+    "trial": "twinscope.app.bench.trial",
+    "trials": "twinscope.app.bench.trials",
+    "realtime": "twinscope.app.bench.realtime",
 }
 
 
@@ -58,8 +58,8 @@ def _bench(args: argparse.Namespace) -> int:
 def _trial(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from twinscope.app.store import TrialStore
-    from twinscope.app.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+    from twinscope.app.trials.store import TrialStore
+    from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 
     spec = TrialSpec(
         benchmark=args.benchmark, assist=args.assist == "on", trainee=args.trainee, seed=args.seed, scene=args.scene,
@@ -87,7 +87,7 @@ def _trial(args: argparse.Namespace) -> int:
 def _study(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from twinscope.app.study import plan_study, run_study
+    from twinscope.app.trials.study import plan_study, run_study
 
     plan = plan_study(args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit)
     result = run_study(plan, Path(args.store), workers=args.workers, progress=sys.stderr)
@@ -103,7 +103,7 @@ def _study(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from twinscope.app.report import build_report
+    from twinscope.app.analysis.report import build_report
 
     written = build_report(Path(args.source), Path(args.out), session_id=args.session)
     for problem in written.problems:
@@ -114,19 +114,19 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from twinscope.app.web import serve
+    from twinscope.app.station.page import serve
 
     return serve(args.host, args.port, Path(args.store), realtime=not args.normal_priority)
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from twinscope.app.replay import run_command
+    from twinscope.app.analysis.replay import run_command
 
     return run_command(args)
 
 
 def _estimate_scene(args: argparse.Namespace) -> int:
-    from twinscope.app.scene_estimate import run_command
+    from twinscope.app.analysis.scene_estimate import run_command
 
     return run_command(args)
 

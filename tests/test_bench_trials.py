@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinscope.app import bench_trials
+from twinscope.app.bench import trials as bench_trials
 
 
 def _result(

@@ -12,9 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from twinscope.app import device_kernel
-from twinscope.app.device import DeviceParameters, DeviceState, VirtualDevice, device_names, load_device
-from twinscope.app.hand import HandImpedance
+from twinscope.app.operator import device_kernel
+from twinscope.app.operator.device import DeviceParameters, DeviceState, VirtualDevice, device_names, load_device
+from twinscope.app.operator.hand import HandImpedance
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 
 DT = 0.001

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twinscope.app.bench_odt import PickPlaceScript, ScriptedOperator
+from twinscope.app.bench.odt import PickPlaceScript, ScriptedOperator
 from twinscope.twin.digital_twin import DigitalTwin, SyncTolerance, TwinSyncError
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.odt import INSTRUMENT, OdtEventKind, PhysicsBlowupError

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinscope.app.dlr_logs import LogFormatError, find_trial_folders, read_stream, read_trial
+from twinscope.app.analysis.dlr_logs import LogFormatError, find_trial_folders, read_stream, read_trial
 
 
 def test_reads_a_whole_benchmark_one_trial(dlr_dataset: Path) -> None:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pinocchio as pin
-from twinscope.app.bench_fixtures import busiest_state
+from twinscope.app.bench.fixtures import busiest_state
 from twinscope.fixtures import DeviceSample, FixturePipeline, PathParams, PathTracker, PolynomialCurve, SineCurve, SplineCurve
 from twinscope.fixtures.paths import closest_parameter_local
 from twinscope.fixtures.primitives import rotation_vector

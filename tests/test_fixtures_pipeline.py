@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 from hypothesis import given, settings, target
 from hypothesis import strategies as st
-from twinscope.app.bench_fixtures import pad_workspace_limit
+from twinscope.app.bench.fixtures import pad_workspace_limit
 from twinscope.fixtures import (
     AttractiveParams,
     CapsulePoi,

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinscope.app.bench_odt import (
+from twinscope.app.bench.odt import (
     PickPlaceScript,
     ScriptedOperator,
     opening_direction,

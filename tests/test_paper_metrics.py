@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinscope.app.dlr_logs import read_stream, read_trial
-from twinscope.app.paper_metrics import accumulate, human_trial_metrics
+from twinscope.app.analysis.dlr_logs import read_stream, read_trial
+from twinscope.app.analysis.paper_metrics import accumulate, human_trial_metrics
 
 PICK = {"init_state", "init_state_here", "start_state", "start_state_here", "close_to_ring", "close_to_ring_pick",
         "x_y_perfectly over ring", "x_y_perfectly_over_ring", "valid_grasp_position"}

@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from twinscope.app.bench_rdt import Lissajous, track
+from twinscope.app.bench.rdt import Lissajous, track
 from twinscope.twin import ik_kernel
 from twinscope.twin.errors import (
     AssetError,

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from twinscope.app.replay import TIMING_TOLERANCE_S, alignment, collapse, edit_distance, entries, replay_trial, skills_of
-from twinscope.app.store import TrialStore
+from twinscope.app.analysis.replay import TIMING_TOLERANCE_S, alignment, collapse, edit_distance, entries, replay_trial, skills_of
+from twinscope.app.trials.store import TrialStore
 
 
 def test_a_vp9_trial_replays_its_skills_in_order_and_ends_on_the_pin(dlr_dataset: Path, tmp_path: Path) -> None:
@@ -90,8 +90,8 @@ def test_sequences_collapse_align_and_map_to_skills() -> None:
 
 
 def test_resampling_hits_the_logged_samples_and_slerps_between(dlr_dataset: Path) -> None:
-    from twinscope.app.dlr_logs import read_trial
-    from twinscope.app.replay import ResampledCommand, logged_motion
+    from twinscope.app.analysis.dlr_logs import read_trial
+    from twinscope.app.analysis.replay import ResampledCommand, logged_motion
 
     motion = logged_motion(read_trial(dlr_dataset / "VP9" / "VP9_with_1"))
     assert motion.alignment["sct_data"] == "index" and motion.alignment["gripper_angle"] == "index"

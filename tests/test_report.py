@@ -16,8 +16,8 @@ import pytest
 from scipy import stats
 
 from tests.test_project import _twinscope
-from twinscope.app.report import build_report
-from twinscope.app.report_data import SkillRow, ttests
+from twinscope.app.analysis.report import build_report
+from twinscope.app.analysis.report_data import SkillRow, ttests
 
 # The README's state names per skill, as logged (aliases included).
 PICK = {"init_state", "init_state_here", "start_state", "start_state_here", "close_to_ring", "close_to_ring_pick",

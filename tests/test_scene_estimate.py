@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinscope.app.scene_estimate import consensus_point, estimate_scene, fit_sine, scene_toml
+from twinscope.app.analysis.scene_estimate import consensus_point, estimate_scene, fit_sine, scene_toml
 from twinscope.twin.errors import AssetError
 from twinscope.twin.scene import Scene, load_scene
 

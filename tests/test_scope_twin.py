@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from tests.test_scope_engine import BENCHMARK_TWO_STATES
-from twinscope.app.bench_odt import pick_and_place
-from twinscope.app.bench_scope import SCENE_OBJECTS, ScriptedScopeRun, scripted_scope_run
-from twinscope.app.paper_metrics import skill_of_state
+from twinscope.app.bench.odt import pick_and_place
+from twinscope.app.bench.scope import ScriptedScopeRun, scripted_scope_run
+from twinscope.app.analysis.paper_metrics import skill_of_state
 from twinscope.fixtures import AttractiveParams, LorentzianScale, attractive_wrench
 from twinscope.scope.engine import ScopeEngine
 from twinscope.scope.parametrize import FixtureFactory, tube_point
@@ -69,7 +69,7 @@ def test_benchmark_one_carries_without_the_path_fixture(scene: Scene) -> None:
 
 def test_a_drop_on_the_path_leads_back_to_pick(scene: Scene) -> None:
     twin = DigitalTwin(scene)
-    engine = ScopeEngine(load_benchmark(2), twin, objects=SCENE_OBJECTS)
+    engine = ScopeEngine(load_benchmark(2), twin, objects=twin.scene.roles.objects())
     outcome = pick_and_place(twin, open_at=0.5, on_tick=lambda: engine.tick(twin.time))
     assert outcome.dropped
     states = [state for state, _ in engine.visited()]

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 from tests.test_project import _twinscope
-from twinscope.app.device import VirtualDevice, load_device
-from twinscope.app.hand import HandImpedance
-from twinscope.app.station import (
+from twinscope.app.operator.device import VirtualDevice, load_device
+from twinscope.app.operator.hand import HandImpedance
+from twinscope.app.station.runner import (
     NUMERIC_SIZE,
     PERIOD_S,
     BrowserHand,
@@ -37,10 +37,10 @@ from twinscope.app.station import (
     _assemble,
     _percentiles,
 )
-from twinscope.app.store import StoreError, TrialStore
-from twinscope.app.teleop import load_teleop
-from twinscope.app.trainee import TraineeParameters
-from twinscope.app.trial import SERIES_COLUMNS, TrialLoop
+from twinscope.app.trials.store import StoreError, TrialStore
+from twinscope.app.operator.teleop import load_teleop
+from twinscope.app.operator.trainee import TraineeParameters
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop
 from twinscope.twin.transforms import quat_wxyz_from_matrix
 
 VOLATILE = ("wall_time_s", "tick_us_p50", "tick_us_p99")
@@ -425,7 +425,7 @@ def test_a_second_start_reaching_the_simulation_is_refused_naming_the_first(tmp_
 
 
 def test_a_store_path_that_cannot_be_created_stops_serve_before_it_starts(tmp_path: Path) -> None:
-    from twinscope.app.web import serve
+    from twinscope.app.station.page import serve
 
     blocker = tmp_path / "file"
     blocker.write_text("")

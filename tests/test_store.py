@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from twinscope.app.store import (
+from twinscope.app.trials.store import (
     DATABASE_NAME,
     SCHEMA_VERSION,
     SeriesColumn,

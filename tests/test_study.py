@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from tests.test_project import _twinscope
-from twinscope.app.store import TrialStore
-from twinscope.app.study import StudyError, load_cohort, plan_study
+from twinscope.app.trials.store import TrialStore
+from twinscope.app.trials.study import StudyError, load_cohort, plan_study
 from twinscope.twin.errors import UnknownNameError
 
 CHROMIUM = Path("/usr/bin/chromium")

@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from twinscope.app.teleop import TeleopParameters, Teleoperation, load_teleop, teleop_names
+from twinscope.app.operator.teleop import TeleopParameters, Teleoperation, load_teleop, teleop_names
 from twinscope.twin.errors import InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.rdt import RobotTwin
 from twinscope.twin.scene import Scene, homogeneous, rpy_to_matrix

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinscope.app.device import DeviceParameters, VirtualDevice, load_device
-from twinscope.app.teleop import TeleopParameters, Teleoperation, load_teleop
-from twinscope.app import trainee_kernel as kernel
-from twinscope.app.trainee import Observation, OperatorAction, Phase, ScriptedTrainee, TraineeParameters, _Submovements, trainee_presets
+from twinscope.app.operator.device import DeviceParameters, VirtualDevice, load_device
+from twinscope.app.operator.teleop import TeleopParameters, Teleoperation, load_teleop
+from twinscope.app.operator import trainee_kernel as kernel
+from twinscope.app.operator.trainee import Observation, OperatorAction, Phase, ScriptedTrainee, TraineeParameters, _Submovements, trainee_presets
 from twinscope.twin.errors import ParameterError, UnknownNameError
 from twinscope.twin.rdt import RobotTwin
 from twinscope.twin.scene import Scene, homogeneous
@@ -494,8 +494,8 @@ def test_a_misjudged_grasp_misses_and_is_retried(scene: Scene, device: DevicePar
 def test_the_trainee_reads_neither_scope_nor_fixtures() -> None:
     """Assistance reaches the trainee only as force on the handle: it and its hand import nothing that knows about it."""
     allowed = {
-        "twinscope.app.config", "twinscope.app.device", "twinscope.app.device_kernel", "twinscope.app.hand",
-        "twinscope.app.teleop", "twinscope.app.trainee", "twinscope.app.trainee_kernel", "twinscope.twin.errors",
+        "twinscope.twin.config", "twinscope.app.operator.device", "twinscope.app.operator.device_kernel", "twinscope.app.operator.hand",
+        "twinscope.app.operator.teleop", "twinscope.app.operator.trainee", "twinscope.app.operator.trainee_kernel", "twinscope.twin.errors",
         "twinscope.twin.numerics", "twinscope.twin.scene",
     }  # fmt: skip
     for module in ("trainee", "trainee_kernel", "hand", "device_kernel"):

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from tests.test_project import _twinscope
-from twinscope.app.store import TrialStore
-from twinscope.app.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.app.trials.store import TrialStore
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.transforms import matrix_from_quat_wxyz
 from twinscope.twin.errors import UnknownNameError
 

@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from tests.test_project import _twinscope
-from twinscope.app.headless import CHROMIUM
-from twinscope.app.store import TrialStore
+from twinscope.app.station.headless import CHROMIUM
+from twinscope.app.trials.store import TrialStore
 
 VOLATILE = ("wall_time_s", "tick_us_p50", "tick_us_p99")
 SEED = 1
@@ -86,7 +86,7 @@ def test_the_station_in_a_real_browser(server: tuple, tmp_path: Path) -> None:
     pytest.importorskip("playwright.sync_api")
     if not CHROMIUM.is_file():
         pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)")
-    from twinscope.app.headless import chromium_page, wait_for_station
+    from twinscope.app.station.headless import chromium_page, wait_for_station
 
     url, store, process, lines = server
     reference = subprocess.Popen(  # the same trial headless, meanwhile
@@ -159,8 +159,8 @@ def test_the_page_without_a_browser_draws_a_trial_and_replays_it(tmp_path: Path)
     session table, and a replay whose arm (IK) puts the TCP where the stored trial had it."""
     import viser
 
-    from twinscope.app.station import Station, StationSettings
-    from twinscope.app.web import StationUi, _Replay
+    from twinscope.app.station.runner import Station, StationSettings
+    from twinscope.app.station.page import StationUi, _Replay
     from twinscope.twin.scene import load_scene
 
     store = tmp_path / "store"
@@ -196,7 +196,7 @@ def test_bench_realtime_reports_its_fields_with_a_browser_connected() -> None:
     pytest.importorskip("playwright.sync_api")
     if not CHROMIUM.is_file():
         pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)")
-    from twinscope.app.bench_realtime import run
+    from twinscope.app.bench.realtime import run
 
     figures = run(seconds=3.0, baseline_seconds=1.0)  # `twinscope bench realtime` runs 30 s + 60 s
     for key in ("period_us_p50", "period_us_p99", "tick_us_p99_without_client", "tick_us_p99_with_client"):
@@ -226,9 +226,9 @@ def _same_fixture(live: Any, replayed: Any) -> bool:
 def test_a_stored_trial_replays_with_the_fixtures_it_had_at_each_moment(tmp_path: Path) -> None:
     """The trial loop's fixtures after every state change, rebuilt by the replay from the stored
     state events and series: the same kinds, poses and parameters, and none missing."""
-    from twinscope.app.station import StationSettings
-    from twinscope.app.trial import SERIES_COLUMNS, TrialLoop
-    from twinscope.app.web import _Replay
+    from twinscope.app.station.runner import StationSettings
+    from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop
+    from twinscope.app.station.page import _Replay
     from twinscope.twin.rdt import RobotTwin
 
     settings = StationSettings(benchmark=1, trainee="expert", seed=3, time_limit_s=9.0)
@@ -259,9 +259,9 @@ def test_a_human_log_replay_is_offered_and_played_with_its_fixtures(tmp_path: Pa
     at a moment of the log's close_to_ring, draws the pad guard and the ring's attractor."""
     import viser
 
-    from twinscope.app.replay import replay_trial
-    from twinscope.app.station import Station
-    from twinscope.app.web import StationUi
+    from twinscope.app.analysis.replay import replay_trial
+    from twinscope.app.station.runner import Station
+    from twinscope.app.station.page import StationUi
     from twinscope.twin.scene import load_scene
 
     store = tmp_path / "store"
@@ -304,8 +304,8 @@ def test_a_browser_leaving_mid_trial_aborts_only_a_persons_own_trial(tmp_path: P
 
     import viser
 
-    from twinscope.app.station import Station, StationSettings
-    from twinscope.app.web import StationUi
+    from twinscope.app.station.runner import Station, StationSettings
+    from twinscope.app.station.page import StationUi
     from twinscope.twin.scene import load_scene
 
     store = tmp_path / "store"

@@ -162,6 +162,19 @@ class LogFrames:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Roles:
+    """Which robot frame and which scene objects play the SCT roles (paper 001, Table 2)."""
+
+    tcp: str  # the robot frame SCOPE measures from
+    ring: str  # the ring to move
+    goal_pin: str  # the pin it goes on
+
+    def objects(self) -> dict[str, str]:
+        """Role -> name in the twin, as the SCOPE engine takes it."""
+        return {"tcp": self.tcp, "ring": self.ring, "goal_pin": self.goal_pin}
+
+
+@dataclass(frozen=True, kw_only=True)
 class Scene:
     name: str
     description: str
@@ -175,6 +188,7 @@ class Scene:
     pins: tuple[Pin, ...]
     rings: tuple[Ring, ...]
     path: SinePath
+    roles: Roles
     logs: LogFrames = LogFrames()  # optional [logs] table; identity when absent
 
     def pin(self, name: str) -> Pin:
@@ -411,6 +425,14 @@ def _parse_scene(data: dict[str, Any], source: Path) -> Scene:
     if duplicates:
         raise AssetError(f"{source.name}: object names must be unique; repeated: {', '.join(duplicates)}")
 
+    roles_table = top.table("roles")
+    roles = Roles(tcp=roles_table.string("tcp"), ring=roles_table.string("ring"), goal_pin=roles_table.string("goal_pin"))
+    if roles.tcp != placement.tcp_frame:
+        raise AssetError(f"{source.name}: [roles.tcp] is {roles.tcp!r}; it must be the robot's tcp_frame {placement.tcp_frame!r}")
+    for key, value, valid in (("ring", roles.ring, [r.name for r in rings]), ("goal_pin", roles.goal_pin, [p.name for p in pins])):
+        if value not in valid:
+            raise AssetError(f"{source.name}: [roles.{key}] is {value!r}; valid choices are: {', '.join(valid)}")
+
     return Scene(
         name=meta.string("name"),
         description=meta.string("description"),
@@ -424,5 +446,6 @@ def _parse_scene(data: dict[str, Any], source: Path) -> Scene:
         pins=pins,
         rings=rings,
         path=path,
+        roles=roles,
         logs=logs,
     )

@@ -1,4 +1,4 @@
-"""`twinscope serve`: the browser training station, a thin viser adapter over :mod:`twinscope.app.station`.
+"""`twinscope serve`: the browser training station, a thin viser adapter over :mod:`twinscope.app.station.runner`.
 
 What the page shows (paper 001, Figures 2 and 3): the arm and instrument (the URDF's visuals, posed
 by forward kinematics of the robot twin's joints), the trocar point, the training pad with the
@@ -44,17 +44,16 @@ import pinocchio as pin
 import trimesh
 import viser
 
-from twinscope.app.bench_scope import SCENE_OBJECTS
-from twinscope.app.report import build_report
-from twinscope.app.station import (
+from twinscope.app.analysis.report import build_report
+from twinscope.app.station.runner import (
     GizmoMapping,
     Snapshot,
     Station,
     StationError,
     StationSettings,
 )
-from twinscope.app.store import TrialEvent, TrialRecord, TrialStore
-from twinscope.app.trainee import trainee_presets
+from twinscope.app.trials.store import TrialEvent, TrialRecord, TrialStore
+from twinscope.app.operator.trainee import trainee_presets
 from twinscope.fixtures import FixtureParams
 from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
 from twinscope.fixtures.paths import PathParams
@@ -255,12 +254,11 @@ class _Replay:
 
     def _object_pose(self, role: str, row: int, scene: Scene) -> np.ndarray:
         """The pose of an SCT role (tcp, ring, goal_pin) at a series row: recorded, or the scene's pin."""
-        name = SCENE_OBJECTS[role]
-        if name == "tcp":
+        if role == "tcp":
             return self._pose(self.series["tcp_pose"][row])
-        if name == "ring":
+        if role == "ring":
             return self._pose(self.series["ring_pose"][row])
-        return homogeneous(np.eye(3), scene.pin(name).base)
+        return homogeneous(np.eye(3), scene.pin(scene.roles.objects()[role]).base)
 
     def fixtures_at(self, t: float) -> _FixtureSet:
         """The fixture set active at time t [s]."""

@@ -23,7 +23,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from twinscope.app.report_data import BENCHMARK_SKILLS, FIRST_TRIAL, GROUPS, LAST_TRIAL, ReportData, SkillRow, mean_sd
+from twinscope.app.analysis.report_data import BENCHMARK_SKILLS, FIRST_TRIAL, GROUPS, LAST_TRIAL, ReportData, SkillRow, mean_sd
 
 __all__ = ["FigureFile", "make_figures", "save_figure"]
 

@@ -15,7 +15,7 @@ from functools import cache
 
 import numpy as np
 
-from twinscope.app.dlr_logs import LoggedTrial
+from twinscope.app.analysis.dlr_logs import LoggedTrial
 from twinscope.scope.sct import load_sct, sct_folder
 from twinscope.twin.errors import AssetError
 

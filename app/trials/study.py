@@ -8,14 +8,14 @@ not rendered, as in the study).
 
 Subjects differ and learn after the documented model in ``assets/cohort.toml`` (an assumption; see
 that file): a trainee preset drawn per subject, log-normal jitter on a few
-:class:`~twinscope.app.trainee.TraineeParameters`, and an exponential practice curve over the trials,
+:class:`~twinscope.app.operator.trainee.TraineeParameters`, and an exponential practice curve over the trials,
 applied through ``TrialSpec.trainee_overrides``.
 
 Reproducibility: every random choice comes from a ``numpy.random.Generator`` seeded from the study
 seed (a subject's from ``SeedSequence([seed, 0, subject])``), and each trial's seed from
 ``SeedSequence([seed, 1, subject, benchmark, trial_index])``, so the trials do not depend on how many
 worker processes run them or in which order. Each worker opens its own trial store and commits each
-trial in one transaction when it ends (app/store.py), so a crash loses only the trials in progress.
+trial in one transaction when it ends (app/trials/store.py), so a crash loses only the trials in progress.
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ from typing import Any, Literal, TextIO
 
 import numpy as np
 
-from twinscope.app.store import TrialStore
-from twinscope.app.trainee import TraineeParameters, trainee_presets
-from twinscope.app.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.app.trials.store import TrialStore
+from twinscope.app.operator.trainee import TraineeParameters, trainee_presets
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 
 __all__ = [

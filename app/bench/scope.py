@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twinscope.app.bench_odt import pick_and_place
+from twinscope.app.bench.odt import pick_and_place
 from twinscope.fixtures import FixturePipeline
 from twinscope.scope.engine import ContextView, ScopeEngine
 from twinscope.scope.parametrize import FixtureFactory, workspace_limit
@@ -21,8 +21,6 @@ from twinscope.scope.sct import FixtureSpec, Sct, load_benchmark
 from twinscope.twin.digital_twin import DigitalTwin
 from twinscope.twin.scene import Scene, load_scene
 
-# The SCT roles (paper 001, Table 2) and the dlr scene's names for them.
-SCENE_OBJECTS = {"tcp": "tcp", "ring": "ring", "goal_pin": "goal"}
 
 
 @dataclass
@@ -53,7 +51,7 @@ def scripted_scope_run(scene: Scene, benchmark: int = 2, T_world_rings: dict[str
         built = tuple(type(p).__name__ for p in pipeline.fixtures)
         fixtures_by_state.append((sct.name, state, kinds, built))
 
-    engine = ScopeEngine(load_benchmark(benchmark), twin, objects=SCENE_OBJECTS, parametrize=parametrize)
+    engine = ScopeEngine(load_benchmark(benchmark), twin, objects=scene.roles.objects(), parametrize=parametrize)
     tick_ns: list[int] = []
     clock = time.perf_counter_ns
 

@@ -22,9 +22,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from twinscope.app.headless import chromium_page, wait_for_station
-from twinscope.app.station import Station, StationError, StationSettings
-from twinscope.app.web import StationUi, start_viser, stop_viser
+from twinscope.app.station.headless import chromium_page, wait_for_station
+from twinscope.app.station.runner import Station, StationError, StationSettings
+from twinscope.app.station.page import StationUi, start_viser, stop_viser
 from twinscope.twin.scene import load_scene
 
 TRIAL_LIMIT_S = 180.0

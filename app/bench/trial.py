@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from twinscope.app.trial import TrialLoop, TrialSpec
+from twinscope.app.trials.trial import TrialLoop, TrialSpec
 
 SPEC = TrialSpec(benchmark=2, assist=True, trainee="intermediate", seed=0)
 

@@ -1,8 +1,8 @@
 """The arithmetic of the operator side's tick, compiled (numba): device step, teleoperation map, hand.
 
-One kernel per part per tick (:func:`device_step` for :class:`~twinscope.app.device.VirtualDevice`,
-:func:`teleop_command` for :class:`~twinscope.app.teleop.Teleoperation`, :func:`hand_wrench` for
-:class:`~twinscope.app.hand.HandImpedance`) in place of a dozen small NumPy and Pinocchio calls each;
+One kernel per part per tick (:func:`device_step` for :class:`~twinscope.app.operator.device.VirtualDevice`,
+:func:`teleop_command` for :class:`~twinscope.app.operator.teleop.Teleoperation`, :func:`hand_wrench` for
+:class:`~twinscope.app.operator.hand.HandImpedance`) in place of a dozen small NumPy and Pinocchio calls each;
 the maths is that of those modules, see their docstrings.
 
 The kernels do the same floating-point operations in the same order as the NumPy and Pinocchio code
@@ -153,7 +153,7 @@ def device_step(
     force limit; rotation damping, dt / inertia, inertia, wall stiffness, wall damping, torque limit,
     limits (3), free trace (below which no rotation wall can be reached this tick); grip lever arm,
     damping, inertia, angle_min, angle_max, wall stiffness, wall damping, force limit (SI units as in
-    app/device.py). hand, rendered_in (6,): the hand's and the requested rendered wrench [f; m] (zeros
+    app/operator/device.py). hand, rendered_in (6,): the hand's and the requested rendered wrench [f; m] (zeros
     when assistance is off). Writes into out (28,) the new T_device_handle (row-major),
     v_device_handle, w_device_handle and the rendered wrench after the actuator limits. Returns (input
     finite, a workspace wall pushed, grip angle, grip rate, rendered grip force); with non-finite input

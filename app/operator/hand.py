@@ -7,8 +7,8 @@ the handle origin):
     m = K_r log(R_intent R_handle^T) - D_r w_handle
     f_grip = K_g (g_intent - g_handle) + D_g (dg_intent/dt - dg_handle/dt)
 
-:class:`~twinscope.app.trainee.ScriptedTrainee` plans the intent itself; the browser station's
-:class:`~twinscope.app.station.BrowserHand` takes it from the person's gizmo. Both push through
+:class:`~twinscope.app.operator.trainee.ScriptedTrainee` plans the intent itself; the browser station's
+:class:`~twinscope.app.station.runner.BrowserHand` takes it from the person's gizmo. Both push through
 :meth:`HandImpedance.push`, so a fixture force moves the handle the same way for either.
 
 Legend: p_* positions [m], v_* velocities [m/s], R_* rotations, g_* grip angles [rad], device frame.
@@ -22,11 +22,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twinscope.app.device_kernel import hand_wrench
+from twinscope.app.operator.device_kernel import hand_wrench
 
 if TYPE_CHECKING:
-    from twinscope.app.device import DeviceState
-    from twinscope.app.trainee import TraineeParameters
+    from twinscope.app.operator.device import DeviceState
+    from twinscope.app.operator.trainee import TraineeParameters
 
 __all__ = ["HandImpedance"]
 

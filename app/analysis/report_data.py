@@ -1,7 +1,7 @@
 """What a report shows, read from a trial store or from the original study's logs, and its statistics.
 
 One row per trial and skill (:class:`SkillRow`): the paper's per-skill duration and accumulated
-deviation (sum of per-sample fixture force / torque norms, :mod:`twinscope.app.paper_metrics`), the
+deviation (sum of per-sample fixture force / torque norms, :mod:`twinscope.app.analysis.paper_metrics`), the
 deviation normalised as in paper 001 Section 4.2.1 (divided by a maximum per skill, pick and place
 sharing one), and the trial's workload rating. The skills of a benchmark are those of the paper's
 evaluation: benchmark one pick and place (its ``carry`` states are not evaluated, as in the paper),
@@ -33,9 +33,9 @@ from typing import Any, Literal
 import numpy as np
 from scipy import stats
 
-from twinscope.app.dlr_logs import LogFormatError, find_trial_folders, read_trial, study_facts
-from twinscope.app.paper_metrics import human_trial_metrics
-from twinscope.app.store import DATABASE_NAME, TrialRecord, TrialStore
+from twinscope.app.analysis.dlr_logs import LogFormatError, find_trial_folders, read_trial, study_facts
+from twinscope.app.analysis.paper_metrics import human_trial_metrics
+from twinscope.app.trials.store import DATABASE_NAME, TrialRecord, TrialStore
 from twinscope.twin.errors import TwinscopeError
 
 __all__ = [

@@ -64,7 +64,7 @@ is. When a planned movement would take the hand past ``clutch_threshold`` of the
 radius, the trainee presses the clutch, brings its hand back to the workspace centre over
 ``clutch_duration`` (the plan waits) and releases it.
 
-The hand is an impedance holding the handle (:class:`~twinscope.app.hand.HandImpedance`, the same
+The hand is an impedance holding the handle (:class:`~twinscope.app.operator.hand.HandImpedance`, the same
 law as a person's hand in the browser station; device frame, at the handle origin):
 
     f = K (p_intent - p_handle) + D (v_intent - v_handle)
@@ -103,7 +103,7 @@ holds the orientation (a turn would not reach the TCP) and the turn waits, on th
 
 Every random choice comes from the ``numpy.random.Generator`` passed in, in a fixed order: a seed
 fixes the trajectory. The per-tick arithmetic (plan, tremor, drift, offset, intent) is compiled, in
-:mod:`twinscope.app.trainee_kernel`; the decisions, once a video frame, stay here.
+:mod:`twinscope.app.operator.trainee_kernel`; the decisions, once a video frame, stay here.
 
 How the presets were calibrated (``assets/trainees.toml``)
 -----------------------------------------------------------
@@ -284,11 +284,11 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import solve_discrete_lyapunov
 
-import twinscope.app.trainee_kernel as kernel
-from twinscope.app.config import check_ranges, field_names, from_table, parameter
-from twinscope.app.device import DeviceParameters, DeviceState
-from twinscope.app.hand import HandImpedance
-from twinscope.app.teleop import TeleopParameters
+import twinscope.app.operator.trainee_kernel as kernel
+from twinscope.twin.config import check_ranges, field_names, from_table, parameter
+from twinscope.app.operator.device import DeviceParameters, DeviceState
+from twinscope.app.operator.hand import HandImpedance
+from twinscope.app.operator.teleop import TeleopParameters
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.scene import Scene
 
@@ -452,7 +452,7 @@ class _Submovements:
     """A position as a base plus overlapping minimum-jerk displacements, on the plan's own clock.
 
     Stored as the float64 array ``rows`` the compiled tick evaluates (layout in
-    :mod:`twinscope.app.trainee_kernel`): row 0 the base and the bounds of the active rows, then one row
+    :mod:`twinscope.app.operator.trainee_kernel`): row 0 the base and the bounds of the active rows, then one row
     (t0, T, dx, dy, dz) per submovement.
     """
 

@@ -29,13 +29,12 @@ from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 
-from twinscope.app.bench_scope import SCENE_OBJECTS
-from twinscope.app.device import DeviceState, VirtualDevice, load_device
-from twinscope.app.paper_metrics import SKILLS, skill_of_state
-from twinscope.app.store import SeriesColumn, TrialHandle
-from twinscope.app.teleop import Teleoperation, load_teleop
-from twinscope.app.trainee import Observation, OperatorAction, ScriptedTrainee, TraineeParameters, trainee_presets
-from twinscope.app.workload import workload_model
+from twinscope.app.operator.device import DeviceState, VirtualDevice, load_device
+from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
+from twinscope.app.trials.store import SeriesColumn, TrialHandle
+from twinscope.app.operator.teleop import Teleoperation, load_teleop
+from twinscope.app.operator.trainee import Observation, OperatorAction, ScriptedTrainee, TraineeParameters, trainee_presets
+from twinscope.app.trials.workload import workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
 from twinscope.scope.engine import ContextView, ScopeEngine
 from twinscope.scope.parametrize import FixtureFactory, workspace_limit
@@ -178,7 +177,7 @@ class TrialLoop:
         self.pipeline.assistance = spec.assist
         self.factory = FixtureFactory(scene)
         self._recorder: TrialHandle | None = None
-        self.engine = ScopeEngine(self.benchmark, self.twin, objects=SCENE_OBJECTS, parametrize=self._parametrize)
+        self.engine = ScopeEngine(self.benchmark, self.twin, objects=scene.roles.objects(), parametrize=self._parametrize)
 
         self.t = 0.0
         self.ticks = 0

@@ -3,7 +3,7 @@
 The DLR logs hold the TCP pose, the gripper opening, the real SCOPE's state and, for benchmark two,
 the closest point on the path spline, but not the ring or the pins. What they imply about the
 physical layout, trial by trial (all on the pose stream's clock, records aligned by index as in
-:mod:`twinscope.app.replay`):
+:mod:`twinscope.app.analysis.replay`):
 
 - The grasp: the close (opening falling below :data:`GRIPPER_CLOSED`) after the first
   ``valid_grasp_position`` that stays closed for :data:`HOLD_MIN_S`, i.e. the one that carried the
@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from twinscope.app.dlr_logs import LoggedTrial, LogFormatError, find_trial_folders, read_trial
+from twinscope.app.analysis.dlr_logs import LoggedTrial, LogFormatError, find_trial_folders, read_trial
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.scene import Scene, load_scene, rpy_to_matrix
 

@@ -3,7 +3,7 @@
 Each tick the trainee evaluates its plan (minimum-jerk submovements), maps it through its internal
 model of the teleoperation, adds tremor and drift and updates the set-point offset: some sixty float
 operations, which as Python bytecode cost more than the rest of the tick. The maths is that of
-:mod:`twinscope.app.trainee`, which calls these; see its docstring for the model.
+:mod:`twinscope.app.operator.trainee`, which calls these; see its docstring for the model.
 
 The trainee's per-tick state lives in one float64 array ``state`` (slots below); a plan is a float64
 array ``plan`` whose row 0 holds its base position [m] and the first and the past-the-last row of its

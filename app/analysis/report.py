@@ -1,12 +1,12 @@
 """`twinscope report SOURCE --out DIR`: the paper's figures and statistics of a study.
 
-SOURCE is a trial store (a simulated study, :mod:`twinscope.app.study`) or a folder of the original
-study's logs; what is read and how it is computed is in :mod:`twinscope.app.report_data`. Written
+SOURCE is a trial store (a simulated study, :mod:`twinscope.app.trials.study`) or a folder of the original
+study's logs; what is read and how it is computed is in :mod:`twinscope.app.analysis.report_data`. Written
 into DIR:
 
 - ``report.html``: self-contained (figures embedded as PNG data, no external address), opens offline;
 - every figure as ``<name>.png`` and ``<name>.svg``;
-- ``trials.csv``: one row per trial and skill (:class:`~twinscope.app.report_data.SkillRow` fields);
+- ``trials.csv``: one row per trial and skill (:class:`~twinscope.app.analysis.report_data.SkillRow` fields);
 - ``ttests.csv``: the first-vs-last related t-tests, one row per cell of the paper's table;
 - ``group_stats.csv``: group mean and sd per benchmark, trial, skill and quantity.
 
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from twinscope.app.report_data import (
+from twinscope.app.analysis.report_data import (
     GROUPS,
     GroupStatistic,
     ReportData,
@@ -37,7 +37,7 @@ from twinscope.app.report_data import (
     load_source,
     ttests,
 )
-from twinscope.app.report_figures import FigureFile, make_figures, save_figure
+from twinscope.app.analysis.report_figures import FigureFile, make_figures, save_figure
 
 __all__ = ["ReportFiles", "build_report", "TRIAL_COLUMNS", "TTEST_COLUMNS"]
 

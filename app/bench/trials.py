@@ -24,7 +24,7 @@ HUMAN_DURATION_S = (25.0, 113.0)  # the study's trials (../shared/dlr-dataset RE
 
 
 def one_trial(job: tuple[str, int, bool, int]) -> dict[str, Any]:
-    from twinscope.app.trial import TrialLoop, TrialSpec
+    from twinscope.app.trials.trial import TrialLoop, TrialSpec
 
     trainee, benchmark, assist, seed = job
     summary = TrialLoop(TrialSpec(benchmark=benchmark, assist=assist, trainee=trainee, seed=seed)).run()  # type: ignore[arg-type]
@@ -35,7 +35,7 @@ def one_trial(job: tuple[str, int, bool, int]) -> dict[str, Any]:
 
 def human_tcp_volume(logs: Path) -> tuple[np.ndarray, np.ndarray, int]:
     """The box [m] (lowest and highest x, y, z) that the people's TCP used in every readable logged trial."""
-    from twinscope.app.dlr_logs import find_trial_folders, read_trial
+    from twinscope.app.analysis.dlr_logs import find_trial_folders, read_trial
 
     low, high, trials = np.full(3, np.inf), np.full(3, -np.inf), 0
     for folder in find_trial_folders(logs):

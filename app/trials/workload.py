@@ -13,7 +13,7 @@ from functools import cache
 from importlib import resources
 from pathlib import Path
 
-from twinscope.app.config import check_ranges, from_table, parameter
+from twinscope.twin.config import check_ranges, from_table, parameter
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,8 +1,8 @@
 """The training station's session runner: trials in real time at 1 kHz, for the browser (`twinscope serve`).
 
-One trial at a time runs through the one trial loop (:class:`~twinscope.app.trial.TrialLoop`), paced
+One trial at a time runs through the one trial loop (:class:`~twinscope.app.trials.trial.TrialLoop`), paced
 to the wall clock, and is stored exactly as ``twinscope trial`` stores it. The browser side
-(:mod:`twinscope.app.web`) only reads snapshots and sends requests.
+(:mod:`twinscope.app.station.page`) only reads snapshots and sends requests.
 
 Processes and threads
 ---------------------
@@ -29,7 +29,7 @@ trial (the tick makes no reference cycles; the collector runs once the trial has
 
 A person holds the handle through :class:`BrowserHand`: the browser's transform gizmo is the hand's
 intent, mapped into the device frame by :class:`GizmoMapping`, and the hand's impedance turns it into
-a wrench on the virtual device: the scripted trainee's law (:class:`~twinscope.app.hand.HandImpedance`)
+a wrench on the virtual device: the scripted trainee's law (:class:`~twinscope.app.operator.hand.HandImpedance`)
 with the stiffness and damping of a trainee preset's hand. Fixture forces therefore move the handle
 away from the gizmo, and so the instrument: what the person feels, they see.
 
@@ -60,12 +60,12 @@ from typing import Any, Literal, get_args
 import numpy as np
 import pinocchio as pin
 
-from twinscope.app.device import DeviceParameters, DeviceState, load_device
-from twinscope.app.hand import HandImpedance
-from twinscope.app.store import StoreError, TrialHandle, TrialStore
-from twinscope.app.teleop import TeleopParameters, load_teleop
-from twinscope.app.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
-from twinscope.app.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.app.operator.device import DeviceParameters, DeviceState, load_device
+from twinscope.app.operator.hand import HandImpedance
+from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
+from twinscope.app.operator.teleop import TeleopParameters, load_teleop
+from twinscope.app.operator.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.scene import load_scene
 from twinscope.twin.transforms import matrix_from_quat_wxyz
@@ -214,7 +214,7 @@ class GizmoMapping:
 class BrowserHand:
     """An operator (``reset``/``step``) driven by the browser: gizmo pose, grip and clutch -> the hand's wrench.
 
-    The hand pushes through the scripted trainee's impedance law (:class:`~twinscope.app.hand.HandImpedance`)
+    The hand pushes through the scripted trainee's impedance law (:class:`~twinscope.app.operator.hand.HandImpedance`)
     with the stiffness and damping of a trainee preset. The intent is the newest gizmo pose through
     :class:`GizmoMapping`, low-passed with :data:`HAND_FILTER_TAU_S` (the gizmo comes in steps at
     the browser's rate). Grip: 0 open (the teleoperation's fully-open device

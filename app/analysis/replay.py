@@ -1,6 +1,6 @@
 """Replay recorded human trials through the digital twin and SCOPE, and compare with the log.
 
-A logged trial (``dlr-dataset`` layout, read by :mod:`twinscope.app.dlr_logs`) holds, per cycle
+A logged trial (``dlr-dataset`` layout, read by :mod:`twinscope.app.analysis.dlr_logs`) holds, per cycle
 of the real system's logger, the TCP pose, the gripper opening, the real SCOPE's state and the
 fixture wrenches. The replay
 
@@ -9,14 +9,14 @@ fixture wrenches. The replay
    the other streams' own time stamps are write times (``sct_data.p``'s come in bursts of up to
    0.4 s). Streams of another length are placed by their own time stamps instead;
 2. resamples pose and gripper to the 1 kHz tick (positions: monotone cubic, orientations: slerp,
-   gripper: linear) and drives the twin with them through :class:`~twinscope.app.trial.TrialLoop`
+   gripper: linear) and drives the twin with them through :class:`~twinscope.app.trials.trial.TrialLoop`
    (no device, no operator): the RDT tracks the logged TCP pose (turned into our TCP frame by the
    scene's ``[logs] tcp_yaw``) through the trocar, the ODT simulates the ring, SCOPE runs the
    benchmark's SCT sequence and the fixtures are computed as in any trial. Two things come from the
    trial's own log, because they vary between trials by more than the 3 mm tube the jaws must close
    on: the ring's start (where the open jaws last came down onto it before the grasp,
    :func:`ring_start`) and the height of the motion (shifted so that the grasp sits at the scene's
-   grasp height, :func:`twinscope.app.scene_estimate.grasp_height_offset`; reported as
+   grasp height, :func:`twinscope.app.analysis.scene_estimate.grasp_height_offset`; reported as
    ``z_offset_mm``);
 3. stores the result as a trial of a ``human_log`` session (not synthetic) when a store is given;
 4. compares with the log: the state and skill sequences (collapsed, aligned with
@@ -47,11 +47,11 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.spatial.transform import Rotation, Slerp
 
-from twinscope.app.dlr_logs import LoggedTrial, LogFormatError, find_trial_folders, read_trial
-from twinscope.app.paper_metrics import SKILLS, skill_of_state
-from twinscope.app.scene_estimate import TrialEvents, grasp_height_offset, ring_start_xy, trial_events
-from twinscope.app.store import TrialStore
-from twinscope.app.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.app.analysis.dlr_logs import LoggedTrial, LogFormatError, find_trial_folders, read_trial
+from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
+from twinscope.app.analysis.scene_estimate import TrialEvents, grasp_height_offset, ring_start_xy, trial_events
+from twinscope.app.trials.store import TrialStore
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.odt import OdtEventKind
 from twinscope.twin.scene import Scene, load_scene
@@ -364,7 +364,7 @@ class _MemoryRecorder:
     """What TrialLoop.run needs of a trial handle, kept in memory (a replay without a store)."""
 
     def __init__(self) -> None:
-        from twinscope.app.store import SeriesRecorder
+        from twinscope.app.trials.store import SeriesRecorder
 
         self.series = SeriesRecorder(SERIES_COLUMNS)
         self.events: list[tuple[float, str, dict[str, Any]]] = []
@@ -390,7 +390,7 @@ def ring_start(motion: LoggedMotion, scene: Scene, events: TrialEvents | None = 
 
     The ring was set down by hand, a few millimetres differently in each trial; it lay where the
     open jaws last came down onto it before the grasp, one major radius along the closing axis
-    (:func:`twinscope.app.scene_estimate.ring_start_xy`). Without a grasp in the log, the scene's
+    (:func:`twinscope.app.analysis.scene_estimate.ring_start_xy`). Without a grasp in the log, the scene's
     ring start.
     """
     ring = scene.ring("ring")
@@ -407,7 +407,7 @@ def prepare(folder: Path, scene: str = "dlr", *, match_heights: bool = True) -> 
     """The logged motion, its 1 kHz resampling and a trial loop driven by it, ring placed (not yet run).
 
     match_heights shifts the motion vertically so that the grasp sits at the scene's grasp height
-    (:func:`twinscope.app.scene_estimate.grasp_height_offset`).
+    (:func:`twinscope.app.analysis.scene_estimate.grasp_height_offset`).
     """
     motion = logged_motion(read_trial(Path(folder)))
     trial = motion.trial

@@ -8,7 +8,7 @@ sphere for translation, a limit on each component of the rotation vector for rot
 for the grip. One tick of ``dt`` is a semi-implicit (symplectic) Euler step: velocities first from
 the forces at the current state, then positions from the new velocities. The walls are integrated
 implicitly (backward Euler along their normal), so a wall never returns more energy than it took.
-The tick's arithmetic is one compiled kernel, :func:`twinscope.app.device_kernel.device_step`.
+The tick's arithmetic is one compiled kernel, :func:`twinscope.app.operator.device_kernel.device_step`.
 At construction the walls must be resolved in time (omega dt <= 0.5 with omega = sqrt(stiffness /
 inertia): a bounce spans at least six ticks) and the explicit damping must stay far inside its
 stability bound.
@@ -35,8 +35,8 @@ from typing import Any, NamedTuple, TypeVar
 import numpy as np
 import pinocchio as pin
 
-from twinscope.app.config import check_ranges, from_table, parameter
-from twinscope.app.device_kernel import DEVICE_CONSTANTS, DEVICE_OUT_SIZE, DEVICE_POSE, DEVICE_SIZE, device_step
+from twinscope.twin.config import check_ranges, from_table, parameter
+from twinscope.app.operator.device_kernel import DEVICE_CONSTANTS, DEVICE_OUT_SIZE, DEVICE_POSE, DEVICE_SIZE, device_step
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 
 # A wall contact resolved over several ticks (omega dt), and explicit damping far inside the
