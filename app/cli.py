@@ -62,15 +62,27 @@ def _trial(args: argparse.Namespace) -> int:
     from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 
     spec = TrialSpec(
-        benchmark=args.benchmark, assist=args.assist == "on", trainee=args.trainee, seed=args.seed, scene=args.scene,
+        benchmark=args.benchmark,
+        assist=args.assist == "on",
+        trainee=args.trainee,
+        seed=args.seed,
+        scene=args.scene,
         time_limit_s=args.time_limit,
     )
     with TrialStore.open(Path(args.store)) as store:
         session = store.create_session("twinscope trial", "simulated")
         loop = TrialLoop(spec)
         with store.begin_trial(
-            session, None, benchmark=spec.benchmark, assist=spec.assist, trainee=spec.trainee, seed=spec.seed,
-            scene=spec.scene, trial_index=None, synthetic=True, columns=SERIES_COLUMNS,
+            session,
+            None,
+            benchmark=spec.benchmark,
+            assist=spec.assist,
+            trainee=spec.trainee,
+            seed=spec.seed,
+            scene=spec.scene,
+            trial_index=None,
+            synthetic=True,
+            columns=SERIES_COLUMNS,
         ) as handle:
             summary = loop.run(handle)
             metrics = {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
@@ -79,8 +91,10 @@ def _trial(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"trial {summary['trial_id']}: {summary['outcome']} after {summary['duration_s']:.1f} s "
-              f"({summary['wall_time_s']:.1f} s wall), failures {summary['failures']}, workload {summary['workload']} (synthetic)")
+        print(
+            f"trial {summary['trial_id']}: {summary['outcome']} after {summary['duration_s']:.1f} s "
+            f"({summary['wall_time_s']:.1f} s wall), failures {summary['failures']}, workload {summary['workload']} (synthetic)"
+        )
     return 0
 
 
@@ -92,8 +106,10 @@ def _study(args: argparse.Namespace) -> int:
     plan = plan_study(args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit)
     result = run_study(plan, Path(args.store), workers=args.workers, progress=sys.stderr)
     outcomes = ", ".join(f"{count} {outcome}" for outcome, count in sorted(result.outcomes.items())) or "none stored"
-    print(f"study session {result.session_id} in {args.store}: {result.trials} trials of {len(plan.subjects)} subjects "
-          f"({outcomes}) in {result.wall_time_s:.0f} s wall")
+    print(
+        f"study session {result.session_id} in {args.store}: {result.trials} trials of {len(plan.subjects)} subjects "
+        f"({outcomes}) in {result.wall_time_s:.0f} s wall"
+    )
     for failure in result.failed:
         print(f"twinscope: trial failed: {failure}", file=sys.stderr)
     print(f"report: twinscope report {args.store} --out DIR")
@@ -108,8 +124,10 @@ def _report(args: argparse.Namespace) -> int:
     written = build_report(Path(args.source), Path(args.out), session_id=args.session)
     for problem in written.problems:
         print(f"twinscope: report: {problem}", file=sys.stderr)
-    print(f"report written to {written.html} ({len(written.figures)} figures, {written.trial_rows} trial x skill rows, "
-          f"{len(written.problems)} problems named)")
+    print(
+        f"report written to {written.html} ({len(written.figures)} figures, {written.trial_rows} trial x skill rows, "
+        f"{len(written.problems)} problems named)"
+    )
     return 0
 
 
@@ -194,8 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, this machine only)")
     serve.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
     serve.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
-    serve.add_argument("--normal-priority", action="store_true",
-                       help="run the simulation at normal scheduling priority (default: real-time SCHED_FIFO where permitted)")
+    serve.add_argument(
+        "--normal-priority",
+        action="store_true",
+        help="run the simulation at normal scheduling priority (default: real-time SCHED_FIFO where permitted)",
+    )
     serve.set_defaults(handler=_serve)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its figures")

@@ -16,7 +16,7 @@ def run_demo(seconds: float = 5.0, scene_name: str = "dlr") -> int:
     robot = RobotTwin(scene)
     dt = robot.settings.dt
     R_start = scene.start.T_world_tcp[:3, :3]
-    ticks = max(1, int(round(seconds / dt)))
+    ticks = max(1, round(seconds / dt))
     print(f"twinscope demo: scene {scene.name!r}, {ticks} ticks of {dt * 1e3:.0f} ms")
     print(f"{'t [s]':>6} {'tcp x [m]':>10} {'tcp y [m]':>10} {'tcp z [m]':>10} {'rcm [um]':>9} {'track [um]':>10}")
     worst_rcm = worst_track = 0.0
@@ -31,6 +31,8 @@ def run_demo(seconds: float = 5.0, scene_name: str = "dlr") -> int:
         worst_track = max(worst_track, state.tcp_position_error)
         if k % max(1, ticks // 10) == 0 or k == ticks:
             p = state.T_world_tcp[:3, 3]
-            print(f"{k * dt:6.2f} {p[0]:10.4f} {p[1]:10.4f} {p[2]:10.4f} {state.rcm_error * 1e6:9.3f} {state.tcp_position_error * 1e6:10.3f}")
+            print(
+                f"{k * dt:6.2f} {p[0]:10.4f} {p[1]:10.4f} {p[2]:10.4f} {state.rcm_error * 1e6:9.3f} {state.tcp_position_error * 1e6:10.3f}"
+            )
     print(f"path start {np.round(start, 4).tolist()}; worst RCM error {worst_rcm * 1e3:.4f} mm, worst TCP error {worst_track * 1e3:.4f} mm")
     return 0

@@ -19,8 +19,8 @@ import time
 from pathlib import Path
 
 from twinscope.app.station.headless import chromium_page, wait_for_station
-from twinscope.app.station.runner import Station, StationSettings
 from twinscope.app.station.page import StationUi, start_viser, stop_viser
+from twinscope.app.station.runner import Station, StationSettings
 from twinscope.twin.scene import load_scene
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"

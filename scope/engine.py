@@ -20,8 +20,8 @@ from twinscope.scope.sct import (
     FixtureSpec,
     Handover,
     QuantityCondition,
-    SemanticCondition,
     Sct,
+    SemanticCondition,
     Transition,
 )
 
@@ -191,9 +191,7 @@ class ScopeEngine:
     ) -> StateChange | None:
         change = None
         if fired is not None:
-            change = StateChange(
-                time_s=time_s, sct=self._sct.name, source=self._state, target_sct=sct.name, target=state, fired_by=fired
-            )
+            change = StateChange(time_s=time_s, sct=self._sct.name, source=self._state, target_sct=sct.name, target=state, fired_by=fired)
             self.log.append(change)
         else:
             self._start_time = time_s

@@ -198,7 +198,7 @@ _SEMANTIC_PATTERN = re.compile(r"^\s*(not\s+)?([a-z_]+)\s*(?:==\s*([A-Za-z0-9_]+
 def parse_condition(text: str, where: str) -> Condition:
     """Parse one condition string; `where` names the file and key for the error message."""
     if not isinstance(text, str):
-        raise SctError(f"{where}: a condition must be a string like \"d < 0.02\", got {text!r}")
+        raise SctError(f'{where}: a condition must be a string like "d < 0.02", got {text!r}')
     match = _QUANTITY_PATTERN.match(text)
     if match:
         quantity, operator, number = match.groups()
@@ -225,7 +225,7 @@ def parse_condition(text: str, where: str) -> Condition:
         if pin is not None and state != "ring_on_pin":
             raise SctError(f"{where}: only ring_on_pin takes '== PIN', got {text!r}")
         return SemanticCondition(state=state, negated=bool(negation), pin=pin, text=text.strip())
-    raise SctError(f"{where}: cannot read condition {text!r}; write \"QUANTITY OP VALUE\" or \"[not] SEMANTIC_STATE\"")
+    raise SctError(f'{where}: cannot read condition {text!r}; write "QUANTITY OP VALUE" or "[not] SEMANTIC_STATE"')
 
 
 class _Table:
@@ -296,7 +296,9 @@ def _scale_table(table: _Table) -> TableScale | None:
     distances = table.numbers("s_f_distances")
     scales = table.numbers("s_f_scales")
     if len(scales) != len(distances):
-        raise SctError(f"{table.where('s_f_scales')} has {len(scales)} values but s_f_distances has {len(distances)}; give one scale per distance")
+        raise SctError(
+            f"{table.where('s_f_scales')} has {len(scales)} values but s_f_distances has {len(distances)}; give one scale per distance"
+        )
     if distances[0] < 0.0 or any(b <= a for a, b in pairwise(distances)):
         raise SctError(f"{table.where('s_f_distances')} must be >= 0 and strictly increasing, got {list(distances)}")
     if distances[-1] > SCALE_TABLE_MAX_DISTANCE:
@@ -351,7 +353,12 @@ def load_sct(path: Path, known_scts: tuple[str, ...] = ()) -> Sct:
                     raise SctError(f"{table.where(key)} = {value!r} {unit} is outside [{low:g}, {high:g}] {unit}")
                 parameters[key] = float(value)
         fixtures[fixture_name] = FixtureSpec(
-            name=fixture_name, kind=kind, anchor=anchor, pois=pois, parameters=parameters, s_f=_scale_table(table)  # type: ignore[arg-type]
+            name=fixture_name,
+            kind=kind,
+            anchor=anchor,
+            pois=pois,
+            parameters=parameters,
+            s_f=_scale_table(table),  # type: ignore[arg-type]
         )
 
     states: dict[str, tuple[str, ...]] = {}
@@ -425,7 +432,9 @@ def _check_goal_reachable(path: Path, start: str, goal: str, transitions: list[T
                 reached.add(transition.target)
                 frontier.append(transition.target)
     if goal not in reached:
-        raise SctError(f"{path.name}: goal state {goal!r} cannot be reached from start state {start!r}; reachable states are: {', '.join(sorted(reached))}")
+        raise SctError(
+            f"{path.name}: goal state {goal!r} cannot be reached from start state {start!r}; reachable states are: {', '.join(sorted(reached))}"
+        )
 
 
 def sct_folder() -> Path:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from pathlib import Path
 
@@ -175,10 +176,10 @@ def test_the_walls_never_return_more_energy_than_they_took(params: DeviceParamet
         device.step(wrench((6.0, 0.0, 0.0)), 0.0)
     start = device.kinetic_and_wall_energy()
     energies = free_flight_energies(device, 5000)
-    bounces = sum(1 for a, b in zip(energies, energies[1:]) if abs(a - b) > 1e-9 * start)
+    bounces = sum(1 for a, b in itertools.pairwise(energies) if abs(a - b) > 1e-9 * start)
     assert bounces >= 2
     assert energies[0] == pytest.approx(start)
-    assert all(b <= a * (1.0 + 1e-12) for a, b in zip(energies, energies[1:]))
+    assert all(b <= a * (1.0 + 1e-12) for a, b in itertools.pairwise(energies))
 
 
 def test_free_flight_energy_only_falls_from_bounce_to_bounce(params: DeviceParameters) -> None:
@@ -187,7 +188,7 @@ def test_free_flight_energy_only_falls_from_bounce_to_bounce(params: DeviceParam
         device.step(wrench((0.0, 6.0, 0.0)), 0.0)
     energies = free_flight_energies(device, 3000)
     assert len(energies) > 1000
-    assert all(b <= a * (1.0 + 1e-12) for a, b in zip(energies, energies[1:]))
+    assert all(b <= a * (1.0 + 1e-12) for a, b in itertools.pairwise(energies))
 
 
 @pytest.mark.parametrize(
@@ -241,7 +242,7 @@ def test_a_bad_value_names_the_key_and_unit(tmp_path: Path) -> None:
 
 def test_a_wall_too_stiff_for_the_time_step_is_rejected(params: DeviceParameters) -> None:
     stiff = dataclasses.replace(params.translation, wall_stiffness=1e6)
-    with pytest.raises(ParameterError, match="translation wall is too stiff or too damped for dt = 0.001 s"):
+    with pytest.raises(ParameterError, match=r"translation wall is too stiff or too damped for dt = 0\.001 s"):
         VirtualDevice(dataclasses.replace(params, translation=stiff), DT)
 
 
@@ -271,7 +272,9 @@ def test_the_compiled_log3_and_exp3_agree_with_pinocchio() -> None:
 
 def test_the_hand_law_is_a_spring_damper_toward_the_intent() -> None:
     """HandImpedance.push against the law written with NumPy and Pinocchio, on random poses."""
-    hand = HandImpedance(stiffness=150.0, damping=3.0, rotational_stiffness=0.4, rotational_damping=0.004, grip_stiffness=2.0, grip_damping=0.05)
+    hand = HandImpedance(
+        stiffness=150.0, damping=3.0, rotational_stiffness=0.4, rotational_damping=0.004, grip_stiffness=2.0, grip_damping=0.05
+    )
     rng = np.random.default_rng(5)
     for R_intent in random_rotations(rng, 20):
         T = np.eye(4)

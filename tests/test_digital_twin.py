@@ -72,7 +72,7 @@ def test_jaws_pushed_into_the_pad_are_blocked_not_out_of_sync(scene: Scene) -> N
 
 
 def test_sync_tolerance_is_validated() -> None:
-    with pytest.raises(TwinscopeError, match="SyncTolerance.position"):
+    with pytest.raises(TwinscopeError, match=r"SyncTolerance\.position"):
         SyncTolerance(position=0.0)
 
 

@@ -20,7 +20,9 @@ def test_reads_a_whole_benchmark_one_trial(dlr_dataset: Path) -> None:
     assert "start_state" in states and "start_state_here" not in states  # aliases resolved
     t_pose, poses = trial.tcp_poses()
     assert poses.shape == (t_pose.size, 4, 4)
-    np.testing.assert_allclose(poses[:, :3, :3] @ poses[:, :3, :3].transpose(0, 2, 1), np.broadcast_to(np.eye(3), (t_pose.size, 3, 3)), atol=1e-4)
+    np.testing.assert_allclose(
+        poses[:, :3, :3] @ poses[:, :3, :3].transpose(0, 2, 1), np.broadcast_to(np.eye(3), (t_pose.size, 3, 3)), atol=1e-4
+    )
     assert 0.30 < np.median(poses[:, 0, 3]) < 0.42  # inside the scene's working volume
     _, angle = trial.gripper_angles()
     assert 0.0 < angle.min() < 0.02 and 0.19 < angle.max() < 0.26

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pinocchio as pin
+
 from twinscope.app.bench.fixtures import busiest_state
 from twinscope.fixtures import DeviceSample, FixturePipeline, PathParams, PathTracker, PolynomialCurve, SineCurve, SplineCurve
 from twinscope.fixtures.paths import closest_parameter_local

@@ -9,6 +9,7 @@ import pinocchio as pin
 import pytest
 from hypothesis import given, settings, target
 from hypothesis import strategies as st
+
 from twinscope.app.bench.fixtures import pad_workspace_limit
 from twinscope.fixtures import (
     AttractiveParams,
@@ -72,8 +73,7 @@ def test_replacing_one_af_by_another_never_steps_more_than_50_mN_per_tick(robot:
     for _ in range(8):
         # Stiffness and scale keep each AF within the device's 12 N (K h / 2 <= 12 N).
         first, second = (
-            _af_near(T_tcp, rng.uniform(-0.015, 0.015, size=3), rng.uniform(500.0, 2400.0), rng.uniform(0.005, 0.01))
-            for _ in range(2)
+            _af_near(T_tcp, rng.uniform(-0.015, 0.015, size=3), rng.uniform(500.0, 2400.0), rng.uniform(0.005, 0.01)) for _ in range(2)
         )
         pipeline = FixturePipeline(robot, pad_workspace_limit(scene))
         frames = _frames(robot, pipeline)
@@ -128,8 +128,12 @@ def test_wrist_and_shaft_wrenches_go_through_eq_1(robot: RobotTwin, scene: Scene
     length = float(np.linalg.norm(robot.frame_pose("shaft_tip")[:3, 3] - T_shaft[:3, 3]))
     shaft = CapsulePoi(frame="shaft_base", length=length, radius=0.005)
     # A box around the wrist only (the TCP is 25 mm below it, outside).
-    rf = RepulsiveParams(T_world_rf=homogeneous(np.eye(3), p_wrist + (0.0, 0.0, -0.004)), dim_rf=(0.02, 0.02, 0.012), pd_rf=0.006,
-                         pois=("tcp", "wrist", shaft))
+    rf = RepulsiveParams(
+        T_world_rf=homogeneous(np.eye(3), p_wrist + (0.0, 0.0, -0.004)),
+        dim_rf=(0.02, 0.02, 0.012),
+        pd_rf=0.006,
+        pois=("tcp", "wrist", shaft),
+    )
     pipeline = FixturePipeline(robot, pad_workspace_limit(scene), _no_fade())
     pipeline.set_fixtures([rf])
     frames = _frames(robot, pipeline)
@@ -237,7 +241,7 @@ def test_missing_frame_is_named_with_the_frames_needed(robot: RobotTwin, scene: 
     pipeline.set_fixtures([RepulsiveParams(T_world_rf=np.eye(4), dim_rf=(0.1, 0.1, 0.1), pd_rf=0.004, pois=("tcp", "wrist"))])
     assert pipeline.required_frames == ("tcp", "wrist")
     device = _device_at(np.eye(4), 0.1)
-    with pytest.raises(TwinscopeError, match="frame 'wrist' missing.*need: tcp, wrist"):
+    with pytest.raises(TwinscopeError, match=r"frame 'wrist' missing.*need: tcp, wrist"):
         pipeline.tick({"tcp": np.eye(4)}, 0.1, device)
 
 
@@ -299,8 +303,14 @@ def fixture_sets(draw: st.DrawFn) -> list:
         GripperWallParams(angle=draw(st.floats(0.0, 0.25)), force=draw(st.floats(0.0, 8.0)), width=draw(st.floats(0.001, 0.1))),
     ]
     if draw(st.booleans()):
-        fixtures.append(PathParams(curve=SineCurve.from_scene(_SCENE.path), td_af=draw(st.floats(0.0, 0.01)),
-                                   stiffness=draw(st.floats(0.0, 4000.0)), damping=draw(st.floats(0.0, 30.0))))
+        fixtures.append(
+            PathParams(
+                curve=SineCurve.from_scene(_SCENE.path),
+                td_af=draw(st.floats(0.0, 0.01)),
+                stiffness=draw(st.floats(0.0, 4000.0)),
+                damping=draw(st.floats(0.0, 30.0)),
+            )
+        )
     return fixtures
 
 
@@ -347,12 +357,28 @@ def test_damping_uses_the_velocities_over_the_last_tick(robot: RobotTwin, scene:
     v = np.array([0.05, 0.0, -0.02])  # ... while its base frame moves
     T0 = homogeneous(pin.exp3(np.array([0.5, 0.0, 0.0])) @ np.diag([1.0, -1.0, -1.0]), (0.3, -0.4, 0.6))  # +z down, tilted
     T_af = homogeneous(pin.exp3(np.array([0.3, 0.0, 0.0])) @ T0[:3, :3], T0[:3, 3])
-    af = AttractiveParams(T_world_af=T_af, td_af=0.0, rd_af=0.0, stiffness=0.0, damping=0.0, rotational_stiffness=0.0,
-                          rotational_damping=0.05, s_m=ConstantScale(value=1.0), poi="shaft_base")
+    af = AttractiveParams(
+        T_world_af=T_af,
+        td_af=0.0,
+        rd_af=0.0,
+        stiffness=0.0,
+        damping=0.0,
+        rotational_stiffness=0.0,
+        rotational_damping=0.05,
+        s_m=ConstantScale(value=1.0),
+        poi="shaft_base",
+    )
     shaft = CapsulePoi(frame="shaft_base", length=0.4, radius=0.005)
     tip = T0[:3, 3] + 0.4 * T0[:3, 2]
-    rf = RepulsiveParams(T_world_rf=homogeneous(np.eye(3), (tip[0], tip[1], tip[2] - 0.005 + 0.002 - 0.01)), dim_rf=(0.2, 0.2, 0.02),
-                         pd_rf=0.008, stiffness=0.0, damping=10.0, damping_ramp=1e-4, pois=(shaft,))
+    rf = RepulsiveParams(
+        T_world_rf=homogeneous(np.eye(3), (tip[0], tip[1], tip[2] - 0.005 + 0.002 - 0.01)),
+        dim_rf=(0.2, 0.2, 0.02),
+        pd_rf=0.008,
+        stiffness=0.0,
+        damping=10.0,
+        damping_ramp=1e-4,
+        pois=(shaft,),
+    )
     pipeline = FixturePipeline(robot, pad_workspace_limit(scene), _no_fade())
     T1 = homogeneous(pin.exp3(w * dt) @ T0[:3, :3], T0[:3, 3] + v * dt)
     T_tcp = homogeneous(np.eye(3), (0.3, -0.4, 0.3))  # above the workspace limit: no force there
@@ -380,8 +406,9 @@ def test_damping_uses_the_velocities_over_the_last_tick(robot: RobotTwin, scene:
 
 
 def test_reset_forgets_velocities_trackers_fade_and_energy(robot: RobotTwin, scene: Scene) -> None:
-    rf = RepulsiveParams(T_world_rf=homogeneous(np.eye(3), (0.3, -0.4, 0.25)), dim_rf=(0.1, 0.1, 0.1), pd_rf=0.005,
-                         stiffness=1000.0, damping=20.0)  # above the workspace limit
+    rf = RepulsiveParams(
+        T_world_rf=homogeneous(np.eye(3), (0.3, -0.4, 0.25)), dim_rf=(0.1, 0.1, 0.1), pd_rf=0.005, stiffness=1000.0, damping=20.0
+    )  # above the workspace limit
     pf = PathParams(curve=SineCurve.from_scene(scene.path), td_af=0.001, stiffness=0.0, damping=0.0)  # tracks, no force
     pipeline = FixturePipeline(robot, pad_workspace_limit(scene), _no_fade())
     pipeline.set_fixtures([rf, pf])

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+
 from twinscope.fixtures import (
     AttractiveParams,
     CapsuleBoxProbe,
@@ -84,8 +85,9 @@ def test_af_force_points_to_the_axis_with_the_spring_law_scaled_by_s_f() -> None
 
 
 def test_af_damping_fades_in_with_the_extension_so_it_does_not_jump() -> None:
-    af = AttractiveParams(T_world_af=np.eye(4), td_af=0.005, rd_af=math.pi, stiffness=500.0, damping=10.0, damping_ramp=0.001,
-                          s_f=ConstantScale(value=1.0))
+    af = AttractiveParams(
+        T_world_af=np.eye(4), td_af=0.005, rd_af=math.pi, stiffness=500.0, damping=10.0, damping_ramp=0.001, s_f=ConstantScale(value=1.0)
+    )
     outward = np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0])  # leaving the dead zone at 0.2 m/s along +x
     for x in (1e-7, 2e-4, 5e-4, 1e-3, 3e-3):
         f = attractive_wrench(_poi(af.T_world_af, 0.0, np.array([0.005 + x, 0.0, 0.0])), outward, af)[0]
@@ -98,8 +100,13 @@ def test_af_damping_fades_in_with_the_extension_so_it_does_not_jump() -> None:
 def test_af_torque_turns_the_poi_back_beyond_the_rotational_dead_zone() -> None:
     rng = np.random.default_rng(3)
     for _ in range(100):
-        af = AttractiveParams(T_world_af=_random_pose(rng), td_af=0.01, rd_af=rng.uniform(0.0, 0.5), rotational_stiffness=0.8,
-                              s_m=LorentzianScale(half_distance=0.02))
+        af = AttractiveParams(
+            T_world_af=_random_pose(rng),
+            td_af=0.01,
+            rd_af=rng.uniform(0.0, 0.5),
+            rotational_stiffness=0.8,
+            s_m=LorentzianScale(half_distance=0.02),
+        )
         k = _unit_perpendicular(rng, rng.normal(size=3))
         theta = af.rd_af + rng.uniform(0.01, 1.0)
         R_poi = pin.exp3(-theta * k) @ af.T_world_af[:3, :3]  # the AF is theta about k away from the POI
@@ -148,8 +155,13 @@ def test_disabled_fixtures_give_nothing() -> None:
 # -------------------------------------------------------------------------------- repulsive
 def _box(rng: np.random.Generator, **overrides: object) -> RepulsiveParams:
     return RepulsiveParams(
-        **{"T_world_rf": _random_pose(rng), "dim_rf": tuple(rng.uniform(0.03, 0.1, size=3)), "pd_rf": 0.004,
-           "stiffness": 1500.0, **overrides}
+        **{
+            "T_world_rf": _random_pose(rng),
+            "dim_rf": tuple(rng.uniform(0.03, 0.1, size=3)),
+            "pd_rf": 0.004,
+            "stiffness": 1500.0,
+            **overrides,
+        }
     )
 
 

@@ -117,7 +117,7 @@ def test_jaws_sit_where_the_robot_twin_has_them(scene: Scene) -> None:
         state = robot.reset(scene.start.T_world_tcp, angle)
         odt.place_instrument(state.T_world_tcp, angle)
         for link, T in odt.jaw_poses().items():
-            assert T == pytest.approx(robot.frame_pose(link), abs=1e-7)
+            assert pytest.approx(robot.frame_pose(link), abs=1e-7) == T
         assert odt.pose(INSTRUMENT) == pytest.approx(state.T_world_tcp, abs=1e-9)
         assert odt.jaw_opening == pytest.approx(angle)
 
@@ -429,7 +429,7 @@ def test_overlapping_pins_and_a_ring_off_the_pad_are_refused(tmp_path: Path, sce
     with pytest.raises(SceneOverlapError, match="pin 'goal' intersects pin 'left'"):
         ObjectTwin(pins)
     off = _scene_variant(tmp_path, scene, "center = [0.3339, -0.3808, 0.1798]", "center = [0.5339, -0.3808, 0.1798]")
-    with pytest.raises(SceneOverlapError, match="ring 'ring' .* is not above the pad"):
+    with pytest.raises(SceneOverlapError, match=r"ring 'ring' .* is not above the pad"):
         ObjectTwin(off)
 
 

@@ -33,7 +33,7 @@ def test_command_pose_is_the_product_and_its_quaternion() -> None:
         finite, position, xyzw = command_pose(T_world_tcp, T_tcp_clevis, T)
         expected = T_world_tcp @ T_tcp_clevis
         assert finite
-        assert T == pytest.approx(expected, abs=1e-15)
+        assert pytest.approx(expected, abs=1e-15) == T
         assert position == tuple(T[:3, 3].tolist())
         assert xyzw == _xyzw(quat_wxyz_from_matrix(T[:3, :3]))  # the same operations: bit for bit
 

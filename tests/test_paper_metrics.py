@@ -11,8 +11,17 @@ import pytest
 from twinscope.app.analysis.dlr_logs import read_stream, read_trial
 from twinscope.app.analysis.paper_metrics import accumulate, human_trial_metrics
 
-PICK = {"init_state", "init_state_here", "start_state", "start_state_here", "close_to_ring", "close_to_ring_pick",
-        "x_y_perfectly over ring", "x_y_perfectly_over_ring", "valid_grasp_position"}
+PICK = {
+    "init_state",
+    "init_state_here",
+    "start_state",
+    "start_state_here",
+    "close_to_ring",
+    "close_to_ring_pick",
+    "x_y_perfectly over ring",
+    "x_y_perfectly_over_ring",
+    "valid_grasp_position",
+}
 FOLLOW = {"ring_grasped", "transition_with_spline", "goal_state"}
 PLACE = {"enter_place", "start_place", "close_to_pin_place", "over_pin", "valid_release_position", "placed"}
 

@@ -211,14 +211,14 @@ def test_malformed_command_shape_is_rejected(robot: RobotTwin) -> None:
 
 
 def test_unknown_frame_names_list_the_valid_ones(robot: RobotTwin) -> None:
-    with pytest.raises(UnknownNameError, match="valid frames are: .*tcp"):
+    with pytest.raises(UnknownNameError, match=r"valid frames are: .*tcp"):
         robot.frame_pose("gripper_tip")
 
 
 def test_malformed_robot_description_is_an_asset_error(scene: Scene, tmp_path: Path) -> None:
     broken = tmp_path / "broken.urdf"
     broken.write_text("<robot name='x'><link name='a'></robot>")
-    with pytest.raises(AssetError, match="broken.urdf"):
+    with pytest.raises(AssetError, match=r"broken\.urdf"):
         RobotTwin(dataclasses.replace(scene, robot=dataclasses.replace(scene.robot, urdf_path=broken)))
 
 
@@ -305,7 +305,9 @@ def test_the_compiled_cholesky_solve_matches_numpy() -> None:
     rng = np.random.default_rng(3)
     J = rng.standard_normal((8, 9))
     L = np.empty((8, 8))
-    manipulability = ik_kernel.fill_and_factor(np.vstack([J[:6], np.zeros((6, 9))]), np.vstack([J[6:], np.zeros((4, 9))]), np.arange(9), np.zeros(3), np.empty((8, 9)), L)
+    manipulability = ik_kernel.fill_and_factor(
+        np.vstack([J[:6], np.zeros((6, 9))]), np.vstack([J[6:], np.zeros((4, 9))]), np.arange(9), np.zeros(3), np.empty((8, 9)), L
+    )
     M = J @ J.T
     assert manipulability == pytest.approx(math.sqrt(np.linalg.det(M)), rel=1e-10)
     b, x = rng.standard_normal(8), np.empty(8)

@@ -79,7 +79,10 @@ def test_a_trial_that_cannot_be_replayed_is_one_clear_error(tmp_path: Path) -> N
 
 def test_sequences_collapse_align_and_map_to_skills() -> None:
     assert collapse(["a", "b", "b", "a"]) == ["a", "b", "a"]
-    assert entries([0.0, 0.1, 0.2, 0.3], ["", "start_state", "start_state", "close_to_ring"]) == [("start_state", 0.1), ("close_to_ring", 0.3)]
+    assert entries([0.0, 0.1, 0.2, 0.3], ["", "start_state", "start_state", "close_to_ring"]) == [
+        ("start_state", 0.1),
+        ("close_to_ring", 0.3),
+    ]
     assert edit_distance("kitten", "sitting") == 3 and edit_distance([], ["a"]) == 1
     states = ["start_state", "valid_grasp_position", "ring_grasped", "transition_with_spline", "goal_state", "start_place", "placed"]
     assert skills_of(states) == ["pick", "follow_path", "place"]

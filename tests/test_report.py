@@ -20,8 +20,17 @@ from twinscope.app.analysis.report import build_report
 from twinscope.app.analysis.report_data import SkillRow, ttests
 
 # The README's state names per skill, as logged (aliases included).
-PICK = {"init_state", "init_state_here", "start_state", "start_state_here", "close_to_ring", "close_to_ring_pick",
-        "x_y_perfectly over ring", "x_y_perfectly_over_ring", "valid_grasp_position"}
+PICK = {
+    "init_state",
+    "init_state_here",
+    "start_state",
+    "start_state_here",
+    "close_to_ring",
+    "close_to_ring_pick",
+    "x_y_perfectly over ring",
+    "x_y_perfectly_over_ring",
+    "valid_grasp_position",
+}
 FOLLOW_PATH = {"ring_grasped", "transition_with_spline", "goal_state"}
 PLACE = {"enter_place", "start_place", "close_to_pin_place", "over_pin", "valid_release_position", "placed"}
 SKILLS = {"pick": PICK, "follow_path": FOLLOW_PATH, "place": PLACE}
@@ -100,7 +109,9 @@ def test_the_report_of_the_human_logs_has_the_published_methods_numbers(
     rows = {r["skill"]: r for r in _read_csv(logs_report / "trials.csv") if r["log_folder"] == folder}
     expected = _readme_method(dlr_dataset / folder, path_file)
     assert set(rows) == ({"pick", "place"} if benchmark == 1 else {"pick", "follow_path", "place"})
-    workload = {(r["participant"], r["benchmark"], r["trial_index"]): r["overall_workload_0_20"] for r in _read_csv(dlr_dataset / "workload.csv")}
+    workload = {
+        (r["participant"], r["benchmark"], r["trial_index"]): r["overall_workload_0_20"] for r in _read_csv(dlr_dataset / "workload.csv")
+    }
     for skill, row in rows.items():
         force, torque, duration = expected[skill]
         assert (row["subject"], row["benchmark"], row["trial_index"]) == (folder.split("/")[0], str(benchmark), str(trial_index))
@@ -156,7 +167,7 @@ def test_damaged_log_folders_are_named_and_the_whole_ones_reported(dlr_dataset: 
         assert problem in page and problem in out.stderr, problem
     rows = _read_csv(tmp_path / "out" / "trials.csv")
     whole = {r["skill"]: r for r in rows if r["log_folder"] == "VP9/VP9_with_1"}
-    for skill, (force, torque, duration) in _readme_method(dlr_dataset / "VP9" / "VP9_with_1", None).items():
+    for skill, (force, _torque, duration) in _readme_method(dlr_dataset / "VP9" / "VP9_with_1", None).items():
         if skill in whole:
             assert float(whole[skill]["force_sum"]) == pytest.approx(force, rel=1e-6)
             assert float(whole[skill]["duration_s"]) == pytest.approx(duration, rel=1e-6)
@@ -167,16 +178,30 @@ def test_damaged_log_folders_are_named_and_the_whole_ones_reported(dlr_dataset: 
 
 
 def test_a_source_that_is_neither_a_store_nor_logs_is_refused_in_one_line(tmp_path: Path) -> None:
-    out = subprocess.run([*_twinscope(), "report", str(tmp_path), "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [*_twinscope(), "report", str(tmp_path), "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 2
     assert out.stderr.strip().splitlines()[-1].startswith(f"twinscope: error: {tmp_path} is neither a trial store")
 
 
 def _row(subject: str, trial_index: int, force_sum: float, torque_sum: float) -> SkillRow:
     return SkillRow(
-        subject=subject, group="test", benchmark=1, trial_index=trial_index, assist=False, skill="pick", duration_s=1.0,
-        force_sum=force_sum, torque_sum=torque_sum, force_norm=math.nan, torque_norm=math.nan, workload=math.nan,
-        outcome="placed", seed=None, log_folder="",
+        subject=subject,
+        group="test",
+        benchmark=1,
+        trial_index=trial_index,
+        assist=False,
+        skill="pick",
+        duration_s=1.0,
+        force_sum=force_sum,
+        torque_sum=torque_sum,
+        force_norm=math.nan,
+        torque_norm=math.nan,
+        workload=math.nan,
+        outcome="placed",
+        seed=None,
+        log_folder="",
     )
 
 
@@ -189,6 +214,9 @@ def test_ttests_are_related_first_vs_last_and_fill_every_cell() -> None:
     pick = tests[(1, "test", "pick", "translational")]
     expected = stats.ttest_rel(first, last)
     assert (pick.t, pick.p, pick.n, pick.p_paper) == (pytest.approx(expected.statistic), pytest.approx(expected.pvalue), 3, 0.082)
-    assert math.isnan(tests[(1, "test", "pick", "rotational")].t) and "every torque_sum of these trials is 0" in tests[(1, "test", "pick", "rotational")].note
+    assert (
+        math.isnan(tests[(1, "test", "pick", "rotational")].t)
+        and "every torque_sum of these trials is 0" in tests[(1, "test", "pick", "rotational")].note
+    )
     assert "at least 2" in tests[(1, "control", "pick", "translational")].note
     assert "path fixture renders no torque" in tests[(2, "control", "follow_path", "rotational")].note

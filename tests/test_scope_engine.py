@@ -9,7 +9,6 @@ import numpy as np
 from twinscope.scope.engine import ScopeEngine
 from twinscope.scope.sct import FixtureSpec, Sct, load_benchmark
 
-
 BENCHMARK_TWO_STATES = [
     "init_state",
     "start_state",
@@ -61,7 +60,7 @@ class ScriptedTwin:
 def _run(engine: ScopeEngine, twin: ScriptedTwin, t: float, seconds: float, **values: float) -> float:
     for key, value in values.items():
         setattr(twin.values, key, value)
-    for _ in range(int(round(seconds * 1000))):
+    for _ in range(round(seconds * 1000)):
         t += 0.001
         engine.tick(t)
     return t

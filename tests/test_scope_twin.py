@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from tests.test_scope_engine import BENCHMARK_TWO_STATES
+from twinscope.app.analysis.paper_metrics import skill_of_state
 from twinscope.app.bench.odt import pick_and_place
 from twinscope.app.bench.scope import ScriptedScopeRun, scripted_scope_run
-from twinscope.app.analysis.paper_metrics import skill_of_state
 from twinscope.fixtures import AttractiveParams, LorentzianScale, attractive_wrench
 from twinscope.scope.engine import ScopeEngine
 from twinscope.scope.parametrize import FixtureFactory, tube_point

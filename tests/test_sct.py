@@ -17,7 +17,14 @@ def test_shipped_benchmarks_load_with_the_log_state_names() -> None:
     assert [s.name for s in one.sequence] == ["pick", "carry", "place"]
     assert [s.name for s in two.sequence] == ["pick", "follow_path", "place"]
     pick = two.sct("pick")
-    assert list(pick.states) == ["init_state", "start_state", "close_to_ring", "x_y_perfectly_over_ring", "valid_grasp_position", "ring_grasped"]
+    assert list(pick.states) == [
+        "init_state",
+        "start_state",
+        "close_to_ring",
+        "x_y_perfectly_over_ring",
+        "valid_grasp_position",
+        "ring_grasped",
+    ]
     # pick's ring_grasped (the jaws down at the ring, not yet closed) counts toward follow_path, as in the logs
     assert pick.state_skills["ring_grasped"] == "follow_path" and pick.state_skills["valid_grasp_position"] == "pick"
     assert list(two.sct("follow_path").states) == ["ring_grasped", "transition_with_spline", "goal_state"]
@@ -56,30 +63,62 @@ def test_semantic_conditions_parse() -> None:
 
 # Each broken variant: (text in pick.toml, what replaces it, what the error message must say).
 BROKEN_VARIANTS = [
-    ('to = "start_state"\nwhen = ["force < 0.05"', 'to = "start_stat"\nwhen = ["force < 0.05"', "\\[transitions\\[0\\]\\.to\\] is 'start_stat'; valid choices are: init_state"),
-    ('fixtures = ["pad_guard", "ring_attractor", "grip_wall"]', 'fixtures = ["pad_guard", "ring_attractor", "grip_wal"]', "unknown fixture 'grip_wal'; fixtures are: pad_guard"),
-    ('dwell = 0.3', 'dwell = "long"', "\\[transitions\\[0\\]\\.dwell\\] must be of type int or float, got 'long'"),
+    (
+        'to = "start_state"\nwhen = ["force < 0.05"',
+        'to = "start_stat"\nwhen = ["force < 0.05"',
+        "\\[transitions\\[0\\]\\.to\\] is 'start_stat'; valid choices are: init_state",
+    ),
+    (
+        'fixtures = ["pad_guard", "ring_attractor", "grip_wall"]',
+        'fixtures = ["pad_guard", "ring_attractor", "grip_wal"]',
+        "unknown fixture 'grip_wal'; fixtures are: pad_guard",
+    ),
+    ("dwell = 0.3", 'dwell = "long"', "\\[transitions\\[0\\]\\.dwell\\] must be of type int or float, got 'long'"),
     ('"d < 0.03"', '"d < 30"', "'d < 30': 30 m is outside the plausible range \\[0, 0.5\\] m"),
     ('"d > 0.04"', '"distance > 0.04"', "unknown quantity 'distance'.*quantities are: d, dxy"),
     ('"not ring_grasped"', '"not ring_flying"', "unknown condition 'not ring_flying'; semantic states are: ring_grasped"),
-    ('dwell = 0.05\n', 'dwel = 0.05\n', '\\[transitions\\[1\\]\\.dwel\\] is not a known key; valid keys are: from, to, when, dwell'),
-    ('stiffness = 2400.0', 'stiffness = 5000.0', '\\[fixtures.ring_attractor.stiffness\\] = 5000.0 N/m is outside \\[0, 4000\\] N/m'),
-    ('anchor = "target_tube"', 'anchor = "ring_tube"', "\\[fixtures.ring_attractor.anchor\\] is 'ring_tube'; valid choices are: target, target_via_reference, target_tube"),
-    ('s_f_scales = [1.0, 0.85,', 's_f_scales = [0.85,', "\\[fixtures.ring_attractor.s_f_scales\\] has 11 values but s_f_distances has 12"),
-    ('s_f_distances = [0.0, 0.0025,', 's_f_distances = [0.0, 0.0,', "\\[fixtures.ring_attractor.s_f_distances\\] must be >= 0 and strictly increasing"),
-    ('s_f_distances = [0.0,', 's_f_distances = [-0.001,', "\\[fixtures.ring_attractor.s_f_distances\\] must be >= 0 and strictly increasing"),
-    ('0.025, 0.0275]', '0.025, 27.5]', "\\[fixtures.ring_attractor.s_f_distances\\]: 27.5 m is outside the plausible range \\[0, 0.5\\] m"),
-    ('s_f_scales = [1.0,', 's_f_scales = [1.5,', "\\[fixtures.ring_attractor.s_f_scales\\] must lie in \\[0, 1\\], got 1.5"),
-    ('s_f_scales = [1.0,', 's_f_scales = ["full",', "\\[fixtures.ring_attractor.s_f_scales\\] must be a non-empty list of finite numbers"),
-    ('s_f_scales = [1.0, 0.85, 0.68, 0.52, 0.37, 0.24, 0.155, 0.095, 0.052, 0.023, 0.006, 0.0]\n', '', "\\[fixtures.ring_attractor.s_f_scales\\] is missing: s_f_distances needs it"),
-    ('pd_rf = 0.004\n', 'pd_rf = 0.004\ns_f_scales = [1.0]\n', "\\[fixtures.pad_guard.s_f_scales\\] is not a known key"),
-    ('kind = "attractive"', 'kind = "magnetic"', "\\[fixtures.ring_attractor.kind\\] is 'magnetic'; valid choices are: attractive, repulsive, path, gripper_wall"),
+    ("dwell = 0.05\n", "dwel = 0.05\n", "\\[transitions\\[1\\]\\.dwel\\] is not a known key; valid keys are: from, to, when, dwell"),
+    ("stiffness = 2400.0", "stiffness = 5000.0", "\\[fixtures.ring_attractor.stiffness\\] = 5000.0 N/m is outside \\[0, 4000\\] N/m"),
+    (
+        'anchor = "target_tube"',
+        'anchor = "ring_tube"',
+        "\\[fixtures.ring_attractor.anchor\\] is 'ring_tube'; valid choices are: target, target_via_reference, target_tube",
+    ),
+    ("s_f_scales = [1.0, 0.85,", "s_f_scales = [0.85,", "\\[fixtures.ring_attractor.s_f_scales\\] has 11 values but s_f_distances has 12"),
+    (
+        "s_f_distances = [0.0, 0.0025,",
+        "s_f_distances = [0.0, 0.0,",
+        "\\[fixtures.ring_attractor.s_f_distances\\] must be >= 0 and strictly increasing",
+    ),
+    (
+        "s_f_distances = [0.0,",
+        "s_f_distances = [-0.001,",
+        "\\[fixtures.ring_attractor.s_f_distances\\] must be >= 0 and strictly increasing",
+    ),
+    ("0.025, 0.0275]", "0.025, 27.5]", "\\[fixtures.ring_attractor.s_f_distances\\]: 27.5 m is outside the plausible range \\[0, 0.5\\] m"),
+    ("s_f_scales = [1.0,", "s_f_scales = [1.5,", "\\[fixtures.ring_attractor.s_f_scales\\] must lie in \\[0, 1\\], got 1.5"),
+    ("s_f_scales = [1.0,", 's_f_scales = ["full",', "\\[fixtures.ring_attractor.s_f_scales\\] must be a non-empty list of finite numbers"),
+    (
+        "s_f_scales = [1.0, 0.85, 0.68, 0.52, 0.37, 0.24, 0.155, 0.095, 0.052, 0.023, 0.006, 0.0]\n",
+        "",
+        "\\[fixtures.ring_attractor.s_f_scales\\] is missing: s_f_distances needs it",
+    ),
+    ("pd_rf = 0.004\n", "pd_rf = 0.004\ns_f_scales = [1.0]\n", "\\[fixtures.pad_guard.s_f_scales\\] is not a known key"),
+    (
+        'kind = "attractive"',
+        'kind = "magnetic"',
+        "\\[fixtures.ring_attractor.kind\\] is 'magnetic'; valid choices are: attractive, repulsive, path, gripper_wall",
+    ),
     ('start = "init_state"', 'start = "begin"', "\\[sct.start\\] is 'begin'; valid choices are: init_state, start_state"),
     ('pois = ["tcp", "wrist", "shaft_tip"]', 'pois = ["tcp", "elbow"]', "unknown point of interest 'elbow'; valid ones are: tcp, wrist"),
-    ('to_sct = "next"', 'to_sct = "transport"', "\\[exits\\[0\\]\\.to_sct\\] is 'transport'; valid choices are: next, pick, follow_path, place"),
+    (
+        'to_sct = "next"',
+        'to_sct = "transport"',
+        "\\[exits\\[0\\]\\.to_sct\\] is 'transport'; valid choices are: next, pick, follow_path, place",
+    ),
     ('"dxy > 0.012"]', '"dxy"]', "'dxy' needs a comparison"),
-    ('when = ["d > 0.04"]', 'when = [0.04]', 'a condition must be a string like'),
-    ('[sct]', '[sct', 'pick.toml is not valid TOML'),
+    ('when = ["d > 0.04"]', "when = [0.04]", "a condition must be a string like"),
+    ("[sct]", "[sct", "pick.toml is not valid TOML"),
     ('goal = "valid_grasp_position"', 'goal = "placed_ring"', "\\[sct.goal\\] is 'placed_ring'; valid choices are: init_state"),
 ]
 
@@ -116,7 +155,10 @@ def test_target_tube_needs_a_ring_target(tmp_path: Path) -> None:
     shutil.copytree(sct_folder(), folder)
     place = folder / "place.toml"
     place.write_text(place.read_text().replace('anchor = "target_via_reference"', 'anchor = "target_tube"'))
-    with pytest.raises(SctError, match=r"place.toml: \[fixtures.pin_attractor.anchor\] is 'target_tube', which needs \[sct.target\] = 'ring', not 'goal_pin'"):
+    with pytest.raises(
+        SctError,
+        match=r"place.toml: \[fixtures.pin_attractor.anchor\] is 'target_tube', which needs \[sct.target\] = 'ring', not 'goal_pin'",
+    ):
         load_sct(place)
 
 

@@ -21,6 +21,8 @@ import pytest
 from tests.test_project import _twinscope
 from twinscope.app.operator.device import VirtualDevice, load_device
 from twinscope.app.operator.hand import HandImpedance
+from twinscope.app.operator.teleop import load_teleop
+from twinscope.app.operator.trainee import TraineeParameters
 from twinscope.app.station.runner import (
     NUMERIC_SIZE,
     PERIOD_S,
@@ -33,13 +35,11 @@ from twinscope.app.station.runner import (
     Station,
     StationError,
     StationSettings,
-    _Simulation,
     _assemble,
     _percentiles,
+    _Simulation,
 )
 from twinscope.app.trials.store import StoreError, TrialStore
-from twinscope.app.operator.teleop import load_teleop
-from twinscope.app.operator.trainee import TraineeParameters
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop
 from twinscope.twin.transforms import quat_wxyz_from_matrix
 
@@ -278,8 +278,18 @@ def test_a_persons_workload_rating_is_saved_with_the_trial(tmp_path: Path) -> No
     with TrialStore.open(tmp_path) as store:
         session = store.create_session("test", "browser")
         subject = store.add_subject(session, "Anna", "test", {"operator": "person"})
-        with store.begin_trial(session, subject, benchmark=2, assist=True, trainee="Anna", seed=0, scene="dlr",
-                               trial_index=1, synthetic=False, columns=SERIES_COLUMNS) as handle:
+        with store.begin_trial(
+            session,
+            subject,
+            benchmark=2,
+            assist=True,
+            trainee="Anna",
+            seed=0,
+            scene="dlr",
+            trial_index=1,
+            synthetic=False,
+            columns=SERIES_COLUMNS,
+        ) as handle:
             for _ in range(10):
                 loop.tick()
             summary = loop.summary() | {"workload": None, "workload_synthetic": False}
@@ -297,14 +307,14 @@ def test_serve_refuses_a_port_in_use_and_a_store_that_is_not_a_folder(tmp_path: 
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        out = subprocess.run([*_twinscope(), "serve", "--port", str(port), "--store", str(tmp_path / "s")],
-                             capture_output=True, text=True, timeout=120)
+        out = subprocess.run(
+            [*_twinscope(), "serve", "--port", str(port), "--store", str(tmp_path / "s")], capture_output=True, text=True, timeout=120
+        )
     assert out.returncode == 2
     assert f"port {port} on 127.0.0.1 is in use" in out.stderr and "--port" in out.stderr
     not_a_folder = tmp_path / "file"
     not_a_folder.write_text("")
-    out = subprocess.run([*_twinscope(), "serve", "--port", "0", "--store", str(not_a_folder)],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run([*_twinscope(), "serve", "--port", "0", "--store", str(not_a_folder)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert f"trial store path {not_a_folder} is not a folder" in out.stderr
     assert [line for line in out.stderr.splitlines() if line.startswith("twinscope")] == [
@@ -335,8 +345,16 @@ def test_the_loops_rate_goes_with_the_numbers_and_leaves_the_pickled_part_alone(
         seq, numbers, version, static = simulation.slot.read()
         fields = pickle.loads(static)
         assert _assemble(seq, numbers, fields).rate == LoopRate(scheduling="normal")
-        rate = LoopRate(hz=998.5, period_us_p50=1000.2, period_us_p99=1093.0, tick_us_p50=431.0, tick_us_p99=870.5,
-                        overruns=12, slips=1, scheduling="normal")
+        rate = LoopRate(
+            hz=998.5,
+            period_us_p50=1000.2,
+            period_us_p99=1093.0,
+            tick_us_p50=431.0,
+            tick_us_p99=870.5,
+            overruns=12,
+            slips=1,
+            scheduling="normal",
+        )
         simulation._rate = rate
         simulation.publish()
         seq2, numbers2, version2, static2 = simulation.slot.read(seq, version)

@@ -81,9 +81,7 @@ def begin(store: TrialStore, session_id: int, subject_id: int | None = None, **f
     return store.begin_trial(session_id, subject_id, **settings)
 
 
-def write_trial(
-    store: TrialStore, session_id: int, subject_id: int | None, seed: int, n_rows: int, **fields: Any
-) -> int:
+def write_trial(store: TrialStore, session_id: int, subject_id: int | None, seed: int, n_rows: int, **fields: Any) -> int:
     """One complete trial with `make_rows(seed, n_rows)`, two events and metrics derived from the seed."""
     with begin(store, session_id, subject_id, seed=seed, **fields) as trial:
         for row in make_rows(seed, n_rows):
@@ -188,9 +186,7 @@ def test_series_columns_are_read_by_name(store: TrialStore) -> None:
     picked = store.series(trial_id, names=["sct_state", "t"])
     assert list(picked) == ["t", "sct_state"]  # recording order
     np.testing.assert_array_equal(picked["sct_state"], expected_series(make_rows(1, 200))["sct_state"])
-    with pytest.raises(
-        UnknownNameError, match="unknown series column 'tcp_pos'; valid series columns are: t, tcp_pose"
-    ):
+    with pytest.raises(UnknownNameError, match="unknown series column 'tcp_pos'; valid series columns are: t, tcp_pose"):
         store.series(trial_id, names=["tcp_pos"])
 
 
@@ -289,9 +285,7 @@ def test_bad_rows_are_refused_with_the_column_named(store: TrialStore) -> None:
         trial.series.record(**(good | {"sct_state": 3}))
     assert trial.series.n_rows == 0
     trial.series.record(**good)
-    with pytest.raises(
-        StoreError, match="outcome 'done' is not valid; valid values are: 'placed', 'timeout', 'invalid'"
-    ):
+    with pytest.raises(StoreError, match="outcome 'done' is not valid; valid values are: 'placed', 'timeout', 'invalid'"):
         trial.finish("done", {}, {})  # type: ignore[arg-type]
     with pytest.raises(StoreError, match="metric 'force' is not a number"):
         trial.finish("placed", {}, {"force": "big"})  # type: ignore[dict-item]
@@ -328,15 +322,11 @@ def test_repeated_column_names_are_refused() -> None:
 
 
 def test_bad_choices_and_ids_are_refused(store: TrialStore) -> None:
-    with pytest.raises(
-        StoreError, match="session source 'lab' is not valid; valid values are: 'simulated', 'human_log', 'browser'"
-    ):
+    with pytest.raises(StoreError, match="session source 'lab' is not valid; valid values are: 'simulated', 'human_log', 'browser'"):
         store.create_session("x", "lab")  # type: ignore[arg-type]
     one = store.create_session("one", "simulated")
     two = store.create_session("two", "simulated")
-    with pytest.raises(
-        StoreError, match="subject group 'treatment' is not valid; valid values are: 'test', 'control', None"
-    ):
+    with pytest.raises(StoreError, match="subject group 'treatment' is not valid; valid values are: 'test', 'control', None"):
         store.add_subject(one, "S1", "treatment", {})  # type: ignore[arg-type]
     subject = store.add_subject(one, "S1", "test", {})
     with pytest.raises(StoreError, match="session 1 already has a subject named 'S1'"):
@@ -358,10 +348,9 @@ def test_bad_choices_and_ids_are_refused(store: TrialStore) -> None:
 
 def test_a_trial_left_by_an_exception_is_incomplete_with_the_reason(store: TrialStore) -> None:
     session = store.create_session("oops", "simulated")
-    with pytest.raises(RuntimeError, match="physics exploded"):
-        with begin(store, session, benchmark=1) as trial:
-            trial.series.record(**make_rows(0, 1)[0])
-            raise RuntimeError("physics exploded")
+    with pytest.raises(RuntimeError, match="physics exploded"), begin(store, session, benchmark=1) as trial:
+        trial.series.record(**make_rows(0, 1)[0])
+        raise RuntimeError("physics exploded")
     record = store.trial(trial.trial_id)
     assert (record.status, record.status_note) == ("incomplete", "RuntimeError: physics exploded")
     with pytest.raises(StoreError, match=f"trial {trial.trial_id} is incomplete; only complete trials have a series"):
@@ -537,9 +526,7 @@ def test_a_killed_writer_loses_only_its_trial(tmp_path: Path, where: str) -> Non
         assert (killed.status, killed.seed, killed.outcome, killed.n_rows) == ("incomplete", 6, None, None)
         assert f"writer process {process.pid} on " in (killed.status_note or "")
         assert store.events(killed.trial_id) == [] and store.metrics(killed.trial_id) == {}
-        assert (
-            store._db.execute("SELECT count(*) FROM series WHERE trial_id = ?", (killed.trial_id,)).fetchone()[0] == 0
-        )
+        assert store._db.execute("SELECT count(*) FROM series WHERE trial_id = ?", (killed.trial_id,)).fetchone()[0] == 0
         assert store.trials() == [whole]
     with TrialStore.open(folder) as again:
         assert again.recovered == ()  # marked once, for good

@@ -4,6 +4,7 @@ independence, bad input; and its report rendered in headless Chromium."""
 from __future__ import annotations
 
 import csv
+import itertools
 import re
 import subprocess
 import time
@@ -18,8 +19,15 @@ from twinscope.app.trials.study import StudyError, load_cohort, plan_study
 from twinscope.twin.errors import UnknownNameError
 
 CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 # The whole protocol (6 subjects, 60 trials) once per test session. Trials are cut at this time
 # limit [s] to keep the suite short; the protocol (groups, trials, assistance) is the real one.
 STUDY_TIME_LIMIT_S = 20.0
@@ -52,7 +60,7 @@ def test_the_plan_is_the_papers_protocol_with_subjects_that_differ_and_learn() -
         practice = [t.practice for t in trials]
         assert practice == sorted(practice) and practice[0] == 0.0
         delays = [t.spec.trainee_overrides["start_delay"] for t in trials]
-        assert all(b < a for a, b in zip(delays, delays[1:]))  # practice makes the start quicker
+        assert all(b < a for a, b in itertools.pairwise(delays))  # practice makes the start quicker
         assert delays[0] == subject.parameters["start_delay"]
     assert len({t.spec.seed for t in plan.trials}) == 60
     assert len({s.parameters["peak_speed"] for s in plan.subjects}) == 6  # every subject its own

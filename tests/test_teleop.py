@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from twinscope.app.operator.teleop import TeleopParameters, Teleoperation, load_teleop, teleop_names
+from twinscope.app.operator.teleop import Teleoperation, TeleopParameters, load_teleop, teleop_names
 from twinscope.twin.errors import InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.rdt import RobotTwin
 from twinscope.twin.scene import Scene, homogeneous, rpy_to_matrix
@@ -104,9 +104,7 @@ def test_the_grip_maps_linearly_onto_the_jaw_range_and_clamps(scene: Scene, stat
     assert teleop.step(handle(), closed + 0.25 * (opened - closed), False).gripper_angle == pytest.approx(0.002 + 0.25 * 0.208)
 
 
-def test_commands_behind_the_trocar_are_clamped_into_the_patient(
-    scene: Scene, station: TeleopParameters, robot: RobotTwin
-) -> None:
+def test_commands_behind_the_trocar_are_clamped_into_the_patient(scene: Scene, station: TeleopParameters, robot: RobotTwin) -> None:
     teleop = Teleoperation(station, scene.trocar)
     robot.reset()
     teleop.reset(handle(), scene.start.T_world_tcp, 0.45)
@@ -149,7 +147,7 @@ def test_step_before_reset_and_bad_poses_raise(scene: Scene, station: TeleopPara
 def test_bad_parameters_are_named(station: TeleopParameters, scene: Scene) -> None:
     with pytest.raises(UnknownNameError, match="unknown teleoperation preset 'davinci'; valid teleoperation presets are: dlr"):
         load_teleop("davinci")
-    with pytest.raises(ParameterError, match="device_grip_closed 0.5 must be below device_grip_open"):
+    with pytest.raises(ParameterError, match=r"device_grip_closed 0\.5 must be below device_grip_open"):
         dataclasses.replace(station, device_grip_closed=0.5)
     with pytest.raises(ParameterError, match=r"TeleopParameters.motion_scaling \[-\] must be > 0.0"):
         dataclasses.replace(station, motion_scaling=0.0)

@@ -15,10 +15,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinscope.app.operator.device import DeviceParameters, VirtualDevice, load_device
-from twinscope.app.operator.teleop import TeleopParameters, Teleoperation, load_teleop
 from twinscope.app.operator import trainee_kernel as kernel
-from twinscope.app.operator.trainee import Observation, OperatorAction, Phase, ScriptedTrainee, TraineeParameters, _Submovements, trainee_presets
+from twinscope.app.operator.device import DeviceParameters, VirtualDevice, load_device
+from twinscope.app.operator.teleop import Teleoperation, TeleopParameters, load_teleop
+from twinscope.app.operator.trainee import (
+    Observation,
+    OperatorAction,
+    Phase,
+    ScriptedTrainee,
+    TraineeParameters,
+    _Submovements,
+    trainee_presets,
+)
 from twinscope.twin.errors import ParameterError, UnknownNameError
 from twinscope.twin.rdt import RobotTwin
 from twinscope.twin.scene import Scene, homogeneous
@@ -229,9 +237,7 @@ def test_the_same_seed_gives_the_same_trajectory_and_other_seeds_differ(
 
 
 @pytest.mark.parametrize("preset", ["novice", "intermediate", "expert"])
-def test_the_tremor_peaks_in_the_physiological_band(
-    scene: Scene, device: DeviceParameters, station: TeleopParameters, preset: str
-) -> None:
+def test_the_tremor_peaks_in_the_physiological_band(scene: Scene, device: DeviceParameters, station: TeleopParameters, preset: str) -> None:
     for frequency in (TraineeParameters.from_preset(preset).tremor_frequency, 8.5):
         params = TraineeParameters.from_preset(preset, overrides={"start_delay": 10.0, "tremor_frequency": frequency})
         loop = ClosedLoop.start(scene, params, 1, 3, with_robot=False, device=device, station=station)
@@ -249,7 +255,9 @@ def test_the_tremor_peaks_in_the_physiological_band(
         assert peak == pytest.approx(frequency, abs=1.0)
 
 
-def test_on_the_first_reach_the_jaws_tilt_to_the_trainees_posture(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
+def test_on_the_first_reach_the_jaws_tilt_to_the_trainees_posture(
+    scene: Scene, device: DeviceParameters, station: TeleopParameters
+) -> None:
     """People hold the jaws tilted from the vertical (logs: 14 deg pooled), which the pick / place fixtures feel."""
     params = TraineeParameters.from_preset(
         "intermediate",
@@ -301,7 +309,7 @@ def test_through_the_robot_twin_the_trainee_reaches_the_ring_and_follows_the_pat
         assert names.index(before) < names.index(after)
     tcp = np.array(loop.tcp)
     phases = np.empty(len(tcp), dtype=object)
-    for (t0, phase), (t1, _) in zip(loop.phases, [*loop.phases[1:], (loop.t, None)]):
+    for (t0, phase), (t1, _) in zip(loop.phases, [*loop.phases[1:], (loop.t, None)], strict=True):
         phases[round(t0 / DT) : round(t1 / DT)] = phase
     # Reached above the ring, over the grasp point on the side the people grasped, and grasped it.
     above = tcp[:, 2] > scene.ring("ring").center[2] + 0.005
@@ -323,9 +331,7 @@ def test_through_the_robot_twin_the_trainee_reaches_the_ring_and_follows_the_pat
     assert loop.rcm_error_max < 5e-5
 
 
-def test_a_rendered_force_pushes_the_hand_and_deflects_the_tcp(
-    scene: Scene, device: DeviceParameters, station: TeleopParameters
-) -> None:
+def test_a_rendered_force_pushes_the_hand_and_deflects_the_tcp(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
     params = TraineeParameters.from_preset("intermediate", overrides={"start_delay": 10.0, "guidance_yield": 0.0})
     force = np.array([0.0, 2.0, 0.0, 0.0, 0.0, 0.0])  # [N] along device +y, from t = 1 s on
     push = ClosedLoop.start(scene, params, 1, 5, with_robot=True, device=device, station=station)
@@ -343,9 +349,7 @@ def test_a_rendered_force_pushes_the_hand_and_deflects_the_tcp(
     assert np.linalg.norm(push.tcp[-1] - calm.tcp[-1]) < 2.0 * params.fine_deadband < 0.5 * np.linalg.norm(expected)
 
 
-def test_a_yielding_hand_lets_a_steady_push_lead_the_tcp(
-    scene: Scene, device: DeviceParameters, station: TeleopParameters
-) -> None:
+def test_a_yielding_hand_lets_a_steady_push_lead_the_tcp(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
     force = np.array([0.0, 2.0, 0.0, 0.0, 0.0, 0.0])  # [N] along device +y
     spring = station.motion_scaling * station.R_world_device @ force[:3] / 110.0  # s F / K of the stiff hand
     deflections = {}
@@ -399,9 +403,7 @@ def test_a_ring_standing_up_in_the_jaws_is_put_down_and_grasped_again(
     assert (loop.trainee.phase is Phase.REGRASP) is regrasps
 
 
-def test_a_ring_that_lands_beside_the_pin_is_picked_up_again(
-    scene: Scene, device: DeviceParameters, station: TeleopParameters
-) -> None:
+def test_a_ring_that_lands_beside_the_pin_is_picked_up_again(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
     params = TraineeParameters.from_preset("intermediate", overrides={"misjudged_grasp_probability": 0.0})
     loop = ClosedLoop.start(scene, params, 1, 6, with_robot=False, device=device, station=station)
     loop.ring.bounce = np.array([0.012, 0.004, 0.0])  # the first release misses the pin
@@ -520,7 +522,9 @@ def test_the_trainee_grasps_the_tube_on_the_peoples_side_from_whichever_side_it_
     # The TCP starts 20 mm along the jaws' +x from the ring's centre, nearer the tube point the people did not grasp.
     start = np.array(ring.center) + 0.020 * x + [0.0, 0.0, 0.03]
     elsewhere = dataclasses.replace(scene, start=dataclasses.replace(scene.start, tcp_position=tuple(start)))
-    loop = ClosedLoop.start(elsewhere, TraineeParameters.from_preset("intermediate"), 1, 0, with_robot=False, device=device, station=station)
+    loop = ClosedLoop.start(
+        elsewhere, TraineeParameters.from_preset("intermediate"), 1, 0, with_robot=False, device=device, station=station
+    )
     while loop.trainee.phase is not Phase.CLOSE and loop.t < 30.0:
         loop.run(0.1)
     assert loop.trainee.phase is Phase.CLOSE

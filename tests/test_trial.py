@@ -14,14 +14,34 @@ import pytest
 from tests.test_project import _twinscope
 from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
-from twinscope.twin.transforms import matrix_from_quat_wxyz
 from twinscope.twin.errors import UnknownNameError
+from twinscope.twin.transforms import matrix_from_quat_wxyz
 
-CONTRACT = (
-    "trial_id benchmark assist trainee seed scene outcome success duration_s states skills failures clutch_count "
-    "rcm_error_max_mm tcp_error_max_mm max_rendered_force_N tcp_path_length_m workload sim_time_s wall_time_s ticks "
-    "tick_us_p50 tick_us_p99"
-).split()
+CONTRACT = [
+    "trial_id",
+    "benchmark",
+    "assist",
+    "trainee",
+    "seed",
+    "scene",
+    "outcome",
+    "success",
+    "duration_s",
+    "states",
+    "skills",
+    "failures",
+    "clutch_count",
+    "rcm_error_max_mm",
+    "tcp_error_max_mm",
+    "max_rendered_force_N",
+    "tcp_path_length_m",
+    "workload",
+    "sim_time_s",
+    "wall_time_s",
+    "ticks",
+    "tick_us_p50",
+    "tick_us_p99",
+]
 
 
 def test_a_short_trial_runs_the_whole_loop_and_records_it(tmp_path: Path) -> None:
@@ -30,8 +50,16 @@ def test_a_short_trial_runs_the_whole_loop_and_records_it(tmp_path: Path) -> Non
     with TrialStore.open(tmp_path) as store:
         session = store.create_session("test", "simulated")
         with store.begin_trial(
-            session, None, benchmark=2, assist=True, trainee="intermediate", seed=3, scene="dlr",
-            trial_index=None, synthetic=True, columns=SERIES_COLUMNS,
+            session,
+            None,
+            benchmark=2,
+            assist=True,
+            trainee="intermediate",
+            seed=3,
+            scene="dlr",
+            trial_index=None,
+            synthetic=True,
+            columns=SERIES_COLUMNS,
         ) as handle:
             summary = loop.run(handle)
             handle.finish(summary["outcome"], summary, {"rcm_error_max_mm": summary["rcm_error_max_mm"]})
@@ -56,7 +84,7 @@ def test_the_same_spec_gives_the_same_trial() -> None:
 
 
 def test_unknown_names_list_the_valid_choices() -> None:
-    with pytest.raises(UnknownNameError, match="unknown trainee 'surgeon'; valid trainees are: .*novice"):
+    with pytest.raises(UnknownNameError, match=r"unknown trainee 'surgeon'; valid trainees are: .*novice"):
         TrialSpec(benchmark=1, assist=True, trainee="surgeon", seed=0)
     with pytest.raises(UnknownNameError, match="unknown scene 'or'; valid scenes are: dlr"):
         TrialSpec(benchmark=1, assist=True, trainee="novice", seed=0, scene="or")
@@ -64,9 +92,27 @@ def test_unknown_names_list_the_valid_choices() -> None:
 
 def test_trial_command_prints_the_contract_fields(tmp_path: Path) -> None:
     out = subprocess.run(
-        [*_twinscope(), "trial", "--benchmark", "1", "--assist", "off", "--trainee", "expert", "--seed", "1",
-         "--store", str(tmp_path / "store"), "--time-limit", "2", "--json"],
-        capture_output=True, text=True, timeout=300, check=True,
+        [
+            *_twinscope(),
+            "trial",
+            "--benchmark",
+            "1",
+            "--assist",
+            "off",
+            "--trainee",
+            "expert",
+            "--seed",
+            "1",
+            "--store",
+            str(tmp_path / "store"),
+            "--time-limit",
+            "2",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
     )
     summary = json.loads(out.stdout)
     for key in CONTRACT:
@@ -76,9 +122,23 @@ def test_trial_command_prints_the_contract_fields(tmp_path: Path) -> None:
 
 def test_trial_command_rejects_an_unknown_trainee_in_one_line(tmp_path: Path) -> None:
     out = subprocess.run(
-        [*_twinscope(), "trial", "--benchmark", "1", "--assist", "on", "--trainee", "surgeon", "--seed", "0",
-         "--store", str(tmp_path / "store")],
-        capture_output=True, text=True, timeout=120,
+        [
+            *_twinscope(),
+            "trial",
+            "--benchmark",
+            "1",
+            "--assist",
+            "on",
+            "--trainee",
+            "surgeon",
+            "--seed",
+            "0",
+            "--store",
+            str(tmp_path / "store"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert out.returncode == 2
     assert out.stderr.strip().splitlines()[-1].startswith("twinscope: error: unknown trainee 'surgeon'")
@@ -91,7 +151,9 @@ def _trial_command(store: Path, seed: int, time_limit: float) -> list[str]:
 
 def test_the_same_command_prints_the_same_trial(tmp_path: Path) -> None:
     runs = [
-        json.loads(subprocess.run(_trial_command(tmp_path / "store", 7, 3.0), capture_output=True, text=True, timeout=300, check=True).stdout)
+        json.loads(
+            subprocess.run(_trial_command(tmp_path / "store", 7, 3.0), capture_output=True, text=True, timeout=300, check=True).stdout
+        )
         for _ in range(2)
     ]
     for run in runs:
@@ -143,8 +205,16 @@ def test_a_tcp_source_drives_the_twin_without_device_or_operator(tmp_path: Path)
     with TrialStore.open(tmp_path) as store:
         session = store.create_session("test", "simulated")
         with store.begin_trial(
-            session, None, benchmark=2, assist=False, trainee="expert", seed=4, scene="dlr",
-            trial_index=None, synthetic=True, columns=SERIES_COLUMNS,
+            session,
+            None,
+            benchmark=2,
+            assist=False,
+            trainee="expert",
+            seed=4,
+            scene="dlr",
+            trial_index=None,
+            synthetic=True,
+            columns=SERIES_COLUMNS,
         ) as handle:
             scripted = TrialLoop(spec).run(handle)
             handle.finish(scripted["outcome"], scripted, {})

@@ -34,8 +34,9 @@ SMALL = {"width": 640, "height": 480}  # the extra tabs: software WebGL costs CP
 def server(tmp_path: Path):
     """`twinscope serve` on a free port; (url, store, process); stopped with SIGTERM afterwards."""
     store = tmp_path / "store"
-    process = subprocess.Popen([*_twinscope(), "serve", "--port", "0", "--store", str(store)],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    process = subprocess.Popen(
+        [*_twinscope(), "serve", "--port", "0", "--store", str(store)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     lines: queue.Queue[str] = queue.Queue()
     threading.Thread(target=lambda: [lines.put(line) for line in process.stdout], daemon=True).start()  # type: ignore[union-attr]
     url = None
@@ -88,11 +89,26 @@ def test_the_station_in_a_real_browser(server: tuple, tmp_path: Path) -> None:
         pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)")
     from twinscope.app.station.headless import chromium_page, wait_for_station
 
-    url, store, process, lines = server
+    url, store, process, _ = server
     reference = subprocess.Popen(  # the same trial headless, meanwhile
-        [*_twinscope(), "trial", "--benchmark", "2", "--assist", "on", "--trainee", "intermediate", "--seed", str(SEED),
-         "--store", str(tmp_path / "reference"), "--json"],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        [
+            *_twinscope(),
+            "trial",
+            "--benchmark",
+            "2",
+            "--assist",
+            "on",
+            "--trainee",
+            "intermediate",
+            "--seed",
+            str(SEED),
+            "--store",
+            str(tmp_path / "reference"),
+            "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
     )
     with chromium_page(url, viewport={"width": 1100, "height": 760}, timeout_s=120.0) as page:
         wait_for_station(page)
@@ -159,8 +175,8 @@ def test_the_page_without_a_browser_draws_a_trial_and_replays_it(tmp_path: Path)
     session table, and a replay whose arm (IK) puts the TCP where the stored trial had it."""
     import viser
 
-    from twinscope.app.station.runner import Station, StationSettings
     from twinscope.app.station.page import StationUi, _Replay
+    from twinscope.app.station.runner import Station, StationSettings
     from twinscope.twin.scene import load_scene
 
     store = tmp_path / "store"
@@ -226,9 +242,9 @@ def _same_fixture(live: Any, replayed: Any) -> bool:
 def test_a_stored_trial_replays_with_the_fixtures_it_had_at_each_moment(tmp_path: Path) -> None:
     """The trial loop's fixtures after every state change, rebuilt by the replay from the stored
     state events and series: the same kinds, poses and parameters, and none missing."""
+    from twinscope.app.station.page import _Replay
     from twinscope.app.station.runner import StationSettings
     from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop
-    from twinscope.app.station.page import _Replay
     from twinscope.twin.rdt import RobotTwin
 
     settings = StationSettings(benchmark=1, trainee="expert", seed=3, time_limit_s=9.0)
@@ -236,8 +252,18 @@ def test_a_stored_trial_replays_with_the_fixtures_it_had_at_each_moment(tmp_path
     live = [(0.0, loop.engine.state, loop.pipeline.fixtures)]
     with TrialStore.open(tmp_path) as store:
         session = store.create_session("replay test", "simulated")
-        handle = store.begin_trial(session, None, benchmark=1, assist=True, trainee="expert", seed=3, scene="dlr",
-                                   trial_index=None, synthetic=True, columns=SERIES_COLUMNS)
+        handle = store.begin_trial(
+            session,
+            None,
+            benchmark=1,
+            assist=True,
+            trainee="expert",
+            seed=3,
+            scene="dlr",
+            trial_index=None,
+            synthetic=True,
+            columns=SERIES_COLUMNS,
+        )
         loop.attach(handle)
         while loop.advance():
             if loop.engine.state != live[-1][1]:
@@ -260,8 +286,8 @@ def test_a_human_log_replay_is_offered_and_played_with_its_fixtures(tmp_path: Pa
     import viser
 
     from twinscope.app.analysis.replay import replay_trial
-    from twinscope.app.station.runner import Station
     from twinscope.app.station.page import StationUi
+    from twinscope.app.station.runner import Station
     from twinscope.twin.scene import load_scene
 
     store = tmp_path / "store"
@@ -304,8 +330,8 @@ def test_a_browser_leaving_mid_trial_aborts_only_a_persons_own_trial(tmp_path: P
 
     import viser
 
-    from twinscope.app.station.runner import Station, StationSettings
     from twinscope.app.station.page import StationUi
+    from twinscope.app.station.runner import Station, StationSettings
     from twinscope.twin.scene import load_scene
 
     store = tmp_path / "store"

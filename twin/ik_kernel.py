@@ -34,7 +34,6 @@ def log3(R: np.ndarray, out: np.ndarray) -> None:
             k = 1
         if R[2, 2] > R[k, k]:
             k = 2
-        one_minus = 1.0 - cos_angle
         bx = 0.5 * (R[0, k] + R[k, 0]) - (cos_angle if k == 0 else 0.0)
         by = 0.5 * (R[1, k] + R[k, 1]) - (cos_angle if k == 1 else 0.0)
         bz = 0.5 * (R[2, k] + R[k, 2]) - (cos_angle if k == 2 else 0.0)

@@ -370,7 +370,9 @@ def read_instrument(urdf_path: Path, tcp_frame: str) -> InstrumentModel:
     for name in JAW_JOINTS:
         joint = joints.get(name)
         if joint is None or joint.get("type") != "revolute":
-            raise AssetError(f"{where}: the gripper needs a revolute joint {name!r}; joints are: {', '.join(sorted(j for j in joints if j))}")
+            raise AssetError(
+                f"{where}: the gripper needs a revolute joint {name!r}; joints are: {', '.join(sorted(j for j in joints if j))}"
+            )
         limit = joint.find("limit")
         if limit is None:
             raise AssetError(f"{where}: joint {name!r} has no <limit>")
@@ -432,9 +434,7 @@ def torus_inertia(mass: float, major_radius: float, tube_radius: float) -> tuple
 class _Hold:
     """The constraint that carries a grasped ring, and the limits that break it."""
 
-    def __init__(
-        self, constraint: int, T_clevis_ring: np.ndarray, force_limit: float
-    ) -> None:
+    def __init__(self, constraint: int, T_clevis_ring: np.ndarray, force_limit: float) -> None:
         self.anchor(constraint, T_clevis_ring)
         self.force_limit = force_limit  # [N]
         # Wrench the ring exerts on the instrument through the hold, last step: force [N] in world
@@ -621,14 +621,16 @@ class ObjectTwin:
     def _shape_array(self, shapes: tuple[CollisionShape, ...]) -> int:
         kinds = {"box": pybullet.GEOM_BOX, "cylinder": pybullet.GEOM_CYLINDER, "sphere": pybullet.GEOM_SPHERE}
         placements = [_to_bullet(s.T_link_shape) for s in shapes]
-        return self._with_margin(self._client.createCollisionShapeArray(
-            [kinds[s.kind] for s in shapes],
-            radii=[s.radius for s in shapes],
-            halfExtents=[list(s.half_extents) for s in shapes],
-            lengths=[s.length for s in shapes],
-            collisionFramePositions=[p for p, _ in placements],
-            collisionFrameOrientations=[q for _, q in placements],
-        ))
+        return self._with_margin(
+            self._client.createCollisionShapeArray(
+                [kinds[s.kind] for s in shapes],
+                radii=[s.radius for s in shapes],
+                halfExtents=[list(s.half_extents) for s in shapes],
+                lengths=[s.length for s in shapes],
+                collisionFramePositions=[p for p, _ in placements],
+                collisionFrameOrientations=[q for _, q in placements],
+            )
+        )
 
     def _build_instrument(self) -> None:
         c, settings, model = self._client, self.settings, self.instrument

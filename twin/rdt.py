@@ -158,7 +158,9 @@ class RobotTwin:
         self._trocar_axis_floats = tuple(self._trocar_axis.tolist())
         # Deepest TCP target along the trocar axis: the whole shaft inserted, wrist straight.
         pin.framesForwardKinematics(model, self.data, pin.neutral(model))
-        origin = {name: self.data.oMf[self.frame_id(name)].translation for name in (scene.robot.shaft_frame, "shaft_tip", scene.robot.tcp_frame)}
+        origin = {
+            name: self.data.oMf[self.frame_id(name)].translation for name in (scene.robot.shaft_frame, "shaft_tip", scene.robot.tcp_frame)
+        }
         self.shaft_length = float(np.linalg.norm(origin["shaft_tip"] - origin[scene.robot.shaft_frame]))
         tip_to_tcp = float(np.linalg.norm(origin[scene.robot.tcp_frame] - origin["shaft_tip"]))
         self.max_tcp_depth = self.shaft_length + tip_to_tcp
@@ -337,7 +339,18 @@ class RobotTwin:
             pull, max_step_sq, max_rotation_sq = self._no_pull, math.inf, math.inf
         dq, q, columns, q_rest = self._dq, self.q, self._active_columns, self._q_rest
         if not ik_kernel.ik_step(
-            J_a, self._factor, self._manipulability > 0.0, self._damping(), task_error, q, columns, q_rest, pull, max_step_sq, max_rotation_sq, dq
+            J_a,
+            self._factor,
+            self._manipulability > 0.0,
+            self._damping(),
+            task_error,
+            q,
+            columns,
+            q_rest,
+            pull,
+            max_step_sq,
+            max_rotation_sq,
+            dq,
         ):
             self._singular_step(pull)
         return dq, task_error
@@ -448,9 +461,7 @@ class RobotTwin:
         """J_a (8 x 9) at the current joint positions: rows [v_tcp; w_tcp; v_trocar (shaft x, y)]."""
         return self._Ja.copy()
 
-    def map_wrench_to_tcp(
-        self, frame: str, wrench: np.ndarray, point_world: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def map_wrench_to_tcp(self, frame: str, wrench: np.ndarray, point_world: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Paper 001 eq. (1): (w_tcp; w_trocar) = J_a^{+T} J_poi^T w_poi.
 
         wrench: [f; m] acting at a point of the robot (a frame origin, or point_world on that frame's
@@ -460,9 +471,7 @@ class RobotTwin:
         """
         return self.map_wrenches_to_tcp([(frame, wrench, point_world)])
 
-    def map_wrenches_to_tcp(
-        self, applied: list[tuple[str, np.ndarray, Sequence[float] | None]]
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def map_wrenches_to_tcp(self, applied: list[tuple[str, np.ndarray, Sequence[float] | None]]) -> tuple[np.ndarray, np.ndarray]:
         """Eq. (1) for several wrenches at once, each (frame, [f; m], point_world or None); their sum.
 
         The wrenches become joint torques tau = sum J_poi^T w_poi (each moment first moved to its

@@ -90,7 +90,9 @@ def human_trial_metrics(trial: LoggedTrial) -> HumanTrialMetrics:
     if absent:
         problems.append(f"missing {', '.join(n + '.p' for n in absent)}: deviations not computed (durations are)")
         skills = accumulate(times, states, np.zeros(len(states)), np.zeros(len(states)))
-        skills = {k: SkillMetrics(duration_s=v.duration_s, force_sum=np.nan, torque_sum=np.nan, samples=v.samples) for k, v in skills.items()}
+        skills = {
+            k: SkillMetrics(duration_s=v.duration_s, force_sum=np.nan, torque_sum=np.nan, samples=v.samples) for k, v in skills.items()
+        }
         return HumanTrialMetrics(skills=skills, problems=tuple(problems))
 
     wrench_main = trial.wrenches("fixture_forces_info1")[1]

@@ -47,7 +47,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.spatial.transform import Rotation, Slerp
 
-from twinscope.app.analysis.dlr_logs import LoggedTrial, LogFormatError, find_trial_folders, read_trial
+from twinscope.app.analysis.dlr_logs import LogFormatError, LoggedTrial, find_trial_folders, read_trial
 from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
 from twinscope.app.analysis.scene_estimate import TrialEvents, grasp_height_offset, ring_start_xy, trial_events
 from twinscope.app.trials.store import TrialStore
@@ -187,7 +187,7 @@ class ResampledCommand:
         self.dt = dt
         self.z_offset = z_offset
         self.ring_source = "scene"
-        n = int(math.floor(motion.duration_s / dt)) + 1
+        n = math.floor(motion.duration_s / dt) + 1
         self.t = np.arange(n) * dt
         self.positions = PchipInterpolator(motion.t, motion.positions, axis=0)(self.t)
         self.positions[:, 2] += z_offset
@@ -202,7 +202,7 @@ class ResampledCommand:
         self._poses = poses
 
     def index(self, t: float) -> int:
-        return min(max(int(round(t / self.dt)), 0), self.t.size - 1)
+        return min(max(round(t / self.dt), 0), self.t.size - 1)
 
     def command(self, t: float) -> tuple[np.ndarray, float]:
         """TCP pose (4x4, world) and gripper opening [rad] at time t [s] (held after the log's end)."""
@@ -607,9 +607,7 @@ def replay_all(
         "ring_on_pin_fraction": _fraction([r["criteria"]["ring_on_pin"] for r in per_trial if r["criteria"]["ring_on_pin"] is not None]),
         "placed_logs": sum(1 for r in per_trial if r["log_ends_placed"]),
         "tracking": _pooled_tracking(per_trial),
-        "force_correlation_median": {
-            skill: _median([r["force_correlation"][skill] for r in per_trial]) for skill in (*SKILLS, "overall")
-        },
+        "force_correlation_median": {skill: _median([r["force_correlation"][skill] for r in per_trial]) for skill in (*SKILLS, "overall")},
         "per_trial": per_trial,
     }
 
@@ -674,7 +672,9 @@ def _print_one(result: dict[str, Any]) -> None:
         shown = ", ".join(f"{k} {'-' if v is None else f'{v:.2f}'}" for k, v in times.items())
         print(f"  {state:<22} {shown}")
     ring = result["ring_final"]
-    print(f"  ring    on pin {ring['on_pin']}, {ring['xy_from_goal_pin_mm']:.1f} mm from the goal pin's axis; start from {result['ring_start']['source']}")
+    print(
+        f"  ring    on pin {ring['on_pin']}, {ring['xy_from_goal_pin_mm']:.1f} mm from the goal pin's axis; start from {result['ring_start']['source']}"
+    )
     forces = result["force_correlation"]
     shown = ", ".join(f"{k} {'-' if forces.get(k) is None else f'{forces[k]:+.2f}'}" for k in (*SKILLS, "overall"))
     print(f"  force r {shown}")
@@ -695,7 +695,12 @@ def run_command(args: Any) -> int:
             if args.json:
                 print(json.dumps(plain(result)))
             else:
-                for key in ("skill_order_fraction", "transition_timing_fraction", "transition_timing_fraction_physical_grasp", "ring_on_pin_fraction"):
+                for key in (
+                    "skill_order_fraction",
+                    "transition_timing_fraction",
+                    "transition_timing_fraction_physical_grasp",
+                    "ring_on_pin_fraction",
+                ):
                     value = result[key]
                     print(f"{key:<44} {'-' if value is None else f'{value:.2f}'}")
                 print(f"replayed {result['trials']}, skipped {len(result['skipped_trials'])}")

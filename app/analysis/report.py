@@ -39,7 +39,7 @@ from twinscope.app.analysis.report_data import (
 )
 from twinscope.app.analysis.report_figures import FigureFile, make_figures, save_figure
 
-__all__ = ["ReportFiles", "build_report", "TRIAL_COLUMNS", "TTEST_COLUMNS"]
+__all__ = ["TRIAL_COLUMNS", "TTEST_COLUMNS", "ReportFiles", "build_report"]
 
 TRIAL_COLUMNS = tuple(f.name for f in dataclasses.fields(SkillRow))
 TTEST_COLUMNS = ("benchmark", "group", "skill", "quantity", "t", "p", "n", "p_paper", "note")
@@ -227,7 +227,17 @@ def _figures(figures: Sequence[FigureFile]) -> str:
 
 def _ttests(tests: Sequence[TTest]) -> str:
     rows = [
-        (str(t.benchmark), _e(t.group), _e(t.skill), _e(t.quantity), _number(t.t), _number(t.p, 3), str(t.n), _number(t.p_paper, 3) or "-", _e(t.note))
+        (
+            str(t.benchmark),
+            _e(t.group),
+            _e(t.skill),
+            _e(t.quantity),
+            _number(t.t),
+            _number(t.p, 3),
+            str(t.n),
+            _number(t.p_paper, 3) or "-",
+            _e(t.note),
+        )
         for t in tests
     ]
     return (
@@ -235,7 +245,11 @@ def _ttests(tests: Sequence[TTest]) -> str:
         "group and skill; translational on the force sums, rotational on the torque sums (normalising does not change "
         "t). p &lt; 0.05 counts as significant in the paper. The last columns are the paper's p-values (all six "
         "participants) and why a cell is empty.</p>"
-        + _table(("benchmark", "group", "skill", "quantity", "t", "p", "n", "p (paper)", "note"), rows, (True, False, False, False, True, True, True, True, False))
+        + _table(
+            ("benchmark", "group", "skill", "quantity", "t", "p", "n", "p (paper)", "note"),
+            rows,
+            (True, False, False, False, True, True, True, True, False),
+        )
     )
 
 
@@ -246,7 +260,11 @@ def _statistics(statistics: Sequence[GroupStatistic]) -> str:
     ]
     return (
         "<details><summary>Group mean and population standard deviation per trial (also in group_stats.csv)</summary>"
-        + _table(("benchmark", "group", "trial", "skill", "quantity", "mean", "sd", "n"), rows, (True, False, True, False, False, True, True, True))
+        + _table(
+            ("benchmark", "group", "trial", "skill", "quantity", "mean", "sd", "n"),
+            rows,
+            (True, False, True, False, False, True, True, True),
+        )
         + "</details>"
     )
 

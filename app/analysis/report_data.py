@@ -173,14 +173,11 @@ def _choose_session(store: TrialStore, session_id: int | None) -> int:
         store.subjects(session_id)  # raises StoreError naming a session that does not exist
         return session_id
     studies = [
-        record.session_id
-        for record in store.trials(status=None)
-        if record.subject_id is not None and record.trial_index is not None
+        record.session_id for record in store.trials(status=None) if record.subject_id is not None and record.trial_index is not None
     ]
     if not studies:
         raise ReportError(
-            f"the trial store {store.folder} holds no study trials (trials with a subject and a trial index); "
-            "run `twinscope study` first"
+            f"the trial store {store.folder} holds no study trials (trials with a subject and a trial index); run `twinscope study` first"
         )
     return max(studies)
 
@@ -248,7 +245,9 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
     maxima = _data_maxima(raw)
     rows = _normalised(raw, maxima)
     ratings = tuple(
-        WorkloadRating(subject=name, group=record.group, benchmark=benchmark, trial_index=trial_index, rating=float(record.summary["workload"]))  # type: ignore[arg-type, index]
+        WorkloadRating(
+            subject=name, group=record.group, benchmark=benchmark, trial_index=trial_index, rating=float(record.summary["workload"])
+        )  # type: ignore[arg-type, index]
         for (name, benchmark, trial_index), record in sorted(by_cell.items())
         if record.summary and record.summary.get("workload") is not None
     )
@@ -361,15 +360,16 @@ def _from_logs(root: Path, folders: Sequence[Path]) -> ReportData:
     maxima = dict(facts.normalisation)
     ratings = tuple(
         WorkloadRating(subject=participant, group=facts.groups[participant], benchmark=benchmark, trial_index=trial_index, rating=rating)  # type: ignore[arg-type]
-        for (participant, benchmark, trial_index), rating in sorted(workload.items(), key=lambda item: (_vp_number(item[0][0]), item[0][1:]))
+        for (participant, benchmark, trial_index), rating in sorted(
+            workload.items(), key=lambda item: (_vp_number(item[0][0]), item[0][1:])
+        )
         if participant in facts.groups
     )
     rated = sorted({r.subject for r in ratings}, key=_vp_number)
     unrated = sorted({p for p, _, _ in workload} - set(facts.groups), key=_vp_number)
     notes = [
         f"Figure 8 shows the {WORKLOAD_FILE} ratings of every participant of the study's groups ({', '.join(rated) or 'none'}), "
-        "also those whose logs are not in this folder"
-        + (f"; {', '.join(unrated)} belong to no group and are left out" if unrated else ""),
+        "also those whose logs are not in this folder" + (f"; {', '.join(unrated)} belong to no group and are left out" if unrated else ""),
     ]
     return ReportData(
         kind="human_log",
@@ -461,8 +461,15 @@ def ttests(rows: Iterable[SkillRow]) -> tuple[TTest, ...]:
                 note = ""
             results.append(
                 TTest(
-                    benchmark=cell.benchmark, group=cell.group, skill=cell.skill, quantity=quantity,
-                    t=t, p=p, n=len(pairs), p_paper=cell.p[quantity], note=note,
+                    benchmark=cell.benchmark,
+                    group=cell.group,
+                    skill=cell.skill,
+                    quantity=quantity,
+                    t=t,
+                    p=p,
+                    n=len(pairs),
+                    p_paper=cell.p[quantity],
+                    note=note,
                 )
             )
     return tuple(results)
@@ -498,8 +505,23 @@ def group_statistics(data: ReportData) -> tuple[GroupStatistic, ...]:
                 for skill in skills:
                     for quantity in ("force_norm", "torque_norm", "duration_s"):
                         mean, sd, n = mean_sd(getattr(r, quantity) for r in cell if r.skill == skill)
-                        out.append(GroupStatistic(benchmark=benchmark, group=group, trial_index=trial_index, skill=skill, quantity=quantity, mean=mean, sd=sd, n=n))
+                        out.append(
+                            GroupStatistic(
+                                benchmark=benchmark,
+                                group=group,
+                                trial_index=trial_index,
+                                skill=skill,
+                                quantity=quantity,
+                                mean=mean,
+                                sd=sd,
+                                n=n,
+                            )
+                        )
                 ratings = [w.rating for w in data.workload if (w.benchmark, w.group, w.trial_index) == (benchmark, group, trial_index)]
                 mean, sd, n = mean_sd(ratings)
-                out.append(GroupStatistic(benchmark=benchmark, group=group, trial_index=trial_index, skill="all", quantity="workload", mean=mean, sd=sd, n=n))
+                out.append(
+                    GroupStatistic(
+                        benchmark=benchmark, group=group, trial_index=trial_index, skill="all", quantity="workload", mean=mean, sd=sd, n=n
+                    )
+                )
     return tuple(out)

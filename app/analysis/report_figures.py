@@ -127,7 +127,9 @@ def workload_figure(data: ReportData) -> Figure:
         ax = axes[0, j]
         drew = False
         for k, group in enumerate(GROUPS):
-            stats = [mean_sd(w.rating for w in data.workload if (w.benchmark, w.group, w.trial_index) == (benchmark, group, t)) for t in TRIALS]
+            stats = [
+                mean_sd(w.rating for w in data.workload if (w.benchmark, w.group, w.trial_index) == (benchmark, group, t)) for t in TRIALS
+            ]
             means, sds = np.array([s[0] for s in stats]), np.array([s[1] for s in stats])
             offset = (k - 0.5) * width
             ax.bar(TRIALS + offset, means, width, yerr=sds, capsize=2, color=GROUP_COLOURS[group], label=f"{group} group", zorder=2)
@@ -165,7 +167,9 @@ def learning_curves_figure(data: ReportData) -> Figure:
                 ax.plot(TRIALS, values, **style)
                 finite = [(t, v) for t, v in zip(TRIALS, values, strict=True) if math.isfinite(v)]
                 if finite:
-                    ax.annotate(subject, finite[-1], xytext=(3, 0), textcoords="offset points", fontsize=7, color=style["color"], va="center")
+                    ax.annotate(
+                        subject, finite[-1], xytext=(3, 0), textcoords="offset points", fontsize=7, color=style["color"], va="center"
+                    )
         for i, label in enumerate(("task duration [s]", "translational deviation,\nsum over skills [-]", "workload (OWS)")):
             ax = axes[i, j]
             ax.set_xticks(TRIALS)
@@ -197,7 +201,9 @@ def make_figures(data: ReportData) -> list[tuple[str, str, Figure]]:
         for b in BENCHMARK_SKILLS
     ]
     figures.append(("fig7_duration", f"Figure 7: time spent in each skill per trial; group mean ± sd.{synthetic}", duration_figure(data)))
-    figures.append(("fig8_workload", f"Figure 8: Overall Workload Scale per trial, {workload}; group mean ± sd.{synthetic}", workload_figure(data)))
+    figures.append(
+        ("fig8_workload", f"Figure 8: Overall Workload Scale per trial, {workload}; group mean ± sd.{synthetic}", workload_figure(data))
+    )
     figures.append(
         (
             "learning_curves",

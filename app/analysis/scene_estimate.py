@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from twinscope.app.analysis.dlr_logs import LoggedTrial, LogFormatError, find_trial_folders, read_trial
+from twinscope.app.analysis.dlr_logs import LogFormatError, LoggedTrial, find_trial_folders, read_trial
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.scene import Scene, load_scene, rpy_to_matrix
 
@@ -60,8 +60,8 @@ __all__ = [
     "SceneEstimateError",
     "TrialEvents",
     "estimate_scene",
-    "ring_center_at_grasp",
     "grasp_height_offset",
+    "ring_center_at_grasp",
     "ring_start_xy",
     "scene_toml",
     "trial_events",
@@ -476,7 +476,13 @@ def scene_toml(estimate: SceneEstimate, template: Scene, data_label: str) -> str
     path = estimate.path
     n, n_placed = len(estimate.trials), len(estimate.placed_trials)
     per = f"from {data_label}"
-    _set(lines, "[start]", "tcp_position", _vector(estimate.start_position), f"median first logged TCP position ({estimate.start_trials} trials {per})")
+    _set(
+        lines,
+        "[start]",
+        "tcp_position",
+        _vector(estimate.start_position),
+        f"median first logged TCP position ({estimate.start_trials} trials {per})",
+    )
     _set(lines, "[start]", "gripper_angle", _number(estimate.start_gripper, 3), "median first logged gripper opening")
     _set(lines, "[pad]", "center", _vector([*_pad_xy(template_text), estimate.pad_top - pad_half]),
          f"top = median TCP height at the {n} grasps - {GRASP_HEIGHT * 1e3:.1f} mm - tube radius")  # fmt: skip
@@ -485,10 +491,18 @@ def scene_toml(estimate: SceneEstimate, template: Scene, data_label: str) -> str
          f"{estimate.goal_pin_inliers} of {n_placed} placed trials ({per}); z on the pad top", name="goal")  # fmt: skip
     for other in ("left", "right"):
         xy = _pin_xy(template_text, other)
-        _set(lines, "[[pins]]", "base", _vector([xy[0], xy[1], pin[2]]), "x, y kept (not in the logs); z = the estimated pad top", name=other)
+        _set(
+            lines, "[[pins]]", "base", _vector([xy[0], xy[1], pin[2]]), "x, y kept (not in the logs); z = the estimated pad top", name=other
+        )
     _set(lines, "[[rings]]", "center", _vector(ring),
          f"median ring centre at the {n} grasps ({per}); a replay puts each trial's ring at its own", name="ring")  # fmt: skip
-    _set(lines, "[path]", "x_start", _number(path.x_start), f"sine fitted to {path.samples} samples of {path.source} (rms {path.rms_m * 1e3:.1f} mm)")
+    _set(
+        lines,
+        "[path]",
+        "x_start",
+        _number(path.x_start),
+        f"sine fitted to {path.samples} samples of {path.source} (rms {path.rms_m * 1e3:.1f} mm)",
+    )
     _set(lines, "[path]", "x_end", _number(path.x_end), "one period after x_start")
     _set(lines, "[path]", "z", _number(path.z), f"median height of the {path.source} samples")
     _set(lines, "[path]", "y_center", _number(path.y_center), "fitted")
@@ -548,8 +562,10 @@ def describe(estimate: SceneEstimate, old: Scene) -> list[str]:
     ]
     if estimate.path_other is not None:
         fit = estimate.path_other
-        rows.append(f"  {fit.source} fit (not written): x {fit.x_start:.4f}..{fit.x_end:.4f} y {fit.y_center:.4f} {fit.amplitude:+.4f} sin "
-                    f"z {fit.z:.4f}, rms {fit.rms_m * 1e3:.1f} mm ({fit.samples} samples)")
+        rows.append(
+            f"  {fit.source} fit (not written): x {fit.x_start:.4f}..{fit.x_end:.4f} y {fit.y_center:.4f} {fit.amplitude:+.4f} sin "
+            f"z {fit.z:.4f}, rms {fit.rms_m * 1e3:.1f} mm ({fit.samples} samples)"
+        )
     rows += [f"skipped {name}: {reason}" for name, reason in estimate.skipped]
     return rows
 

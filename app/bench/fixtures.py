@@ -24,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
+
 from twinscope.fixtures import (
     AttractiveParams,
     CapsulePoi,
@@ -186,8 +187,7 @@ def switch_figures(scene: Scene) -> dict[str, float]:
         T[:3, 3] += offset
         poses.append(T)
     first, second = (
-        AttractiveParams(T_world_af=T, td_af=0.0, rd_af=0.3, stiffness=2000.0, s_f=LorentzianScale(half_distance=0.01))
-        for T in poses
+        AttractiveParams(T_world_af=T, td_af=0.0, rd_af=0.3, stiffness=2000.0, s_f=LorentzianScale(half_distance=0.01)) for T in poses
     )
     device = _static_device(robot)
     results = {}

@@ -188,7 +188,9 @@ def pick_and_place(
     )
 
 
-def ring_start_offsets(scene: Scene, runs: int, seed: int, max_offset: float = 1e-3, max_yaw: float = math.radians(3.0)) -> list[dict[str, np.ndarray]]:
+def ring_start_offsets(
+    scene: Scene, runs: int, seed: int, max_offset: float = 1e-3, max_yaw: float = math.radians(3.0)
+) -> list[dict[str, np.ndarray]]:
     """Ring start poses offset uniformly within a disc of max_offset [m] and by up to max_yaw [rad]."""
     rng = np.random.default_rng(seed)
     poses = []

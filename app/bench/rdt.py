@@ -45,7 +45,7 @@ def track(scene: Scene, trajectory: Lissajous, duration: float, settle: float = 
     dt = robot.settings.dt
     T_center = scene.start.T_world_tcp.copy()
     T_center[2, 3] = scene.rings[0].center[2] + 0.02  # 20 mm above the ring: room for the -15 mm swing
-    times = np.arange(1, int(round(duration / dt)) + 1) * dt
+    times = np.arange(1, round(duration / dt) + 1) * dt
     targets = trajectory.poses(T_center, np.concatenate([[0.0], times]))
     robot.reset(targets[0], scene.start.gripper_angle)
     gripper = scene.start.gripper_angle

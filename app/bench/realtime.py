@@ -22,9 +22,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from twinscope.app.station.headless import chromium_page, wait_for_station
-from twinscope.app.station.runner import Station, StationError, StationSettings
 from twinscope.app.station.page import StationUi, start_viser, stop_viser
+from twinscope.app.station.runner import Station, StationError, StationSettings
 from twinscope.twin.scene import load_scene
 
 TRIAL_LIMIT_S = 180.0
@@ -52,8 +53,13 @@ def _run_trials(station: Station, seconds: float, first_seed: int) -> tuple[np.n
 
 
 def _trials_until(
-    station: Station, seconds: float, done: threading.Event, result: dict[str, Any], periods: list[np.ndarray],
-    ticks: list[np.ndarray], counts: dict[str, int],
+    station: Station,
+    seconds: float,
+    done: threading.Event,
+    result: dict[str, Any],
+    periods: list[np.ndarray],
+    ticks: list[np.ndarray],
+    counts: dict[str, int],
 ) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
     remaining = seconds
     while remaining > 0.05:

@@ -22,7 +22,6 @@ from twinscope.twin.digital_twin import DigitalTwin
 from twinscope.twin.scene import Scene, load_scene
 
 
-
 @dataclass
 class ScriptedScopeRun:
     """What SCOPE did along one scripted run."""

@@ -35,8 +35,8 @@ from typing import Any, NamedTuple, TypeVar
 import numpy as np
 import pinocchio as pin
 
-from twinscope.twin.config import check_ranges, from_table, parameter
 from twinscope.app.operator.device_kernel import DEVICE_CONSTANTS, DEVICE_OUT_SIZE, DEVICE_POSE, DEVICE_SIZE, device_step
+from twinscope.twin.config import check_ranges, from_table, parameter
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 
 # A wall contact resolved over several ticks (omega dt), and explicit damping far inside the

@@ -33,8 +33,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from twinscope.twin.config import check_ranges, from_table, parameter
 from twinscope.app.operator.device_kernel import MAPPING_SIZE, insertion_clamp, jaw_opening, teleop_command
+from twinscope.twin.config import check_ranges, from_table, parameter
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.scene import Trocar, rpy_to_matrix
 

@@ -285,10 +285,10 @@ import pinocchio as pin
 from scipy.linalg import solve_discrete_lyapunov
 
 import twinscope.app.operator.trainee_kernel as kernel
-from twinscope.twin.config import check_ranges, field_names, from_table, parameter
 from twinscope.app.operator.device import DeviceParameters, DeviceState
 from twinscope.app.operator.hand import HandImpedance
 from twinscope.app.operator.teleop import TeleopParameters
+from twinscope.twin.config import check_ranges, field_names, from_table, parameter
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.scene import Scene
 

@@ -45,6 +45,7 @@ import trimesh
 import viser
 
 from twinscope.app.analysis.report import build_report
+from twinscope.app.operator.trainee import trainee_presets
 from twinscope.app.station.runner import (
     GizmoMapping,
     Snapshot,
@@ -53,7 +54,6 @@ from twinscope.app.station.runner import (
     StationSettings,
 )
 from twinscope.app.trials.store import TrialEvent, TrialRecord, TrialStore
-from twinscope.app.operator.trainee import trainee_presets
 from twinscope.fixtures import FixtureParams
 from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
 from twinscope.fixtures.paths import PathParams
@@ -141,7 +141,7 @@ class _Robot:
             joint = int(item.parentJoint)
             if joint not in self.frames:
                 self.frames[joint] = scene_api.add_frame(f"/robot/j{joint}", show_axes=False)
-            color = tuple(int(round(255 * c)) for c in item.meshColor[:3])
+            color = tuple(round(255 * c) for c in item.meshColor[:3])
             scene_api.add_mesh_simple(
                 f"/robot/j{joint}/v{index}",
                 vertices=mesh.vertices.astype(np.float32),
@@ -194,8 +194,17 @@ class _Replay:
     change (SCOPE and the recorder both run on every fourth tick, so the row is the context's tick).
     """
 
-    COLUMNS = ("t", "tcp_pose", "gripper_angle", "ring_pose", "sct_state", "computed_wrench", "rendered_wrench",
-               "contact_wrench", "device_pose")
+    COLUMNS = (
+        "t",
+        "tcp_pose",
+        "gripper_angle",
+        "ring_pose",
+        "sct_state",
+        "computed_wrench",
+        "rendered_wrench",
+        "contact_wrench",
+        "device_pose",
+    )
 
     def __init__(self, store_dir: Path, trial_id: int, robot: RobotTwin) -> None:
         with TrialStore.open(store_dir) as store:
@@ -363,21 +372,28 @@ class StationUi:
     # ------------------------------------------------------------------ the scene
     def _build_scene(self) -> None:
         sc, scene = self.server.scene, self.scene_data
-        sc.add_grid("/table", width=1.2, height=1.2, cell_size=0.05, position=(0.4, -0.5, scene.pad.center[2] - 0.5 * scene.pad.size[2] - 0.003))
+        sc.add_grid(
+            "/table", width=1.2, height=1.2, cell_size=0.05, position=(0.4, -0.5, scene.pad.center[2] - 0.5 * scene.pad.size[2] - 0.003)
+        )
         pad = trimesh.creation.box(extents=scene.pad.size)
-        sc.add_mesh_simple("/pad", pad.vertices.astype(np.float32), pad.faces.astype(np.uint32), color=(235, 225, 205),
-                           position=tuple(scene.pad.center))
+        sc.add_mesh_simple(
+            "/pad", pad.vertices.astype(np.float32), pad.faces.astype(np.uint32), color=(235, 225, 205), position=tuple(scene.pad.center)
+        )
         for pin_ in scene.pins:
             mesh = trimesh.creation.cylinder(radius=pin_.radius, height=pin_.height, sections=24)
             color = (200, 60, 60) if pin_.name == "goal" else (150, 150, 150)
-            sc.add_mesh_simple(f"/pins/{pin_.name}", mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32),
-                               color=color, position=tuple(np.array(pin_.base) + (0.0, 0.0, 0.5 * pin_.height)))
+            sc.add_mesh_simple(
+                f"/pins/{pin_.name}",
+                mesh.vertices.astype(np.float32),
+                mesh.faces.astype(np.uint32),
+                color=color,
+                position=tuple(np.array(pin_.base) + (0.0, 0.0, 0.5 * pin_.height)),
+            )
         top = scene.pad.top_z + 2e-4
         s = np.linspace(0.0, 1.0, 200)
         drawn = scene.path.point(s)
         drawn[:, 2] = top
-        sc.add_line_segments("/path_drawn", np.stack((drawn[:-1], drawn[1:]), axis=1).astype(np.float32), colors=GREEN,
-                             thickness=0.0012)
+        sc.add_line_segments("/path_drawn", np.stack((drawn[:-1], drawn[1:]), axis=1).astype(np.float32), colors=GREEN, thickness=0.0012)
         ring = scene.ring("ring")
         torus = trimesh.creation.torus(major_radius=ring.major_radius, minor_radius=ring.tube_radius, major_sections=48, minor_sections=12)
         self.ring = sc.add_mesh_simple("/ring", torus.vertices.astype(np.float32), torus.faces.astype(np.uint32), color=(255, 120, 30))
@@ -385,8 +401,9 @@ class StationUi:
         sc.add_icosphere("/trocar", radius=0.004, color=(255, 160, 0), position=tuple(trocar.position))
         axis = np.array(trocar.axis) / np.linalg.norm(trocar.axis)
         p = np.array(trocar.position)
-        sc.add_line_segments("/trocar_axis", np.array([[p - 0.03 * axis, p + 0.03 * axis]], dtype=np.float32), colors=(255, 160, 0),
-                             thickness=0.0008)
+        sc.add_line_segments(
+            "/trocar_axis", np.array([[p - 0.03 * axis, p + 0.03 * axis]], dtype=np.float32), colors=(255, 160, 0), thickness=0.0008
+        )
         sc.add_label("/trocar/label", "trocar", position=(0.0, 0.0, 0.01))
         limit = workspace_limit(scene)
         margin = 0.04
@@ -394,27 +411,51 @@ class StationUi:
         center = np.array(scene.pad.center)
         n = np.array(limit.normal)
         center = center - n * (center.dot(n) - limit.offset)  # onto the plane
-        sc.add_mesh_simple("/fixtures_static/workspace_limit", plane.vertices.astype(np.float32), plane.faces.astype(np.uint32),
-                           color=RED, opacity=0.45, position=tuple(center - n * 3e-4), side="double")
+        sc.add_mesh_simple(
+            "/fixtures_static/workspace_limit",
+            plane.vertices.astype(np.float32),
+            plane.faces.astype(np.uint32),
+            color=RED,
+            opacity=0.45,
+            position=tuple(center - n * 3e-4),
+            side="double",
+        )
         self.robot = _Robot(sc, self._robot_twin, scene.robot.urdf_path)
         self.robot.update(self._robot_twin.q)
         self.arrows = {
-            name: sc.add_arrows(f"/forces/{name}", np.zeros((1, 2, 3), dtype=np.float32), colors=color, shaft_radius=0.0008,
-                                head_radius=0.002, head_length=0.004, visible=False)
+            name: sc.add_arrows(
+                f"/forces/{name}",
+                np.zeros((1, 2, 3), dtype=np.float32),
+                colors=color,
+                shaft_radius=0.0008,
+                head_radius=0.002,
+                head_length=0.004,
+                visible=False,
+            )
             for name, color in (("computed", ORANGE), ("rendered", MAGENTA), ("contact", CYAN), ("felt", FELT))
         }
-        self.trace = sc.add_line_segments("/tcp_trace", np.zeros((1, 2, 3), dtype=np.float32), colors=TRACE_COLOR.astype(np.uint8),
-                                          thickness=0.0008, visible=False)
+        self.trace = sc.add_line_segments(
+            "/tcp_trace", np.zeros((1, 2, 3), dtype=np.float32), colors=TRACE_COLOR.astype(np.uint8), thickness=0.0008, visible=False
+        )
         T0 = scene.start.T_world_tcp
-        self.gizmo = sc.add_transform_controls("/hand", scale=0.035, position=tuple(T0[:3, 3]), wxyz=_wxyz(T0[:3, :3]),
-                                               depth_test=False, visible=False)
+        self.gizmo = sc.add_transform_controls(
+            "/hand", scale=0.035, position=tuple(T0[:3, 3]), wxyz=_wxyz(T0[:3, :3]), depth_test=False, visible=False
+        )
         self.gizmo.on_update(self._on_gizmo)
         handle = trimesh.creation.box(extents=(0.004, 0.004, 0.012))
-        self.ghost = sc.add_mesh_simple("/ghost", handle.vertices.astype(np.float32), handle.faces.astype(np.uint32),
-                                        color=(120, 120, 255), opacity=0.45, visible=False)
+        self.ghost = sc.add_mesh_simple(
+            "/ghost", handle.vertices.astype(np.float32), handle.faces.astype(np.uint32), color=(120, 120, 255), opacity=0.45, visible=False
+        )
         sphere = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
-        self.workspace = sc.add_mesh_simple("/device_workspace", sphere.vertices.astype(np.float32), sphere.faces.astype(np.uint32),
-                                            color=(120, 120, 255), wireframe=True, opacity=0.15, visible=False)
+        self.workspace = sc.add_mesh_simple(
+            "/device_workspace",
+            sphere.vertices.astype(np.float32),
+            sphere.faces.astype(np.uint32),
+            color=(120, 120, 255),
+            wireframe=True,
+            opacity=0.15,
+            visible=False,
+        )
         self._ring_last = np.zeros(12)
 
     def _draw_fixtures(self, fixtures: Sequence[Any]) -> None:
@@ -428,19 +469,47 @@ class StationUi:
                 T = params.T_world_af
                 radius = max(params.td_af, 5e-4)
                 mesh = trimesh.creation.cylinder(radius=radius, height=0.03, sections=32)
-                self._fixture_nodes.append(sc.add_mesh_simple(name, mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32),
-                                                              color=BLUE, opacity=0.3, position=tuple(T[:3, 3]), wxyz=_wxyz(T[:3, :3]),
-                                                              side="double", cast_shadow=False, receive_shadow=False))
+                self._fixture_nodes.append(
+                    sc.add_mesh_simple(
+                        name,
+                        mesh.vertices.astype(np.float32),
+                        mesh.faces.astype(np.uint32),
+                        color=BLUE,
+                        opacity=0.3,
+                        position=tuple(T[:3, 3]),
+                        wxyz=_wxyz(T[:3, :3]),
+                        side="double",
+                        cast_shadow=False,
+                        receive_shadow=False,
+                    )
+                )
             elif isinstance(params, RepulsiveParams):
                 T = params.T_world_rf
                 mesh = trimesh.creation.box(extents=params.dim_rf)
-                self._fixture_nodes.append(sc.add_mesh_simple(name, mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32),
-                                                              color=YELLOW, opacity=0.3, position=tuple(T[:3, 3]), wxyz=_wxyz(T[:3, :3]),
-                                                              side="double", cast_shadow=False, receive_shadow=False))
+                self._fixture_nodes.append(
+                    sc.add_mesh_simple(
+                        name,
+                        mesh.vertices.astype(np.float32),
+                        mesh.faces.astype(np.uint32),
+                        color=YELLOW,
+                        opacity=0.3,
+                        position=tuple(T[:3, 3]),
+                        wxyz=_wxyz(T[:3, :3]),
+                        side="double",
+                        cast_shadow=False,
+                        receive_shadow=False,
+                    )
+                )
             elif isinstance(params, PathParams):
                 points = params.curve.points(np.linspace(0.0, 1.0, 200))
-                self._fixture_nodes.append(sc.add_line_segments(name, np.stack((points[:-1], points[1:]), axis=1).astype(np.float32),
-                                                                colors=GREEN, thickness=max(2.0 * params.td_af, 0.0015)))
+                self._fixture_nodes.append(
+                    sc.add_line_segments(
+                        name,
+                        np.stack((points[:-1], points[1:]), axis=1).astype(np.float32),
+                        colors=GREEN,
+                        thickness=max(2.0 * params.td_af, 0.0015),
+                    )
+                )
             elif isinstance(params, GripperWallParams):
                 continue  # a detent of the grip, not a place: named in the state panel
 
@@ -513,29 +582,42 @@ class StationUi:
         tabs = gui.add_tab_group()
         trial = tabs.add_tab("Trial")
         with trial:
-            self.benchmark = gui.add_dropdown("Benchmark", ("1", "2"), initial_value="2",
-                                              hint="1: unconstrained pick and place; 2: along the sine path")
-            self.assist = gui.add_dropdown("Assistance", ("on", "off"), initial_value="on",
-                                           hint="on: the fixtures are rendered to the device; off: computed and recorded only")
-            self.operator = gui.add_dropdown("Operator", (*trainee_presets(), ME), initial_value="intermediate",
-                                             hint="a scripted trainee preset, or you with the gizmo")
+            self.benchmark = gui.add_dropdown(
+                "Benchmark", ("1", "2"), initial_value="2", hint="1: unconstrained pick and place; 2: along the sine path"
+            )
+            self.assist = gui.add_dropdown(
+                "Assistance",
+                ("on", "off"),
+                initial_value="on",
+                hint="on: the fixtures are rendered to the device; off: computed and recorded only",
+            )
+            self.operator = gui.add_dropdown(
+                "Operator", (*trainee_presets(), ME), initial_value="intermediate", hint="a scripted trainee preset, or you with the gizmo"
+            )
             self.name = gui.add_text("Your name", "trainee", hint="the subject name the trial is stored under", visible=False)
-            self.group = gui.add_dropdown("Group", ("test", "control"), initial_value="test",
-                                          hint="the subject's group in this session's study report")
+            self.group = gui.add_dropdown(
+                "Group", ("test", "control"), initial_value="test", hint="the subject's group in this session's study report"
+            )
             self.seed = gui.add_number("Seed", 0, min=0, step=1, hint="the ring's start offset and the trainee's randomness")
             self.time_limit = gui.add_number("Time limit [s]", 180.0, min=1.0, max=3600.0, step=1.0)
             self.start_button = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY)
             self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="a fresh trial with these settings, not started")
-            self.pause_button = gui.add_button("Pause / resume", icon=viser.Icon.PLAYER_PAUSE,
-                                               hint="hold the running trial (the simulation clock stops), press again to go on")
+            self.pause_button = gui.add_button(
+                "Pause / resume",
+                icon=viser.Icon.PLAYER_PAUSE,
+                hint="hold the running trial (the simulation clock stops), press again to go on",
+            )
             self.abort_button = gui.add_button("Abort", color="red", icon=viser.Icon.PLAYER_STOP, hint="stop; stored as aborted")
             with gui.add_folder("Hand", visible=False) as self.hand_folder:
-                gui.add_markdown("Drag the gizmo: it is your hand on the handle. The blue ghost is where the handle is; "
-                                 "the red arrow the force you feel. Clutch: move the hand without the instrument.")
+                gui.add_markdown(
+                    "Drag the gizmo: it is your hand on the handle. The blue ghost is where the handle is; "
+                    "the red arrow the force you feel. Clutch: move the hand without the instrument."
+                )
                 self.grip = gui.add_slider("Grip (0 open, 1 closed)", 0.0, 1.0, 0.01, 0.0)
                 self.clutch = gui.add_checkbox("Clutch pressed", False)
-                self.scaling = gui.add_slider("Motion scaling", 0.25, 2.0, 0.05, 1.0,
-                                              hint="instrument motion per gizmo motion (applies at the next reset or start)")
+                self.scaling = gui.add_slider(
+                    "Motion scaling", 0.25, 2.0, 0.05, 1.0, hint="instrument motion per gizmo motion (applies at the next reset or start)"
+                )
             with gui.add_folder("State"):
                 self.state_md = gui.add_markdown("")
                 self.timeline_md = gui.add_markdown("")
@@ -607,10 +689,8 @@ class StationUi:
             client = self.server.get_clients().get(client)
         if client is None:
             return
-        try:
+        with contextlib.suppress(Exception):  # the tab may be gone meanwhile
             client.add_notification(title, body, auto_close_seconds=8.0, color=color)  # type: ignore[arg-type]
-        except Exception:  # noqa: BLE001 - the client left meanwhile
-            pass
 
     def _tell_all(self, title: str, body: str, *, color: str = "blue") -> None:
         for client in self.server.get_clients().values():
@@ -668,10 +748,8 @@ class StationUi:
         return driver is None or driver == client_id
 
     def _send_hand(self) -> None:
-        try:
+        with contextlib.suppress(StationError):  # the simulation is gone; the status line says so
             self.station.hand(np.asarray(self.gizmo.position), tuple(self.gizmo.wxyz), float(self.grip.value), bool(self.clutch.value))
-        except StationError:
-            pass  # the simulation is gone; the status line says so
 
     def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
         if self._may_drive(event.client.client_id if event.client is not None else None):
@@ -689,10 +767,8 @@ class StationUi:
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         snapshot = self._snapshot
         if self.station.running_client == client.client_id and snapshot is not None and snapshot.settings.operator == "person":
-            try:
+            with contextlib.suppress(StationError):
                 self.station.abort("the operator's browser disconnected")
-            except StationError:
-                pass
 
     def _on_rate(self, event: viser.GuiEvent) -> None:
         trial_id = self._rated_trial
@@ -812,8 +888,12 @@ class StationUi:
             self._trace.clear()
             self._show_settings(settings)
             self.rating.visible = self.rate_button.visible = False
-            self._tell_all("Trial started", f"trial {payload['trial_id']}: benchmark {settings.benchmark}, "
-                           f"assistance {'on' if settings.assist else 'off'}, {settings.trainee}", color="blue")
+            self._tell_all(
+                "Trial started",
+                f"trial {payload['trial_id']}: benchmark {settings.benchmark}, "
+                f"assistance {'on' if settings.assist else 'off'}, {settings.trainee}",
+                color="blue",
+            )
         elif kind == "prepared":
             settings = payload["settings"]
             self._trace.clear()
@@ -827,17 +907,22 @@ class StationUi:
             person = summary.get("operator") == "person"
             self._rated_trial = payload["trial_id"] if person else None
             self.rating.visible = self.rate_button.visible = person
-            self._tell_all("Trial ended", f"trial {payload['trial_id']}: {summary['outcome']} after {summary['duration_s']:.1f} s",
-                           color="green")
+            self._tell_all(
+                "Trial ended", f"trial {payload['trial_id']}: {summary['outcome']} after {summary['duration_s']:.1f} s", color="green"
+            )
             self._refresh_session()
             self._refresh_replay_choices()
         elif kind == "aborted":
             if payload["status"] == "incomplete":
                 stored = "It is stored as incomplete, with this reason."
             else:
-                stored = ("The trial store could not record that: the trial stays marked running until twinscope serve "
-                          "stops; the next command that opens the store marks it incomplete.")
-            self.results_md.content = f"Trial {payload['trial_id']} aborted at {payload['t']:.1f} s: {html.escape(payload['reason'])}. {stored}"
+                stored = (
+                    "The trial store could not record that: the trial stays marked running until twinscope serve "
+                    "stops; the next command that opens the store marks it incomplete."
+                )
+            self.results_md.content = (
+                f"Trial {payload['trial_id']} aborted at {payload['t']:.1f} s: {html.escape(payload['reason'])}. {stored}"
+            )
             self._tell_all("Trial aborted", f"trial {payload['trial_id']}: {payload['reason']}", color="yellow")
             self._refresh_session()
         elif kind == "refused":
@@ -876,7 +961,7 @@ class StationUi:
             now = time.perf_counter()
             try:
                 self._ui_step(now, now - last)
-            except Exception as exc:  # noqa: BLE001 - the page must keep going; say what broke
+            except Exception as exc:
                 print(f"twinscope serve: UI update failed: {type(exc).__name__}: {exc}", file=sys.stderr)
             last = now
             next_time += period
@@ -914,8 +999,10 @@ class StationUi:
                 self._last_trace = now
                 self._draw_trace()
                 self.replay_time.value = round(replay_t, 2)
-                self.state_md.content = (f"Replay of trial {replay.trial_id} · t **{frame.t:.2f} s** · SCT **{active.sct}** · "
-                                         f"state **{frame.state}**\n\nActive fixtures: {', '.join(active.names) or 'none'}")
+                self.state_md.content = (
+                    f"Replay of trial {replay.trial_id} · t **{frame.t:.2f} s** · SCT **{active.sct}** · "
+                    f"state **{frame.state}**\n\nActive fixtures: {', '.join(active.names) or 'none'}"
+                )
             return
         snapshot = self.station.snapshot(self._seq)
         if snapshot is not None:
@@ -957,14 +1044,20 @@ class StationUi:
         _set(self.status, status)
         outcome = f" · outcome **{s.outcome}**" if s.outcome else ""
         fixtures = ", ".join(s.active_fixtures) or "none"
-        _set(self.state_md, f"SCT **{s.sct}** · state **{s.state}** · t {s.t:.1f} s{outcome}\n\nActive fixtures: {fixtures}"
-             + (" · clutch pressed" if s.clutched else ""))
+        _set(
+            self.state_md,
+            f"SCT **{s.sct}** · state **{s.state}** · t {s.t:.1f} s{outcome}\n\nActive fixtures: {fixtures}"
+            + (" · clutch pressed" if s.clutched else ""),
+        )
         rows = "\n".join(f"| {name} | {t:.2f} |" for name, t in s.visited)
         _set(self.timeline_md, f"| state visited | entered [s] |\n|---|---|\n{rows}")
         r = s.rate
         if s.phase == "running" or r.hz > 0:
-            _set(self.rate_md, f"Loop {r.hz:.0f} Hz · period p50 {r.period_us_p50 / 1e3:.3f} ms, p99 {r.period_us_p99 / 1e3:.3f} ms · "
-                 f"tick p99 {r.tick_us_p99 / 1e3:.3f} ms · overruns {r.overruns} · slips {r.slips} · {r.scheduling}")
+            _set(
+                self.rate_md,
+                f"Loop {r.hz:.0f} Hz · period p50 {r.period_us_p50 / 1e3:.3f} ms, p99 {r.period_us_p99 / 1e3:.3f} ms · "
+                f"tick p99 {r.tick_us_p99 / 1e3:.3f} ms · overruns {r.overruns} · slips {r.slips} · {r.scheduling}",
+            )
         else:
             _set(self.rate_md, f"Loop idle · {self.station.scheduling}")
         if self._plot:
@@ -1007,8 +1100,12 @@ def _trial_label(record: TrialRecord) -> str:
 def _session_markdown(session_id: int | None, records: Sequence[Any]) -> str:
     if not records:
         return f"Session {session_id}: no trials yet."
-    lines = [f"Session {session_id}: {len(records)} trials", "",
-             "| # | subject | b | assist | result | duration [s] | force sum [N] | failures | workload |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Session {session_id}: {len(records)} trials",
+        "",
+        "| # | subject | b | assist | result | duration [s] | force sum [N] | failures | workload |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in records:
         summary = r.summary or {}
         if r.status == "complete":
@@ -1018,12 +1115,15 @@ def _session_markdown(session_id: int | None, records: Sequence[Any]) -> str:
             failures = sum(summary.get("failures", {}).get(k, 0) for k in ("grasp_failure", "drop_en_route", "dropoff_failure"))
             workload = summary.get("workload")
             shown = "-" if workload is None else f"{workload:.0f}" + (" (model)" if summary.get("workload_synthetic") else "")
-            lines.append(f"| {r.trial_id} | {html.escape(r.trainee)} | {r.benchmark} | {'on' if r.assist else 'off'} | {result} | "
-                         f"{duration} | {force:.0f} | {failures} | {shown} |")
+            lines.append(
+                f"| {r.trial_id} | {html.escape(r.trainee)} | {r.benchmark} | {'on' if r.assist else 'off'} | {result} | "
+                f"{duration} | {force:.0f} | {failures} | {shown} |"
+            )
         else:
             note = html.escape((r.status_note or r.status)[:60])
-            lines.append(f"| {r.trial_id} | {html.escape(r.trainee)} | {r.benchmark} | {'on' if r.assist else 'off'} | "
-                         f"{r.status}: {note} | | | | |")
+            lines.append(
+                f"| {r.trial_id} | {html.escape(r.trainee)} | {r.benchmark} | {'on' if r.assist else 'off'} | {r.status}: {note} | | | | |"
+            )
     return "\n".join(lines)
 
 
@@ -1055,9 +1155,7 @@ def check_port(host: str, port: int) -> None:
         try:
             probe.bind(address)
         except OSError as exc:
-            raise ServeError(
-                f"port {port} on {host} is in use ({exc.strerror}); another twinscope serve? choose one with --port"
-            ) from None
+            raise ServeError(f"port {port} on {host} is in use ({exc.strerror}); another twinscope serve? choose one with --port") from None
 
 
 def serve(host: str = "127.0.0.1", port: int = 8080, store: Path = Path("twinscope-data"), *, realtime: bool = True) -> int:
@@ -1066,8 +1164,11 @@ def serve(host: str = "127.0.0.1", port: int = 8080, store: Path = Path("twinsco
     TrialStore.open(store).close()  # StoreError (not writable, not a store) before anything starts
     check_port(host, port)
     if host not in LOOPBACK:
-        print(f"twinscope serve: warning: listening on {host}: anyone who can reach this machine can open the station "
-              "and drive trials (there is no login)", file=sys.stderr)
+        print(
+            f"twinscope serve: warning: listening on {host}: anyone who can reach this machine can open the station "
+            "and drive trials (there is no login)",
+            file=sys.stderr,
+        )
     station = Station(store, realtime=realtime)
     station.open()
     server = None
@@ -1079,13 +1180,14 @@ def serve(host: str = "127.0.0.1", port: int = 8080, store: Path = Path("twinsco
             raise ServeError(f"port {port} on {host} is in use; another twinscope serve? choose one with --port")
         ui = StationUi(server, station, store, load_scene("dlr"))
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
-        print(f"twinscope serve: open http://{shown}:{bound}/ in a browser (session {station.session_id}, store {store}, "
-              f"simulation: {station.scheduling}); Ctrl-C to stop", flush=True)
+        print(
+            f"twinscope serve: open http://{shown}:{bound}/ in a browser (session {station.session_id}, store {store}, "
+            f"simulation: {station.scheduling}); Ctrl-C to stop",
+            flush=True,
+        )
         signal.signal(signal.SIGTERM, lambda *_: ui.stop() if ui is not None else None)
-        try:
+        with contextlib.suppress(KeyboardInterrupt):
             ui.run()
-        except KeyboardInterrupt:
-            pass
     finally:
         if ui is not None:
             ui.stop()

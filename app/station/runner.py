@@ -62,9 +62,9 @@ import pinocchio as pin
 
 from twinscope.app.operator.device import DeviceParameters, DeviceState, load_device
 from twinscope.app.operator.hand import HandImpedance
-from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
 from twinscope.app.operator.teleop import TeleopParameters, load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
+from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.scene import load_scene
@@ -364,9 +364,7 @@ def _percentiles(values: np.ndarray, qs: tuple[float, ...]) -> list[float]:
     below = [math.floor(x) for x in positions]
     above = [min(i + 1, n - 1) for i in below]
     ordered = np.partition(values, sorted(set(below + above)))
-    return [
-        float(ordered[lo] + (ordered[hi] - ordered[lo]) * (x - lo)) for x, lo, hi in zip(positions, below, above, strict=True)
-    ]
+    return [float(ordered[lo] + (ordered[hi] - ordered[lo]) * (x - lo)) for x, lo, hi in zip(positions, below, above, strict=True)]
 
 
 class SnapshotSchedule:
@@ -641,10 +639,7 @@ class _Simulation:
             s = self.pending_start[0]
             return f"a trial (benchmark {s.benchmark}, {s.trainee}) is starting; wait for it to end or abort it first"
         s = self.settings
-        return (
-            f"trial {self.trial_id} is running (benchmark {s.benchmark}, {s.trainee}); "
-            "wait for it to end or abort it first"
-        )
+        return f"trial {self.trial_id} is running (benchmark {s.benchmark}, {s.trainee}); wait for it to end or abort it first"
 
     # -------------------------------------------------------------- trials
     def _prepare(self, settings: StationSettings) -> None:
@@ -677,8 +672,7 @@ class _Simulation:
             return self.store.add_subject(self.session_id, settings.trainee, settings.group, parameters)
         if subject.group != settings.group:
             raise StationError(
-                f"{settings.trainee} is in the {subject.group} group of this session; choose {subject.group} "
-                "or another name"
+                f"{settings.trainee} is in the {subject.group} group of this session; choose {subject.group} or another name"
             )
         return subject.subject_id
 
@@ -693,8 +687,15 @@ class _Simulation:
             spec = loop.spec
             done = self.store.trials(session_id=self.session_id, subject_id=subject_id, benchmark=spec.benchmark)
             handle = self.store.begin_trial(  # as `twinscope trial` does, with the subject and its trial index
-                self.session_id, subject_id, benchmark=spec.benchmark, assist=spec.assist, trainee=spec.trainee,
-                seed=spec.seed, scene=spec.scene, trial_index=len(done) + 1, synthetic=settings.operator == "scripted",
+                self.session_id,
+                subject_id,
+                benchmark=spec.benchmark,
+                assist=spec.assist,
+                trainee=spec.trainee,
+                seed=spec.seed,
+                scene=spec.scene,
+                trial_index=len(done) + 1,
+                synthetic=settings.operator == "scripted",
                 columns=SERIES_COLUMNS,
             )
         except StoreError as exc:
@@ -717,8 +718,7 @@ class _Simulation:
             if self.abort_reason is not None:
                 handle.abandon(f"aborted: {self.abort_reason}")
                 self.phase = "aborted"
-                self._send("aborted", trial_id=handle.trial_id, reason=self.abort_reason, t=loop.t, client=client,
-                           status="incomplete")
+                self._send("aborted", trial_id=handle.trial_id, reason=self.abort_reason, t=loop.t, client=client, status="incomplete")
             else:
                 self._finish(loop, handle, settings, client)
         except BaseException as exc:
@@ -727,8 +727,9 @@ class _Simulation:
                     handle.abandon(f"station error: {type(exc).__name__}: {exc}")
             self.phase = "aborted"
             reason = f"the trial could not be saved: {exc}" if isinstance(exc, StoreError) else f"station error: {exc}"
-            self._send("aborted", trial_id=handle.trial_id, reason=reason, t=loop.t, client=client,
-                       status=self._stored_status(handle.trial_id))
+            self._send(
+                "aborted", trial_id=handle.trial_id, reason=reason, t=loop.t, client=client, status=self._stored_status(handle.trial_id)
+            )
             if not isinstance(exc, Exception):
                 raise
         finally:
@@ -788,9 +789,14 @@ class _Simulation:
         self._rate = rate = self.pacer.rate(window=len(self.pacer.periods) or 1, scheduling=self.scheduling)
         summary["operator"] = settings.operator
         summary["station"] = {
-            "period_us_p50": rate.period_us_p50, "period_us_p99": rate.period_us_p99, "overruns": rate.overruns,
-            "slips": rate.slips, "scheduling": rate.scheduling, "motion_scaling": settings.motion_scaling,
-            "teleop": loop.spec.teleop, "device": loop.spec.device,
+            "period_us_p50": rate.period_us_p50,
+            "period_us_p99": rate.period_us_p99,
+            "overruns": rate.overruns,
+            "slips": rate.slips,
+            "scheduling": rate.scheduling,
+            "motion_scaling": settings.motion_scaling,
+            "teleop": loop.spec.teleop,
+            "device": loop.spec.device,
         }
         if settings.operator == "person":  # the person rates the trial afterwards (TrialStore.rate_workload)
             summary["workload_modelled"] = summary["workload"]
@@ -836,10 +842,7 @@ class _Simulation:
         numbers[offsets["rendered_wrench_device"]] = device_state.rendered_wrench
         numbers[offsets["computed_wrench_tcp"]] = computed
         numbers[offsets["contact_wrench_tcp"]] = twin.objects.wrench("instrument", "ring")
-        if engine.sct.name == "pick":
-            d = p_tcp - p_ring
-        else:
-            d = p_ring - self._goal_top
+        d = p_tcp - p_ring if engine.sct.name == "pick" else p_ring - self._goal_top
         numbers[offsets["distance_to_target_m"]] = math.sqrt(float(d.dot(d)))
         f = computed[:3]
         numbers[offsets["fixture_force_N"]] = math.sqrt(float(f.dot(f)))
@@ -917,10 +920,8 @@ def _sim_main(
         except (BrokenPipeError, EOFError):
             pass
         except Exception as exc:  # the server is told, then the process ends
-            try:
+            with contextlib.suppress(OSError):
                 events.send(("fatal", {"message": f"{type(exc).__name__}: {exc}"}))
-            except OSError:
-                pass
             raise
 
 
@@ -1080,7 +1081,7 @@ class Station:
         if static is not None:
             try:
                 self._static_fields = pickle.loads(static)
-            except Exception:  # noqa: BLE001 - a torn read that slipped through: the next one is whole
+            except Exception:
                 return None
             self._static_version = version
         if self._static_fields is None:
@@ -1107,14 +1108,13 @@ class Station:
                 shared = self._shared
                 if kind == "started":
                     shared.phase, shared.trial_id = "running", payload["trial_id"]
-                elif kind in ("finished", "aborted", "refused", "fatal", "gone"):
-                    if kind != "refused" or shared.phase == "starting":
-                        shared.phase, shared.trial_id, shared.client = "idle", None, None
+                elif kind in ("finished", "aborted", "refused", "fatal", "gone") and (kind != "refused" or shared.phase == "starting"):
+                    shared.phase, shared.trial_id, shared.client = "idle", None, None
                 listeners = list(shared.listeners)
             for listener in listeners:
                 try:
                     listener(kind, payload)
-                except Exception as exc:  # noqa: BLE001 - one broken listener must not stop the others
+                except Exception as exc:
                     print(f"twinscope: station event listener failed: {exc!r}")
             if kind == "gone":
                 return

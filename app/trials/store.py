@@ -303,10 +303,7 @@ class SeriesRecorder:
         self._capacity = initial_rows
         self._sealed = False
         self._labels: dict[str, dict[str, int]] = {c.name: {} for c in columns if c.kind == "label"}
-        self._buffers = {
-            c.name: np.empty((initial_rows,) if c.width == 1 else (initial_rows, c.width), _DTYPES[c.kind])
-            for c in columns
-        }
+        self._buffers = {c.name: np.empty((initial_rows,) if c.width == 1 else (initial_rows, c.width), _DTYPES[c.kind]) for c in columns}
         # name -> (buffer, width, label codes or None): one lookup per value in `record`
         self._slots = self._make_slots()
 
@@ -541,12 +538,9 @@ class TrialHandle:
                     (outcome, summary_json, n_rows, time.time(), self.trial_id),
                 )
                 if updated.rowcount != 1:
-                    raise StoreError(
-                        f"trial {self.trial_id} is no longer running; another process marked it incomplete"
-                    )
+                    raise StoreError(f"trial {self.trial_id} is no longer running; another process marked it incomplete")
                 db.executemany(
-                    "INSERT INTO series (trial_id, position, name, kind, width, labels_json, data)"
-                    " VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    "INSERT INTO series (trial_id, position, name, kind, width, labels_json, data) VALUES (?, ?, ?, ?, ?, ?, ?)",
                     [(self.trial_id, *column) for column in columns],
                 )
                 db.executemany("INSERT INTO events VALUES (?, ?, ?, ?, ?)", self._events)
@@ -569,9 +563,7 @@ class TrialHandle:
     def __enter__(self) -> TrialHandle:
         return self
 
-    def __exit__(
-        self, kind: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None
-    ) -> None:
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None) -> None:
         if self._open:
             self.abandon("left without finish()" if exc is None else f"{type(exc).__name__}: {exc}")
 
@@ -625,9 +617,7 @@ class TrialStore:
     def __enter__(self) -> TrialStore:
         return self
 
-    def __exit__(
-        self, kind: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None
-    ) -> None:
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None) -> None:
         self.close()
 
     # --- writing ---------------------------------------------------------------------------------
@@ -636,9 +626,7 @@ class TrialStore:
         """A new session (a study run, an import of human logs, a browser sitting); its id."""
         _require_choice("session source", source, get_args(SessionSource))
         with self._write() as db:
-            cursor = db.execute(
-                "INSERT INTO sessions (label, source, created_unix_s) VALUES (?, ?, ?)", (label, source, time.time())
-            )
+            cursor = db.execute("INSERT INTO sessions (label, source, created_unix_s) VALUES (?, ?, ?)", (label, source, time.time()))
         return _row_id(cursor)
 
     def add_subject(self, session_id: int, name: str, group: SubjectGroup | None, parameters: Mapping[str, Any]) -> int:
@@ -818,9 +806,7 @@ class TrialStore:
 
     def integrity_check(self) -> bool:
         """SQLite's integrity check says "ok" and no foreign key dangles."""
-        return [tuple(row) for row in self._read("PRAGMA integrity_check")] == [("ok",)] and not self._read(
-            "PRAGMA foreign_key_check"
-        )
+        return [tuple(row) for row in self._read("PRAGMA integrity_check")] == [("ok",)] and not self._read("PRAGMA foreign_key_check")
 
     # --- internals -------------------------------------------------------------------------------
 
@@ -859,8 +845,7 @@ class TrialStore:
         """A running trial becomes incomplete (a trial that is no longer running is left as it is)."""
         with self._write() as db:
             db.execute(
-                "UPDATE trials SET status = 'incomplete', status_note = ?, ended_unix_s = ?"
-                " WHERE trial_id = ? AND status = 'running'",
+                "UPDATE trials SET status = 'incomplete', status_note = ?, ended_unix_s = ? WHERE trial_id = ? AND status = 'running'",
                 (note, ended_unix_s, trial_id),
             )
 
@@ -928,9 +913,6 @@ def _switch_to_wal(db: sqlite3.Connection) -> None:
             db.execute("PRAGMA journal_mode = WAL")
             return
         except sqlite3.OperationalError as exc:
-            if (
-                exc.sqlite_errorcode & 0xFF not in (sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED)
-                or time.monotonic() > deadline
-            ):
+            if exc.sqlite_errorcode & 0xFF not in (sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED) or time.monotonic() > deadline:
                 raise
             time.sleep(0.01)

@@ -37,8 +37,8 @@ from typing import Any, Literal, TextIO
 
 import numpy as np
 
-from twinscope.app.trials.store import TrialStore
 from twinscope.app.operator.trainee import TraineeParameters, trainee_presets
+from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 
@@ -97,8 +97,16 @@ class CohortModel:
             if preset not in trainee_presets():
                 raise StudyError(f"{where} [subjects]: unknown trainee preset {preset!r}; presets are: {', '.join(trainee_presets())}")
         weights = np.asarray(self.weights, dtype=float)
-        if not self.presets or weights.shape != (len(self.presets),) or not np.all(np.isfinite(weights)) or np.any(weights < 0) or weights.sum() <= 0:
-            raise StudyError(f"{where} [subjects]: weights must be one non-negative number per preset, not all zero; got {list(self.weights)}")
+        if (
+            not self.presets
+            or weights.shape != (len(self.presets),)
+            or not np.all(np.isfinite(weights))
+            or np.any(weights < 0)
+            or weights.sum() <= 0
+        ):
+            raise StudyError(
+                f"{where} [subjects]: weights must be one non-negative number per preset, not all zero; got {list(self.weights)}"
+            )
         valid = [f.name for f in dataclasses.fields(TraineeParameters)]
         for table, values, low, high in (("jitter", self.jitter, 0.0, 1.0), ("learning.gain", self.gain, -0.95, 5.0)):
             for name, value in values.items():
@@ -219,7 +227,9 @@ def plan_study(protocol: str, *, subjects: int, seed: int, time_limit_s: float, 
     if protocol not in PROTOCOLS:
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
     if isinstance(subjects, bool) or not isinstance(subjects, int) or subjects < 2 or subjects % 2:
-        raise StudyError(f"the paper protocol splits subjects into two equal groups: --subjects must be an even number >= 2, got {subjects!r}")
+        raise StudyError(
+            f"the paper protocol splits subjects into two equal groups: --subjects must be an even number >= 2, got {subjects!r}"
+        )
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise StudyError(f"seed must be a non-negative integer, got {seed!r}")
     cohort = cohort or load_cohort()
@@ -232,8 +242,7 @@ def plan_study(protocol: str, *, subjects: int, seed: int, time_limit_s: float, 
             for trial_index in range(1, TRIALS_PER_BENCHMARK + 1):
                 assist = subject.group == "test" and trial_index in ASSISTED_TRIALS
                 overrides = {
-                    name: _clip(value * cohort.learning_factor(name, practice), ranges[name])
-                    for name, value in subject.parameters.items()
+                    name: _clip(value * cohort.learning_factor(name, practice), ranges[name]) for name, value in subject.parameters.items()
                 }
                 TraineeParameters.from_preset(subject.preset, overrides)  # every value valid before anything runs
                 spec = TrialSpec(
@@ -267,8 +276,16 @@ def run_and_store(
     """
     loop = TrialLoop(spec)
     with store.begin_trial(
-        session_id, subject_id, benchmark=spec.benchmark, assist=spec.assist, trainee=spec.trainee, seed=spec.seed,
-        scene=spec.scene, trial_index=trial_index, synthetic=True, columns=SERIES_COLUMNS,
+        session_id,
+        subject_id,
+        benchmark=spec.benchmark,
+        assist=spec.assist,
+        trainee=spec.trainee,
+        seed=spec.seed,
+        scene=spec.scene,
+        trial_index=trial_index,
+        synthetic=True,
+        columns=SERIES_COLUMNS,
     ) as handle:
         summary = {**loop.run(handle), **(extra or {})}
         metrics = {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
@@ -303,7 +320,7 @@ class ProgressBar:
 
     @staticmethod
     def _clock(seconds: float) -> str:
-        minutes, secs = divmod(int(round(seconds)), 60)
+        minutes, secs = divmod(round(seconds), 60)
         return f"{minutes}m{secs:02d}s"
 
     def update(self, done: int) -> None:
@@ -342,9 +359,7 @@ def run_study(plan: StudyPlan, store_folder: Path, *, workers: int | None = None
         raise StudyError(f"--workers must be a positive integer, got {workers!r}")
     start = time.monotonic()
     with TrialStore.open(store_folder) as store:
-        session_id = store.create_session(
-            f"study {plan.protocol}: {len(plan.subjects)} subjects, seed {plan.seed}", "simulated"
-        )
+        session_id = store.create_session(f"study {plan.protocol}: {len(plan.subjects)} subjects, seed {plan.seed}", "simulated")
         subject_ids = {}
         for subject in plan.subjects:
             subject_ids[subject.name] = store.add_subject(

@@ -29,11 +29,11 @@ from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 
-from twinscope.app.operator.device import DeviceState, VirtualDevice, load_device
 from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
-from twinscope.app.trials.store import SeriesColumn, TrialHandle
+from twinscope.app.operator.device import DeviceState, VirtualDevice, load_device
 from twinscope.app.operator.teleop import Teleoperation, load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, ScriptedTrainee, TraineeParameters, trainee_presets
+from twinscope.app.trials.store import SeriesColumn, TrialHandle
 from twinscope.app.trials.workload import workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
 from twinscope.scope.engine import ContextView, ScopeEngine
@@ -181,7 +181,7 @@ class TrialLoop:
 
         self.t = 0.0
         self.ticks = 0
-        self._limit_ticks = int(round(spec.time_limit_s / self.dt))
+        self._limit_ticks = round(spec.time_limit_s / self.dt)
         self.outcome: Outcome | None = None
         self.invalid_reason = ""
         self.skills = {skill: _SkillAccumulator() for skill in SKILLS}

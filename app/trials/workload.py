@@ -28,9 +28,7 @@ class WorkloadModel:
     def __post_init__(self) -> None:
         check_ranges(self)
 
-    def rating(
-        self, *, duration_s: float, failures: int, clutches: int, mean_hand_force_N: float, path_ratio: float
-    ) -> int:
+    def rating(self, *, duration_s: float, failures: int, clutches: int, mean_hand_force_N: float, path_ratio: float) -> int:
         """The rating a person would give after such a trial, 0..20."""
         value = (
             self.base
