@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from twinscope.twin import spatial
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
-vectors = st.tuples(finite, finite, finite).filter(lambda v: 1e-9 < math.hypot(*v))
+vectors = st.tuples(finite, finite, finite).filter(lambda v: math.hypot(*v) > 1e-9)
 angles = st.one_of(
     st.floats(0.0, 1e-5),  # the small-angle series
     st.floats(1e-5, math.pi - 2e-3),
