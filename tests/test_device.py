@@ -224,19 +224,21 @@ def broken_copy(tmp_path: Path, old: str, new: str) -> Path:
 
 def test_a_missing_key_is_named(tmp_path: Path) -> None:
     path = broken_copy(tmp_path, "force_limit = 12.0", "")
-    with pytest.raises(AssetError, match=r"broken.toml \[translation\]: missing translation parameter\(s\) force_limit"):
+    with pytest.raises(AssetError, match=r"broken.toml: \[translation.force_limit\] is missing; it must be a finite number > 0.0 N"):
         load_device(path)
 
 
 def test_an_unknown_key_lists_the_valid_ones(tmp_path: Path) -> None:
     path = broken_copy(tmp_path, "mass = 0.2", "mass = 0.2\nmas = 0.2")
-    with pytest.raises(AssetError, match="unknown translation parameter 'mas'; valid translation parameters are: mass, damping"):
+    with pytest.raises(
+        AssetError, match=r"broken.toml: \[translation.mas\] is not a known key; valid keys are: mass, damping, workspace_radius"
+    ):
         load_device(path)
 
 
 def test_a_bad_value_names_the_key_and_unit(tmp_path: Path) -> None:
     path = broken_copy(tmp_path, "inertia = 2.0e-4", "inertia = -2.0e-4")
-    with pytest.raises(AssetError, match=r"RotationParameters.inertia \[kg m\^2\] must be > 0.0"):
+    with pytest.raises(AssetError, match=r"broken.toml: \[rotation.inertia\] must be a finite number > 0.0 kg m\^2, got -0.0002"):
         load_device(path)
 
 

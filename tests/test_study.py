@@ -64,7 +64,7 @@ def test_the_plan_is_the_papers_protocol_with_subjects_that_differ_and_learn() -
         assert delays[0] == subject.parameters["start_delay"]
     assert len({t.spec.seed for t in plan.trials}) == 60
     assert len({s.parameters["peak_speed"] for s in plan.subjects}) == 6  # every subject its own
-    assert {t.spec.trainee for t in plan.trials} <= set(load_cohort().presets)
+    assert {t.spec.trainee for t in plan.trials} <= set(load_cohort().subjects.presets)
 
 
 def test_the_plan_depends_only_on_the_seed_and_each_subject_only_on_its_own_draw() -> None:
@@ -77,7 +77,7 @@ def test_assisted_practice_counts_a_little_more() -> None:
     plan = plan_study("paper", subjects=2, seed=0, time_limit_s=60.0)
     test_trials = [t for t in plan.trials if t.subject.group == "test"]
     control_trials = [t for t in plan.trials if t.subject.group == "control"]
-    bonus = load_cohort().assisted_bonus
+    bonus = load_cohort().learning.assisted_bonus
     assert test_trials[5].practice == pytest.approx(5 + 3 * bonus)
     assert control_trials[5].practice == 5.0
 
@@ -148,7 +148,7 @@ def test_the_study_stores_the_whole_protocol(paper_study: tuple[Path, Path, floa
         mine = sorted((t.benchmark, t.trial_index, t.assist) for t in trials if t.subject_id == subject.subject_id)
         assisted = subject.group == "test"
         assert mine == [(b, k, assisted and k in (2, 3, 4)) for b in (1, 2) for k in range(1, 6)]
-        assert subject.parameters["cohort_model"]["tau_trials"] == load_cohort().tau_trials
+        assert subject.parameters["cohort_model"]["tau_trials"] == load_cohort().learning.tau_trials
     overrides = {tuple(sorted(t.summary["trainee_overrides"].items())) for t in trials if t.summary}
     assert len(overrides) == 60
     print(f"6-subject study, 2 workers, time limit {STUDY_TIME_LIMIT_S} s: {wall:.0f} s wall")

@@ -149,7 +149,7 @@ def test_bad_parameters_are_named(station: TeleopParameters, scene: Scene) -> No
         load_teleop("davinci")
     with pytest.raises(ParameterError, match=r"device_grip_closed 0\.5 must be below device_grip_open"):
         dataclasses.replace(station, device_grip_closed=0.5)
-    with pytest.raises(ParameterError, match=r"TeleopParameters.motion_scaling \[-\] must be > 0.0"):
+    with pytest.raises(ParameterError, match=r"TeleopParameters.motion_scaling must be a finite number in \(0.0, 10.0\], got 0.0"):
         dataclasses.replace(station, motion_scaling=0.0)
     with pytest.raises(ParameterError, match="max_insertion_depth"):
         Teleoperation(dataclasses.replace(station, max_insertion_depth=0.01), scene.trocar)

@@ -208,9 +208,9 @@ def test_unknown_names_list_the_valid_ones() -> None:
 
 
 def test_an_out_of_range_override_names_the_parameter_and_unit() -> None:
-    with pytest.raises(ParameterError, match=r"TraineeParameters.tremor_frequency \[Hz\] must be <= 30.0, got 45.0"):
+    with pytest.raises(ParameterError, match=r"TraineeParameters.tremor_frequency must be a finite number in \[1.0, 30.0\] Hz, got 45.0"):
         TraineeParameters.from_preset("expert", overrides={"tremor_frequency": 45.0})
-    with pytest.raises(ParameterError, match=r"TraineeParameters.peak_speed \[m/s\] must be a finite number"):
+    with pytest.raises(ParameterError, match=r"TraineeParameters.peak_speed must be a finite number in \(0.0, 1.0\] m/s, got nan"):
         TraineeParameters.from_preset("expert", overrides={"peak_speed": math.nan})
 
 

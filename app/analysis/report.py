@@ -140,7 +140,7 @@ def _what_it_is(data: ReportData) -> str:
         parts.append(
             '<p class="synthetic"><strong>SYNTHETIC results.</strong> These trials are simulated trainees (scripted, '
             "parameters sampled per subject), not people; their workload ratings are SYNTHETIC, from the workload model "
-            "(<code>assets/workload.toml</code>), not answers of people. The learning model below is an assumption.</p>"
+            "(<code>assets/workload/dlr.toml</code>), not answers of people. The learning model below is an assumption.</p>"
         )
     elif data.kind == "simulated":
         parts.append("<p>Trials from a trial store, not all of them scripted; workload ratings as the trials stored them.</p>")

@@ -19,99 +19,28 @@ the handle's frame; at rest it coincides with ``device``. ``T_device_handle`` is
 Wrenches are ``[f; m]`` in device axes, the moment about the handle origin [N, N m]. The grip angle is
 0 when the grip is fully closed [rad]; grip forces are at the finger pads, positive opening [N].
 
-Parameters live in ``assets/devices/<name>.toml`` (:func:`load_device`): every number in the file,
-validated, errors naming the key.
+Parameters come from the device's description file (:func:`twinscope.twin.device.load_device`, re-exported
+here): every number in the file, checked when it loads.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
-from typing import Any, NamedTuple, TypeVar
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from twinscope.app.operator.device_kernel import DEVICE_CONSTANTS, DEVICE_OUT_SIZE, DEVICE_POSE, DEVICE_SIZE, device_step
-from twinscope.twin.config import check_ranges, from_table, parameter
-from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
+from twinscope.twin.device import DeviceParameters, GripParameters, RotationParameters, TranslationParameters, device_names, load_device
+from twinscope.twin.errors import InvalidCommandError, ParameterError
 
 # A wall contact resolved over several ticks (omega dt), and explicit damping far inside the
 # stability bound of 2 (damping / inertia dt; margin for the hand's damping added on top).
 _MAX_OMEGA_DT = 0.5
 _MAX_DAMPING_DT = 0.5
-_Section = TypeVar("_Section")
 _ZERO_WRENCH = np.zeros(6)
 _ZERO_WRENCH.flags.writeable = False
-
-
-@dataclass(frozen=True, kw_only=True)
-class TranslationParameters:
-    """The handle's translation: inertia, damping, the spherical workspace and the force limit."""
-
-    mass: float = parameter("kg", 0.0, low_open=True)  # effective mass at the handle
-    damping: float = parameter("N s/m", 0.0)  # viscous damping of the mechanism
-    workspace_radius: float = parameter("m", 0.0, low_open=True)  # radius of the workspace sphere
-    wall_stiffness: float = parameter("N/m", 0.0, low_open=True)  # of the workspace boundary
-    wall_damping: float = parameter("N s/m", 0.0)  # of the workspace boundary (push-only)
-    force_limit: float = parameter("N", 0.0, low_open=True)  # largest rendered force
-
-    def __post_init__(self) -> None:
-        check_ranges(self)
-
-
-@dataclass(frozen=True, kw_only=True)
-class RotationParameters:
-    """The handle's rotation: inertia, damping, limits of the rotation vector, torque limit."""
-
-    inertia: float = parameter("kg m^2", 0.0, low_open=True)  # about any axis through the handle origin
-    damping: float = parameter("N m s/rad", 0.0)
-    limits: tuple[float, float, float] = parameter("rad", 0.0, math.pi, low_open=True)  # |rotation vector| per device axis
-    wall_stiffness: float = parameter("N m/rad", 0.0, low_open=True)
-    wall_damping: float = parameter("N m s/rad", 0.0)
-    torque_limit: float = parameter("N m", 0.0, low_open=True)  # largest rendered torque
-
-    def __post_init__(self) -> None:
-        if len(self.limits) != 3:
-            raise ParameterError(f"RotationParameters.limits [rad] must have 3 entries (x, y, z), got {self.limits!r}")
-        check_ranges(self)
-
-
-@dataclass(frozen=True, kw_only=True)
-class GripParameters:
-    """The grip lever: inertia about its pivot, lever arm of the finger pads, end stops, force limit."""
-
-    inertia: float = parameter("kg m^2", 0.0, low_open=True)
-    damping: float = parameter("N m s/rad", 0.0)
-    lever_arm: float = parameter("m", 0.0, low_open=True)  # pivot to finger pad: torque = lever_arm * force
-    angle_min: float = parameter("rad", 0.0)  # fully closed
-    angle_max: float = parameter("rad", 0.0, 1.5, low_open=True)  # fully open
-    rest_angle: float = parameter("rad", 0.0)  # at reset
-    wall_stiffness: float = parameter("N m/rad", 0.0, low_open=True)  # of the end stops
-    wall_damping: float = parameter("N m s/rad", 0.0)
-    force_limit: float = parameter("N", 0.0, low_open=True)  # largest rendered grip force
-
-    def __post_init__(self) -> None:
-        check_ranges(self)
-        if not self.angle_min < self.angle_max:
-            raise ParameterError(f"GripParameters.angle_min {self.angle_min!r} must be below angle_max {self.angle_max!r} [rad]")
-        if not self.angle_min <= self.rest_angle <= self.angle_max:
-            raise ParameterError(
-                f"GripParameters.rest_angle {self.rest_angle!r} [rad] must lie in [angle_min, angle_max] = "
-                f"[{self.angle_min!r}, {self.angle_max!r}]"
-            )
-
-
-@dataclass(frozen=True, kw_only=True)
-class DeviceParameters:
-    name: str
-    description: str
-    translation: TranslationParameters
-    rotation: RotationParameters
-    grip: GripParameters
 
 
 class DeviceState(NamedTuple):
@@ -125,60 +54,6 @@ class DeviceState(NamedTuple):
     rendered_wrench: np.ndarray  # (6,) rendered [f; m] actually applied, after the actuator limits [N, N m]; read-only
     rendered_grip_force: float  # rendered grip force actually applied [N], positive opening
     at_workspace_limit: bool  # a translation or rotation wall pushed on the handle this tick
-
-
-def device_names() -> list[str]:
-    """Names of the device descriptions shipped in assets/devices."""
-    folder = resources.files("twinscope.assets").joinpath("devices")
-    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml"))
-
-
-def load_device(name_or_path: str | Path = "sigma7") -> DeviceParameters:
-    """Device parameters by name (``sigma7``) or from a TOML file path."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        if str(name_or_path) not in device_names():
-            raise UnknownNameError("device", str(name_or_path), device_names())
-        path = Path(str(resources.files("twinscope.assets").joinpath("devices", f"{name_or_path}.toml")))
-    if not path.is_file():
-        raise AssetError(f"device file {path} does not exist")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise AssetError(f"device file {path} is not valid TOML: {exc}") from exc
-    return _parse_device(data, path.name)
-
-
-def _table(data: dict[str, Any], key: str, source: str) -> dict[str, Any]:
-    value = data.get(key)
-    if not isinstance(value, dict):
-        raise AssetError(f"{source}: table [{key}] is missing")
-    return value
-
-
-def _section(cls: type[_Section], data: dict[str, Any], key: str, source: str) -> _Section:
-    return from_table(cls, _table(data, key, source), where=f"{source} [{key}]", kind=key)
-
-
-def _parse_device(data: dict[str, Any], source: str) -> DeviceParameters:
-    valid = ["device", "translation", "rotation", "grip"]
-    for key in data:
-        if key not in valid:
-            raise AssetError(f"{source}: unknown table [{key}]; tables are: {', '.join(valid)}")
-    meta = _table(data, "device", source)
-    for key in ("name", "description"):
-        if not isinstance(meta.get(key), str) or not meta[key]:
-            raise AssetError(f"{source}: [device.{key}] must be a non-empty string")
-    try:
-        return DeviceParameters(
-            name=meta["name"],
-            description=meta["description"],
-            translation=_section(TranslationParameters, data, "translation", source),
-            rotation=_section(RotationParameters, data, "rotation", source),
-            grip=_section(GripParameters, data, "grip", source),
-        )
-    except ParameterError as exc:
-        raise AssetError(str(exc)) from None
 
 
 class VirtualDevice:

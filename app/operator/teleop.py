@@ -18,24 +18,23 @@ Safety: the commanded TCP position is kept inside the patient, between ``inserti
 than the trocar's minimum depth and ``max_insertion_depth`` along the trocar axis, by moving it along
 the axis; so no handle motion can command a target behind the trocar.
 
-Station presets (scaling, hand-eye rotation, grip ranges, insertion range) are tables of
-``assets/teleop.toml`` (:func:`load_teleop`).
+Station presets (scaling, hand-eye rotation, grip ranges, insertion range) are TOML files, a shipped
+one by name (``assets/teleop/dlr.toml`` is ``dlr``) or any path (:func:`load_teleop`).
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from twinscope.app.operator.device_kernel import MAPPING_SIZE, insertion_clamp, jaw_opening, teleop_command
-from twinscope.twin.config import check_ranges, from_table, parameter
-from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
+from twinscope.twin import assets
+from twinscope.twin.config import check_ranges, parameter, read_asset
+from twinscope.twin.errors import InvalidCommandError, ParameterError
 from twinscope.twin.scene import Trocar, rpy_to_matrix
 
 
@@ -54,18 +53,15 @@ class TeleopParameters:
 
     def __post_init__(self) -> None:
         if len(self.hand_eye_rpy) != 3:
-            raise ParameterError(f"TeleopParameters.hand_eye_rpy [rad] must have 3 entries, got {self.hand_eye_rpy!r}")
+            raise ParameterError(f"must have 3 entries [rad], got {self.hand_eye_rpy!r}", owner="TeleopParameters", field="hand_eye_rpy")
         check_ranges(self)
-        if not self.device_grip_closed < self.device_grip_open:
-            raise ParameterError(
-                f"TeleopParameters.device_grip_closed {self.device_grip_closed!r} must be below device_grip_open "
-                f"{self.device_grip_open!r} [rad]"
-            )
-        if not self.gripper_angle_closed < self.gripper_angle_open:
-            raise ParameterError(
-                f"TeleopParameters.gripper_angle_closed {self.gripper_angle_closed!r} must be below gripper_angle_open "
-                f"{self.gripper_angle_open!r} [rad]"
-            )
+        for closed, opened in (("device_grip_closed", "device_grip_open"), ("gripper_angle_closed", "gripper_angle_open")):
+            if not getattr(self, closed) < getattr(self, opened):
+                raise ParameterError(
+                    f"{getattr(self, closed)!r} must be below {opened} {getattr(self, opened)!r} [rad]",
+                    owner="TeleopParameters",
+                    field=closed,
+                )
 
     @property
     def R_world_device(self) -> np.ndarray:
@@ -74,30 +70,13 @@ class TeleopParameters:
 
 
 def teleop_names() -> list[str]:
-    """Names of the station presets in assets/teleop.toml."""
-    return sorted(_read_presets())
+    """Names of the shipped teleoperation presets (assets/teleop)."""
+    return assets.names("teleop")
 
 
-def load_teleop(name: str = "dlr") -> TeleopParameters:
-    """The mapping parameters of a station preset in assets/teleop.toml."""
-    presets = _read_presets()
-    if name not in presets:
-        raise UnknownNameError("teleoperation preset", name, sorted(presets))
-    table = presets[name]
-    if not isinstance(table, dict):
-        raise AssetError(f"teleop.toml: [{name}] must be a table")
-    try:
-        return from_table(TeleopParameters, table, where=f"teleop.toml [{name}]", kind="teleoperation")
-    except ParameterError as exc:
-        raise AssetError(str(exc)) from None
-
-
-def _read_presets() -> dict[str, object]:
-    path = Path(str(resources.files("twinscope.assets").joinpath("teleop.toml")))
-    try:
-        return tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise AssetError(f"teleoperation presets {path} could not be read: {exc}") from exc
+def load_teleop(name_or_path: str | Path = "dlr") -> TeleopParameters:
+    """A shipped teleoperation preset by name (``dlr``) or a preset file by path; checked whole."""
+    return read_asset(TeleopParameters, "teleop", name_or_path)
 
 
 class TeleopCommand(NamedTuple):

@@ -271,12 +271,10 @@ haptic device's base frame, ``handle`` its handle.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from enum import Enum
-from importlib import resources
 from pathlib import Path
 from typing import Literal, NamedTuple, assert_never
 
@@ -288,8 +286,8 @@ import twinscope.app.operator.trainee_kernel as kernel
 from twinscope.app.operator.device import DeviceParameters, DeviceState
 from twinscope.app.operator.hand import HandImpedance
 from twinscope.app.operator.teleop import TeleopParameters
-from twinscope.twin.config import check_ranges, field_names, from_table, parameter
-from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
+from twinscope.twin.config import check_ranges, field_names, parameter, read_asset
+from twinscope.twin.errors import InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.scene import Scene
 
 Benchmark = Literal[1, 2]
@@ -297,7 +295,7 @@ Benchmark = Literal[1, 2]
 
 @dataclass(frozen=True, kw_only=True)
 class TraineeParameters:
-    """Everything that makes one synthetic trainee; presets in ``assets/trainees.toml``."""
+    """Everything that makes one synthetic trainee; presets in ``assets/trainees/dlr.toml``."""
 
     # Timing of perception and action.
     start_delay: float = parameter("s", 0.0, 60.0)  # from the trial's start to the first movement
@@ -365,15 +363,15 @@ class TraineeParameters:
         check_ranges(self)
 
     @classmethod
-    def from_preset(cls, name: str, overrides: Mapping[str, float] | None = None) -> TraineeParameters:
-        """A preset of ``assets/trainees.toml`` with some parameters replaced.
+    def from_preset(cls, name: str, overrides: Mapping[str, float] | None = None, *, presets: str | Path = "dlr") -> TraineeParameters:
+        """A preset of a trainee preset file (shipped by name, ``dlr``, or by path) with some parameters replaced.
 
         Unknown preset or parameter names raise :class:`UnknownNameError` listing the valid ones.
         """
-        presets = _read_presets()
-        if name not in presets:
-            raise UnknownNameError("trainee preset", name, sorted(presets))
-        params = presets[name]
+        table = _read_presets(presets)
+        if name not in table:
+            raise UnknownNameError("trainee preset", name, sorted(table), hint=f" in the trainee preset file {str(presets)!r}")
+        params = table[name]
         if overrides:
             valid = field_names(cls)
             for key in overrides:
@@ -383,26 +381,13 @@ class TraineeParameters:
         return params
 
 
-def trainee_presets() -> list[str]:
-    """Names of the presets in assets/trainees.toml."""
-    return sorted(_read_presets())
+def trainee_presets(presets: str | Path = "dlr") -> list[str]:
+    """Names of the presets in a trainee preset file (the shipped ``dlr``, assets/trainees/dlr.toml, by default)."""
+    return sorted(_read_presets(presets))
 
 
-def _read_presets() -> dict[str, TraineeParameters]:
-    path = Path(str(resources.files("twinscope.assets").joinpath("trainees.toml")))
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise AssetError(f"trainee presets {path} could not be read: {exc}") from exc
-    presets = {}
-    for name, table in data.items():
-        if not isinstance(table, dict):
-            raise AssetError(f"trainees.toml: [{name}] must be a table of parameters")
-        try:
-            presets[name] = from_table(TraineeParameters, table, where=f"trainees.toml [{name}]", kind="trainee")
-        except ParameterError as exc:
-            raise AssetError(str(exc)) from None
-    return presets
+def _read_presets(presets: str | Path) -> dict[str, TraineeParameters]:
+    return read_asset(dict[str, TraineeParameters], "trainees", presets)
 
 
 class Observation(NamedTuple):

@@ -6,8 +6,8 @@ trials of benchmark one, then five of benchmark two. The test group feels the fi
 2-4 and not in trials 1 and 5; the control group never feels them (they are computed and recorded,
 not rendered, as in the study).
 
-Subjects differ and learn after the documented model in ``assets/cohort.toml`` (an assumption; see
-that file): a trainee preset drawn per subject, log-normal jitter on a few
+Subjects differ and learn after the documented model in a cohort model file (the shipped
+``assets/cohorts/dlr.toml``; an assumption, see that file): a trainee preset drawn per subject, log-normal jitter on a few
 :class:`~twinscope.app.operator.trainee.TraineeParameters`, and an exponential practice curve over the trials,
 applied through ``TrialSpec.trainee_overrides``.
 
@@ -20,18 +20,15 @@ trial in one transaction when it ends (app/trials/store.py), so a crash loses on
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import multiprocessing
 import os
 import time
-import tomllib
 from collections.abc import Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from functools import cache
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, TextIO
 
@@ -40,11 +37,14 @@ import numpy as np
 from twinscope.app.operator.trainee import TraineeParameters, trainee_presets
 from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
-from twinscope.twin.errors import TwinscopeError, UnknownNameError
+from twinscope.twin.config import check_ranges, declaration, field_names, parameter, read_asset
+from twinscope.twin.errors import ParameterError, TwinscopeError, UnknownNameError
 
 __all__ = [
     "PROTOCOLS",
+    "CohortLearning",
     "CohortModel",
+    "CohortSubjects",
     "PlannedTrial",
     "ProgressBar",
     "StudyError",
@@ -62,7 +62,6 @@ PROTOCOLS = ("paper",)
 BENCHMARK_ORDER = (1, 2)  # the paper's order: benchmark one's five trials, then benchmark two's
 TRIALS_PER_BENCHMARK = 5
 ASSISTED_TRIALS = (2, 3, 4)  # test group only
-COHORT_FILE = "cohort.toml"
 LEARNING_MODEL = (
     "p = p_subject * (1 + gain * (1 - exp(-P / tau_trials))), P = trials done before this one in the protocol "
     "(benchmark one's five, then benchmark two's), an assisted trial counting 1 + assisted_bonus; values clipped "
@@ -81,78 +80,83 @@ class StudyError(TwinscopeError):
 
 
 @dataclass(frozen=True, kw_only=True)
-class CohortModel:
-    """How synthetic subjects differ and learn (``assets/cohort.toml``); an assumption."""
+class CohortSubjects:
+    """``[subjects]``: the trainee presets subjects are drawn from, with their weights."""
 
-    presets: tuple[str, ...]
-    weights: tuple[float, ...]
-    jitter: Mapping[str, float]  # parameter -> sigma of the log-normal factor [-]
-    tau_trials: float  # [trials]
-    assisted_bonus: float  # [-]
-    gain: Mapping[str, float]  # parameter -> relative change at full practice [-]
+    presets: tuple[str, ...] = parameter(min_items=1)  # presets of the shipped trainee preset file
+    weights: tuple[float, ...] = parameter("-", 0.0)  # one per preset, not all zero
 
     def __post_init__(self) -> None:
-        where = COHORT_FILE
+        check_ranges(self)
         for preset in self.presets:
             if preset not in trainee_presets():
-                raise StudyError(f"{where} [subjects]: unknown trainee preset {preset!r}; presets are: {', '.join(trainee_presets())}")
-        weights = np.asarray(self.weights, dtype=float)
-        if (
-            not self.presets
-            or weights.shape != (len(self.presets),)
-            or not np.all(np.isfinite(weights))
-            or np.any(weights < 0)
-            or weights.sum() <= 0
-        ):
-            raise StudyError(
-                f"{where} [subjects]: weights must be one non-negative number per preset, not all zero; got {list(self.weights)}"
+                raise ParameterError(
+                    f"has {preset!r}; valid choices are: {', '.join(trainee_presets())}", owner="CohortSubjects", field="presets"
+                )
+        if len(self.weights) != len(self.presets) or sum(self.weights) <= 0.0:
+            raise ParameterError(
+                f"must be one non-negative number per preset ({len(self.presets)}), not all zero; got {list(self.weights)}",
+                owner="CohortSubjects",
+                field="weights",
             )
-        valid = [f.name for f in dataclasses.fields(TraineeParameters)]
-        for table, values, low, high in (("jitter", self.jitter, 0.0, 1.0), ("learning.gain", self.gain, -0.95, 5.0)):
-            for name, value in values.items():
-                if name not in valid:
-                    raise StudyError(f"{where} [{table}]: unknown trainee parameter {name!r}; trainee parameters are: {', '.join(valid)}")
-                if not (isinstance(value, int | float) and low <= value <= high):
-                    raise StudyError(f"{where} [{table}] {name} must be a number in [{low}, {high}], got {value!r}")
-        if not (math.isfinite(self.tau_trials) and self.tau_trials > 0):
-            raise StudyError(f"{where} [learning] tau_trials must be > 0, got {self.tau_trials!r}")
-        if not (math.isfinite(self.assisted_bonus) and self.assisted_bonus >= 0):
-            raise StudyError(f"{where} [learning] assisted_bonus must be >= 0, got {self.assisted_bonus!r}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CohortLearning:
+    """``[learning]``: how practice changes a subject (LEARNING_MODEL)."""
+
+    tau_trials: float = parameter("trials", 0.0, low_open=True)  # practice for 63 % of the gain
+    assisted_bonus: float = parameter("-", 0.0)  # extra practice credited for an assisted trial
+    gain: dict[str, float] = parameter("-", -0.95, 5.0)  # trainee parameter -> relative change at full practice
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+        _check_trainee_parameters(self.gain, "CohortLearning", "gain")
+
+
+def _check_trainee_parameters(values: Mapping[str, float], owner: str, field: str) -> None:
+    valid = field_names(TraineeParameters)
+    for name in values:
+        if name not in valid:
+            raise ParameterError(
+                f"is not a trainee parameter; trainee parameters are: {', '.join(valid)}", owner=owner, field=f"{field}.{name}"
+            )
+
+
+@dataclass(frozen=True, kw_only=True)
+class CohortModel:
+    """How synthetic subjects differ and learn (a cohort model file, ``assets/cohorts/dlr.toml``); an assumption."""
+
+    subjects: CohortSubjects
+    jitter: dict[str, float] = parameter("-", 0.0, 1.0)  # trainee parameter -> sigma of the log-normal factor
+    learning: CohortLearning
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+        _check_trainee_parameters(self.jitter, "CohortModel", "jitter")
 
     def learning_factor(self, name: str, practice: float) -> float:
         """Multiplier of parameter `name` after `practice` trials' worth of practice [-]."""
-        return 1.0 + self.gain.get(name, 0.0) * (1.0 - math.exp(-practice / self.tau_trials))
+        return 1.0 + self.learning.gain.get(name, 0.0) * (1.0 - math.exp(-practice / self.learning.tau_trials))
 
     def as_table(self) -> dict[str, Any]:
         """The model as plain data (stored with each subject, printed in reports)."""
         return {
             "subject_model": SUBJECT_MODEL,
             "learning_model": LEARNING_MODEL,
-            "presets": list(self.presets),
-            "weights": list(self.weights),
+            "presets": list(self.subjects.presets),
+            "weights": list(self.subjects.weights),
             "jitter_sigma": dict(self.jitter),
-            "tau_trials": self.tau_trials,
-            "assisted_bonus": self.assisted_bonus,
-            "gain": dict(self.gain),
+            "tau_trials": self.learning.tau_trials,
+            "assisted_bonus": self.learning.assisted_bonus,
+            "gain": dict(self.learning.gain),
         }
 
 
 @cache
-def load_cohort() -> CohortModel:
-    path = Path(str(resources.files("twinscope.assets").joinpath(COHORT_FILE)))
-    try:
-        data = tomllib.loads(path.read_text())
-        subjects, learning = data["subjects"], data["learning"]
-        return CohortModel(
-            presets=tuple(subjects["presets"]),
-            weights=tuple(float(w) for w in subjects["weights"]),
-            jitter=dict(data["jitter"]),
-            tau_trials=float(learning["tau_trials"]),
-            assisted_bonus=float(learning["assisted_bonus"]),
-            gain=dict(learning["gain"]),
-        )
-    except (OSError, tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise StudyError(f"{path} could not be read: {type(exc).__name__}: {exc}") from exc
+def load_cohort(name_or_path: str | Path = "dlr") -> CohortModel:
+    """A shipped cohort model by name (``dlr``) or a cohort model file by path; checked whole."""
+    return read_asset(CohortModel, "cohort", name_or_path)
 
 
 # --- the plan ------------------------------------------------------------------------------------
@@ -186,7 +190,8 @@ class StudyPlan:
 
 
 def _parameter_ranges() -> dict[str, tuple[float | None, float | None]]:
-    return {f.name: (f.metadata["low"], f.metadata["high"]) for f in dataclasses.fields(TraineeParameters) if "unit" in f.metadata}
+    declarations = {name: declaration(TraineeParameters, name) for name in field_names(TraineeParameters)}
+    return {name: d.limits() for name, d in declarations.items() if d.unit is not None}
 
 
 def _clip(value: float, bounds: tuple[float | None, float | None]) -> float:
@@ -200,12 +205,12 @@ def _clip(value: float, bounds: tuple[float | None, float | None]) -> float:
 
 def _draw_subject(index: int, seed: int, cohort: CohortModel) -> SyntheticSubject:
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0, index]))
-    weights = np.asarray(cohort.weights, dtype=float)
-    preset = cohort.presets[int(rng.choice(len(cohort.presets), p=weights / weights.sum()))]
+    weights = np.asarray(cohort.subjects.weights, dtype=float)
+    preset = cohort.subjects.presets[int(rng.choice(len(cohort.subjects.presets), p=weights / weights.sum()))]
     base = TraineeParameters.from_preset(preset)
     ranges = _parameter_ranges()
     factors = {name: float(math.exp(sigma * rng.standard_normal())) for name, sigma in sorted(cohort.jitter.items())}
-    names = sorted({*cohort.jitter, *cohort.gain})
+    names = sorted({*cohort.jitter, *cohort.learning.gain})
     parameters = {name: _clip(getattr(base, name) * factors.get(name, 1.0), ranges[name]) for name in names}
     return SyntheticSubject(
         name=f"S{index + 1:02d}",
@@ -254,7 +259,7 @@ def plan_study(protocol: str, *, subjects: int, seed: int, time_limit_s: float, 
                     trainee_overrides=overrides,
                 )
                 trials.append(PlannedTrial(subject=subject, trial_index=trial_index, practice=practice, spec=spec))
-                practice += 1.0 + (cohort.assisted_bonus if assist else 0.0)
+                practice += 1.0 + (cohort.learning.assisted_bonus if assist else 0.0)
     return StudyPlan(protocol=protocol, seed=seed, cohort=cohort, subjects=people, trials=tuple(trials))
 
 

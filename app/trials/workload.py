@@ -1,19 +1,18 @@
 """Synthetic workload rating of a scripted trial on the Overall Workload Scale (0..20).
 
-A documented model, not a measurement (see ``assets/workload.toml``): reports label every value it
-produces as synthetic.
+A documented model, not a measurement: a workload model file, the shipped one by name
+(``assets/workload/dlr.toml`` is ``dlr``) or any path (:func:`workload_model`); reports label every
+value it produces as synthetic.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from functools import cache
-from importlib import resources
 from pathlib import Path
 
-from twinscope.twin.config import check_ranges, from_table, parameter
+from twinscope.twin.config import check_ranges, parameter, read_asset
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -44,6 +43,6 @@ class WorkloadModel:
 
 
 @cache
-def workload_model() -> WorkloadModel:
-    path = Path(str(resources.files("twinscope.assets").joinpath("workload.toml")))
-    return from_table(WorkloadModel, tomllib.loads(path.read_text()), where=path.name, kind="workload")
+def workload_model(name_or_path: str | Path = "dlr") -> WorkloadModel:
+    """A shipped workload model by name (``dlr``) or a workload model file by path; checked whole."""
+    return read_asset(WorkloadModel, "workload", name_or_path)
