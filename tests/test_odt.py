@@ -333,7 +333,7 @@ def test_a_pad_with_a_contact_stiffness_but_no_damping_is_an_asset_error(tmp_pat
         _scene_variant(tmp_path, scene, damping, "")
     rigid = _scene_variant(tmp_path, scene, stiffness + damping, "")
     assert rigid.pad.contact_stiffness is None and rigid.pad.contact_damping is None
-    with pytest.raises(AssetError, match=r"\[pad.contact_damping\] must be > 0"):
+    with pytest.raises(AssetError, match=r"\[pad.contact_damping\] must be a finite number > 0.0 N s/m, got 0.0"):
         _scene_variant(tmp_path, scene, damping, "contact_damping = 0.0\n")
 
 

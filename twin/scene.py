@@ -1,37 +1,51 @@
 """Scene files: where the robot, trocar, pad, pins, rings and the benchmark path are.
 
-A scene is a TOML file under ``assets/scenes/`` (or any path a user gives). Every number of the
-benchmark layout lives in such a file; this module only reads and validates it into frozen
-dataclasses. All positions are in the ``world`` frame, SI units.
+A scene is a TOML file, a shipped one by name (``assets/scenes/dlr.toml`` is ``dlr``) or any path
+(:func:`load_scene`). Every number of the benchmark layout lives in such a file; this module
+declares its tables as frozen dataclasses, one per table, read and checked by the one reader
+(:mod:`twinscope.twin.config`). All positions are in the ``world`` frame, SI units. ``[roles]``
+says which robot frame and which objects play the SCT roles, so nothing outside the data names
+this scene's objects.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass
-from importlib import resources
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
-from twinscope.twin.errors import AssetError, UnknownNameError
+from twinscope.twin import assets
+from twinscope.twin.config import check_ranges, parameter, read_asset
+from twinscope.twin.errors import ParameterError, UnknownNameError
 
 Vector3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneInfo:
+    """The ``[scene]`` table: the scene's name and what it shows."""
+
+    name: str
+    description: str
 
 
 @dataclass(frozen=True, kw_only=True)
 class RobotPlacement:
     """The robot description and where its base stands."""
 
-    urdf_path: Path
-    base_position: Vector3  # [m], world
-    base_rpy: Vector3  # [rad], fixed-axis roll, pitch, yaw
+    urdf_path: Path = parameter(key="urdf", asset="robot")  # a shipped robot's name, or a path beside the scene file
+    base_position: Vector3 = parameter("m")  # world
+    base_rpy: Vector3 = parameter("rad")  # fixed-axis roll, pitch, yaw
     tcp_frame: str
     shaft_frame: str
-    pois: tuple[str, ...]
-    seed_joint_positions: dict[str, float]  # [rad]
+    pois: tuple[str, ...] = parameter(min_items=1)
+    seed_joint_positions: dict[str, float] = parameter("rad")
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
     @property
     def T_world_base(self) -> np.ndarray:
@@ -42,18 +56,29 @@ class RobotPlacement:
 class Trocar:
     """The incision point the instrument shaft must always pass through."""
 
-    position: Vector3  # [m], world
-    axis: Vector3  # unit vector into the patient, world
-    min_tcp_depth: float  # [m], along axis
+    position: Vector3 = parameter("m")  # world
+    axis: Vector3 = parameter("-")  # into the patient, world; normalised on construction
+    min_tcp_depth: float = parameter("m", 0.0)  # along axis
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+        axis = np.array(self.axis, dtype=float)
+        norm = float(np.linalg.norm(axis))
+        if norm < 1e-9:
+            raise ParameterError(f"must not be the zero vector, got {list(self.axis)}", owner="Trocar", field="axis")
+        object.__setattr__(self, "axis", tuple(float(v) for v in axis / norm))
 
 
 @dataclass(frozen=True, kw_only=True)
 class StartPose:
     """TCP pose and gripper opening at the start of a trial."""
 
-    tcp_position: Vector3  # [m], world
-    tcp_rpy: Vector3  # [rad]
-    gripper_angle: float  # [rad]
+    tcp_position: Vector3 = parameter("m")  # world
+    tcp_rpy: Vector3 = parameter("rad")
+    gripper_angle: float = parameter("rad", 0.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
     @property
     def T_world_tcp(self) -> np.ndarray:
@@ -64,7 +89,10 @@ class StartPose:
 class Instrument:
     """Contact properties of the instrument's jaws (their geometry is in the robot description)."""
 
-    jaw_friction: float  # friction coefficient of the jaw faces
+    jaw_friction: float = parameter("-", 0.0)  # friction coefficient of the jaw faces
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -75,11 +103,17 @@ class Pad:
     ``contact_stiffness`` [N/m] and a damper of ``contact_damping`` [N s/m] (None: a rigid pad).
     """
 
-    center: Vector3  # [m], world, centre of the box
-    size: Vector3  # [m], edge lengths
-    friction: float
-    contact_stiffness: float | None = None  # [N/m] per contact point
-    contact_damping: float | None = None  # [N s/m] per contact point
+    center: Vector3 = parameter("m")  # world, centre of the box
+    size: Vector3 = parameter("m", 0.0, low_open=True)  # edge lengths
+    friction: float = parameter("-", 0.0)
+    contact_stiffness: float | None = parameter("N/m", 0.0, low_open=True, default=None)  # per contact point
+    contact_damping: float | None = parameter("N s/m", 0.0, low_open=True, default=None)  # per contact point
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+        given = [name for name in ("contact_stiffness", "contact_damping") if getattr(self, name) is not None]
+        if len(given) == 1:
+            raise ParameterError(f"needs both contact_stiffness and contact_damping, or neither; it has only {given[0]}", owner="Pad")
 
     @property
     def top_z(self) -> float:
@@ -90,8 +124,11 @@ class Pad:
 class Table:
     """The table the pad lies on: a box whose top is the pad's bottom face, centred under the pad."""
 
-    size: tuple[float, float, float]  # [m], edge lengths
-    friction: float
+    size: Vector3 = parameter("m", 0.0, low_open=True)  # edge lengths
+    friction: float = parameter("-", 0.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,9 +136,12 @@ class Pin:
     """An upright cylinder standing on the pad."""
 
     name: str
-    base: Vector3  # [m], world, centre of the pin's base
-    radius: float  # [m]
-    height: float  # [m]
+    base: Vector3 = parameter("m")  # world, centre of the pin's base
+    radius: float = parameter("m", 0.0, low_open=True)
+    height: float = parameter("m", 0.0, low_open=True)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -109,11 +149,18 @@ class Ring:
     """A torus lying flat (its axis along world z) at the start of a trial."""
 
     name: str
-    center: Vector3  # [m], world
-    major_radius: float  # [m], centre of the torus to the centre of the tube
-    tube_radius: float  # [m]
-    density: float  # [kg/m^3]
-    friction: float
+    center: Vector3 = parameter("m")  # world
+    major_radius: float = parameter("m", 0.0, low_open=True)  # centre of the torus to the centre of the tube
+    tube_radius: float = parameter("m", 0.0, low_open=True)
+    density: float = parameter("kg/m^3", 0.0, low_open=True)
+    friction: float = parameter("-", 0.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+        if self.tube_radius >= self.major_radius:
+            raise ParameterError(
+                f"must be below major_radius {self.major_radius!r} m, got {self.tube_radius!r}", owner="Ring", field="tube_radius"
+            )
 
     @property
     def mass(self) -> float:
@@ -129,12 +176,15 @@ class SinePath:
     """
 
     kind: Literal["sine"]
-    x_start: float  # [m]
-    x_end: float  # [m]
-    z: float  # [m]
-    y_center: float  # [m]
-    amplitude: float  # [m], signed
-    periods: float
+    x_start: float = parameter("m")
+    x_end: float = parameter("m")
+    z: float = parameter("m")
+    y_center: float = parameter("m")
+    amplitude: float = parameter("m")  # signed
+    periods: float = parameter("-", 0.0, low_open=True)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
     def point(self, s: np.ndarray | float) -> np.ndarray:
         """Point(s) on the path at normalised arc parameter s in [0, 1], world [m], shape (..., 3)."""
@@ -153,7 +203,10 @@ class LogFrames:
     jaws close along our x axis with the grasped ring's centre on its +x side.
     """
 
-    tcp_yaw: float = 0.0  # [rad]
+    tcp_yaw: float = parameter("rad", default=0.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
     @property
     def T_logtcp_tcp(self) -> np.ndarray:
@@ -171,25 +224,51 @@ class Roles:
 
     def objects(self) -> dict[str, str]:
         """Role -> name in the twin, as the SCOPE engine takes it."""
-        return {"tcp": self.tcp, "ring": self.ring, "goal_pin": self.goal_pin}
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 @dataclass(frozen=True, kw_only=True)
 class Scene:
-    name: str
-    description: str
-    source: Path
+    """A whole scene file: one field per table (``[scene]`` is :attr:`info`), and the file it came from."""
+
+    info: SceneInfo = parameter(key="scene")
+    source: Path  # the scene file (given by the loader, not a key in the file)
     robot: RobotPlacement
     trocar: Trocar
     start: StartPose
     instrument: Instrument
     pad: Pad
-    table: Table | None  # optional [table]; without one, what falls off the pad falls forever
-    pins: tuple[Pin, ...]
-    rings: tuple[Ring, ...]
+    table: Table | None = None  # without one, what falls off the pad falls forever
+    pins: tuple[Pin, ...] = parameter(min_items=1)
+    rings: tuple[Ring, ...] = parameter(min_items=1)
     path: SinePath
     roles: Roles
-    logs: LogFrames = LogFrames()  # optional [logs] table; identity when absent
+    logs: LogFrames = LogFrames()  # identity when absent
+
+    def __post_init__(self) -> None:
+        names = [p.name for p in self.pins] + [r.name for r in self.rings]
+        duplicates = sorted({n for n in names if names.count(n) > 1})
+        if duplicates:
+            raise ParameterError(f"object names must be unique; repeated: {', '.join(duplicates)}", owner="Scene")
+        if self.table is not None and (self.table.size[0] < self.pad.size[0] or self.table.size[1] < self.pad.size[1]):
+            raise ParameterError(
+                f"{list(self.table.size)} is smaller than the pad {list(self.pad.size)} it carries", owner="Scene", field="table.size"
+            )
+        roles = self.roles
+        if roles.tcp != self.robot.tcp_frame:
+            raise ParameterError(
+                f"is {roles.tcp!r}; it must be the robot's tcp_frame {self.robot.tcp_frame!r}", owner="Scene", field="roles.tcp"
+            )
+        for role, value, valid in (
+            ("ring", roles.ring, [r.name for r in self.rings]),
+            ("goal_pin", roles.goal_pin, [p.name for p in self.pins]),
+        ):
+            if value not in valid:
+                raise ParameterError(f"is {value!r}; valid choices are: {', '.join(valid)}", owner="Scene", field=f"roles.{role}")
+
+    @property
+    def name(self) -> str:
+        return self.info.name
 
     def pin(self, name: str) -> Pin:
         for pin in self.pins:
@@ -227,225 +306,10 @@ def homogeneous(rotation: np.ndarray, translation: Vector3 | np.ndarray) -> np.n
 
 
 def scene_names() -> list[str]:
-    """Names of the scene presets shipped in assets/scenes."""
-    folder = resources.files("twinscope.assets").joinpath("scenes")
-    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml"))
+    """Names of the shipped scenes (assets/scenes)."""
+    return assets.names("scene")
 
 
 def load_scene(name_or_path: str | Path = "dlr") -> Scene:
-    """Load a scene preset by name (``dlr``) or from a TOML file path."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        if str(name_or_path) not in scene_names():
-            raise UnknownNameError("scene", str(name_or_path), scene_names())
-        path = Path(str(resources.files("twinscope.assets").joinpath("scenes", f"{name_or_path}.toml")))
-    if not path.is_file():
-        raise AssetError(f"scene file {path} does not exist")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise AssetError(f"scene file {path} is not valid TOML: {exc}") from exc
-    return _parse_scene(data, path)
-
-
-class _Reader:
-    """Typed access to a TOML table with error messages naming the file and the key path."""
-
-    def __init__(self, data: dict[str, Any], source: Path, prefix: str = "") -> None:
-        self.data = data
-        self.source = source
-        self.prefix = prefix
-
-    def _where(self, key: str) -> str:
-        return f"{self.source.name}: [{self.prefix}{key}]" if self.prefix else f"{self.source.name}: {key}"
-
-    def _get(self, key: str) -> Any:
-        if key not in self.data:
-            raise AssetError(f"{self._where(key)} is missing")
-        return self.data[key]
-
-    def table(self, key: str) -> _Reader:
-        value = self._get(key)
-        if not isinstance(value, dict):
-            raise AssetError(f"{self._where(key)} must be a table")
-        return _Reader(value, self.source, f"{self.prefix}{key}.")
-
-    def tables(self, key: str) -> list[_Reader]:
-        value = self._get(key)
-        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value) or not value:
-            raise AssetError(f"{self._where(key)} must be a non-empty array of tables ([[{key}]])")
-        return [_Reader(v, self.source, f"{self.prefix}{key}[{i}].") for i, v in enumerate(value)]
-
-    def string(self, key: str) -> str:
-        value = self._get(key)
-        if not isinstance(value, str) or not value:
-            raise AssetError(f"{self._where(key)} must be a non-empty string, got {value!r}")
-        return value
-
-    def number(self, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-        value = self._get(key)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise AssetError(f"{self._where(key)} must be a finite number, got {value!r}")
-        if positive and value <= 0.0:
-            raise AssetError(f"{self._where(key)} must be > 0, got {value!r}")
-        if nonnegative and value < 0.0:
-            raise AssetError(f"{self._where(key)} must be >= 0, got {value!r}")
-        return float(value)
-
-    def vector3(self, key: str, *, positive: bool = False) -> Vector3:
-        value = self._get(key)
-        ok = isinstance(value, list) and len(value) == 3
-        ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
-        if not ok:
-            raise AssetError(f"{self._where(key)} must be a list of 3 finite numbers, got {value!r}")
-        if positive and min(value) <= 0.0:
-            raise AssetError(f"{self._where(key)} must have 3 positive entries, got {value!r}")
-        return (float(value[0]), float(value[1]), float(value[2]))
-
-    def strings(self, key: str) -> tuple[str, ...]:
-        value = self._get(key)
-        if not isinstance(value, list) or not value or not all(isinstance(v, str) and v for v in value):
-            raise AssetError(f"{self._where(key)} must be a non-empty list of strings, got {value!r}")
-        return tuple(value)
-
-    def number_table(self, key: str) -> dict[str, float]:
-        table = self.table(key)
-        return {name: table.number(name) for name in table.data}
-
-
-def _resolve_asset(relative: str, source: Path) -> Path:
-    """A file named in a scene: relative to the scene file's folder, else to the packaged assets."""
-    candidates = [source.parent / relative, Path(str(resources.files("twinscope.assets"))) / relative]
-    for candidate in candidates:
-        if candidate.is_file():
-            return candidate.resolve()
-    tried = ", ".join(str(c) for c in candidates)
-    raise AssetError(f"{source.name}: file {relative!r} not found (tried {tried})")
-
-
-def _parse_scene(data: dict[str, Any], source: Path) -> Scene:
-    top = _Reader(data, source)
-    meta = top.table("scene")
-
-    robot = top.table("robot")
-    urdf_path = _resolve_asset(robot.string("urdf"), source)
-    placement = RobotPlacement(
-        urdf_path=urdf_path,
-        base_position=robot.vector3("base_position"),
-        base_rpy=robot.vector3("base_rpy"),
-        tcp_frame=robot.string("tcp_frame"),
-        shaft_frame=robot.string("shaft_frame"),
-        pois=robot.strings("pois"),
-        seed_joint_positions=robot.number_table("seed_joint_positions"),
-    )
-
-    trocar_table = top.table("trocar")
-    axis = np.array(trocar_table.vector3("axis"))
-    norm = float(np.linalg.norm(axis))
-    if norm < 1e-9:
-        raise AssetError(f"{source.name}: [trocar.axis] must not be the zero vector")
-    trocar = Trocar(
-        position=trocar_table.vector3("position"),
-        axis=tuple(float(v) for v in axis / norm),  # type: ignore[arg-type]
-        min_tcp_depth=trocar_table.number("min_tcp_depth", nonnegative=True),
-    )
-
-    start_table = top.table("start")
-    start = StartPose(
-        tcp_position=start_table.vector3("tcp_position"),
-        tcp_rpy=start_table.vector3("tcp_rpy"),
-        gripper_angle=start_table.number("gripper_angle", nonnegative=True),
-    )
-
-    instrument = Instrument(jaw_friction=top.table("instrument").number("jaw_friction", nonnegative=True))
-
-    pad_table = top.table("pad")
-    compliance = [key for key in ("contact_stiffness", "contact_damping") if key in pad_table.data]
-    if len(compliance) == 1:
-        raise AssetError(f"{source.name}: [pad] needs both contact_stiffness and contact_damping, or neither; it has only {compliance[0]}")
-    pad = Pad(
-        center=pad_table.vector3("center"),
-        size=pad_table.vector3("size", positive=True),
-        friction=pad_table.number("friction", nonnegative=True),
-        contact_stiffness=pad_table.number("contact_stiffness", positive=True) if compliance else None,
-        contact_damping=pad_table.number("contact_damping", positive=True) if compliance else None,
-    )
-
-    table = None
-    if "table" in data:
-        table_table = top.table("table")
-        table = Table(size=table_table.vector3("size", positive=True), friction=table_table.number("friction", nonnegative=True))
-        if table.size[0] < pad.size[0] or table.size[1] < pad.size[1]:
-            raise AssetError(f"{source.name}: [table.size] {list(table.size)} is smaller than the pad {list(pad.size)} it carries")
-
-    pins = tuple(
-        Pin(
-            name=t.string("name"),
-            base=t.vector3("base"),
-            radius=t.number("radius", positive=True),
-            height=t.number("height", positive=True),
-        )
-        for t in top.tables("pins")
-    )
-    rings = tuple(
-        Ring(
-            name=t.string("name"),
-            center=t.vector3("center"),
-            major_radius=t.number("major_radius", positive=True),
-            tube_radius=t.number("tube_radius", positive=True),
-            density=t.number("density", positive=True),
-            friction=t.number("friction", nonnegative=True),
-        )
-        for t in top.tables("rings")
-    )
-    for ring in rings:
-        if ring.tube_radius >= ring.major_radius:
-            raise AssetError(f"{source.name}: ring {ring.name!r} has tube_radius >= major_radius")
-
-    path_table = top.table("path")
-    kind = path_table.string("kind")
-    if kind != "sine":
-        raise AssetError(f"{source.name}: [path.kind] is {kind!r}; valid kinds are: sine")
-    path = SinePath(
-        kind="sine",
-        x_start=path_table.number("x_start"),
-        x_end=path_table.number("x_end"),
-        z=path_table.number("z"),
-        y_center=path_table.number("y_center"),
-        amplitude=path_table.number("amplitude"),
-        periods=path_table.number("periods", positive=True),
-    )
-
-    logs = LogFrames()
-    if "logs" in data:
-        logs = LogFrames(tcp_yaw=top.table("logs").number("tcp_yaw"))
-
-    names = [o.name for o in (*pins, *rings)]
-    duplicates = sorted({n for n in names if names.count(n) > 1})
-    if duplicates:
-        raise AssetError(f"{source.name}: object names must be unique; repeated: {', '.join(duplicates)}")
-
-    roles_table = top.table("roles")
-    roles = Roles(tcp=roles_table.string("tcp"), ring=roles_table.string("ring"), goal_pin=roles_table.string("goal_pin"))
-    if roles.tcp != placement.tcp_frame:
-        raise AssetError(f"{source.name}: [roles.tcp] is {roles.tcp!r}; it must be the robot's tcp_frame {placement.tcp_frame!r}")
-    for key, value, valid in (("ring", roles.ring, [r.name for r in rings]), ("goal_pin", roles.goal_pin, [p.name for p in pins])):
-        if value not in valid:
-            raise AssetError(f"{source.name}: [roles.{key}] is {value!r}; valid choices are: {', '.join(valid)}")
-
-    return Scene(
-        name=meta.string("name"),
-        description=meta.string("description"),
-        source=source,
-        robot=placement,
-        trocar=trocar,
-        start=start,
-        instrument=instrument,
-        pad=pad,
-        table=table,
-        pins=pins,
-        rings=rings,
-        path=path,
-        roles=roles,
-        logs=logs,
-    )
+    """A shipped scene by name (``dlr``) or a scene file by path; checked whole (:class:`AssetError` naming file and key)."""
+    return read_asset(Scene, "scene", name_or_path, with_source=True)
