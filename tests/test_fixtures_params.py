@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+import tomllib
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from twinscope.fixtures import (
+    SIGMA7,
     AttractiveParams,
     CapsulePoi,
     ConstantScale,
@@ -23,6 +28,7 @@ from twinscope.fixtures import (
     TableScale,
     WorkspaceLimitParams,
 )
+from twinscope.twin.device import load_device
 from twinscope.twin.errors import TwinscopeError
 
 
@@ -38,23 +44,39 @@ def test_errors_belong_to_the_project_hierarchy() -> None:
     assert issubclass(FixtureParameterError, TwinscopeError)
 
 
+SIGMA7_FILE = Path(__file__).resolve().parents[1] / "assets" / "devices" / "sigma7.toml"
+
+
 @pytest.mark.parametrize(
-    ("build", "value", "limit"),
+    ("build", "value", "key"),
     [
-        (lambda: _af(stiffness=4000.5), "4000.5 N/m", "4000.0 N/m"),
-        (lambda: _af(damping=31.0), "31.0 N s/m", "30.0 N s/m"),
-        (lambda: _rf(stiffness=5000.0), "5000.0 N/m", "4000.0 N/m"),
-        (lambda: _rf(damping=30.01), "30.01 N s/m", "30.0 N s/m"),
-        (lambda: WorkspaceLimitParams(normal=(0, 0, 1), offset=0.0, stiffness=4001.0), "4001.0 N/m", "4000.0 N/m"),
-        (lambda: _af(rotational_stiffness=1.5), "1.5 N m/rad", "1.0 N m/rad"),
-        (lambda: _af(rotational_damping=0.08), "0.08 N m s/rad", "0.07 N m s/rad"),
-        (lambda: GripperWallParams(angle=0.17, force=9.0, width=0.02), "9.0 N", "8.0 N"),
+        (lambda: _af(stiffness=4000.5), "4000.5", "rendering.max_linear_stiffness"),
+        (lambda: _af(damping=31.0), "31.0", "rendering.max_linear_damping"),
+        (lambda: _rf(stiffness=5000.0), "5000.0", "rendering.max_linear_stiffness"),
+        (lambda: _rf(damping=30.01), "30.01", "rendering.max_linear_damping"),
+        (lambda: WorkspaceLimitParams(normal=(0, 0, 1), offset=0.0, stiffness=4001.0), "4001.0", "rendering.max_linear_stiffness"),
+        (lambda: _af(rotational_stiffness=1.5), "1.5", "rendering.max_angular_stiffness"),
+        (lambda: _af(rotational_damping=0.08), "0.08", "rendering.max_angular_damping"),
+        (lambda: GripperWallParams(angle=0.17, force=9.0, width=0.02), "9.0", "grip.force_limit"),
     ],
 )
-def test_values_above_the_device_limits_are_rejected_naming_value_and_limit(build, value: str, limit: str) -> None:
+def test_values_above_the_device_limits_are_rejected_naming_value_and_limit(build, value: str, key: str) -> None:
+    table, name = key.split(".")
+    limit = tomllib.loads(SIGMA7_FILE.read_text())[table][name]  # the device file is the one source of the limit
     with pytest.raises(FixtureParameterError) as info:
         build()
-    assert value in str(info.value) and limit in str(info.value) and "exceeds" in str(info.value)
+    message = str(info.value)
+    assert f"got {value}" in message and f", {limit!r}]" in message
+    assert f"{limit!r} " in message and f"is the limit of the device in sigma7.toml [{key}]" in message
+
+
+def test_the_fixture_limits_are_the_device_files() -> None:
+    data = tomllib.loads(SIGMA7_FILE.read_text())
+    assert SIGMA7.max_force == data["translation"]["force_limit"] and SIGMA7.max_torque == data["rotation"]["torque_limit"]
+    assert SIGMA7.max_gripper_force == data["grip"]["force_limit"]
+    for name, value in data["rendering"].items():
+        assert getattr(SIGMA7, name) == value
+    assert DeviceLimits.of(load_device("sigma7")) == SIGMA7
 
 
 def test_the_limits_themselves_are_accepted() -> None:
@@ -85,7 +107,8 @@ def test_the_limits_themselves_are_accepted() -> None:
         (lambda: LorentzianScale(half_distance=-1.0), "half_distance"),
         (lambda: ConstantScale(value=1.5), "ConstantScale.value"),
         (lambda: TableScale(distances=(0.0, 0.01, 0.01), scales=(1.0, 0.5, 0.2)), "strictly increasing"),
-        (lambda: TableScale(distances=(0.0, 0.01), scales=(1.0,)), "as many scales"),
+        (lambda: TableScale(distances=(0.0, 0.01), scales=(1.0,)), "TableScale.scales needs one scale per distance"),
+        (lambda: TableScale(distances=(-0.01, 0.01), scales=(1.0, 0.5)), "TableScale.distances must be 2 finite numbers >= 0.0 m"),
         (lambda: SineCurve(x_start=0.3, x_end=0.3, y_center=0.0, amplitude=0.01, periods=1.0, z=0.2), "x_end"),
         (lambda: PolynomialCurve(coefficients=((0.3,), (0.1,), (0.2,))), "single point"),
         (lambda: SplineCurve(waypoints=((0, 0, 0), (0, 0, 0), (1, 0, 0))), "repeat"),
@@ -95,7 +118,7 @@ def test_the_limits_themselves_are_accepted() -> None:
         (lambda: PipelineConfig(fade_time_constant=0.0), "fade_time_constant"),
         (lambda: PipelineConfig(force_scale=-1.0), "force_scale"),
         (lambda: PipelineConfig(passivity=PassivitySettings(alpha_max_linear=30.0)), "below the device's maximum damping"),
-        (lambda: DeviceLimits(max_force=0.0), "max_force"),
+        (lambda: dataclasses.replace(SIGMA7, max_force=0.0), "DeviceLimits.max_force must be a finite number > 0.0 N"),
     ],
 )
 def test_invalid_parameters_are_rejected_with_a_message_naming_them(build, fragment: str) -> None:
