@@ -169,7 +169,7 @@ class ScopeEngine:
                 values[condition.text] = measured
             else:
                 result = self.twin.semantic(condition.state, self._ring)
-                satisfied = (result == condition.pin) if condition.pin is not None else bool(result)
+                satisfied = (result == self.objects[condition.pin_role]) if condition.pin_role is not None else bool(result)
                 if satisfied == condition.negated:
                     return None
                 values[condition.text] = result

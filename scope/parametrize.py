@@ -16,13 +16,17 @@ scene and from the context C at the moment the state is entered:
 An attractive or path fixture takes the SCT's s_f table when it gives one, else the fixture
 library's default scale; ``height`` raises an attractive pose above its anchor [m].
 
-Fixtures whose pose does not depend on the context are built once per distinct spec and reused,
-so one that stays active across a state (or SCT) change keeps its state in the pipeline.
+The objects are the scene's roles (``[roles]``): the attractive fixtures act on the role ``tcp``'s
+frame and ``target_tube`` grasps the tube of the role ``ring``'s ring. Fixtures whose pose does not
+depend on the context are built once per distinct spec and reused, so one that stays active across a
+state (or SCT) change keeps its state in the pipeline; given a benchmark, the factory builds them
+all up front, so a parameter the scene makes invalid (a penetration depth deeper than half the pad)
+fails when the trial is set up, not when the state is entered.
 """
 
 from __future__ import annotations
 
-from typing import assert_never
+from typing import Any, assert_never
 
 import numpy as np
 
@@ -36,14 +40,16 @@ from twinscope.fixtures import (
     WorkspaceLimitParams,
 )
 from twinscope.scope.engine import ContextView
-from twinscope.scope.sct import FixtureSpec, Sct
+from twinscope.scope.sct import Benchmark, FixtureSpec, Sct, SctError
+from twinscope.twin.config import where
+from twinscope.twin.errors import ParameterError
 from twinscope.twin.scene import Scene
 
 
 def workspace_limit(scene: Scene) -> WorkspaceLimitParams:
-    """The always-on system fixture: nothing of the instrument below the pad's bottom face."""
+    """The always-on system fixture: neither the TCP nor the wrist below the pad's bottom face."""
     bottom = scene.pad.center[2] - 0.5 * scene.pad.size[2]
-    return WorkspaceLimitParams(normal=(0.0, 0.0, 1.0), offset=bottom, pois=("tcp", "wrist"))
+    return WorkspaceLimitParams(normal=(0.0, 0.0, 1.0), offset=bottom, pois=(scene.roles.tcp, "wrist"))
 
 
 def tube_point(T_world_ring: np.ndarray, major_radius: float, T_world_tcp: np.ndarray) -> np.ndarray:
@@ -70,13 +76,31 @@ def _jaws_down(T_world_tcp: np.ndarray) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+def _given(spec: FixtureSpec, *names: str) -> dict[str, Any]:
+    """The spec's values of those parameters it sets (s_f: its scale table); the others keep the fixture library's defaults."""
+    values: dict[str, Any] = {name: spec.parameters[name] for name in names if name in spec.parameters}
+    if "s_f" in names and spec.s_f is not None:
+        values["s_f"] = spec.s_f
+    return values
+
+
 class FixtureFactory:
     """Builds the fixtures of a state from its specs, the scene and the context at entry."""
 
-    def __init__(self, scene: Scene) -> None:
+    def __init__(self, scene: Scene, benchmark: Benchmark | None = None) -> None:
+        """With a benchmark, every fixture whose pose does not depend on the context is built now (and checked against the scene)."""
         self.scene = scene
-        self._major_radius = scene.ring("ring").major_radius  # [m] of the ring the SCTs' `ring` target is
+        self._tcp = scene.roles.tcp
+        self._major_radius = scene.ring(scene.roles.ring).major_radius  # [m] of the ring the SCTs' `ring` target is
         self._static: dict[tuple[object, ...], FixtureParams] = {}
+        for sct in benchmark.sequence if benchmark is not None else ():
+            for spec in sct.fixtures.values():
+                if spec.kind != "attractive":
+                    try:
+                        self._build_static(spec)
+                    except ParameterError as exc:
+                        keys = ("fixtures", spec.name, *((exc.field,) if exc.field in spec.parameters else ()))
+                        raise SctError(f"{where(sct.source, keys)} {exc.detail} (in scene {scene.name!r})") from None
 
     def build(self, sct: Sct, specs: tuple[FixtureSpec, ...], context: ContextView, T_world_tcp: np.ndarray) -> list[FixtureParams]:
         return [self._build(sct, spec, context, T_world_tcp) for spec in specs]
@@ -99,10 +123,13 @@ class FixtureFactory:
                 T_world_af=T_world_af,
                 td_af=p["td_af"],
                 rd_af=p["rd_af"],
-                poi="tcp",
-                **{k: p[k] for k in ("stiffness", "damping", "rotational_stiffness") if k in p},
-                **({} if spec.s_f is None else {"s_f": spec.s_f}),
+                poi=self._tcp,
+                **_given(spec, "stiffness", "damping", "rotational_stiffness", "s_f"),
             )
+        return self._build_static(spec)
+
+    def _build_static(self, spec: FixtureSpec) -> FixtureParams:
+        p = spec.parameters
         key = (spec.kind, spec.anchor, spec.pois, tuple(sorted(p.items())), spec.s_f)
         if key in self._static:
             return self._static[key]
@@ -117,18 +144,19 @@ class FixtureFactory:
                 dim_rf=tuple(s + 2.0 * margin for s in pad.size),  # type: ignore[arg-type]
                 pd_rf=p["pd_rf"],
                 pois=spec.pois,
-                **{k: p[k] for k in ("stiffness", "damping") if k in p},
+                **_given(spec, "stiffness", "damping"),
             )
         elif spec.kind == "path":
             built = PathParams(
                 curve=SineCurve.from_scene(self.scene.path),
                 td_af=p["td_af"],
-                poi="tcp",
-                **{k: p[k] for k in ("stiffness", "damping") if k in p},
-                **({} if spec.s_f is None else {"s_f": spec.s_f}),
+                poi=self._tcp,
+                **_given(spec, "stiffness", "damping", "s_f"),
             )
         elif spec.kind == "gripper_wall":
             built = GripperWallParams(angle=p["angle"], force=p["force"], width=p["width"])
+        elif spec.kind == "attractive":
+            raise ValueError(f"fixture {spec.name!r}: an attractive fixture's pose depends on the context")
         else:
             assert_never(spec.kind)
         self._static[key] = built

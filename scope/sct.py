@@ -1,10 +1,14 @@
 """Shared-control templates (SCTs) as data files, and their validation.
 
-An SCT file (TOML, under ``assets/sct/``) holds one skill: its reference and target (paper 001,
-Table 2), its states with the virtual fixtures active in each, and the transitions between states
-with the conditions over the context C that fire them. A benchmark file lists the SCT sequence of
-each benchmark. Loading validates everything and names the file, the key path and the valid
-choices in every message, so a broken file never fails later inside the engine.
+An SCT file (TOML) holds one skill: its reference and target roles (paper 001, Table 2), its states
+with the virtual fixtures active in each, and the transitions between states with the conditions
+over the context C that fire them. An SCT set is a folder of SCT files with a ``benchmarks.toml``
+that lists the SCT sequence of each benchmark; the shipped set is ``dlr`` (``assets/sct/dlr/``),
+any other folder is given by path (:func:`load_benchmark`). Loading a set reads every file with the
+one reader (:mod:`twinscope.twin.config`) and checks every fixture parameter against its one
+declaration in :mod:`twinscope.fixtures.params` (whose stiffness, damping and force bounds are the
+shipped sigma.7's), so a broken file fails when it loads, naming the file, the key path and what is
+valid, never later inside a trial.
 
 Conditions are short strings:
 
@@ -12,7 +16,7 @@ Conditions are short strings:
   VALUE in the quantity's SI unit (m, rad, N, N m); values out of a plausible range are rejected so
   a millimetre slip ("d < 20") is caught;
 - ``"SEMANTIC"`` or ``"not SEMANTIC"`` with SEMANTIC one of :data:`SEMANTIC_STATES`, about the SCT's
-  ring; ``"ring_on_pin == NAME"`` for a particular pin.
+  ring; ``"ring_on_pin == ROLE"`` for the pin playing a role (``goal_pin``).
 
 An attractive or path fixture may give its force scale s_f(d) as a table, ``s_f_distances`` [m]
 (strictly increasing, from 0) and ``s_f_scales`` (in [0, 1]), one scale per distance, linear in
@@ -22,27 +26,31 @@ scale applies.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
-import tomllib
 from collections import deque
 from dataclasses import dataclass
-from importlib import resources
-from itertools import pairwise
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Literal, get_args
 
-from twinscope.fixtures.params import TableScale
-from twinscope.twin.errors import TwinscopeError
+from twinscope.fixtures.params import AttractiveParams, FixtureParameterError, GripperWallParams, RepulsiveParams, TableScale
+from twinscope.fixtures.paths import PathParams
+from twinscope.twin import assets
+from twinscope.twin.config import declared_as, parameter, read_file, where
+from twinscope.twin.errors import AssetError, ParameterError
 
 
-class SctError(TwinscopeError):
-    """A shared-control template or benchmark file is malformed."""
+class SctError(AssetError):
+    """A shared-control template, a benchmarks.toml or an SCT set is malformed."""
 
 
 Skill = Literal["pick", "follow_path", "place"]
 FixtureKind = Literal["attractive", "repulsive", "path", "gripper_wall"]
 Operator = Literal["<", "<=", ">", ">="]
+PointOfInterest = Literal["tcp", "wrist", "shaft_tip", "shaft_mid"]
+POINTS_OF_INTEREST = get_args(PointOfInterest)
+PIN_ROLES = ("goal_pin",)  # the roles "ring_on_pin == ROLE" may name
 
 # Context quantities a condition can test, with their unit and the range a sane threshold lies in.
 # d* are between the SCT's reference and target, target minus reference, world axes; force and
@@ -59,48 +67,6 @@ QUANTITIES: dict[str, tuple[str, float, float]] = {
     "squeeze": ("N", 0.0, 20.0),
 }
 SEMANTIC_STATES = ("ring_grasped", "ring_on_pad", "ring_dropped", "ring_on_pin", "instrument_touching_pad")
-
-# Per fixture kind: the parameters an SCT may set (paper 001 Table 1 names), unit, range.
-FIXTURE_PARAMETERS: dict[str, dict[str, tuple[str, float, float]]] = {
-    "attractive": {
-        "td_af": ("m", 0.0, 0.05),
-        "rd_af": ("rad", 0.0, math.pi),
-        "stiffness": ("N/m", 0.0, 4000.0),
-        "rotational_stiffness": ("N m/rad", 0.0, 5.0),
-        "damping": ("N s/m", 0.0, 30.0),
-        "height": ("m", -0.1, 0.1),
-    },
-    "repulsive": {
-        "margin": ("m", 0.0, 0.05),
-        "pd_rf": ("m", 0.0, 0.02),
-        "stiffness": ("N/m", 0.0, 4000.0),
-        "damping": ("N s/m", 0.0, 30.0),
-    },
-    "path": {
-        "td_af": ("m", 0.0, 0.05),
-        "stiffness": ("N/m", 0.0, 4000.0),
-        "damping": ("N s/m", 0.0, 30.0),
-    },
-    "gripper_wall": {
-        "angle": ("rad", 0.0, 0.25),
-        "force": ("N", 0.0, 8.0),
-        "width": ("rad", 0.0, 0.1),
-    },
-}
-# The s_f(d) table of an attractive or path fixture: distances [m] (their plausible range) and scales.
-SCALE_TABLE_KINDS = ("attractive", "path")
-SCALE_TABLE_KEYS = ("s_f_distances", "s_f_scales")
-SCALE_TABLE_MAX_DISTANCE = 0.5  # [m]
-# Where a fixture sits: the SCT's target (for place: shifted so that the reference, the ring, would
-# sit on the target when the TCP is at the fixture; target_tube: the grasp point on a ring target's
-# tube), or a scene object named by kind.
-FIXTURE_ANCHORS: dict[str, tuple[str, ...]] = {
-    "attractive": ("target", "target_via_reference", "target_tube"),
-    "repulsive": ("pad",),
-    "path": ("scene_path",),
-    "gripper_wall": ("gripper",),
-}
-POINTS_OF_INTEREST = ("tcp", "wrist", "shaft_tip", "shaft_mid")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -124,7 +90,7 @@ class QuantityCondition:
 class SemanticCondition:
     state: str
     negated: bool
-    pin: str | None  # for "ring_on_pin == NAME"
+    pin_role: str | None  # for "ring_on_pin == ROLE": the role of the pin (one of PIN_ROLES)
     text: str
 
 
@@ -195,234 +161,265 @@ _QUANTITY_PATTERN = re.compile(r"^\s*([a-z_]+)\s*(<=|>=|<|>)\s*([-+0-9.eE]+)\s*$
 _SEMANTIC_PATTERN = re.compile(r"^\s*(not\s+)?([a-z_]+)\s*(?:==\s*([A-Za-z0-9_]+))?\s*$")
 
 
-def parse_condition(text: str, where: str) -> Condition:
-    """Parse one condition string; `where` names the file and key for the error message."""
+def parse_condition(text: str, location: str) -> Condition:
+    """Parse one condition string; `location` names the file and key for the error message."""
     if not isinstance(text, str):
-        raise SctError(f'{where}: a condition must be a string like "d < 0.02", got {text!r}')
+        raise SctError(f'{location}: a condition must be a string like "d < 0.02", got {text!r}')
     match = _QUANTITY_PATTERN.match(text)
     if match:
         quantity, operator, number = match.groups()
         if quantity not in QUANTITIES:
-            raise SctError(f"{where}: unknown quantity {quantity!r} in {text!r}; quantities are: {', '.join(QUANTITIES)}")
+            raise SctError(f"{location}: unknown quantity {quantity!r} in {text!r}; quantities are: {', '.join(QUANTITIES)}")
         try:
             value = float(number)
         except ValueError:
-            raise SctError(f"{where}: {number!r} in {text!r} is not a number") from None
+            raise SctError(f"{location}: {number!r} in {text!r} is not a number") from None
         unit, low, high = QUANTITIES[quantity]
         if not (math.isfinite(value) and low <= value <= high):
-            raise SctError(f"{where}: {text!r}: {value:g} {unit} is outside the plausible range [{low:g}, {high:g}] {unit} (SI units)")
+            raise SctError(f"{location}: {text!r}: {value:g} {unit} is outside the plausible range [{low:g}, {high:g}] {unit} (SI units)")
         return QuantityCondition(quantity=quantity, operator=operator, value=value, text=text.strip())  # type: ignore[arg-type]
     match = _SEMANTIC_PATTERN.match(text)
     if match:
-        negation, state, pin = match.groups()
+        negation, state, role = match.groups()
         if state not in SEMANTIC_STATES:
             if state in QUANTITIES:
-                raise SctError(f"{where}: {text!r} needs a comparison (<, <=, >, >=) and a number")
+                raise SctError(f"{location}: {text!r} needs a comparison (<, <=, >, >=) and a number")
             raise SctError(
-                f"{where}: unknown condition {text!r}; semantic states are: {', '.join(SEMANTIC_STATES)}; "
+                f"{location}: unknown condition {text!r}; semantic states are: {', '.join(SEMANTIC_STATES)}; "
                 f"quantities are: {', '.join(QUANTITIES)}"
             )
-        if pin is not None and state != "ring_on_pin":
-            raise SctError(f"{where}: only ring_on_pin takes '== PIN', got {text!r}")
-        return SemanticCondition(state=state, negated=bool(negation), pin=pin, text=text.strip())
-    raise SctError(f'{where}: cannot read condition {text!r}; write "QUANTITY OP VALUE" or "[not] SEMANTIC_STATE"')
+        if role is not None and state != "ring_on_pin":
+            raise SctError(f"{location}: only ring_on_pin takes '== ROLE', got {text!r}")
+        if role is not None and role not in PIN_ROLES:
+            raise SctError(f"{location}: {text!r} names {role!r}; ring_on_pin takes a pin's role, one of: {', '.join(PIN_ROLES)}")
+        return SemanticCondition(state=state, negated=bool(negation), pin_role=role, text=text.strip())
+    raise SctError(f'{location}: cannot read condition {text!r}; write "QUANTITY OP VALUE" or "[not] SEMANTIC_STATE"')
 
 
-class _Table:
-    """A TOML table with the file and key path for error messages, and unknown-key detection."""
-
-    def __init__(self, data: Any, source: Path, path: str) -> None:
-        if not isinstance(data, dict):
-            raise SctError(f"{source.name}: [{path}] must be a table")
-        self.data = data
-        self.source = source
-        self.path = path
-
-    def where(self, key: str | None = None) -> str:
-        full = f"{self.path}.{key}" if key and self.path else (key or self.path)
-        return f"{self.source.name}: [{full}]"
-
-    def only(self, allowed: tuple[str, ...] | list[str]) -> None:
-        for key in self.data:
-            if key not in allowed:
-                raise SctError(f"{self.where(key)} is not a known key; valid keys are: {', '.join(allowed)}")
-
-    def get(self, key: str, kind: type | tuple[type, ...], default: Any = ...) -> Any:
-        if key not in self.data:
-            if default is ...:
-                raise SctError(f"{self.where(key)} is missing")
-            return default
-        value = self.data[key]
-        if isinstance(value, bool) and bool not in (kind if isinstance(kind, tuple) else (kind,)):
-            raise SctError(f"{self.where(key)} has the wrong type: got {value!r}")
-        if not isinstance(value, kind):
-            names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
-            raise SctError(f"{self.where(key)} must be of type {names}, got {value!r}")
-        return value
-
-    def choice(self, key: str, choices: tuple[str, ...], default: Any = ...) -> str:
-        value = self.get(key, str, default)
-        if value not in choices:
-            raise SctError(f"{self.where(key)} is {value!r}; valid choices are: {', '.join(choices)}")
-        return value
-
-    def seconds(self, key: str) -> float:
-        value = float(self.get(key, (int, float), 0.0))
-        if not (math.isfinite(value) and 0.0 <= value <= 10.0):
-            raise SctError(f"{self.where(key)} must be between 0 and 10 s, got {value!r}")
-        return value
-
-    def numbers(self, key: str) -> tuple[float, ...]:
-        values = self.get(key, list)
-        if not values or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
-            raise SctError(f"{self.where(key)} must be a non-empty list of finite numbers, got {values!r}")
-        return tuple(float(v) for v in values)
-
-    def conditions(self, key: str) -> tuple[Condition, ...]:
-        values = self.get(key, list)
-        if not values:
-            raise SctError(f"{self.where(key)} must list at least one condition")
-        return tuple(parse_condition(v, self.where(key)) for v in values)
+# ------------------------------------------------------------------ the file's tables
+# A fixture's table holds its kind, where it sits and the Table-1 parameters an SCT may set, each
+# declared as the fixture parameter it sets (fixtures/params.py); where it sits: the SCT's target
+# (for place: shifted so that the reference, the ring, would sit on the target when the TCP is at the
+# fixture; target_tube: the grasp point on a ring target's tube), or a scene object named by kind.
+_CONDITIONS = 'a non-empty list of conditions like "d < 0.02" or "not ring_grasped"'
 
 
-def _scale_table(table: _Table) -> TableScale | None:
-    """The fixture's s_f table (``s_f_distances``, ``s_f_scales``); None when it gives neither key."""
-    given = [key for key in SCALE_TABLE_KEYS if key in table.data]
-    if not given:
-        return None
-    if len(given) == 1:
-        missing = next(key for key in SCALE_TABLE_KEYS if key not in given)
-        raise SctError(f"{table.where(missing)} is missing: {given[0]} needs it (one scale per distance)")
-    distances = table.numbers("s_f_distances")
-    scales = table.numbers("s_f_scales")
-    if len(scales) != len(distances):
-        raise SctError(
-            f"{table.where('s_f_scales')} has {len(scales)} values but s_f_distances has {len(distances)}; give one scale per distance"
-        )
-    if distances[0] < 0.0 or any(b <= a for a, b in pairwise(distances)):
-        raise SctError(f"{table.where('s_f_distances')} must be >= 0 and strictly increasing, got {list(distances)}")
-    if distances[-1] > SCALE_TABLE_MAX_DISTANCE:
-        raise SctError(
-            f"{table.where('s_f_distances')}: {distances[-1]:g} m is outside the plausible range [0, {SCALE_TABLE_MAX_DISTANCE:g}] m (SI units)"
-        )
-    bad = [s for s in scales if not 0.0 <= s <= 1.0]
-    if bad:
-        raise SctError(f"{table.where('s_f_scales')} must lie in [0, 1], got {bad[0]!r}")
-    return TableScale(distances=distances, scales=scales)
+@dataclass(frozen=True, kw_only=True)
+class _ScaleTable:
+    """The s_f(d) table an attractive or path fixture may give: distances (a plausible range) and scales."""
+
+    s_f_distances: tuple[float, ...] | None = parameter("m", 0.0, 0.5, min_items=1, default=None)
+    s_f_scales: tuple[float, ...] | None = declared_as(TableScale, "scales", default=None)
+    s_f: TableScale | None = dataclasses.field(init=False, default=None)
+
+    def _scale(self) -> None:
+        given = [key for key in ("s_f_distances", "s_f_scales") if getattr(self, key) is not None]
+        if len(given) == 1:
+            missing = "s_f_scales" if given == ["s_f_distances"] else "s_f_distances"
+            raise ParameterError(f"is missing: {given[0]} needs it (one scale per distance)", field=missing)
+        if given:
+            try:
+                scale = TableScale(distances=self.s_f_distances, scales=self.s_f_scales)  # type: ignore[arg-type]
+            except FixtureParameterError as exc:
+                raise ParameterError(exc.detail, field=f"s_f_{exc.field}") from None
+            object.__setattr__(self, "s_f", scale)
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise SctError(f"SCT file {path} does not exist")
-    try:
-        return tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SctError(f"{path.name} is not valid TOML: {exc}") from exc
+@dataclass(frozen=True, kw_only=True)
+class _AttractiveTable(_ScaleTable):
+    kind: Literal["attractive"]
+    anchor: Literal["target", "target_via_reference", "target_tube"] = "target"
+    td_af: float = declared_as(AttractiveParams, "td_af")
+    rd_af: float = declared_as(AttractiveParams, "rd_af")
+    stiffness: float | None = declared_as(AttractiveParams, "stiffness", default=None)
+    rotational_stiffness: float | None = declared_as(AttractiveParams, "rotational_stiffness", default=None)
+    damping: float | None = declared_as(AttractiveParams, "damping", default=None)
+    height: float = parameter("m", -0.1, 0.1, default=0.0)  # the attractive pose above its anchor
+
+    def __post_init__(self) -> None:
+        self._scale()
+
+
+@dataclass(frozen=True, kw_only=True)
+class _RepulsiveTable:
+    kind: Literal["repulsive"]
+    anchor: Literal["pad"] = "pad"
+    pois: tuple[PointOfInterest, ...] = parameter(min_items=1, default=("tcp",))
+    margin: float = parameter("m", 0.0, 0.05, default=0.0)  # the box is the anchor grown by this on every side
+    pd_rf: float = declared_as(RepulsiveParams, "pd_rf")
+    stiffness: float | None = declared_as(RepulsiveParams, "stiffness", default=None)
+    damping: float | None = declared_as(RepulsiveParams, "damping", default=None)
+
+
+@dataclass(frozen=True, kw_only=True)
+class _PathTable(_ScaleTable):
+    kind: Literal["path"]
+    anchor: Literal["scene_path"] = "scene_path"
+    td_af: float = declared_as(PathParams, "td_af")
+    stiffness: float | None = declared_as(PathParams, "stiffness", default=None)
+    damping: float | None = declared_as(PathParams, "damping", default=None)
+
+    def __post_init__(self) -> None:
+        self._scale()
+
+
+@dataclass(frozen=True, kw_only=True)
+class _GripperWallTable:
+    kind: Literal["gripper_wall"]
+    anchor: Literal["gripper"] = "gripper"
+    angle: float = declared_as(GripperWallParams, "angle")
+    force: float = declared_as(GripperWallParams, "force")
+    width: float = declared_as(GripperWallParams, "width")
+
+
+_FixtureTable = _AttractiveTable | _RepulsiveTable | _PathTable | _GripperWallTable
+_NOT_PARAMETERS = ("kind", "anchor", "pois", "s_f_distances", "s_f_scales", "s_f")
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Header:
+    """[sct]: the SCT's name and skill, its reference and target roles, its start and goal states."""
+
+    name: str
+    skill: Skill
+    reference: Literal["tcp", "ring"]
+    target: Literal["ring", "goal_pin"]
+    start: str
+    goal: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class _State:
+    fixtures: tuple[str, ...] = ()
+    skill: Skill | None = None  # the skill its samples count toward, when not the SCT's
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Transition:
+    source: str = parameter(key="from")
+    target: str = parameter(key="to")
+    when: tuple[str, ...] = parameter(min_items=1, what=_CONDITIONS)
+    dwell: float = parameter("s", 0.0, 10.0, default=0.0)  # the conditions must hold this long
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Exit:
+    to_sct: str
+    when: tuple[str, ...] = parameter(min_items=1, what=_CONDITIONS)
+    dwell: float = parameter("s", 0.0, 10.0, default=0.0)
+    source: tuple[str, ...] | None = parameter(key="from", default=None)  # None: every state
+
+
+@dataclass(frozen=True, kw_only=True)
+class _SctFile:
+    sct: _Header
+    fixtures: dict[str, _FixtureTable] = parameter(default_factory=dict)
+    states: dict[str, _State]
+    transitions: tuple[_Transition, ...] = ()
+    exits: tuple[_Exit, ...] = ()
+
+
+@dataclass(frozen=True, kw_only=True)
+class _BenchmarkEntry:
+    description: str
+    sequence: tuple[str, ...] = parameter(min_items=1)  # SCT names, each a file NAME.toml beside benchmarks.toml
+
+
+@dataclass(frozen=True, kw_only=True)
+class _BenchmarksFile:
+    benchmark: dict[str, _BenchmarkEntry]
 
 
 def load_sct(path: Path, known_scts: tuple[str, ...] = ()) -> Sct:
-    """Read and validate one SCT file. `known_scts` are the SCT names hand-overs may lead to."""
-    data = _read_toml(path)
-    top = _Table(data, path, "")
-    top.only(("sct", "fixtures", "states", "transitions", "exits"))
-    head = _Table(top.get("sct", dict), path, "sct")
-    head.only(("name", "skill", "reference", "target", "start", "goal"))
-    name = head.get("name", str)
-    skill = head.choice("skill", get_args(Skill))
-    reference = head.choice("reference", ("tcp", "ring"))
-    target = head.choice("target", ("ring", "goal_pin"))
+    """Read and check one SCT file. `known_scts` are the SCT names hand-overs may lead to."""
+    data: _SctFile = read_file(_SctFile, path, kind="SCT", error=SctError)
+    head = data.sct
+
+    def fail(keys: tuple[str | int, ...], detail: str) -> SctError:
+        return SctError(f"{where(path, keys)} {detail}")
+
+    def choice(keys: tuple[str | int, ...], value: str, valid: tuple[str, ...] | list[str]) -> str:
+        if value not in valid:
+            raise fail(keys, f"is {value!r}; valid choices are: {', '.join(valid)}")
+        return value
+
+    def conditions(keys: tuple[str | int, ...], texts: tuple[str, ...]) -> tuple[Condition, ...]:
+        return tuple(parse_condition(text, where(path, keys)) for text in texts)
 
     fixtures: dict[str, FixtureSpec] = {}
-    for fixture_name, raw in top.get("fixtures", dict, {}).items():
-        table = _Table(raw, path, f"fixtures.{fixture_name}")
-        kind = table.choice("kind", get_args(FixtureKind))
-        allowed = FIXTURE_PARAMETERS[kind]
-        table.only(("kind", "anchor", "pois", *allowed, *(SCALE_TABLE_KEYS if kind in SCALE_TABLE_KINDS else ())))
-        anchor = table.choice("anchor", FIXTURE_ANCHORS[kind], FIXTURE_ANCHORS[kind][0])
-        if anchor == "target_tube" and target != "ring":
-            raise SctError(f"{table.where('anchor')} is 'target_tube', which needs [sct.target] = 'ring', not {target!r}")
-        pois = tuple(table.get("pois", list, ["tcp"]))
-        for poi in pois:
-            if poi not in POINTS_OF_INTEREST:
-                raise SctError(f"{table.where('pois')}: unknown point of interest {poi!r}; valid ones are: {', '.join(POINTS_OF_INTEREST)}")
-        parameters = {}
-        for key, (unit, low, high) in allowed.items():
-            if key in table.data:
-                value = table.get(key, (int, float))
-                if not (math.isfinite(value) and low <= value <= high):
-                    raise SctError(f"{table.where(key)} = {value!r} {unit} is outside [{low:g}, {high:g}] {unit}")
-                parameters[key] = float(value)
-        fixtures[fixture_name] = FixtureSpec(
-            name=fixture_name,
-            kind=kind,
-            anchor=anchor,
-            pois=pois,
+    for name, table in data.fixtures.items():
+        if table.anchor == "target_tube" and head.target != "ring":
+            raise fail(("fixtures", name, "anchor"), f"is 'target_tube', which needs [sct.target] = 'ring', not {head.target!r}")
+        parameters = {
+            f.name: getattr(table, f.name)
+            for f in dataclasses.fields(table)
+            if f.name not in _NOT_PARAMETERS and getattr(table, f.name) is not None
+        }
+        fixtures[name] = FixtureSpec(
+            name=name,
+            kind=table.kind,
+            anchor=table.anchor,
+            pois=getattr(table, "pois", ("tcp",)),
             parameters=parameters,
-            s_f=_scale_table(table),  # type: ignore[arg-type]
+            s_f=getattr(table, "s_f", None),
         )
 
+    if not data.states:
+        raise fail(("states",), "must define at least one state")
     states: dict[str, tuple[str, ...]] = {}
     state_skills: dict[str, Skill] = {}
-    for state_name, raw in top.get("states", dict).items():
-        table = _Table(raw, path, f"states.{state_name}")
-        table.only(("fixtures", "skill"))
-        state_skills[state_name] = table.choice("skill", get_args(Skill), skill)  # type: ignore[assignment]
-        active = tuple(table.get("fixtures", list, []))
-        for fixture in active:
+    for name, state in data.states.items():
+        for fixture in state.fixtures:
             if fixture not in fixtures:
-                valid = ", ".join(fixtures) or "(none defined)"
-                raise SctError(f"{table.where('fixtures')}: unknown fixture {fixture!r}; fixtures are: {valid}")
-        states[state_name] = active
-    if not states:
-        raise SctError(f"{path.name}: [states] must define at least one state")
+                raise fail(
+                    ("states", name, "fixtures"), f"unknown fixture {fixture!r}; fixtures are: {', '.join(fixtures) or '(none defined)'}"
+                )
+        states[name] = state.fixtures
+        state_skills[name] = state.skill or head.skill
     state_names = tuple(states)
+    start = choice(("sct", "start"), head.start, state_names)
+    goal = choice(("sct", "goal"), head.goal, state_names)
 
-    start = head.choice("start", state_names)
-    goal = head.choice("goal", state_names)
-
-    transitions = []
-    for index, raw in enumerate(top.get("transitions", list, [])):
-        table = _Table(raw, path, f"transitions[{index}]")
-        table.only(("from", "to", "when", "dwell"))
-        transitions.append(
-            Transition(
-                source=table.choice("from", state_names),
-                target=table.choice("to", state_names),
-                conditions=table.conditions("when"),
-                dwell_s=table.seconds("dwell"),
+    transitions = tuple(
+        Transition(
+            source=choice(("transitions", i, "from"), t.source, state_names),
+            target=choice(("transitions", i, "to"), t.target, state_names),
+            conditions=conditions(("transitions", i, "when"), t.when),
+            dwell_s=t.dwell,
+        )
+        for i, t in enumerate(data.transitions)
+    )
+    exits = []
+    for i, e in enumerate(data.exits):
+        if known_scts:
+            choice(("exits", i, "to_sct"), e.to_sct, ("next", *known_scts))
+        for name in e.source or ():
+            if name not in states:
+                raise fail(("exits", i, "from"), f"unknown state {name!r}; states are: {', '.join(state_names)}")
+        exits.append(
+            Handover(
+                to_sct=e.to_sct, conditions=conditions(("exits", i, "when"), e.when), dwell_s=e.dwell, from_states=e.source or state_names
             )
         )
-    exits = []
-    for index, raw in enumerate(top.get("exits", list, [])):
-        table = _Table(raw, path, f"exits[{index}]")
-        table.only(("to_sct", "when", "dwell", "from"))
-        to_sct = table.get("to_sct", str)
-        if known_scts and to_sct not in (*known_scts, "next"):
-            raise SctError(f"{table.where('to_sct')} is {to_sct!r}; valid choices are: next, {', '.join(known_scts)}")
-        from_states = tuple(table.get("from", list, list(state_names)))
-        for state in from_states:
-            if state not in states:
-                raise SctError(f"{table.where('from')}: unknown state {state!r}; states are: {', '.join(state_names)}")
-        exits.append(Handover(to_sct=to_sct, conditions=table.conditions("when"), dwell_s=table.seconds("dwell"), from_states=from_states))
 
     _check_goal_reachable(path, start, goal, transitions)
     return Sct(
-        name=name,
-        skill=skill,  # type: ignore[arg-type]
+        name=head.name,
+        skill=head.skill,
         source=path,
-        reference=reference,
-        target=target,
+        reference=head.reference,
+        target=head.target,
         start=start,
         goal=goal,
         states=states,
         state_skills=state_skills,
         fixtures=fixtures,
-        transitions=tuple(transitions),
+        transitions=transitions,
         exits=tuple(exits),
     )
 
 
-def _check_goal_reachable(path: Path, start: str, goal: str, transitions: list[Transition]) -> None:
+def _check_goal_reachable(path: Path, start: str, goal: str, transitions: tuple[Transition, ...]) -> None:
     reached = {start}
     frontier = deque([start])
     while frontier:
@@ -437,25 +434,40 @@ def _check_goal_reachable(path: Path, start: str, goal: str, transitions: list[T
         )
 
 
-def sct_folder() -> Path:
-    return Path(str(resources.files("twinscope.assets").joinpath("sct")))
+def sct_set_names() -> list[str]:
+    """Names of the shipped SCT sets (assets/sct)."""
+    return assets.names("sct_set")
 
 
-def load_benchmark(number: int, folder: Path | None = None) -> Benchmark:
-    """The SCT sequence of benchmark `number` as listed in ``benchmarks.toml``."""
-    folder = folder or sct_folder()
+def sct_folder(name_or_path: str | Path = "dlr") -> Path:
+    """The folder of an SCT set: a shipped one by name, or a folder holding benchmarks.toml by path."""
+    return assets.locate("sct_set", name_or_path)
+
+
+def load_benchmarks(name_or_path: str | Path = "dlr") -> dict[int, Benchmark]:
+    """Every benchmark of an SCT set (shipped by name, or a folder by path), each SCT file checked whole."""
+    folder = sct_folder(name_or_path)
     path = folder / "benchmarks.toml"
-    data = _read_toml(path)
-    top = _Table(data, path, "")
-    benchmarks = _Table(top.get("benchmark", dict), path, "benchmark")
-    numbers = tuple(benchmarks.data)
-    if str(number) not in benchmarks.data:
-        raise SctError(f"unknown benchmark {number!r}; benchmarks are: {', '.join(numbers)}")
-    entry = _Table(benchmarks.data[str(number)], path, f"benchmark.{number}")
-    entry.only(("description", "sequence"))
-    names = tuple(entry.get("sequence", list))
-    scts = tuple(load_sct(folder / f"{name}.toml", known_scts=names) for name in names)
-    for name, sct in zip(names, scts, strict=True):
-        if sct.name != name:
-            raise SctError(f"{sct.source.name}: [sct.name] is {sct.name!r} but the file is listed as {name!r} in benchmarks.toml")
-    return Benchmark(number=number, description=entry.get("description", str), sequence=scts)
+    data: _BenchmarksFile = read_file(_BenchmarksFile, path, kind="benchmark list", error=SctError)
+    benchmarks: dict[int, Benchmark] = {}
+    for key, entry in data.benchmark.items():
+        if not key.isdigit() or int(key) < 1:
+            raise SctError(
+                f"{where(path, ('benchmark', key))} is not a benchmark number; benchmarks are numbered [benchmark.1], [benchmark.2], ..."
+            )
+        scts = tuple(
+            load_sct(folder / f"{name}.toml", known_scts=entry.sequence) for name in entry.sequence
+        )  # hand-overs stay in the benchmark
+        for name, sct in zip(entry.sequence, scts, strict=True):
+            if sct.name != name:
+                raise SctError(f"{sct.source.name}: [sct.name] is {sct.name!r} but the file is listed as {name!r} in benchmarks.toml")
+        benchmarks[int(key)] = Benchmark(number=int(key), description=entry.description, sequence=scts)
+    return benchmarks
+
+
+def load_benchmark(number: int, name_or_path: str | Path = "dlr") -> Benchmark:
+    """The SCT sequence of benchmark `number` in an SCT set (the whole set is loaded and checked)."""
+    benchmarks = load_benchmarks(name_or_path)
+    if number not in benchmarks:
+        raise SctError(f"unknown benchmark {number!r}; benchmarks are: {', '.join(str(n) for n in benchmarks)}")
+    return benchmarks[number]

@@ -56,9 +56,11 @@ def test_quantity_conditions_parse(text: str, expected: tuple[str, str, float]) 
 
 def test_semantic_conditions_parse() -> None:
     negated = parse_condition("not ring_grasped", "here")
-    assert negated.state == "ring_grasped" and negated.negated and negated.pin is None
-    on_pin = parse_condition("ring_on_pin == goal", "here")
-    assert on_pin.state == "ring_on_pin" and on_pin.pin == "goal" and not on_pin.negated
+    assert negated.state == "ring_grasped" and negated.negated and negated.pin_role is None
+    on_pin = parse_condition("ring_on_pin == goal_pin", "here")
+    assert on_pin.state == "ring_on_pin" and on_pin.pin_role == "goal_pin" and not on_pin.negated
+    with pytest.raises(SctError, match="here: 'ring_on_pin == goal' names 'goal'; ring_on_pin takes a pin's role, one of: goal_pin"):
+        parse_condition("ring_on_pin == goal", "here")
 
 
 # Each broken variant: (text in pick.toml, what replaces it, what the error message must say).
@@ -73,31 +75,57 @@ BROKEN_VARIANTS = [
         'fixtures = ["pad_guard", "ring_attractor", "grip_wal"]',
         "unknown fixture 'grip_wal'; fixtures are: pad_guard",
     ),
-    ("dwell = 0.3", 'dwell = "long"', "\\[transitions\\[0\\]\\.dwell\\] must be of type int or float, got 'long'"),
+    ("dwell = 0.3", 'dwell = "long"', "\\[transitions\\[0\\]\\.dwell\\] must be a finite number in \\[0.0, 10.0\\] s, got 'long'"),
     ('"d < 0.03"', '"d < 30"', "'d < 30': 30 m is outside the plausible range \\[0, 0.5\\] m"),
     ('"d > 0.04"', '"distance > 0.04"', "unknown quantity 'distance'.*quantities are: d, dxy"),
     ('"not ring_grasped"', '"not ring_flying"', "unknown condition 'not ring_flying'; semantic states are: ring_grasped"),
     ("dwell = 0.05\n", "dwel = 0.05\n", "\\[transitions\\[1\\]\\.dwel\\] is not a known key; valid keys are: from, to, when, dwell"),
-    ("stiffness = 2400.0", "stiffness = 5000.0", "\\[fixtures.ring_attractor.stiffness\\] = 5000.0 N/m is outside \\[0, 4000\\] N/m"),
+    (
+        "stiffness = 2400.0",
+        "stiffness = 5000.0",
+        "\\[fixtures.ring_attractor.stiffness\\] must be a finite number in \\[0.0, 4000.0\\] N/m, got 5000.0 "
+        "\\(4000.0 N/m is the limit of the device in sigma7.toml \\[rendering.max_linear_stiffness\\]\\)",
+    ),
+    (
+        "rotational_stiffness = 1.0",
+        "rotational_stiffness = 3.0",
+        "\\[fixtures.ring_attractor.rotational_stiffness\\] must be a finite number in \\[0.0, 1.0\\] N m/rad, got 3.0",
+    ),
     (
         'anchor = "target_tube"',
         'anchor = "ring_tube"',
         "\\[fixtures.ring_attractor.anchor\\] is 'ring_tube'; valid choices are: target, target_via_reference, target_tube",
     ),
-    ("s_f_scales = [1.0, 0.85,", "s_f_scales = [0.85,", "\\[fixtures.ring_attractor.s_f_scales\\] has 11 values but s_f_distances has 12"),
+    (
+        "s_f_scales = [1.0, 0.85,",
+        "s_f_scales = [0.85,",
+        "\\[fixtures.ring_attractor.s_f_scales\\] needs one scale per distance .*11 scales for 12 distances",
+    ),
     (
         "s_f_distances = [0.0, 0.0025,",
         "s_f_distances = [0.0, 0.0,",
-        "\\[fixtures.ring_attractor.s_f_distances\\] must be >= 0 and strictly increasing",
+        "\\[fixtures.ring_attractor.s_f_distances\\] must be strictly increasing, got \\[0.0, 0.0, 0.005",
     ),
     (
         "s_f_distances = [0.0,",
         "s_f_distances = [-0.001,",
-        "\\[fixtures.ring_attractor.s_f_distances\\] must be >= 0 and strictly increasing",
+        "\\[fixtures.ring_attractor.s_f_distances\\] must be a non-empty list of finite numbers in \\[0.0, 0.5\\] m, got \\[-0.001,",
     ),
-    ("0.025, 0.0275]", "0.025, 27.5]", "\\[fixtures.ring_attractor.s_f_distances\\]: 27.5 m is outside the plausible range \\[0, 0.5\\] m"),
-    ("s_f_scales = [1.0,", "s_f_scales = [1.5,", "\\[fixtures.ring_attractor.s_f_scales\\] must lie in \\[0, 1\\], got 1.5"),
-    ("s_f_scales = [1.0,", 's_f_scales = ["full",', "\\[fixtures.ring_attractor.s_f_scales\\] must be a non-empty list of finite numbers"),
+    (
+        "0.025, 0.0275]",
+        "0.025, 27.5]",
+        "\\[fixtures.ring_attractor.s_f_distances\\] must be a non-empty list of finite numbers in \\[0.0, 0.5\\] m, got .*, 27.5\\]",
+    ),
+    (
+        "s_f_scales = [1.0,",
+        "s_f_scales = [1.5,",
+        "\\[fixtures.ring_attractor.s_f_scales\\] must be a list of finite numbers in \\[0.0, 1.0\\], got \\[1.5,",
+    ),
+    (
+        "s_f_scales = [1.0,",
+        's_f_scales = ["full",',
+        "\\[fixtures.ring_attractor.s_f_scales\\] must be a list of finite numbers in \\[0.0, 1.0\\], got \\['full',",
+    ),
     (
         "s_f_scales = [1.0, 0.85, 0.68, 0.52, 0.37, 0.24, 0.155, 0.095, 0.052, 0.023, 0.006, 0.0]\n",
         "",
@@ -110,14 +138,30 @@ BROKEN_VARIANTS = [
         "\\[fixtures.ring_attractor.kind\\] is 'magnetic'; valid choices are: attractive, repulsive, path, gripper_wall",
     ),
     ('start = "init_state"', 'start = "begin"', "\\[sct.start\\] is 'begin'; valid choices are: init_state, start_state"),
-    ('pois = ["tcp", "wrist", "shaft_tip"]', 'pois = ["tcp", "elbow"]', "unknown point of interest 'elbow'; valid ones are: tcp, wrist"),
+    (
+        'pois = ["tcp", "wrist", "shaft_tip"]',
+        'pois = ["tcp", "elbow"]',
+        "\\[fixtures.pad_guard.pois\\] has 'elbow'; valid choices are: tcp, wrist, shaft_tip, shaft_mid",
+    ),
     (
         'to_sct = "next"',
         'to_sct = "transport"',
-        "\\[exits\\[0\\]\\.to_sct\\] is 'transport'; valid choices are: next, pick, follow_path, place",
+        "\\[exits\\[0\\]\\.to_sct\\] is 'transport'; valid choices are: next, pick, carry, place",  # benchmark 1 loads first
     ),
     ('"dxy > 0.012"]', '"dxy"]', "'dxy' needs a comparison"),
-    ('when = ["d > 0.04"]', "when = [0.04]", "a condition must be a string like"),
+    ('when = ["d > 0.04"]', "when = [0.04]", '\\[transitions\\[2\\].when\\] must be a non-empty list of conditions like "d < 0.02"'),
+    ('when = ["d > 0.04"]', "when = []", '\\[transitions\\[2\\].when\\] must be a non-empty list of conditions like "d < 0.02"'),
+    ("td_af = 0.001\n", "", "\\[fixtures.ring_attractor.td_af\\] is missing; it must be a finite number in \\[0.0, 0.05\\] m"),
+    (
+        "[states.init_state]",
+        "[state.init_state]",
+        "\\[state\\] is not a known key; valid keys are: sct, fixtures, states, transitions, exits",
+    ),
+    (
+        'skill = "pick"\nreference',
+        'skill = "picking"\nreference',
+        "\\[sct.skill\\] is 'picking'; valid choices are: pick, follow_path, place",
+    ),
     ("[sct]", "[sct", "pick.toml is not valid TOML"),
     ('goal = "valid_grasp_position"', 'goal = "placed_ring"', "\\[sct.goal\\] is 'placed_ring'; valid choices are: init_state"),
 ]

@@ -28,7 +28,7 @@ Criteria of :func:`replay_all` (issue 9): the skills in the logged order; the gr
 (``ring_grasped``), ``goal_state`` and ``placed`` entries within :data:`TIMING_TOLERANCE_S` of the
 logged ones; the ring on the goal pin at the end (over trials whose log ends in ``placed``). The
 real SCOPE entered ``ring_grasped`` as the open jaws came down to the ring, 1.5-6 s before they
-closed on it, and so does ours (``assets/sct/pick.toml``); a second timing figure compares the
+closed on it, and so does ours (``assets/sct/dlr/pick.toml``); a second timing figure compares the
 ODT's grasp, the jaws holding the ring, with the log's close of the jaws (``grasp_physical``). A
 trial that lacks a file the replay needs, or whose files are cut short, is reported and skipped.
 """

@@ -175,7 +175,7 @@ class TrialLoop:
             PipelineConfig(dt=self.dt, R_device_world=R_world_device.T, force_scale=self.teleop.params.motion_scaling),
         )
         self.pipeline.assistance = spec.assist
-        self.factory = FixtureFactory(scene)
+        self.factory = FixtureFactory(scene, self.benchmark)
         self._recorder: TrialHandle | None = None
         self.engine = ScopeEngine(self.benchmark, self.twin, objects=scene.roles.objects(), parametrize=self._parametrize)
 
