@@ -9,25 +9,26 @@ Python-2 pickles, one ``[unix_time_s, payload]`` record each. The reader
 - keeps every whole record of a truncated file and reports the truncation;
 - treats an absent file as missing data, never as an error.
 
-Study facts (groups, trial order, state-name aliases, normalisation maxima) live in
-``assets/dlr_study.toml``.
+Study facts (groups, trial order, state-name aliases, normalisation maxima, the published t-tests)
+live in a study facts file, the shipped one by name (``assets/studies/dlr.toml`` is ``dlr``) or any
+path (:func:`study_file`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import pickle
 import re
-import tomllib
 from dataclasses import dataclass
 from functools import cache
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from numpy._core.multiarray import _reconstruct  # type: ignore[attr-defined]
 
+from twinscope.twin.config import parameter, read_asset
 from twinscope.twin.errors import TwinscopeError
 
 
@@ -101,25 +102,79 @@ def read_stream(path: Path) -> LogStream:
     return LogStream(path=path, times=np.asarray(times), payloads=payloads, truncated=truncated)
 
 
+Group = Literal["test", "control"]
+Skill = Literal["pick", "follow_path", "place"]
+
+
 @dataclass(frozen=True, kw_only=True)
-class StudyFacts:
-    groups: dict[str, str]  # participant -> "test" | "control"
-    trial_order: dict[str, int]
-    state_aliases: dict[str, str]
-    normalisation: dict[str, tuple[float, float]]
+class StudyGroups:
+    """``[groups]``: the participants of each group; the control group never felt the fixtures."""
+
+    test: tuple[str, ...]
+    control: tuple[str, ...]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Normalisation:
+    """The published evaluation script's normalisation maxima per skill: (force, torque) [N, N m]."""
+
+    pick: tuple[float, float] = parameter("-", 0.0)
+    place: tuple[float, float] = parameter("-", 0.0)
+    follow_path: tuple[float, float] = parameter("-", 0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Evaluation:
+    normalisation: Normalisation
+
+
+@dataclass(frozen=True, kw_only=True)
+class PublishedTTestRow:
+    """One ``[[published_ttest]]`` row: the p-values of one cell row of the paper's table (nan where it has '-')."""
+
+    benchmark: Literal[1, 2]
+    group: Group
+    skill: Skill
+    translational: float = parameter("-", 0.0, 1.0, nan_ok=True)
+    rotational: float = parameter("-", 0.0, 1.0, nan_ok=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyFile:
+    """A study facts file: one field per table."""
+
+    groups: StudyGroups
+    trial_order: dict[str, int] = parameter("-", 1)  # folder suffix -> trial index in the protocol
+    state_aliases: dict[str, str]  # logged state name -> the SCT state name
+    evaluation: Evaluation
+    published_ttest: tuple[PublishedTTestRow, ...] = ()
 
 
 @cache
-def study_facts() -> StudyFacts:
-    path = Path(str(resources.files("twinscope.assets").joinpath("dlr_study.toml")))
-    data = tomllib.loads(path.read_text())
-    groups = {p: group for group, members in data["groups"].items() for p in members}
-    normalisation = {k: (float(v[0]), float(v[1])) for k, v in data["evaluation"]["normalisation"].items()}
+def study_file(name_or_path: str | Path = "dlr") -> StudyFile:
+    """A shipped study facts file by name (``dlr``) or by path; checked whole."""
+    return read_asset(StudyFile, "study", name_or_path)
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyFacts:
+    groups: dict[str, Group]  # participant -> group
+    trial_order: dict[str, int]
+    state_aliases: dict[str, str]
+    normalisation: dict[str, tuple[float, float]]  # skill -> (force, torque) maxima
+
+
+@cache
+def study_facts(name_or_path: str | Path = "dlr") -> StudyFacts:
+    """What the reader needs of a study facts file, keyed for lookups."""
+    data = study_file(name_or_path)
+    groups: dict[str, Group] = {p: "test" for p in data.groups.test}
+    groups.update({p: "control" for p in data.groups.control})
     return StudyFacts(
         groups=groups,
-        trial_order={k: int(v) for k, v in data["trial_order"].items()},
-        state_aliases=dict(data["state_aliases"]),
-        normalisation=normalisation,
+        trial_order=dict(data.trial_order),
+        state_aliases=dict(data.state_aliases),
+        normalisation=dataclasses.asdict(data.evaluation.normalisation),
     )
 
 
@@ -208,7 +263,7 @@ def read_trial(folder: Path) -> LoggedTrial:
     return LoggedTrial(
         folder=folder,
         participant=participant,
-        group=group,  # type: ignore[arg-type]
+        group=group,
         benchmark=2 if match["spline"] else 1,
         folder_key=key,
         trial_index=facts.trial_order[key],

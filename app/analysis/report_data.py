@@ -8,7 +8,7 @@ evaluation: benchmark one pick and place (its ``carry`` states are not evaluated
 benchmark two pick, follow_path and place. A skill a trial never reached (a log that ends early, a
 simulated trial that hit its time limit) is missing data (NaN), not zero.
 
-Normalisation maxima: the paper's fixed ones (``assets/dlr_study.toml``) for the human logs; for a
+Normalisation maxima: the paper's fixed ones (the study facts file, ``assets/studies/dlr.toml``) for the human logs; for a
 trial store, the same method with the maxima taken from the data (the largest accumulated value
 over all subjects, trials and both benchmarks; pick and place together, follow_path alone).
 
@@ -22,18 +22,16 @@ from __future__ import annotations
 
 import csv
 import math
-import tomllib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cache
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from scipy import stats
 
-from twinscope.app.analysis.dlr_logs import LogFormatError, find_trial_folders, read_trial, study_facts
+from twinscope.app.analysis.dlr_logs import LogFormatError, find_trial_folders, read_trial, study_facts, study_file
 from twinscope.app.analysis.paper_metrics import human_trial_metrics
 from twinscope.app.trials.store import DATABASE_NAME, TrialRecord, TrialStore
 from twinscope.twin.errors import TwinscopeError
@@ -322,7 +320,9 @@ def _from_logs(root: Path, folders: Sequence[Path]) -> ReportData:
                 problems.append(f"{where}: empty folder (no log files); left out")
                 continue
             if trial.group is None:
-                problems.append(f"{where}: participant {trial.participant} is in no group of assets/dlr_study.toml; left out")
+                problems.append(
+                    f"{where}: participant {trial.participant} is in no group of the study facts (assets/studies/dlr.toml); left out"
+                )
                 continue
             if trial.has("sct_data") and trial.streams["sct_data"].times.size == 0:
                 problems.append(f"{where}: sct_data.p holds no whole record: no states, nothing to report")
@@ -359,7 +359,7 @@ def _from_logs(root: Path, folders: Sequence[Path]) -> ReportData:
             )
     maxima = dict(facts.normalisation)
     ratings = tuple(
-        WorkloadRating(subject=participant, group=facts.groups[participant], benchmark=benchmark, trial_index=trial_index, rating=rating)  # type: ignore[arg-type]
+        WorkloadRating(subject=participant, group=facts.groups[participant], benchmark=benchmark, trial_index=trial_index, rating=rating)
         for (participant, benchmark, trial_index), rating in sorted(
             workload.items(), key=lambda item: (_vp_number(item[0][0]), item[0][1:])
         )
@@ -403,17 +403,12 @@ class PublishedTTest:
 
 @cache
 def published_ttests() -> tuple[PublishedTTest, ...]:
-    """The paper's table of p-values (``assets/dlr_study.toml``): the cells every report fills."""
-    path = Path(str(resources.files("twinscope.assets").joinpath("dlr_study.toml")))
-    table = tomllib.loads(path.read_text())["published_ttest"]
+    """The paper's table of p-values (the study facts file, ``assets/studies/dlr.toml``): the cells every report fills."""
     return tuple(
         PublishedTTest(
-            benchmark=int(entry["benchmark"]),
-            group=entry["group"],
-            skill=entry["skill"],
-            p={quantity: float(entry[quantity]) for quantity in QUANTITIES},
+            benchmark=row.benchmark, group=row.group, skill=row.skill, p={quantity: getattr(row, quantity) for quantity in QUANTITIES}
         )
-        for entry in table
+        for row in study_file().published_ttest
     )
 
 
