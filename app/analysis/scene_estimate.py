@@ -196,7 +196,7 @@ def grasp_height_offset(event: TrialEvents, scene: Scene) -> float:
     """
     if event.T_grasp is None:
         return 0.0
-    return scene.pad.top_z + scene.ring("ring").tube_radius + GRASP_HEIGHT - float(event.T_grasp[2, 3])
+    return scene.pad.top_z + scene.ring(scene.roles.ring).tube_radius + GRASP_HEIGHT - float(event.T_grasp[2, 3])
 
 
 def _release_center(event: TrialEvents, tcp_yaw: float, major_radius: float) -> np.ndarray:
@@ -347,7 +347,7 @@ class SceneEstimate:
 def estimate_scene(root: Path, template: str | Path = "dlr") -> SceneEstimate:
     """Estimate the layout from every trial folder under root; the template gives what the logs cannot."""
     scene = load_scene(template)
-    ring = scene.ring("ring")
+    ring = scene.ring(scene.roles.ring)
     events: list[TrialEvents] = []
     skipped: list[tuple[str, str]] = []
     for folder in find_trial_folders(Path(root)):
@@ -377,7 +377,7 @@ def estimate_scene(root: Path, template: str | Path = "dlr") -> SceneEstimate:
     centers = {e.name: ring_start_xy(e, tcp_yaw, ring.major_radius, ring.tube_radius) for e in grasped}
     center_xy = np.median(np.array(list(centers.values())), axis=0)
     pins = {e.name: _release_center(e, tcp_yaw, ring.major_radius) for e in placed}
-    clearance = ring.major_radius - ring.tube_radius - scene.pin("goal").radius
+    clearance = ring.major_radius - ring.tube_radius - scene.pin(scene.roles.goal_pin).radius
     pin_xy, inliers = consensus_point(np.array(list(pins.values())), clearance)
 
     starts = np.array([e.T_start[:3, 3] for e in events])
@@ -484,18 +484,24 @@ def scene_toml(estimate: SceneEstimate, template: Scene, data_label: str) -> str
         f"median first logged TCP position ({estimate.start_trials} trials {per})",
     )
     _set(lines, "[start]", "gripper_angle", _number(estimate.start_gripper, 3), "median first logged gripper opening")
-    _set(lines, "[pad]", "center", _vector([*_pad_xy(template_text), estimate.pad_top - pad_half]),
+    _set(lines, "[pad]", "center", _vector([*template.pad.center[:2], estimate.pad_top - pad_half]),
          f"top = median TCP height at the {n} grasps - {GRASP_HEIGHT * 1e3:.1f} mm - tube radius")  # fmt: skip
     _set(lines, "[[pins]]", "base", _vector([pin[0], pin[1], pin[2]]),
          f"within the ring's clearance ({estimate.pin_clearance_m * 1e3:.1f} mm) of the ring centre at the release in "
-         f"{estimate.goal_pin_inliers} of {n_placed} placed trials ({per}); z on the pad top", name="goal")  # fmt: skip
-    for other in ("left", "right"):
-        xy = _pin_xy(template_text, other)
-        _set(
-            lines, "[[pins]]", "base", _vector([xy[0], xy[1], pin[2]]), "x, y kept (not in the logs); z = the estimated pad top", name=other
-        )
+         f"{estimate.goal_pin_inliers} of {n_placed} placed trials ({per}); z on the pad top", name=template.roles.goal_pin)  # fmt: skip
+    for other in template.pins:
+        if other.name != template.roles.goal_pin:
+            xy = other.base[:2]
+            _set(
+                lines,
+                "[[pins]]",
+                "base",
+                _vector([xy[0], xy[1], pin[2]]),
+                "x, y kept (not in the logs); z = the estimated pad top",
+                name=other.name,
+            )
     _set(lines, "[[rings]]", "center", _vector(ring),
-         f"median ring centre at the {n} grasps ({per}); a replay puts each trial's ring at its own", name="ring")  # fmt: skip
+         f"median ring centre at the {n} grasps ({per}); a replay puts each trial's ring at its own", name=template.roles.ring)  # fmt: skip
     _set(
         lines,
         "[path]",
@@ -525,25 +531,6 @@ def scene_toml(estimate: SceneEstimate, template: Scene, data_label: str) -> str
     return text
 
 
-def _pad_xy(text: str) -> tuple[float, float]:
-    match = re.search(r"^\[pad\]\s*$(?:\n(?!\[).*)*?\ncenter\s*=\s*\[([^\]]*)\]", text, flags=re.MULTILINE)
-    if not match:
-        raise SceneEstimateError("the template scene has no [pad] center")
-    x, y, _ = (float(v) for v in match.group(1).split(","))
-    return x, y
-
-
-def _pin_xy(text: str, name: str) -> tuple[float, float]:
-    for block in text.split("[[pins]]")[1:]:
-        block = block.split("\n[")[0]
-        if re.search(rf'name\s*=\s*"{re.escape(name)}"', block):
-            match = re.search(r"base\s*=\s*\[([^\]]*)\]", block)
-            if match:
-                x, y, _ = (float(v) for v in match.group(1).split(","))
-                return x, y
-    raise SceneEstimateError(f"the template scene has no pin {name!r}")
-
-
 def describe(estimate: SceneEstimate, old: Scene) -> list[str]:
     """Lines comparing the estimate with a scene (for the command's report)."""
     path = estimate.path
@@ -552,8 +539,8 @@ def describe(estimate: SceneEstimate, old: Scene) -> list[str]:
         f"tcp_yaw {math.degrees(estimate.tcp_yaw):.0f} deg: implied goal pins agree within {estimate.pin_spread_m * 1e3:.1f} mm "
         f"(median; {estimate.pin_spread_untuned_m * 1e3:.1f} mm with the logged frame as ours)",
         f"pad top {estimate.pad_top:.4f} (was {old.pad.top_z:.4f})",
-        f"ring centre {_vector(estimate.ring_center)} (was {_vector(old.ring('ring').center)})",
-        f"goal pin {_vector(estimate.goal_pin)} (was {_vector(old.pin('goal').base)}), within the clearance "
+        f"ring centre {_vector(estimate.ring_center)} (was {_vector(old.ring(old.roles.ring).center)})",
+        f"goal pin {_vector(estimate.goal_pin)} (was {_vector(old.pin(old.roles.goal_pin).base)}), within the clearance "
         f"{estimate.pin_clearance_m * 1e3:.1f} mm of {estimate.goal_pin_inliers} of {len(estimate.placed_trials)} release positions",
         f"start {_vector(estimate.start_position)} (was {_vector(old.start.tcp_position)}); logged mean start rpy {_vector(estimate.start_rpy, 3)} "
         f"(not written, kept {_vector(old.start.tcp_rpy, 3)})",

@@ -540,8 +540,6 @@ class ScriptedTrainee:
         mapping: TeleopParameters,
         device: DeviceParameters,
         dt: float = 0.001,
-        ring: str = "ring",
-        goal_pin: str = "goal",
     ) -> None:
         if benchmark not in (1, 2):
             raise UnknownNameError("benchmark", str(benchmark), ["1", "2"])
@@ -552,8 +550,8 @@ class ScriptedTrainee:
         self.dt = dt
         self._rng = rng
         # What the trainee knows of the layout.
-        self._ring = scene.ring(ring)
-        pin_ = scene.pin(goal_pin)
+        self._ring = scene.ring(scene.roles.ring)  # the ring and the pin the task is about: the scene's roles
+        pin_ = scene.pin(scene.roles.goal_pin)
         self._pad_top = scene.pad.top_z
         self._pad_center, self._pad_size = scene.pad.center, scene.pad.size
         self._pin_xy = (pin_.base[0], pin_.base[1])
