@@ -25,7 +25,12 @@ def test_readme_gives_exactly_two_set_up_commands_and_ci_runs_the_test_one() -> 
     main_job, test_job = commands
     assert "pip install ." in main_job and "twinscope" in main_job
     assert "pytest" in test_job
-    assert test_job in (REPO_ROOT / ".ci" / "run").read_text()
+    ci = (REPO_ROOT / ".ci" / "run").read_text()
+    at = 0
+    for step in test_job.split(" && "):  # CI runs each step of the README's test command, in order (the linters between)
+        found = ci.find(step, at)
+        assert found >= 0, f".ci/run does not run {step!r} after the previous step"
+        at = found + len(step)
 
 
 def _twinscope() -> list[str]:
