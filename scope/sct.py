@@ -18,6 +18,9 @@ An attractive or path fixture may give its force scale s_f(d) as a table, ``s_f_
 (strictly increasing, from 0) and ``s_f_scales`` (in [0, 1]), one scale per distance, linear in
 between (:class:`~twinscope.fixtures.TableScale`); without them the fixture library's default
 scale applies.
+
+Use :func:`load_benchmark` for a benchmark's SCT sequence, :func:`load_sct` for one file; the keys
+of both files are described in docs/guide.md#sct.
 """
 
 from __future__ import annotations

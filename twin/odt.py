@@ -3,17 +3,14 @@
 The physics half of the digital twin (paper 001, Section 3.3): it simulates the pad, the pins and the
 rings, carries the instrument's jaws at the robot twin's TCP, and reports object poses, interaction
 wrenches and semantic states ("ring grasped", "ring on pin goal", ...). The robot twin is the master:
-the ODT never moves the robot.
+the ODT never moves the robot. Why the model is built so, with its figures: docs/calibration.md#odt.
 
 How it is modelled
 - One PyBullet client per twin (DIRECT mode, no global state), fixed step ``dt``, gravity along -z.
 - Pad: a static box whose contacts are a spring and a damper per contact point (scene [pad]
   contact_stiffness, contact_damping: silicone gives under a jaw tip); pins: static cylinders. The
-  compliance matters because the jaws follow the robot kinematically: against a rigid pad the
-  solver's penetration correction pushes the heavy clevis back with instrument_mass x contact ERP x
-  depth / dt^2 (about 20 N at 0.3 mm, an artefact of the solver, not of the pad), and on a tilted
-  jaw tip that is the grip torque, so open jaws touching the pad were forced shut onto the ring,
-  squeezed it until the jaws passed into the tube and pushed it up along them.
+  table under the pad (scene [table]) joins the physics only once a ring or the low jaws come over
+  the pad's edge.
 - A ring: a torus built from ``ring_segments`` capsules whose axes form a regular polygon of mean
   radius = the major radius (a capsule is an exact swept sphere in Bullet, so the tube radius is
   exact); a free body with the torus's mass and inertia.
@@ -28,22 +25,21 @@ How it is modelled
 - Grasp: a ring becomes grasped only when both jaws press on it with at least ``grasp_force`` while
   the gripper is commanded closed below the jaws' actual opening (for ``grasp_ticks`` ticks); the
   drives then squeeze with their full grip torque (the URDF effort) at where the jaws touch it. A fixed
-  hold constraint (pivot at the TCP) then carries the ring, as in dVRK's PyBullet simulator; the
-  jaws stay where they closed and their contacts with the ring pause, so that the squeeze does not
-  fight the constraint. The hold stands for the friction of the grasp: a load beyond the squeeze's
-  sliding capacity mu N pulls the ring out, and the hold breaks. A slip beyond ``hold_max_slip`` /
-  ``hold_max_slip_angle`` (the ring pushed onto the pad or a pin turns and slides between the jaw
-  faces) moves the ring in the grasp: while its tube is still between the faces the hold takes it
-  where it went, and breaks only once the tube has left them. The constraint itself carries the
-  torques of a grasp; a ring does not pivot in the jaws under them (the rigid constraint cannot), it
-  turns only as far as contacts push it. After a break the jaws stay at the opening they held and
-  only their contacts hold the ring, so it can slip and drop. Opening the gripper past the held
-  opening by ``release_margin`` releases it. After a hold ends, the jaws' contacts with the ring
-  come back only once jaws and ring are apart: the ring may have turned in the jaws while the hold
-  carried it, and contacts switched on inside each other would fling the light ring out.
-- Small objects are handled at the physics boundary, never by scaling the world: PyBullet's default
-  collision margin (1 mm) exceeds half a jaw's thickness (0.75 mm) and moves one of its faces by
-  0.25 mm, so every box and cylinder gets ``collision_margin`` (capsules are their own margin).
+  hold constraint (pivot at the TCP) then carries the ring; the jaws stay where they closed and
+  their contacts with the ring pause, so that the squeeze does not fight the constraint. The hold
+  stands for the friction of the grasp: a load beyond the squeeze's sliding capacity mu N pulls the
+  ring out, and the hold breaks. A slip beyond ``hold_max_slip`` / ``hold_max_slip_angle`` (the ring
+  pushed onto the pad or a pin turns and slides between the jaw faces) moves the ring in the grasp:
+  while its tube is still between the faces the hold takes it where it went, and breaks only once
+  the tube has left them. The constraint itself carries the torques of a grasp; a ring does not
+  pivot in the jaws under them (the rigid constraint cannot), it turns only as far as contacts push
+  it. After a break the jaws stay at the opening they held and only their contacts hold the ring,
+  so it can slip and drop. Opening the gripper past the held opening by ``release_margin`` releases
+  it. After a hold ends, the jaws' contacts with the ring come back only once jaws and ring are
+  apart: the ring may have turned in the jaws while the hold carried it, and contacts switched on
+  inside each other would fling the light ring out.
+- Small objects are handled at the physics boundary, never by scaling the world: every box and
+  cylinder gets ``collision_margin`` (capsules are their own margin).
 
 Legend: ``T_a_b`` is the 4x4 pose of frame b in frame a. Wrenches are ``[f; m]`` [N, N m] in world
 axes; ``wrench(ref, tar)`` is what ``tar`` exerts on ``ref``, the moment taken about ``ref``'s point:

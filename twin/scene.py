@@ -2,7 +2,8 @@
 
 A scene is a TOML file under ``assets/scenes/`` (or any path a user gives). Every number of the
 benchmark layout lives in such a file; this module only reads and validates it into frozen
-dataclasses. All positions are in the ``world`` frame, SI units.
+dataclasses. All positions are in the ``world`` frame, SI units. Use :func:`load_scene` with a
+shipped name (:func:`scene_names`) or a path; every key is described in docs/guide.md#scene.
 """
 
 from __future__ import annotations

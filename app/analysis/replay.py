@@ -1,36 +1,33 @@
 """Replay recorded human trials through the digital twin and SCOPE, and compare with the log.
 
-A logged trial (``dlr-dataset`` layout, read by :mod:`twinscope.app.analysis.dlr_logs`) holds, per cycle
-of the real system's logger, the TCP pose, the gripper opening, the real SCOPE's state and the
-fixture wrenches. The replay
+:func:`replay_trial` replays one logged trial folder (``dlr-dataset`` layout, read by
+:mod:`twinscope.app.analysis.dlr_logs`), :func:`replay_all` every trial folder under a root;
+``twinscope replay`` is the command. A logged trial holds, per cycle of the real system's logger,
+the TCP pose, the gripper opening, the real SCOPE's state and the fixture wrenches. The replay
 
-1. aligns the streams on the pose stream's clock: the logger writes one record per stream per
-   cycle, so records of equal index belong together (the published evaluation aligns them so too);
-   the other streams' own time stamps are write times (``sct_data.p``'s come in bursts of up to
-   0.4 s). Streams of another length are placed by their own time stamps instead;
+1. aligns the streams on the pose stream's clock: records of equal index belong together; streams
+   of another length are placed by their own time stamps instead;
 2. resamples pose and gripper to the 1 kHz tick (positions: monotone cubic, orientations: slerp,
    gripper: linear) and drives the twin with them through :class:`~twinscope.app.trials.trial.TrialLoop`
    (no device, no operator): the RDT tracks the logged TCP pose (turned into our TCP frame by the
    scene's ``[logs] tcp_yaw``) through the trocar, the ODT simulates the ring, SCOPE runs the
-   benchmark's SCT sequence and the fixtures are computed as in any trial. Two things come from the
-   trial's own log, because they vary between trials by more than the 3 mm tube the jaws must close
-   on: the ring's start (where the open jaws last came down onto it before the grasp,
-   :func:`ring_start`) and the height of the motion (shifted so that the grasp sits at the scene's
-   grasp height, :func:`twinscope.app.analysis.scene_estimate.grasp_height_offset`; reported as
-   ``z_offset_mm``);
+   benchmark's SCT sequence and the fixtures are computed as in any trial. The ring's start comes
+   from the trial's own log (:func:`ring_start`), and the motion is shifted vertically so that the
+   grasp sits at the scene's grasp height
+   (:func:`twinscope.app.analysis.scene_estimate.grasp_height_offset`; reported as ``z_offset_mm``);
 3. stores the result as a trial of a ``human_log`` session (not synthetic) when a store is given;
 4. compares with the log: the state and skill sequences (collapsed, aligned with
    :class:`difflib.SequenceMatcher`, plus their edit distance), the first entry of the key states,
    whether the ring ended on the goal pin, the per-skill correlation of the fixture force we compute
    with the logged one, and how closely the RDT followed the logged pose.
 
-Criteria of :func:`replay_all` (issue 9): the skills in the logged order; the grasp
-(``ring_grasped``), ``goal_state`` and ``placed`` entries within :data:`TIMING_TOLERANCE_S` of the
-logged ones; the ring on the goal pin at the end (over trials whose log ends in ``placed``). The
-real SCOPE entered ``ring_grasped`` as the open jaws came down to the ring, 1.5-6 s before they
-closed on it, and so does ours (``assets/sct/pick.toml``); a second timing figure compares the
-ODT's grasp, the jaws holding the ring, with the log's close of the jaws (``grasp_physical``). A
-trial that lacks a file the replay needs, or whose files are cut short, is reported and skipped.
+Criteria of :func:`replay_all`: the skills in the logged order; the grasp (``ring_grasped``),
+``goal_state`` and ``placed`` entries within :data:`TIMING_TOLERANCE_S` of the logged ones; the ring
+on the goal pin at the end (over trials whose log ends in ``placed``). A second timing figure
+compares the ODT's grasp, the jaws holding the ring, with the log's close of the jaws
+(``grasp_physical``). A trial that lacks a file the replay needs, or whose files are cut short, is
+reported and skipped. Why the alignment, the per-trial ring and height, and the early
+``ring_grasped``: docs/calibration.md#replay.
 """
 
 from __future__ import annotations

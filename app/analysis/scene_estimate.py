@@ -1,39 +1,28 @@
 """Estimate the benchmark scene from recorded human trials (``twinscope estimate-scene``).
 
-The DLR logs hold the TCP pose, the gripper opening, the real SCOPE's state and, for benchmark two,
-the closest point on the path spline, but not the ring or the pins. What they imply about the
-physical layout, trial by trial (all on the pose stream's clock, records aligned by index as in
-:mod:`twinscope.app.analysis.replay`):
+:func:`estimate_scene` reads a folder of logged trials (``dlr-dataset`` layout) and a template scene
+and returns a :class:`SceneEstimate`; :func:`scene_toml` writes it into the template's text, key by
+key, keeping every other key and comment and marking each written value with ``# estimate-scene:``.
 
-- The grasp: the close (opening falling below :data:`GRIPPER_CLOSED`) after the first
-  ``valid_grasp_position`` that stays closed for :data:`HOLD_MIN_S`, i.e. the one that carried the
-  ring. (The logged ``ring_grasped`` state starts 1-6 s earlier, with the jaws still open, so it does
-  not mark the grasp.) There the jaws straddle the ring's tube: the TCP sits
-  :data:`GRASP_HEIGHT` above the tube's centre, and the ring's centre lies one major radius away
-  along the jaws' closing axis, projected onto the pad.
-- The release: the first opening after the grasp, in trials whose log reaches ``placed``. A ring
-  carried rigidly in the jaws has its centre there at ``p_release + R_release R_grasp^T (c - p_grasp)``;
-  the goal pin is the point within the ring's clearance (major - tube - pin radius) of the most of
-  these (:func:`consensus_point`).
-- The closing axis in the logged TCP frame (the logs name no frame convention): the turn ``tcp_yaw``
-  about the jaws' axis that makes the implied goal-pin positions of all trials agree best (the pin
-  is fixed to the pad; the ring is set down by hand and its start varies from trial to trial). The
-  side of the axis the ring's centre lies on is folded into the turn (the jaws are symmetric).
-- The pad's top: the median grasp height minus :data:`GRASP_HEIGHT` and the tube radius; pins stand on
-  it. The ring's start: the median of the per-trial centres (a replay puts each trial's ring at its
-  own). The start position: the median first position (the mean first orientation is reported, not
-  written: the template's jaws-down start orientation is kept, which the scripted trainee and the
-  object-twin tests assume). The path: the sine ``y = y_c + A sin(2 pi (x - x0) / L)``, one period
-  from x0, least-squares fitted to the TCP in ``transition_with_spline`` states (the path our
-  fixture pulls the TCP to and our trainee moves it along); the fit to the logged closest points on
-  the real path spline (``point_on_spline_data2``) is reported beside it, or used when there are no
-  such states. The two differ: the logged TCP runs about 8 mm toward -y of the spline (the real
-  fixture's curve, so its point of interest was probably not the TCP) and the spline's one period
-  reaches beyond the ring and the pin, so it is not the TCP's path.
+The logs hold the TCP pose, the gripper opening, the real SCOPE's state and, for benchmark two, the
+closest point on the path spline, but not the ring or the pins. Per trial (on the pose stream's
+clock, records aligned by index as in :mod:`twinscope.app.analysis.replay`), :func:`trial_events`
+finds the grasp (the close after the first ``valid_grasp_position`` that stays closed for
+:data:`HOLD_MIN_S`) and, in trials whose log reaches ``placed``, the release (the first opening after
+it). From them:
 
-Values the logs cannot give (the left and right pins' positions, sizes, masses, the trocar and the
-robot base) are kept from the template scene. :func:`scene_toml` writes the estimate into the
-template's text, key by key, keeping every other key and comment.
+- the ring's centre at the grasp: one major radius from the TCP along the jaws' closing axis
+  (:func:`ring_center_at_grasp`), the TCP :data:`GRASP_HEIGHT` above the tube's centre;
+- ``tcp_yaw``, the turn about the jaws' axis from the logged TCP frame to ours: the one that makes
+  the goal-pin positions implied by the releases agree best;
+- the goal pin: the point within the ring's clearance of the most release positions
+  (:func:`consensus_point`);
+- the pad's top from the grasp heights, the ring's start and the start position as medians;
+- benchmark two's path: a sine least-squares fitted to the TCP in ``transition_with_spline``
+  states (:func:`fit_sine`), the fit to the logged spline points reported beside it.
+
+Values the logs cannot give (the other pins, sizes, masses, the trocar and the robot base) are kept
+from the template. The method's reasoning and what it found: docs/calibration.md#scene-estimate.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""SCOPE benchmark: the ODT issue's scripted benchmark-two motion watched by the SCOPE engine.
+"""SCOPE benchmark: the ODT benchmark's scripted benchmark-two motion (`pick_and_place`) watched by the SCOPE engine.
 
 Prints the visited states with their entry times, the re-entries (states entered more than once;
 the scripted motion never regrasps, so every re-entry is chatter) and the engine's per-tick cost

@@ -1,5 +1,11 @@
 """A scripted trainee: a stand-in for a person holding the haptic device.
 
+Use: ``params = TraineeParameters.from_preset("novice")`` (presets in ``assets/trainees.toml``),
+``trainee = ScriptedTrainee(params, scene, benchmark, rng, mapping=..., device=...)``, then
+:meth:`ScriptedTrainee.reset` at the start of a trial and :meth:`ScriptedTrainee.step` every tick;
+each returns the :class:`OperatorAction` on the handle. Where each preset's numbers come from:
+docs/calibration.md#trainee.
+
 What it sees
 ------------
 Each tick the caller passes an :class:`Observation` -- what the endoscope image shows: the
@@ -8,25 +14,22 @@ trainee feels its own hand on the handle). The static layout (pad, pins, the pat
 the ring's size) it knows from the scene. It never sees the SCOPE state or any fixture: assistance
 reaches it only as force on the handle, which moves its hand.
 
-Vision runs at ``vision_rate`` (video frames). The trainee acts on the frame ``visual_delay`` old
-(visual feedback delay); every position it reads carries a perception error, redrawn each
-``fixation_interval``, of standard deviation ``perception_noise + perception_noise_ratio * d``
-(d: distance from the instrument to the object looked at), ``depth_perception_factor`` times larger
-along world z (depth in the image). It reacts to surprises (the ring did not come up, the ring
-fell) ``reaction_time`` after seeing them.
+Vision runs at ``vision_rate`` (video frames). The trainee acts on the frame ``visual_delay`` old;
+every position it reads carries a perception error, redrawn each ``fixation_interval``, of standard
+deviation ``perception_noise + perception_noise_ratio * d`` (d: distance from the instrument to the
+object looked at), ``depth_perception_factor`` times larger along world z (depth in the image). It
+reacts to surprises (the ring did not come up, the ring fell) ``reaction_time`` after seeing them.
 
 What it plans
 -------------
-The intended TCP path is a sum of minimum-jerk submovements in world (Flash and Hogan 1985; Flash
-and Henis 1991); one of length L lasts ``max(min_movement_time, 1.875 L / v)``, v = ``peak_speed``
-on gross moves, ``fine_speed`` near objects. A gross move (reach, lift, to the path, transport) is
-a series of submovements of at most ``move_chunk``, each aimed at the target as seen when it
-starts, ``reaction_time`` apart (intermittent visual control); it is planned from where the TCP is
-seen, so a TCP error the servo's deadband lets stand is not carried to the next target. Its last
-submovement, the one that reaches the target, is watched closely (homing in, the current-control phase
-of an aimed movement: Woodworth 1899; Elliott, Helsen and Chua 2001): the drift so far stays as a
-posture error and the servo works with ``fine_deadband``, so the TCP arrives on the target. Phases
-(:class:`Phase`):
+The intended TCP path is a sum of minimum-jerk submovements in world; one of length L lasts
+``max(min_movement_time, 1.875 L / v)``, v = ``peak_speed`` on gross moves, ``fine_speed`` near
+objects. A gross move (reach, lift, to the path, transport) is a series of submovements of at most
+``move_chunk``, each aimed at the target as seen when it starts, ``reaction_time`` apart; it is
+planned from where the TCP is seen, so a TCP error the servo's deadband lets stand is not carried
+to the next target. Its last submovement, the one that reaches the target, is watched closely
+(homing in): the drift so far stays as a posture error and the servo works with ``fine_deadband``,
+so the TCP arrives on the target. Phases (:class:`Phase`):
 
 wait ``start_delay`` -> reach (above the grasp point on the ring's tube, the jaws across the tube,
 ``hover_height`` up) -> align (corrective submovements until the seen error is within
@@ -72,197 +75,35 @@ law as a person's hand in the browser station; device frame, at the handle origi
     f_grip = K_g (g_intent - g_handle) + D_g (dg_intent/dt - dg_handle/dt)
 
 (K = ``hand_stiffness`` ... ``grip_damping``), so a rendered force F moves the handle by about F / K
-and the TCP by s F / K before the visual servo reacts. A person does not hold the set point against
-a steady push that guides it, but lets it lead (haptic shared control: Abbink, Mulder and Boer 2012):
-the offset also follows the handle, d offset / dt = ``guidance_yield`` (p_handle - p_intent), so at
-frequencies below the yield rate the hand gives way to a fixture instead of fighting it. Without a
-rendered force the handle stays within a fraction of a millimetre of the intent and the term does
-almost nothing. Tremor is band-limited noise (a resonator at
-``tremor_frequency``, ``tremor_bandwidth`` wide, RMS ``tremor_amplitude`` per axis of the intent).
-Drift is a smoothed Ornstein-Uhlenbeck offset (time constant ``drift_time_constant``, stationary
-std per axis ``drift_amplitude`` on gross moves and ``fine_drift_amplitude`` near objects, where
-the trainee moves slowly and carefully: motor noise grows with the motor command, Harris and Wolpert
-1998); on settling into careful work the drift so far stays as a posture error for the servo to
-find.
+and the TCP by s F / K before the visual servo reacts. The set point lets a steady push lead instead
+of holding against it: the offset also follows the handle, d offset / dt = ``guidance_yield``
+(p_handle - p_intent), so at frequencies below the yield rate the hand gives way to a fixture
+instead of fighting it; without a rendered force the term does almost nothing. Tremor is
+band-limited noise (a resonator at ``tremor_frequency``, ``tremor_bandwidth`` wide, RMS
+``tremor_amplitude`` per axis of the intent). Drift is a smoothed Ornstein-Uhlenbeck offset (time
+constant ``drift_time_constant``, stationary std per axis ``drift_amplitude`` on gross moves and
+``fine_drift_amplitude`` near objects); on settling into careful work the drift so far stays as a
+posture error for the servo to find.
 
 The handle's orientation is a posture plus a wander, both world rotations of the TCP taken to the
 handle through the internal model of the mapping:
 
     R_intent = exp(R_device_world (s(t) phi_posture + phi_wander)) R_rest
 
-People do not hold the jaws straight down. The posture phi_posture is drawn once a trial: the jaws
-tilted from the vertical (heading kept) by a rotation of ``posture_tilt`` about the horizontal axis
-at ``posture_tilt_azimuth`` from world x, plus ``posture_spread`` per horizontal axis; it is the
-turn from the TCP orientation seen at the start, so the same attitude whatever the start. The
-wrist turns to it on the first reach: s(t) goes from 0 to 1 as a minimum-jerk profile over
-``posture_turn_duration``. The wander phi_wander is a smoothed Ornstein-Uhlenbeck rotation (time
-constant ``rotation_drift_time_constant``, stationary std ``rotation_drift_amplitude`` about each
-horizontal world axis -- the tilt -- and ``heading_drift_amplitude`` about world z), the same near
-objects and on gross moves (the logs show no difference). While the clutch is pressed the hand
-holds the orientation (a turn would not reach the TCP) and the turn waits, on the plan's clock.
+The posture phi_posture is drawn once a trial: the jaws tilted from the vertical (heading kept) by
+a rotation of ``posture_tilt`` about the horizontal axis at ``posture_tilt_azimuth`` from world x,
+plus ``posture_spread`` per horizontal axis; it is the turn from the TCP orientation seen at the
+start, so the same attitude whatever the start. The wrist turns to it on the first reach: s(t) goes
+from 0 to 1 as a minimum-jerk profile over ``posture_turn_duration``. The wander phi_wander is a
+smoothed Ornstein-Uhlenbeck rotation (time constant ``rotation_drift_time_constant``, stationary
+std ``rotation_drift_amplitude`` about each horizontal world axis -- the tilt -- and
+``heading_drift_amplitude`` about world z), the same near objects and on gross moves. While the
+clutch is pressed the hand holds the orientation (a turn would not reach the TCP) and the turn
+waits, on the plan's clock.
 
 Every random choice comes from the ``numpy.random.Generator`` passed in, in a fixed order: a seed
 fixes the trajectory. The per-tick arithmetic (plan, tremor, drift, offset, intent) is compiled, in
 :mod:`twinscope.app.operator.trainee_kernel`; the decisions, once a video frame, stay here.
-
-How the presets were calibrated (``assets/trainees.toml``)
------------------------------------------------------------
-Against the DLR pilot-study logs of VP3 (test group) and VP9 (control group), 20 trials, read with a
-restricted unpickler (numpy reconstruction only), TCP poses at about 160 Hz. Phases from
-``sct_data.p``: approach = start to the first ``close_to_ring*``, grasp = that to ``ring_grasped``,
-transport = that to ``goal_state``, place = that to ``placed``. Speeds from the TCP resampled at
-160 Hz and smoothed (Savitzky-Golay, 31 samples, cubic); submovements are speed peaks above 8 mm/s,
-0.3 s apart, prominence 5 mm/s. Path deviation: xy distance of the TCP from a sine fitted to VP9's
-five benchmark-two trials (x between 0.330 and 0.393 m), z as its standard deviation. Tremor: RMS of
-the 8-12 Hz band of the TCP position (3-D). ``intermediate`` is the median of both participants;
-``novice`` is VP3, slowed toward VP3's first trials (trial 1: 76.0 s and 51.8 s); ``expert``
-extrapolates beyond VP9's fastest trials (no expert was logged).
-
-What the logs show, median [range] per participant, benchmark 1 / benchmark 2:
-
-- time to ``placed`` [s]: VP9 26.8 / 30.5 [21.4-33.2]; VP3 36.6 / 49.9 [29.2-76.0]; pooled 29.2 / 36.3.
-- phases [s]: approach VP9 7.3 / 6.2, VP3 9.4 / 10.8; grasp VP9 5.4 / 4.1, VP3 9.8 / 6.6, pooled
-  7.0 / 5.0, VP3 trial 1 16.3 / 10.3; transport VP9 8.7 / 16.0, VP3 11.4 / 21.2, pooled 8.9 / 17.2,
-  VP3 trial 1 17.1 / 27.0; place VP9 4.0 / 4.4, VP3 6.6 / 6.2, pooled 5.5 / 5.0.
-- first movement (TCP faster than 5 mm/s): VP9 2.95 s [1.6-10.1], VP3 6.05 s [3.1-7.8], pooled 3.45 s.
-- submovement peak speed, 90th percentile per trial: VP9 35 mm/s [31-40], VP3 44.5 [34-61],
-  pooled 36; submovements per trial VP9 18-33, VP3 27-43.
-- median TCP speed along the path: VP9 8.8 mm/s [7.7-10.2], VP3 5.1 [3.8, 6.4].
-- path deviation, unassisted: VP9 xy 3.8 mm rms [2.0-5.2], z sd 4.0 mm [2.5-8.0]; VP3 xy 7.3, z sd
-  11.3 (one trial); VP3 assisted: xy 2.3 mm.
-- tremor: VP9 4 um [3-5], VP3 6.5 um [5-10], pooled 4.5 um.
-- gripper: largest closing rate VP9 1.85 rad/s, VP3 1.45, pooled 1.84; opening VP9 2.5, VP3 3.6,
-  pooled 2.8. Failed closes (closed > 0.3 s, reopened before the transport): 3 of 20 attempts
-  (VP9 2 of 11, VP3 1 of 9); VP3 re-entered ``valid_grasp_position`` 1.8 times a trial, VP9 1.2.
-- TCP working volume: per trial 63-82 x 46-67 x 33-53 mm; over all 16 trials with poses x 323-411,
-  y -405 to -338, z 176-231 mm. The box is tight around the path: its start (x 326.8) and trough
-  (y -401.9) lie 3.8 and 3.4 mm inside it. At the path's start (TCP x lowest while carrying, before
-  the path) people were at x 323.0-331.5, none more than 4 mm past it, assisted or not; at the
-  trough they strayed at most 7.5 mm outward (VP3, unassisted); no ring left the pad. TCP height at
-  release minus at grasp: VP9 7.5 mm [2.6-11.9].
-- TCP orientation, 16 trials with poses, written as the world rotation vector from the jaws
-  pointing straight down with the same heading: the attitude the logged pick / place fixture pulls
-  toward (the logged fixture torque lies along exactly that rotation, cosine median 1.00, 10th
-  percentile 0.98, heading taken at each state entry). Every trial starts at the system's start pose
-  (tilt VP3 29 deg, VP9 37.5 deg); the tilt settles during the reach, 10 % of the change 0.4 s after
-  the first movement, 90 % 3.05 s after it (10-90 % in 2.6 s), at the first ``close_to_ring``.
-  In the fixture states (``close_to_ring`` .. ``valid_grasp_position``, ``start_place`` ..
-  ``valid_release_position``): per-trial mean tilt VP3 8.1 deg, VP9 17.7, pooled 14.1 (per-trial
-  median 15.7), about an axis at azimuth VP3 -34, VP9 -40, pooled -38 deg from world x (the jaws
-  lean toward world +x +y); spread between trials 2.9 / 3.2 / 4.5 deg per axis (VP3 / VP9 /
-  pooled), within a trial 4.7 / 3.4 / 4.1 deg. Heading sd from the first ``close_to_ring`` on 10.4
-  / 7.6 / 8.8 deg. Orientation change over 1 s / 3 s: 3.6 / 7.3 deg rms near objects, 4.1 / 8.0
-  deg on gross moves. Angle from the fixture attitude, pick / place: median 14.8 / 16.4 deg, 90th
-  percentile 20.7 / 24.8, beyond 20 deg (0.35 rad) in 12 % / 23 % of the samples.
-- Rotational fixture torque (``fixture_forces_info1``, torques): non-zero in 42 % of the pick
-  samples (every fixture-state sample, down to angles under 5 deg) and 96 % of the place samples;
-  non-zero median 0.15 / 0.19 N m, 90th percentile 0.30 / 0.48, largest 0.46 / 0.75 (pick /
-  place); torque_sum per trial pick median 141 [14-235], place 273 [110-690]. Against the angle
-  theta the torque is about 0.57 N m/rad theta (pick) and 0.91 theta - 0.10 N m (place): the logged
-  fixture had no or a small (under 0.1 rad) rotational dead zone, where ``assets/sct`` has 0.35 rad
-  and 0.3 N m/rad (paper 001 gives no values).
-
-Each parameter and where it comes from:
-
-- ``start_delay``: the first-movement medians (novice VP3 6.05, intermediate pooled 3.45, expert
-  VP9's fastest 1.6 s).
-- ``peak_speed``: the 90th-percentile submovement peaks (novice VP3 45, intermediate pooled 35,
-  expert VP9's top 40 mm/s). ``fine_speed``, ``move_chunk``, ``reaction_time`` (the pause between
-  submovements), ``grasp_tolerance``, ``place_tolerance``, ``grasp_dwell`` and ``release_dwell``
-  were set together so that the simulated grasp, transport and place phases match the phase
-  durations above (novice: between VP3's median and its first trial); the reaction and visual
-  delays are within the literature's 0.15-0.7 s (visuomotor feedback, choice reaction).
-- ``path_speed``: the median speed along the path (novice VP3 4.5, intermediate 9, expert 11 mm/s,
-  which give simulated medians of 4.9, 9.2 and 10.6 mm/s).
-- ``drift_amplitude``, ``correction_deadband``, ``depth_perception_factor``: the unassisted path
-  deviation (xy and z); ``fine_drift_amplitude``, ``perception_noise`` (with
-  ``perception_noise_ratio``) and ``fine_deadband`` from the grasp spread and failed closes (the
-  deadband above the perception noise so the servo does not chase noise).
-- ``tremor_amplitude``: the TCP tremor band through the hand-device dynamics and the scaling; the
-  frequency is the middle of the physiological 8-12 Hz band (the logs' 160 Hz TCP shows no clear
-  peak of its own).
-- ``grip_close_duration``, ``grip_open_duration``: the largest gripper rates.
-- ``misjudged_grasp_probability``: the failed closes (logs: 3 of 20 attempts, 15%; VP3 1 of 9, VP9
-  2 of 11, too few to tell the two apart). In the object twin 9 (novice) and 11 (intermediate) of
-  16 misjudged first grasps fail (benchmark one, seeds 0-15; in the others a jaw still takes the tube);
-  other grasps rarely fail since the descent judges depth from close by (before, over-deep descents
-  squeezed the ring out and the physics made most of the failures). Novice 0.2, intermediate 0.17
-  (the novice fumbles more: VP3 re-entered ``valid_grasp_position`` 1.8 times a trial, VP9 1.2),
-  expert 0.05; the 160-trial matrix (seeds 0-19) then has 17% (novice) and 6% (intermediate) of
-  attempts fail.
-- ``release_height``: VP9's release-minus-grasp height plus the ring's resting height (tube radius);
-  ``grasp_height`` and ``hover_height`` from the instrument (TCP 1 mm short of the jaw tips) and the
-  logged slow final descent.
-- ``hand_stiffness`` and the dampings are not in the logs. A light pinch on a haptic handle is about
-  100-300 N/m at the low frequencies of guidance; we take the low end (novice 120, intermediate 110,
-  expert 100 N/m: novices co-contract more) because it sets how much a rendered force moves the TCP
-  (s F / K), and the logs' one assisted/unassisted pair (VP3: 7.3 -> 2.3 mm path deviation) and the
-  paper's roughly 60% lower deviation with assistance ask for a compliant hand. The dampings make
-  the hand-device pair well damped (zeta about 0.6). Clutch parameters: no clutching was logged
-  (paper 003 reports 2-3 clutches a task); a re-centring takes ``clutch_duration``.
-- ``guidance_yield``: the one assisted-against-unassisted pair in the logs, VP3's path deviation
-  (7.3 mm unassisted, 2.3 mm assisted, xy rms): 2 /s gave the novice 4.5 -> 1.9 mm over seeds 0-3
-  (1 /s: 4.6 -> 2.5 mm; 0: the hand fights the fixture and the deviation drops by about 10%) with
-  the fixtures of the time. The same for every preset: how people respond to guidance is not in the
-  logs by skill level. Since the path fixture follows the logged force law (1300 N/m), 2 /s gives
-  the novice 0.5 mm assisted against 4.2 mm unassisted (seeds 0-19, the follow_path phase
-  at x 0.330-0.393 m; VP3: 2.3 and 7.3) and a 72% lower follow_path force integral (the paper:
-  about 60%). 0.2-0.25 /s would give 2.6 mm (0.2 /s, seeds 0-9) and 66% (0.25 /s), but a hand that
-  yields that slowly winds its set point up against the fixture and, when the fixture lets go near
-  the path's start, lunges up to 25 mm off the path; people did not, so the rate stays at 2 /s.
-- ``posture_tilt``, ``posture_tilt_azimuth``, ``posture_spread``: the per-trial mean tilt, its
-  axis and its spread between trials (novice VP3, intermediate pooled, expert VP9: the logs show no
-  trend with skill to extrapolate). ``posture_turn_duration`` 4 s: a minimum-jerk turn reaches 90 %
-  at 0.77 of its duration, the logs at 3.05 s. ``rotation_drift_amplitude`` and
-  ``heading_drift_amplitude``: the within-trial tilt and heading sds (novice VP3, intermediate
-  pooled, expert VP9). ``rotation_drift_time_constant`` 3 s: with those amplitudes the smoothed
-  Ornstein-Uhlenbeck wander (autocorrelation (1 + s / tau) exp(-s / tau)) changes by the logged
-  3.6 deg in 1 s (tau 2.7 s) and 7.3 deg in 3 s (tau 3.1 s).
-- Gross moves planned from the seen TCP (no parameter): planned from where the plan was, the move
-  to the path's start carried what the gross deadband leaves of a drifting hand, or of one that
-  gave way to the path fixture during the lift, past the start: TCP x 316-322 mm (5-11 mm past the
-  start; 19 of the 28 trials outside the people's volume in the 160-trial matrix before the wrist
-  posture, up to 7.4 mm), where people stopped at most 3.8 mm past it. Planned from the seen TCP,
-  novice assisted, seeds 0-19: lowest TCP x median 322.0 -> 326.5 mm (people 323.0-331.5), trials
-  inside the people's volume 5 -> 16 of 20 (of the other four, two chased a ring the jaws had
-  pushed across the pad: 21 and 26 mm out).
-- Homing in, the descent's depth, a ring standing in the jaws (no parameter): before, the last
-  submovement of a gross move kept the gross deadband, so the move to the path's start and the one
-  over the pin ended up to 12 mm (novice) beyond the target (lowest TCP x on benchmark two down to
-  317 mm, highest up to 414 mm: people 323-411); the descent went to the depth judged from the hover
-  height (novice 1.3 mm std), up to 2.5 mm below the grasp height, where the jaw tips pressed into
-  the soft pad and squeezed the ring up the jaws (once 20 mm up, round the instrument) or threw it
-  17-37 mm across the pad; and a ring held standing up was carried to the pin it could not go over.
-  In the 160-trial matrix, trials inside the people's volume 142 -> 153, the worst excursion 21.5
-  -> 4.9 mm (a standing ring put down rolled toward the box's edge; the other six: four at the
-  unassisted path's trough, up to 2.6 mm, two at the assisted path's start, up to 0.7 mm).
-- Not calibrated: ``vision_rate`` (a 60 Hz video), ``fixation_interval`` (about three saccades a
-  second), ``path_step`` (6 mm: a submovement every 0.7 s at 9 mm/s), ``min_movement_time``,
-  ``correction_gain`` (2.5 /s: stable with a 0.2 s delay, gain times delay well below pi / 2),
-  ``drop_detect_distance``, ``carry_clearance``, ``retreat_height`` and
-  the rotational and grip impedances.
-
-What the presets do (device and teleoperation in the loop, the TCP where commanded -- the robot
-twin tracks to micrometres --, a kinematic stand-in for the ring instead of the physics, 20 seeds,
-median [range]; b1 / b2):
-
-- time to release [s]: novice 40.9 [34.1-72.2] / 60.8 [56.4-93.1]; intermediate 24.4 [22.8-53.9] /
-  33.5 [32.0-48.1]; expert 17.8 / 23.9. The scene starts the TCP right above the ring, the logs
-  started it 6-7 cm away: from the logs' start pose (0.377, -0.340, 0.213) the same presets take
-  48.7 / 67.0, 30.5 / 39.1 (logs pooled: 29.2 / 36.3) and 21.2 / 27.3 s.
-- intermediate, b1: grasp 6.6 s, transport 7.5 s, place 6.0 s; submovement peaks (90th percentile)
-  37-38 mm/s; b2: path deviation xy 3.1 mm rms, z sd 3.6 mm; tremor 3.9-4.6 um; gripper 1.86 / 2.79
-  rad/s; TCP volume at most 85 x 40 x 42 mm; 2-4 clutches a trial.
-- novice: path deviation xy 5.7 mm, z sd 3.8 mm; tremor 6.5 um; peaks 49-50 mm/s.
-
-In the whole twin (robot, physics, SCOPE, fixtures; ``twinscope bench trials``, seeds 0-19, median):
-
-- time to ``placed`` [s], b1 / b2, assistance on / off: novice 46.3 / 48.1, 66.0 / 70.0;
-  intermediate 29.5 / 29.6, 40.2 / 39.7 (logs: VP3 36.6 / 49.9, pooled 29.2 / 36.3).
-- path deviation, follow_path phase at x 0.330-0.393 m, xy rms [range], unassisted: novice 4.2
-  [2.2-6.2] mm, intermediate 2.4 [1.4-4.9] (logs: VP3 7.3, VP9 3.8 [2.0-5.2]); assisted 0.5 and
-  0.4 mm (VP3: 2.3).
-- failed closes: novice 17%, intermediate 6% of grasp attempts (logs: 15%).
 
 Legend: p_* positions [m], R_* rotations, v_* [m/s], world frame unless named; ``device`` is the
 haptic device's base frame, ``handle`` its handle.

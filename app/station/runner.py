@@ -1,31 +1,29 @@
 """The training station's session runner: trials in real time at 1 kHz, for the browser (`twinscope serve`).
 
-One trial at a time runs through the one trial loop (:class:`~twinscope.app.trials.trial.TrialLoop`), paced
-to the wall clock, and is stored exactly as ``twinscope trial`` stores it. The browser side
-(:mod:`twinscope.app.station.page`) only reads snapshots and sends requests.
+:class:`Station` runs one trial at a time through the one trial loop
+(:class:`~twinscope.app.trials.trial.TrialLoop`), paced to the wall clock, and stores it exactly as
+``twinscope trial`` stores it. The browser side (:mod:`twinscope.app.station.page`) only reads
+snapshots and sends requests.
 
 Processes and threads
 ---------------------
-The simulation runs in a process of its own (:func:`_sim_main`, one thread), so nothing of the web
-server (viser's event loop, the UI thread, callbacks) ever holds the interpreter lock the tick
-needs. It asks for real-time scheduling (``SCHED_FIFO``) where the system allows it, so other
-programs on the machine do not preempt a tick either. Three channels connect it to the server:
+The simulation runs in a process of its own (:func:`_sim_main`, one thread), with real-time
+scheduling (``SCHED_FIFO``) where the system allows it. Three channels connect it to the server:
 
-- requests, server -> simulation: a pipe, polled once per tick (one ``poll`` system call);
+- requests, server -> simulation: a pipe, polled once per tick;
 - snapshots, simulation -> server: a seqlock slot in shared memory (:class:`SnapshotSlot`). The
-  simulation writes a :class:`Snapshot` every :data:`SNAPSHOT_EVERY` ticks (50 Hz) and never waits
-  for a reader; a reader takes the newest whole one. The numbers (poses, forces, the loop's rate)
-  go as one float64 vector; the rest (phase, state, fixtures) is pickled only when it changes;
+  simulation writes a :class:`Snapshot` every :data:`SNAPSHOT_EVERY` ticks and never waits for a
+  reader; a reader takes the newest whole one. The numbers (poses, forces, the loop's rate) go as
+  one float64 vector; the rest (phase, state, fixtures) is pickled only when it changes;
 - events, simulation -> server: a pipe of rare, small messages (ready, started, finished, ...).
 
 Pacing (:class:`Pacer`): sleep until :data:`SPIN_S` before the tick's deadline, then spin on the
 clock; a tick that starts more than :data:`LATE_S` after its deadline is an overrun; a late tick
 leaves the schedule as it was, so the next ones start as soon as they can until the loop is back on
-time; behind by more than :data:`MAX_LAG_S`, the schedule is reset to now (a slip) instead of racing
-to catch up. The period is measured from tick start to tick start. The work between ticks is kept
-off the heavy ones: a snapshot (:class:`SnapshotSchedule`) waits for a tick that leaves
-:data:`PUBLISH_SLACK_S` before the next deadline, and the cyclic garbage collector is off during a
-trial (the tick makes no reference cycles; the collector runs once the trial has ended).
+time; behind by more than :data:`MAX_LAG_S`, the schedule is reset to now (a slip). The period is
+measured from tick start to tick start. A due snapshot (:class:`SnapshotSchedule`) waits for a tick
+that leaves :data:`PUBLISH_SLACK_S` before the next deadline, and the cyclic garbage collector is
+off during a trial. Why these choices: docs/calibration.md#station.
 
 A person holds the handle through :class:`BrowserHand`: the browser's transform gizmo is the hand's
 intent, mapped into the device frame by :class:`GizmoMapping`, and the hand's impedance turns it into

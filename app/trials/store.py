@@ -3,37 +3,24 @@
 An embedded database with no server: one SQLite file, ``trials.sqlite``, in the store folder
 (default ``./twinscope-data``). WAL journal, ``synchronous=FULL``, foreign keys on and a busy
 timeout, so several worker processes can write trials into one store at the same time while
-readers (reports) keep reading.
-
-Schema (version :data:`SCHEMA_VERSION`, kept in ``PRAGMA user_version``; ``PRAGMA application_id``
-marks the file as a twinscope store)::
-
-    sessions(session_id PK, label, source: simulated|human_log|browser, created_unix_s)
-    subjects(subject_id PK, session_id -> sessions, name, group_name: test|control|NULL,
-             parameters_json)                                   UNIQUE(session_id, name)
-    trials(trial_id PK, session_id -> sessions, subject_id -> subjects of that session | NULL,
-           benchmark: 1|2, assist, trainee, seed | NULL, scene, trial_index | NULL, synthetic,
-           status: running|complete|incomplete, status_note, outcome: placed|timeout|invalid
-           (set iff complete), n_rows, summary_json, started_unix_s, ended_unix_s,
-           writer_host, writer_pid, writer_identity)
-    events(trial_id -> trials, seq, t_s, kind, data_json)       PK(trial_id, seq)
-    metrics(trial_id -> trials, name, value | NULL for NaN)     PK(trial_id, name)
-    series(trial_id -> trials, position, name, kind: float32|float64|label, width,
-           labels_json, data BLOB)                              UNIQUE(trial_id, name)
+readers (reports) keep reading. Use: ``with TrialStore.open(folder) as store:``, then
+:meth:`TrialStore.create_session` and :meth:`TrialStore.begin_trial` (a :class:`TrialHandle`:
+``series.record`` rows, ``event``, ``finish``) to write; :meth:`TrialStore.trials`,
+:meth:`TrialStore.series`, :meth:`TrialStore.events` and :meth:`TrialStore.metrics` to read. The
+tables are in ``_SCHEMA`` below (version :data:`SCHEMA_VERSION` in ``PRAGMA user_version``;
+``PRAGMA application_id`` marks the file as a twinscope store); docs/guide.md#trial-store describes
+them for users.
 
 Time series. A trial's columns are fixed when it begins (:class:`SeriesColumn`: a name, a width such
 as 7 for a ``tcp_pose`` and a kind). Rows go into preallocated numpy buffers that double when full;
 no SQL runs per row. Text per row (the SCT state name) is a ``label`` column: small-int codes
 (uint16) plus a per-trial code table (``labels_json``, code i is ``labels[i]``), so a report can
-select samples by state with one comparison; state transitions may be recorded as events too.
-Each column is one BLOB row of ``series``, so a report reads only the columns it needs. Encoding of
-a BLOB, lossless to the bit: the column as a (width, n_rows) array of its little-endian bit
-patterns, each component delta-coded along time (unsigned, wrapping), split into byte planes, then
-zlib level 1: smooth signals shrink to a half or a third of their raw size, noise stays as it is.
-
-Why BLOBs inside SQLite rather than a columnar file per trial: the series, events, metrics, summary
-and the status flip to ``complete`` are written in ONE transaction, so a trial is either whole or
-absent; a separate file would need its own atomic rename plus a cleanup rule for orphans.
+select samples by state with one comparison. Each column is one BLOB row of ``series``, so a report
+reads only the columns it needs. Encoding of a BLOB, lossless to the bit: the column as a
+(width, n_rows) array of its little-endian bit patterns, each component delta-coded along time
+(unsigned, wrapping), split into byte planes, then zlib level 1. The series, events, metrics,
+summary and the status flip to ``complete`` are written in ONE transaction, so a trial is either
+whole or absent.
 
 Crash and concurrency rules.
 

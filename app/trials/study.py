@@ -1,21 +1,24 @@
 """Study protocols with a synthetic cohort: `twinscope study --protocol paper`.
 
+Use: :func:`plan_study` makes a :class:`StudyPlan` (subjects, their parameters and every trial's
+spec), :func:`run_study` runs it in worker processes into a trial store.
+
 The ``paper`` protocol is paper 001's pilot study (Section 4.1): the subjects are split into a test
 and a control group, half each (S01, S03, ... test; S02, S04, ... control); every subject does five
 trials of benchmark one, then five of benchmark two. The test group feels the fixtures in trials
 2-4 and not in trials 1 and 5; the control group never feels them (they are computed and recorded,
 not rendered, as in the study).
 
-Subjects differ and learn after the documented model in ``assets/cohort.toml`` (an assumption; see
-that file): a trainee preset drawn per subject, log-normal jitter on a few
-:class:`~twinscope.app.operator.trainee.TraineeParameters`, and an exponential practice curve over the trials,
-applied through ``TrialSpec.trainee_overrides``.
+Subjects differ and learn after the model in ``assets/cohort.toml`` (an assumption; the file
+documents it, docs/calibration.md#cohort says where it stands): a trainee preset drawn per subject,
+log-normal jitter on a few :class:`~twinscope.app.operator.trainee.TraineeParameters`, and an
+exponential practice curve over the trials, applied through ``TrialSpec.trainee_overrides``.
 
 Reproducibility: every random choice comes from a ``numpy.random.Generator`` seeded from the study
 seed (a subject's from ``SeedSequence([seed, 0, subject])``), and each trial's seed from
 ``SeedSequence([seed, 1, subject, benchmark, trial_index])``, so the trials do not depend on how many
 worker processes run them or in which order. Each worker opens its own trial store and commits each
-trial in one transaction when it ends (app/trials/store.py), so a crash loses only the trials in progress.
+trial in one transaction when it ends, so a crash loses only the trials in progress.
 """
 
 from __future__ import annotations
