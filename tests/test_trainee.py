@@ -501,7 +501,7 @@ def test_the_trainee_reads_neither_scope_nor_fixtures() -> None:
         "twinscope.twin.numerics", "twinscope.twin.scene",
     }  # fmt: skip
     for module in ("trainee", "trainee_kernel", "hand", "device_kernel"):
-        source = Path(__file__).resolve().parents[1] / "app" / f"{module}.py"
+        source = Path(__file__).resolve().parents[1] / "app" / "operator" / f"{module}.py"
         imported = set()
         for node in ast.walk(ast.parse(source.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module:
