@@ -289,27 +289,42 @@ def test_a_target_deeper_than_the_instrument_reaches_is_pulled_back(robot: Robot
     assert state.rcm_error < 1e-6  # still through the trocar
 
 
-@pytest.mark.parametrize(("low", "high"), [(0.0, 1e-5), (1e-5, 1e-2), (1e-2, 3.0), (math.pi - 2e-3, math.pi)])
-def test_the_compiled_rotation_log_matches_pinocchio_from_zero_to_a_half_turn(low: float, high: float) -> None:
-    rng = np.random.default_rng(7)
-    out = np.empty(3)
-    for _ in range(200):
-        axis = rng.standard_normal(3)
-        angle = rng.uniform(low, high)
-        R = pin.exp3(angle * axis / np.linalg.norm(axis))
-        ik_kernel.log3(R, out)
-        np.testing.assert_allclose(out, pin.log3(R), rtol=0.0, atol=1e-12)
-
-
 def test_the_compiled_cholesky_solve_matches_numpy() -> None:
     rng = np.random.default_rng(3)
     J = rng.standard_normal((8, 9))
     L = np.empty((8, 8))
-    manipulability = ik_kernel.fill_and_factor(
-        np.vstack([J[:6], np.zeros((6, 9))]), np.vstack([J[6:], np.zeros((4, 9))]), np.arange(9), np.zeros(3), np.empty((8, 9)), L
-    )
+    manipulability = ik_kernel.factor(J, L)
     M = J @ J.T
     assert manipulability == pytest.approx(math.sqrt(np.linalg.det(M)), rel=1e-10)
     b, x = rng.standard_normal(8), np.empty(8)
     ik_kernel.cholesky_solve(L, b, x)
     np.testing.assert_allclose(x, np.linalg.solve(M, b), rtol=1e-10)
+
+
+def test_wrench_mapping_matches_pinocchios_frame_jacobians_at_every_posture(robot: RobotTwin, scene: Scene) -> None:
+    """Eq. (1) from data.J and the joint supports against J_poi^T w through pin.getFrameJacobian, solved by NumPy.
+
+    The robot moves first: the mapping reads Pinocchio's data.J, which must follow the posture.
+    """
+    rng = np.random.default_rng(17)
+    T0 = scene.start.T_world_tcp
+    for k in range(40):
+        T = T0.copy()
+        T[:3, 3] += (0.01 * math.sin(0.05 * k), 0.01 * math.cos(0.05 * k) - 0.01, 0.002 * k / 40)
+        robot.step(T, 0.1)
+    model, data = robot.model, robot.data
+    J_a = robot.augmented_jacobian()
+    active = robot._active
+    for frame in ("tcp", "wrist", "shaft_mid", "shaft_base", "shaft_tip"):
+        frame_id = robot.frame_id(frame)
+        pin.updateFramePlacement(model, data, frame_id)
+        J_frame = pin.getFrameJacobian(model, data, frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, active]
+        origin = data.oMf[frame_id].translation
+        for with_point in (False, True):
+            w = rng.normal(0.0, 1.0, 6) * np.array([1, 1, 1, 0.05, 0.05, 0.05])
+            point = origin + rng.normal(0.0, 0.02, 3) if with_point else None
+            m_origin = w[3:] + (np.cross(point - origin, w[:3]) if with_point else 0.0)  # the moment about the frame origin
+            tau = J_frame.T @ np.concatenate([w[:3], m_origin])
+            expected = np.linalg.solve(J_a @ J_a.T, J_a @ tau)
+            w_tcp, w_trocar = robot.map_wrench_to_tcp(frame, w, point)
+            np.testing.assert_allclose(np.concatenate([w_tcp, w_trocar]), expected, rtol=1e-9, atol=1e-11)

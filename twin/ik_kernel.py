@@ -1,11 +1,16 @@
-"""The arithmetic of the RDT's tick, compiled (numba): augmented Jacobian, its factor, one IK step.
+"""The arithmetic of the RDT, compiled (numba): augmented Jacobian, its factor, one IK step, eq. (1).
 
-Each function works on small arrays in place of a dozen NumPy and LAPACK calls, each of which costs
-more in call overhead than in arithmetic at these sizes (8 x 9). The maths is that of
-:mod:`twinscope.twin.rdt`, which calls these; see its docstring for J_a and the task.
+The IK's settings, its per-posture quantities and its per-tick results are one record of the
+structured dtype :data:`IK`, read and written by field name; :class:`~twinscope.twin.rdt.RobotTwin`
+keeps one (an array of one record, ``ik``) and every function here takes it. The maths is that of
+:mod:`twinscope.twin.rdt`; see its docstring for J_a and the task.
 
-Legend: J_a (8 x n) rows [v_tcp; w_tcp; v_trocar (shaft x, y)], world axes; L the lower Cholesky
-factor of J_a J_a^T; e the task error [p_des - p; log(R_des R^T); trocar lateral offset] [m, rad].
+Legend: J_world is Pinocchio's ``data.J`` after ``computeJointJacobians``: 6 x nv, world axes, each
+column the twist [v; w] of the joint's body at the world origin (the velocity of a body point p is
+v + w x p). J_a (8 x 9) rows [v_tcp; w_tcp; v_trocar (shaft x, y)], world axes; L the lower
+Cholesky factor of J_a J_a^T; e the task error [p_des - p; log(R_des R^T); trocar lateral offset]
+[m, rad]. Columns c = 0..8 are the motion joints (7 arm, 2 wrist), ``columns[c]`` their index in q
+and in J_world.
 """
 
 from __future__ import annotations
@@ -15,32 +20,44 @@ import math
 import numpy as np
 from numba import njit
 
+from twinscope.twin.spatial import cross, log3
 
-@njit(cache=True)
-def log3(R: np.ndarray, out: np.ndarray) -> None:
-    """Rotation vector [rad] of a rotation matrix, into out (3,); exact near 0 and near pi."""
-    vx, vy, vz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]  # 2 sin(angle) axis
-    cos_angle = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
-    angle = math.atan2(0.5 * math.sqrt(vx * vx + vy * vy + vz * vz), cos_angle)
-    if angle < 1e-4:  # sin(angle) / angle = 1 - angle^2 / 6
-        scale = 0.5 * (1.0 + angle * angle / 6.0)
-        out[0], out[1], out[2] = scale * vx, scale * vy, scale * vz
-    elif angle < math.pi - 1e-3:
-        scale = 0.5 * angle / math.sin(angle)
-        out[0], out[1], out[2] = scale * vx, scale * vy, scale * vz
-    else:  # near a half turn: the axis from the symmetric part, (R + R^T) / 2 - cos I = (1 - cos) a a^T
-        k = 0
-        if R[1, 1] > R[k, k]:
-            k = 1
-        if R[2, 2] > R[k, k]:
-            k = 2
-        bx = 0.5 * (R[0, k] + R[k, 0]) - (cos_angle if k == 0 else 0.0)
-        by = 0.5 * (R[1, k] + R[k, 1]) - (cos_angle if k == 1 else 0.0)
-        bz = 0.5 * (R[2, k] + R[k, 2]) - (cos_angle if k == 2 else 0.0)
-        norm = math.sqrt(bx * bx + by * by + bz * bz)
-        if bx * vx + by * vy + bz * vz < 0.0:  # the skew part is 2 sin(angle) a, sin(angle) >= 0
-            norm = -norm
-        out[0], out[1], out[2] = angle * bx / norm, angle * by / norm, angle * bz / norm
+MOTION_JOINTS = 9  # 7 arm joints and the 2 wrist joints; the jaws are not part of the task
+TASK_ROWS = 8  # [v_tcp (3); w_tcp (3); v_trocar (shaft x, y)]
+
+IK = np.dtype(
+    [
+        # set up once
+        ("columns", np.int64, MOTION_JOINTS),  # the motion joints' index in q and in J_world
+        ("tcp_support", np.uint8, MOTION_JOINTS),  # 1 for the motion joints that move the TCP (numba has no bool sub-arrays)
+        ("shaft_support", np.uint8, MOTION_JOINTS),  # ... and the shaft
+        ("r_trocar", np.float64, 3),  # trocar point [m], world
+        ("q_lower", np.float64, MOTION_JOINTS),  # position limits [rad]
+        ("q_upper", np.float64, MOTION_JOINTS),
+        ("inv_step_limit", np.float64, MOTION_JOINTS),  # 1 / (velocity limit x dt) [1/rad]
+        ("pull", np.float64, MOTION_JOINTS),  # null-space pull toward q_rest per tick (negative, per joint) [1]
+        ("q_rest", np.float64, MOTION_JOINTS),  # the rest posture the pull goes to [rad]
+        ("max_tcp_step_sq", np.float64),  # largest TCP step per tick, squared [m^2]
+        ("max_rotation_step_sq", np.float64),  # largest TCP rotation per tick, squared [rad^2]
+        ("damping_max", np.float64),  # largest damping lambda of the damped least squares
+        ("manipulability_threshold", np.float64),  # sqrt(det(J_a J_a^T)) below which damping starts
+        # per posture (update_posture)
+        ("trocar_in_shaft", np.float64, 3),  # the trocar point in shaft coordinates [m]; (x, y) its lateral offset
+        ("J_a", np.float64, (TASK_ROWS, MOTION_JOINTS)),
+        ("L", np.float64, (TASK_ROWS, TASK_ROWS)),  # lower Cholesky factor of J_a J_a^T
+        ("manipulability", np.float64),  # sqrt(det(J_a J_a^T)); 0 where J_a is singular
+        ("damping", np.float64),  # the damping lambda at this posture (0 above the threshold)
+        # per tick
+        ("task_error", np.float64, TASK_ROWS),  # e, its TCP rows capped to the largest step by ik_step
+        ("dq", np.float64, MOTION_JOINTS),  # the joint step [rad]
+        ("q_next", np.float64, MOTION_JOINTS),  # the motion joints' next positions, within the limits [rad]
+    ],
+    align=True,
+)
+
+# tick's result bits
+VELOCITY_LIMITED, POSITION_LIMITED = 1, 2
+UNSOLVED = -1  # the step could not be solved (no factor: damping_max = 0 at an exact singularity)
 
 
 @njit(cache=True)
@@ -96,25 +113,9 @@ def _gram(J: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def fill_and_factor(
-    J_tcp: np.ndarray, J_shaft: np.ndarray, columns: np.ndarray, trocar: np.ndarray, J_a: np.ndarray, L: np.ndarray
-) -> float:
-    """J_a from the TCP's (world axes) and the shaft's (shaft axes) 6 x nv Jacobians, their motion
-    joints' columns; L its factor. Returns sqrt(det(J_a J_a^T)), 0 where it is singular.
-
-    The trocar rows are the velocity of the shaft point at the trocar, v = v_s + w x r (shaft axes,
-    r the trocar in shaft coordinates), keeping its x and y components.
-    """
-    n = J_a.shape[1]
-    rx, ry, rz = trocar[0], trocar[1], trocar[2]
-    for c in range(n):
-        j = columns[c]
-        for r in range(6):
-            J_a[r, c] = J_tcp[r, j]
-        J_a[6, c] = J_shaft[0, j] + rz * J_shaft[4, j] - ry * J_shaft[5, j]
-        J_a[7, c] = J_shaft[1, j] - rz * J_shaft[3, j] + rx * J_shaft[5, j]
-    M = _gram(J_a)
-    if not _cholesky(M, L):
+def factor(J: np.ndarray, L: np.ndarray) -> float:
+    """L, the lower Cholesky factor of J J^T; returns sqrt(det(J J^T)), 0 (L invalid) where J J^T is singular."""
+    if not _cholesky(_gram(J), L):
         return 0.0
     product = 1.0
     for i in range(L.shape[0]):
@@ -123,131 +124,177 @@ def fill_and_factor(
 
 
 @njit(cache=True)
-def task_error(T_des: np.ndarray, T: np.ndarray, trocar: np.ndarray, e: np.ndarray) -> None:
+def update_posture(ik: np.ndarray, J_world: np.ndarray, T_world_tcp: np.ndarray, T_world_shaft: np.ndarray) -> float:
+    """J_a, its factor, the manipulability and the damping of the posture whose J_world and poses are given.
+
+    The TCP rows are the TCP's twist, v + w x p_tcp; the trocar rows the velocity of the shaft point
+    at the trocar, v + w x r_trocar, along the shaft's x and y axes. Returns the manipulability.
+    """
+    k = ik[0]
+    px, py, pz = T_world_tcp[0, 3], T_world_tcp[1, 3], T_world_tcp[2, 3]
+    rx, ry, rz = k.r_trocar[0], k.r_trocar[1], k.r_trocar[2]
+    for i in range(3):  # R_shaft^T (r_trocar - p_shaft)
+        k.trocar_in_shaft[i] = (
+            T_world_shaft[0, i] * (rx - T_world_shaft[0, 3])
+            + T_world_shaft[1, i] * (ry - T_world_shaft[1, 3])
+            + T_world_shaft[2, i] * (rz - T_world_shaft[2, 3])
+        )
+    J_a = k.J_a
+    for c in range(MOTION_JOINTS):
+        j = k.columns[c]
+        vx, vy, vz, wx, wy, wz = J_world[0, j], J_world[1, j], J_world[2, j], J_world[3, j], J_world[4, j], J_world[5, j]
+        if k.tcp_support[c]:
+            ax, ay, az = cross(wx, wy, wz, px, py, pz)
+            J_a[0, c], J_a[1, c], J_a[2, c] = vx + ax, vy + ay, vz + az
+            J_a[3, c], J_a[4, c], J_a[5, c] = wx, wy, wz
+        else:
+            J_a[0:6, c] = 0.0
+        if k.shaft_support[c]:
+            ax, ay, az = cross(wx, wy, wz, rx, ry, rz)
+            ux, uy, uz = vx + ax, vy + ay, vz + az
+            J_a[6, c] = T_world_shaft[0, 0] * ux + T_world_shaft[1, 0] * uy + T_world_shaft[2, 0] * uz
+            J_a[7, c] = T_world_shaft[0, 1] * ux + T_world_shaft[1, 1] * uy + T_world_shaft[2, 1] * uz
+        else:
+            J_a[6, c] = J_a[7, c] = 0.0
+    m = factor(J_a, k.L)
+    k.manipulability = m
+    threshold = k.manipulability_threshold
+    k.damping = k.damping_max * (1.0 - m / threshold) if m < threshold else 0.0
+    return m
+
+
+@njit(cache=True)
+def task_error(ik: np.ndarray, T_des: np.ndarray, T: np.ndarray, e: np.ndarray) -> None:
     """e = [p_des - p; log(R_des R^T); trocar x, y] (8,), from the desired and the reached TCP pose (4 x 4)."""
+    k = ik[0]
     for i in range(3):
         e[i] = T_des[i, 3] - T[i, 3]
     R_err = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
             R_err[i, j] = T_des[i, 0] * T[j, 0] + T_des[i, 1] * T[j, 1] + T_des[i, 2] * T[j, 2]
-    log3(R_err, e[3:6])
-    e[6], e[7] = trocar[0], trocar[1]
+    e[3], e[4], e[5] = log3(R_err)
+    e[6], e[7] = k.trocar_in_shaft[0], k.trocar_in_shaft[1]
 
 
 @njit(cache=True)
-def ik_step(
-    J_a: np.ndarray,
-    L: np.ndarray,
-    factor_ok: bool,
-    damping: float,
-    e: np.ndarray,
-    q: np.ndarray,
-    columns: np.ndarray,
-    q_rest: np.ndarray,
-    pull: np.ndarray,
-    max_tcp_step_sq: float,
-    max_rotation_step_sq: float,
-    dq: np.ndarray,
-) -> bool:
-    """One damped-least-squares step, dq = J_a^T (J_a J_a^T + damping^2 I)^-1 (e - J_a z) + z, into dq;
-    z = pull (q - q_rest) is the null-space pull of the motion joints (their columns of q).
+def ik_step(ik: np.ndarray, q: np.ndarray, nullspace: bool) -> bool:
+    """One damped-least-squares step from the task error in the record, into its dq.
 
-    The TCP rows of e are first capped (in place) to the largest step. L, the factor of J_a J_a^T,
-    is used when damping is 0; returns False if the system cannot be solved (no valid factor).
+    dq = J_a^T (J_a J_a^T + damping^2 I)^-1 (e - J_a z) + z, with z = pull (q - q_rest) the null-space
+    pull of the motion joints (their columns of q). With `nullspace` the pull acts and the TCP rows
+    of e are first capped (in place) to the largest step; without, z = 0 and e is taken whole. The
+    posture's factor of J_a J_a^T is used when the damping is 0; returns False if the system cannot
+    be solved (no valid factor).
     """
-    p2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
-    if p2 > max_tcp_step_sq:
-        scale = math.sqrt(max_tcp_step_sq / p2)
-        for i in range(3):
-            e[i] *= scale
-    w2 = e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
-    if w2 > max_rotation_step_sq:
-        scale = math.sqrt(max_rotation_step_sq / w2)
-        for i in range(3, 6):
-            e[i] *= scale
-    rows, n = J_a.shape
-    z = np.empty(n)
-    for c in range(n):
-        z[c] = pull[c] * (q[columns[c]] - q_rest[c])
-    rhs = np.empty(rows)
-    for r in range(rows):
+    k = ik[0]
+    e, J_a, dq = k.task_error, k.J_a, k.dq
+    z = np.zeros(MOTION_JOINTS)
+    if nullspace:
+        p2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+        if p2 > k.max_tcp_step_sq:
+            scale = math.sqrt(k.max_tcp_step_sq / p2)
+            for i in range(3):
+                e[i] *= scale
+        w2 = e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
+        if w2 > k.max_rotation_step_sq:
+            scale = math.sqrt(k.max_rotation_step_sq / w2)
+            for i in range(3, 6):
+                e[i] *= scale
+        for c in range(MOTION_JOINTS):
+            z[c] = k.pull[c] * (q[k.columns[c]] - k.q_rest[c])
+    rhs = np.empty(TASK_ROWS)
+    for r in range(TASK_ROWS):
         s = e[r]
-        for c in range(n):
+        for c in range(MOTION_JOINTS):
             s -= J_a[r, c] * z[c]
         rhs[r] = s
-    y = np.empty(rows)
+    y = np.empty(TASK_ROWS)
+    damping = k.damping
     if damping > 0.0:
         M = _gram(J_a)
-        for i in range(M.shape[0]):
+        for i in range(TASK_ROWS):
             M[i, i] += damping * damping
-        factor = np.empty_like(M)
-        if not _cholesky(M, factor):
+        L = np.empty_like(M)
+        if not _cholesky(M, L):
             return False
-        cholesky_solve(factor, rhs, y)
-    elif factor_ok:
         cholesky_solve(L, rhs, y)
+    elif k.manipulability > 0.0:
+        cholesky_solve(k.L, rhs, y)
     else:
         return False
-    for c in range(n):
+    for c in range(MOTION_JOINTS):
         s = z[c]
-        for r in range(rows):
+        for r in range(TASK_ROWS):
             s += J_a[r, c] * y[r]
         dq[c] = s
     return True
 
 
 @njit(cache=True)
-def limit_step(
-    q: np.ndarray, columns: np.ndarray, dq: np.ndarray, inv_step_limit: np.ndarray, lower: np.ndarray, upper: np.ndarray, out: np.ndarray
-) -> tuple[bool, bool]:
-    """The motion joints' next positions q + dq into out, dq scaled down to the velocity limits and
-    the result clipped to the position limits; returns (velocity limited, position limited)."""
-    n = dq.shape[0]
+def limit_step(ik: np.ndarray, q: np.ndarray) -> int:
+    """The motion joints' next positions q + dq into q_next, dq scaled down (in place) to the velocity
+    limits and the result clipped to the position limits; returns VELOCITY_LIMITED | POSITION_LIMITED bits."""
+    k = ik[0]
+    dq = k.dq
     ratio = 0.0
-    for i in range(n):
-        ratio = max(ratio, abs(dq[i]) * inv_step_limit[i])
-    velocity_limited = ratio > 1.0
-    if velocity_limited:
-        for i in range(n):
-            dq[i] /= ratio
-    position_limited = False
-    for i in range(n):
-        value = q[columns[i]] + dq[i]
-        clipped = min(max(value, lower[i]), upper[i])
-        position_limited = position_limited or clipped != value
-        out[i] = clipped
-    return velocity_limited, position_limited
+    for c in range(MOTION_JOINTS):
+        ratio = max(ratio, abs(dq[c]) * k.inv_step_limit[c])
+    limited = 0
+    if ratio > 1.0:
+        limited |= VELOCITY_LIMITED
+        for c in range(MOTION_JOINTS):
+            dq[c] /= ratio
+    for c in range(MOTION_JOINTS):
+        value = q[k.columns[c]] + dq[c]
+        clipped = min(max(value, k.q_lower[c]), k.q_upper[c])
+        if clipped != value:
+            limited |= POSITION_LIMITED
+        k.q_next[c] = clipped
+    return limited
 
 
 @njit(cache=True)
-def tick(
-    T_des: np.ndarray,
-    T: np.ndarray,
-    trocar: np.ndarray,
-    J_a: np.ndarray,
-    L: np.ndarray,
-    factor_ok: bool,
-    damping: float,
-    q: np.ndarray,
-    columns: np.ndarray,
-    q_rest: np.ndarray,
-    pull: np.ndarray,
-    max_tcp_step_sq: float,
-    max_rotation_step_sq: float,
-    inv_step_limit: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    e: np.ndarray,
-    dq: np.ndarray,
-    out: np.ndarray,
-) -> int:
-    """One tick's IK: task_error, ik_step and limit_step in one call (the arguments are theirs).
+def tick(ik: np.ndarray, T_des: np.ndarray, T_world_tcp: np.ndarray, q: np.ndarray) -> int:
+    """One tick's IK toward T_des from the posture (q, its reached TCP pose): task_error, ik_step with
+    the null-space pull and limit_step. Returns UNSOLVED, else limit_step's bits (q_next holds the result)."""
+    task_error(ik, T_des, T_world_tcp, ik[0].task_error)
+    if not ik_step(ik, q, True):
+        return UNSOLVED
+    return limit_step(ik, q)
 
-    Returns -1 if the step could not be solved, else velocity limited + 2 x position limited.
-    """
-    task_error(T_des, T, trocar, e)
-    if not ik_step(J_a, L, factor_ok, damping, e, q, columns, q_rest, pull, max_tcp_step_sq, max_rotation_step_sq, dq):
-        return -1
-    velocity_limited, position_limited = limit_step(q, columns, dq, inv_step_limit, lower, upper, out)
-    return int(velocity_limited) + 2 * int(position_limited)
+
+# ------------------------------------------------------------------------ paper 001, eq. (1)
+@njit(cache=True)
+def add_joint_torques(
+    ik: np.ndarray, J_world: np.ndarray, support: np.ndarray, px: float, py: float, pz: float, wrench: np.ndarray, tau: np.ndarray
+) -> None:
+    """tau += J_poi^T [f; m] over the motion joints: a wrench [f; m] (world axes, m about the world point p [m])
+    on a body that the motion joints flagged (non-zero) in `support` move. Per joint, tau_c += v . f + w . (m + p x f)."""
+    k = ik[0]
+    fx, fy, fz = wrench[0], wrench[1], wrench[2]
+    ax, ay, az = cross(px, py, pz, fx, fy, fz)
+    mx, my, mz = wrench[3] + ax, wrench[4] + ay, wrench[5] + az
+    for c in range(MOTION_JOINTS):
+        if support[c]:
+            j = k.columns[c]
+            tau[c] += (
+                J_world[0, j] * fx + J_world[1, j] * fy + J_world[2, j] * fz + J_world[3, j] * mx + J_world[4, j] * my + J_world[5, j] * mz
+            )
+
+
+@njit(cache=True)
+def task_wrench(ik: np.ndarray, tau: np.ndarray, out: np.ndarray) -> bool:
+    """(w_tcp; w_trocar) = (J_a J_a^T)^-1 J_a tau into out (8,), with the posture's factor; False where J_a is singular."""
+    k = ik[0]
+    if k.manipulability == 0.0:
+        return False
+    J_a = k.J_a
+    b = np.empty(TASK_ROWS)
+    for r in range(TASK_ROWS):
+        s = 0.0
+        for c in range(MOTION_JOINTS):
+            s += J_a[r, c] * tau[c]
+        b[r] = s
+    cholesky_solve(k.L, b, out)
+    return True

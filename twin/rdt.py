@@ -38,7 +38,6 @@ from twinscope.twin.errors import (
 from twinscope.twin.scene import Scene
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_LOCAL = pin.ReferenceFrame.LOCAL
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -89,6 +88,16 @@ class RdtState(NamedTuple):
         return self.velocity_limited or self.position_limited or self.gripper_limited or self.insertion_limited
 
 
+class WrenchMapping(NamedTuple):
+    """What a compiled eq. (1) mapping reads (:func:`ik_kernel.add_joint_torques`, :func:`ik_kernel.task_wrench`).
+
+    Both are views the RDT updates in place at every posture, so they are fetched once.
+    """
+
+    J_world: np.ndarray  # Pinocchio's data.J (6 x nv): world axes, at the world origin, rows [v; w]
+    ik: np.ndarray  # the IK's record (ik_kernel.IK, one element): J_a, its factor, the manipulability
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """Matrix of the cross product: skew(a) @ b = a x b."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
@@ -137,18 +146,17 @@ class RobotTwin:
         for name in self.poi_names:
             self.frame_id(name)
 
+        self._joint_ids = tuple(model.getJointId(name) for name in self.motion_joint_names)
+        for name, joint_id in zip(self.motion_joint_names, self._joint_ids, strict=True):
+            if model.joints[joint_id].idx_v != self._joint_index[name]:
+                raise AssetError(f"{urdf.name}: joint {name!r} has different position and velocity indices")
         lower = model.lowerPositionLimit.copy()
         upper = model.upperPositionLimit.copy()
         self._q_lower = lower[self._active]
         self._q_upper = upper[self._active]
-        span = self._q_upper - self._q_lower
-        # Null-space pull toward the rest posture, each joint weighted by its range (narrow ranges pull harder).
-        self._nullspace_scale = (-self.settings.nullspace_gain * self.settings.dt) * (span.min() / span) ** 2
-        self._q_rest = 0.5 * (self._q_lower + self._q_upper)
         velocity = model.velocityLimit[self._active]
         if not np.all(velocity > 0.0):
             raise AssetError(f"{urdf.name}: every motion joint needs a positive velocity limit")
-        self._inv_step_limit = 1.0 / (velocity * self.settings.dt)
         # Opening angle [rad] = jaw_upper - jaw_lower, the jaws moving symmetrically.
         self.gripper_range = (float(2.0 * lower[self._jaw_upper]), float(2.0 * upper[self._jaw_upper]))
 
@@ -164,18 +172,37 @@ class RobotTwin:
         self.shaft_length = float(np.linalg.norm(origin["shaft_tip"] - origin[scene.robot.shaft_frame]))
         tip_to_tcp = float(np.linalg.norm(origin[scene.robot.tcp_frame] - origin["shaft_tip"]))
         self.max_tcp_depth = self.shaft_length + tip_to_tcp
-        self._active_columns = active.astype(np.int64)
-        self._Ja = np.empty((8, active.size))
-        self._factor = np.zeros((8, 8))  # lower Cholesky factor of J_a J_a^T
-        self._task_error = np.empty(8)
-        self._report_error = np.empty(8)
-        self._dq = np.empty(active.size)
-        self._q_next = np.empty(active.size)
-        self._no_pull = np.zeros(active.size)
-        self._damped = False
-        self._max_tcp_step_sq = (self.settings.max_tcp_speed * self.settings.dt) ** 2
-        self._max_rotation_step_sq = (self.settings.max_tcp_angular_speed * self.settings.dt) ** 2
+        self._J_world = self.data.J  # 6 x nv, world axes at the world origin; computeJointJacobians updates it in place
+        self._supports: dict[str, np.ndarray] = {}
         self._limit_row_weights = np.array([1.0, 1.0, 1.0, 0.05, 0.05, 0.05, 100.0, 100.0])  # trocar over TCP
+        self._report_error = np.empty(ik_kernel.TASK_ROWS)
+
+        # The IK's record (ik_kernel.IK), and views of the fields Python reads and writes.
+        settings = self.settings
+        span = self._q_upper - self._q_lower
+        self._ik = np.zeros(1, ik_kernel.IK)
+        ik = self._ik[0]
+        ik["columns"] = active
+        ik["tcp_support"] = self.joint_support(scene.robot.tcp_frame)
+        ik["shaft_support"] = self.joint_support(scene.robot.shaft_frame)
+        ik["r_trocar"] = self._r_trocar
+        ik["q_lower"], ik["q_upper"] = self._q_lower, self._q_upper
+        ik["inv_step_limit"] = 1.0 / (velocity * settings.dt)
+        # Null-space pull toward the rest posture, each joint weighted by its range (narrow ranges pull harder).
+        ik["pull"] = (-settings.nullspace_gain * settings.dt) * (span.min() / span) ** 2
+        ik["q_rest"] = 0.5 * (self._q_lower + self._q_upper)
+        ik["max_tcp_step_sq"] = (settings.max_tcp_speed * settings.dt) ** 2
+        ik["max_rotation_step_sq"] = (settings.max_tcp_angular_speed * settings.dt) ** 2
+        ik["damping_max"] = settings.damping_max
+        ik["manipulability_threshold"] = settings.manipulability_threshold
+        self._Ja = self._ik["J_a"][0]
+        self._trocar_in_shaft = self._ik["trocar_in_shaft"][0]
+        self._task_error = self._ik["task_error"][0]
+        self._dq = self._ik["dq"][0]
+        self._q_next = self._ik["q_next"][0]
+        self._q_rest = self._ik["q_rest"][0]
+        self._inv_step_limit = self._ik["inv_step_limit"][0]
+        self._pull = self._ik["pull"][0]
 
         self.q = pin.neutral(model)
         self.reset()
@@ -197,6 +224,16 @@ class RobotTwin:
             return self._frame_ids[name]
         except KeyError:
             raise UnknownNameError("frame", name, sorted(self._frame_ids)) from None
+
+    def joint_support(self, frame: str) -> np.ndarray:
+        """Which of the motion joints (in motion_joint_names order) move the frame's body: a read-only bool array."""
+        support = self._supports.get(frame)
+        if support is None:
+            supporting = set(self.model.supports[self.model.frames[self.frame_id(frame)].parentJoint])
+            support = np.array([joint_id in supporting for joint_id in self._joint_ids])
+            support.flags.writeable = False
+            self._supports[frame] = support
+        return support
 
     def reset(self, T_world_tcp: np.ndarray | None = None, gripper_angle: float | None = None) -> RdtState:
         """Solve for a posture at T_world_tcp (default: the scene's start pose) from the seed posture."""
@@ -239,7 +276,7 @@ class RobotTwin:
                 f"the posture found for TCP target {np.round(T_des[:3, 3], 4).tolist()} has the trocar {insertion * 1e3:.0f} mm "
                 f"along a {self.shaft_length * 1e3:.0f} mm shaft: the shaft does not pass through the trocar"
             )
-        self._q_rest = self.q[self._active].copy()
+        self._q_rest[:] = self.q[self._active]
         return self._report(T_des, False, False, False, False)
 
     # ------------------------------------------------------------------ the tick
@@ -255,19 +292,12 @@ class RobotTwin:
         if insertion_limited:
             T_des = T_des.copy()
             T_des[:3, 3] -= (depth - self.max_tcp_depth) * self._trocar_axis
-        pull, damping = self._nullspace_scale, self._damping()
+        limited = ik_kernel.tick(self._ik, T_des, self._T_world_tcp, self.q)
+        if limited == ik_kernel.UNSOLVED:
+            self._singular_step(nullspace=True)
+            limited = ik_kernel.limit_step(self._ik, self.q)
+        velocity_limited, position_limited = bool(limited & ik_kernel.VELOCITY_LIMITED), bool(limited & ik_kernel.POSITION_LIMITED)
         clipped = self._q_next
-        limited = ik_kernel.tick(
-            T_des, self._T_world_tcp, self._trocar_in_shaft, self._Ja, self._factor, self._manipulability > 0.0, damping,
-            self.q, self._active_columns, self._q_rest, pull, self._max_tcp_step_sq, self._max_rotation_step_sq,
-            self._inv_step_limit, self._q_lower, self._q_upper, self._task_error, self._dq, clipped,
-        )  # fmt: skip
-        if limited < 0:  # only reachable with damping_max = 0 at an exact singularity
-            velocity_limited, position_limited = ik_kernel.limit_step(
-                self.q, self._active_columns, self._singular_step(pull), self._inv_step_limit, self._q_lower, self._q_upper, clipped
-            )
-        else:
-            velocity_limited, position_limited = bool(limited & 1), bool(limited & 2)
         if position_limited:
             clipped = self._q_at_limits(clipped)
         self.q[self._active] = clipped
@@ -331,42 +361,16 @@ class RobotTwin:
         [rad] of the motion joints and the task error e. The tick does the same in one kernel call
         (``ik_kernel.tick``), joint limits included.
         """
-        J_a, task_error = self._Ja, self._task_error
-        ik_kernel.task_error(T_des, self._T_world_tcp, self._trocar_in_shaft, task_error)
-        if nullspace:
-            pull, max_step_sq, max_rotation_sq = self._nullspace_scale, self._max_tcp_step_sq, self._max_rotation_step_sq
-        else:
-            pull, max_step_sq, max_rotation_sq = self._no_pull, math.inf, math.inf
-        dq, q, columns, q_rest = self._dq, self.q, self._active_columns, self._q_rest
-        if not ik_kernel.ik_step(
-            J_a,
-            self._factor,
-            self._manipulability > 0.0,
-            self._damping(),
-            task_error,
-            q,
-            columns,
-            q_rest,
-            pull,
-            max_step_sq,
-            max_rotation_sq,
-            dq,
-        ):
-            self._singular_step(pull)
-        return dq, task_error
+        ik_kernel.task_error(self._ik, T_des, self._T_world_tcp, self._task_error)
+        if not ik_kernel.ik_step(self._ik, self.q, nullspace):
+            self._singular_step(nullspace)
+        return self._dq, self._task_error
 
-    def _damping(self) -> float:
-        """The IK's damping lambda at the current posture (0 above the manipulability threshold)."""
-        threshold = self.settings.manipulability_threshold
-        self._damped = self._manipulability < threshold
-        return self.settings.damping_max * (1.0 - self._manipulability / threshold) if self._damped else 0.0
-
-    def _singular_step(self, pull: np.ndarray) -> np.ndarray:
+    def _singular_step(self, nullspace: bool) -> None:
         """The least-squares step into self._dq where J_a J_a^T has no factor (damping_max = 0 at an exact singularity)."""
         J_a, task_error = self._Ja, self._task_error
-        z = pull * (self.q[self._active] - self._q_rest)
+        z = self._pull * (self.q[self._active] - self._q_rest) if nullspace else np.zeros(J_a.shape[1])
         self._dq[:] = J_a.T.dot(np.linalg.lstsq(J_a.dot(J_a.T), task_error - J_a.dot(z), rcond=None)[0]) + z
-        return self._dq
 
     def _update_kinematics(self) -> None:
         """Forward kinematics, Jacobians, J_a and the Cholesky factor of J_a J_a^T at self.q.
@@ -380,17 +384,12 @@ class RobotTwin:
         T_world_tcp.flags.writeable = False  # handed out in the RdtState of this posture
         self._T_world_tcp = T_world_tcp
         self._frame_poses = {self.scene.robot.tcp_frame: T_world_tcp}  # the poses of this posture read so far
-        # The trocar point in shaft coordinates: (x, y) is its lateral offset from the shaft axis.
-        self._trocar_in_shaft = pin.updateFramePlacement(model, data, self._shaft_id).actInv(self._r_trocar)
-        # sqrt(det(J_a J_a^T)), the product of the factor's diagonal; 0 where J_a is singular.
-        self._manipulability = ik_kernel.fill_and_factor(
-            pin.getFrameJacobian(model, data, self._tcp_id, _LWA),
-            pin.getFrameJacobian(model, data, self._shaft_id, _LOCAL),
-            self._active_columns,
-            self._trocar_in_shaft,
-            self._Ja,
-            self._factor,
-        )
+        T_world_shaft = pin.updateFramePlacement(model, data, self._shaft_id).homogeneous
+        T_world_shaft.flags.writeable = False
+        self._frame_poses[self.scene.robot.shaft_frame] = T_world_shaft
+        # J_a, its factor and the damping; the trocar point in shaft coordinates ((x, y): its offset from the shaft axis).
+        self._manipulability = ik_kernel.update_posture(self._ik, self._J_world, T_world_tcp, T_world_shaft)
+        self._damped = self._manipulability < self.settings.manipulability_threshold
 
     def _report(
         self,
@@ -401,7 +400,7 @@ class RobotTwin:
         insertion_limited: bool,
     ) -> RdtState:
         error = self._report_error
-        ik_kernel.task_error(T_des, self._T_world_tcp, self._trocar_in_shaft, error)
+        ik_kernel.task_error(self._ik, T_des, self._T_world_tcp, error)
         e0, e1, e2, e3, e4, e5, e6, e7 = error.tolist()
         return RdtState(
             q=self.q.copy(),
@@ -461,6 +460,10 @@ class RobotTwin:
         """J_a (8 x 9) at the current joint positions: rows [v_tcp; w_tcp; v_trocar (shaft x, y)]."""
         return self._Ja.copy()
 
+    def wrench_mapping(self) -> WrenchMapping:
+        """The arrays eq. (1) reads, for a compiled caller (the fixture pipeline); see :meth:`map_wrenches_to_tcp`."""
+        return WrenchMapping(J_world=self._J_world, ik=self._ik)
+
     def map_wrench_to_tcp(self, frame: str, wrench: np.ndarray, point_world: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Paper 001 eq. (1): (w_tcp; w_trocar) = J_a^{+T} J_poi^T w_poi.
 
@@ -474,32 +477,21 @@ class RobotTwin:
     def map_wrenches_to_tcp(self, applied: list[tuple[str, np.ndarray, Sequence[float] | None]]) -> tuple[np.ndarray, np.ndarray]:
         """Eq. (1) for several wrenches at once, each (frame, [f; m], point_world or None); their sum.
 
-        The wrenches become joint torques tau = sum J_poi^T w_poi (each moment first moved to its
-        frame's origin), and (w_tcp; w_trocar) = (J_a J_a^T)^{-1} J_a tau, with J_a and the Cholesky
-        factor of J_a J_a^T those computed once per posture by the kinematics update.
+        The wrenches become joint torques of the motion joints, tau = sum J_poi^T w_poi (from Pinocchio's
+        spatial Jacobian data.J and each frame's joint support, :func:`ik_kernel.add_joint_torques`),
+        and (w_tcp; w_trocar) = (J_a J_a^T)^{-1} J_a tau (:func:`ik_kernel.task_wrench`), with J_a and
+        the Cholesky factor of J_a J_a^T those computed once per posture by the kinematics update. The
+        fixture pipeline's kernel calls the same two functions on the same record.
         """
-        model, data, active = self.model, self.data, self._active
-        tau = None
+        tau = np.zeros(ik_kernel.MOTION_JOINTS)
         for frame, wrench, point_world in applied:
             w = np.asarray(wrench, dtype=float)
-            values = w.tolist()
-            if w.shape != (6,) or not math.isfinite(sum(values)):
+            if w.shape != (6,) or not math.isfinite(sum(w.tolist())):
                 raise InvalidCommandError(f"wrench at {frame!r} must be 6 finite numbers [f; m], got {w!r}")
-            frame_index = self.frame_id(frame)
-            J = pin.getFrameJacobian(model, data, frame_index, _LWA)
-            if point_world is not None:
-                # The same wrench about the frame origin: m_o = m + r x f, r from the origin to the point.
-                px, py, pz = map(float, point_world)
-                ox, oy, oz = pin.updateFramePlacement(model, data, frame_index).translation.tolist()
-                rx, ry, rz = px - ox, py - oy, pz - oz
-                fx, fy, fz, mx, my, mz = values
-                w = np.array([fx, fy, fz, mx + ry * fz - rz * fy, my + rz * fx - rx * fz, mz + rx * fy - ry * fx])
-            tau_poi = J[:, active].T.dot(w)
-            tau = tau_poi if tau is None else tau + tau_poi
-        if tau is None:
-            tau = np.zeros(self._Ja.shape[1])
-        if self._manipulability == 0.0:
+            support = self.joint_support(frame)
+            px, py, pz = self.frame_pose(frame)[:3, 3].tolist() if point_world is None else map(float, point_world)
+            ik_kernel.add_joint_torques(self._ik, self._J_world, support, px, py, pz, np.ascontiguousarray(w), tau)
+        w_a = np.empty(ik_kernel.TASK_ROWS)
+        if not ik_kernel.task_wrench(self._ik, tau, w_a):
             raise TwinscopeError("the augmented Jacobian is singular here: eq. (1) has no unique mapping")
-        w_a = np.empty(8)
-        ik_kernel.cholesky_solve(self._factor, self._Ja.dot(tau), w_a)
         return w_a[:6], w_a[6:]
