@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from twinscope.app.bench.fixtures import pad_workspace_limit
 from twinscope.fixtures import (
     AttractiveParams,
+    CapsuleBoxProbe,
     CapsulePoi,
     ConstantScale,
     DeviceSample,
@@ -141,7 +142,7 @@ def test_wrist_and_shaft_wrenches_go_through_eq_1(robot: RobotTwin, scene: Scene
     pipeline.tick(frames, device.gripper_angle, device)
     out = pipeline.tick(frames, device.gripper_angle, device)
     f_wrist = repulsive_point_force(p_wrist, np.zeros(3), rf)
-    depth, n, point = pipeline._evaluators[0].probe.penetration(shaft, frames["shaft_base"])
+    depth, n, point = CapsuleBoxProbe(rf, (shaft,)).penetration(shaft, frames["shaft_base"])
     f_shaft = 1000.0 * min(depth, rf.pd_rf) * np.array(n)
     assert np.linalg.norm(f_wrist) > 1.0 and np.linalg.norm(f_shaft) > 1.0
     expected, _ = robot.map_wrenches_to_tcp(
@@ -152,7 +153,7 @@ def test_wrist_and_shaft_wrenches_go_through_eq_1(robot: RobotTwin, scene: Scene
 
 
 def test_the_mapper_takes_the_contact_point_as_a_tuple_as_well_as_an_array(robot: RobotTwin) -> None:
-    """The pipeline hands fcl's contact point over as the float tuple it is; the mapping must not change."""
+    """fcl's contact point comes as a float tuple; the mapping must not depend on the sequence type."""
     T_shaft = robot.frame_pose("shaft_base")
     point = T_shaft[:3, 3] + 0.1 * T_shaft[:3, 2] + 0.004 * T_shaft[:3, 0]
     w = np.array([1.0, -2.0, 0.5, 0.01, 0.0, -0.02])
@@ -252,12 +253,17 @@ def test_path_tracker_survives_a_switch_that_keeps_the_same_path(robot: RobotTwi
     pipeline.set_fixtures([pf])
     frames = _frames(robot, pipeline)
     device = _device_at(frames["tcp"], 0.1)
+    assert pipeline.path_parameter(pf) is None
     pipeline.tick(frames, 0.1, device)
-    tracker = pipeline._evaluators[0].tracker
-    pipeline.set_fixtures([af, pf])
-    assert pipeline._evaluators[1].tracker is tracker and tracker.s is not None
-    pipeline.set_fixtures([af, PathParams(curve=pf.curve, td_af=0.001)])
-    assert pipeline._evaluators[1].tracker is not tracker
+    s = pipeline.path_parameter(pf)
+    assert s is not None
+    pipeline.set_fixtures([af, pf])  # the same path object stays: its tracker too
+    assert pipeline.path_parameter(pf) == s
+    fresh = PathParams(curve=pf.curve, td_af=0.001)
+    pipeline.set_fixtures([af, fresh])  # an equal but new path starts afresh
+    assert pipeline.path_parameter(fresh) is None
+    with pytest.raises(TwinscopeError, match="not active"):
+        pipeline.path_parameter(pf)
     assert pipeline.fixtures[0] is af
     pipeline.set_fixtures([GripperWallParams(angle=0.1, force=1.0, width=0.01, enabled=False)])
     assert pipeline.fixtures == ()
@@ -394,7 +400,7 @@ def test_damping_uses_the_velocities_over_the_last_tick(robot: RobotTwin, scene:
             mapped = robot.map_wrenches_to_tcp([("shaft_base", np.concatenate([np.zeros(3), expected]), None)])[0]
             np.testing.assert_allclose(out.wrench_tcp, mapped, rtol=1e-5, atol=1e-12)
         else:
-            _, n, point = pipeline._evaluators[0].probe.penetration(shaft, T1)
+            _, n, point = CapsuleBoxProbe(rf, (shaft,)).penetration(shaft, T1)
             x = np.array(point)
             x_prev = T0[:3, :3] @ T1[:3, :3].T @ (x - T1[:3, 3]) + T0[:3, 3]  # where the body point was a tick ago
             v_point = (x - x_prev) / dt
@@ -419,7 +425,7 @@ def test_reset_forgets_velocities_trackers_fade_and_energy(robot: RobotTwin, sce
     moved = pipeline.tick({"tcp": inside}, 0.1, device)  # the jump reads as 152 m/s into the box
     assert moved.wrench_tcp[2] > 100.0
     pipeline.reset()
-    assert pipeline._evaluators[1].tracker.s is None and pipeline._port.energy == 0.0
+    assert pipeline.path_parameter(pf) is None and pipeline._port.energy == 0.0
     fresh = pipeline.tick({"tcp": inside}, 0.1, device)
     np.testing.assert_allclose(fresh.wrench_tcp, (0.0, 0.0, 1000.0 * 0.002, 0.0, 0.0, 0.0), atol=1e-12)  # spring only
-    assert pipeline._evaluators[1].tracker.s is not None
+    assert pipeline.path_parameter(pf) is not None

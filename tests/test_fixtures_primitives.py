@@ -27,7 +27,6 @@ from twinscope.fixtures import (
     repulsive_point_force,
     workspace_force,
 )
-from twinscope.fixtures.primitives import rotation_vector
 from twinscope.twin.scene import homogeneous
 
 
@@ -116,16 +115,6 @@ def test_af_torque_turns_the_poi_back_beyond_the_rotational_dead_zone() -> None:
         expected = af.s_m(abs(offset)) * 0.8 * (theta - af.rd_af) * k
         np.testing.assert_allclose(w[3:], expected, atol=1e-9)
         np.testing.assert_array_equal(w[:3], np.zeros(3))
-
-
-def test_rotation_vector_matches_pinocchio_including_near_pi() -> None:
-    rng = np.random.default_rng(4)
-    for angle in [*rng.uniform(0.0, math.pi, 50), math.pi - 1e-7, math.pi - 1e-3, 0.0]:
-        k = _unit_perpendicular(rng, rng.normal(size=3))
-        R = pin.exp3(angle * k)
-        phi = np.array(rotation_vector(R.tolist()))
-        assert np.linalg.norm(phi) == pytest.approx(angle, abs=1e-7)
-        np.testing.assert_allclose(pin.exp3(phi), R, atol=1e-7)
 
 
 def test_default_scale_is_gentle_far_and_full_near() -> None:

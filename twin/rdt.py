@@ -474,7 +474,9 @@ class RobotTwin:
         """
         return self.map_wrenches_to_tcp([(frame, wrench, point_world)])
 
-    def map_wrenches_to_tcp(self, applied: list[tuple[str, np.ndarray, Sequence[float] | None]]) -> tuple[np.ndarray, np.ndarray]:
+    def map_wrenches_to_tcp(
+        self, applied: Sequence[tuple[str, np.ndarray, Sequence[float] | np.ndarray | None]]
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Eq. (1) for several wrenches at once, each (frame, [f; m], point_world or None); their sum.
 
         The wrenches become joint torques of the motion joints, tau = sum J_poi^T w_poi (from Pinocchio's
