@@ -13,7 +13,9 @@ redundant degree of freedom (the elbow) is resolved in the null space by a pull 
 posture (the one found by `reset`), which keeps the elbow bent and the joints away from their limits.
 
 Legend: every Jacobian is expressed in world axes at its point (Pinocchio LOCAL_WORLD_ALIGNED), rows
-[linear; angular]. Wrenches are [f; m] in world axes, m about the point of application. q [rad].
+[linear; angular], except J_world, Pinocchio's data.J, which is taken at the world origin (the twist
+of each joint's body there). Wrenches are [f; m] in world axes, m about the point of application. q [rad].
+J_a, its factor and eq. (1) are built from J_world in :mod:`twinscope.twin.ik_kernel`.
 """
 
 from __future__ import annotations
