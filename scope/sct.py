@@ -22,6 +22,9 @@ An attractive or path fixture may give its force scale s_f(d) as a table, ``s_f_
 (strictly increasing, from 0) and ``s_f_scales`` (in [0, 1]), one scale per distance, linear in
 between (:class:`~twinscope.fixtures.TableScale`); without them the fixture library's default
 scale applies.
+
+Use :func:`load_benchmark` for a benchmark's SCT sequence, :func:`load_sct` for one file; the keys
+of both files are described in docs/guide.md#sct.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, get_args
 
+from twinscope.fixtures.kernel import FixtureCapacityError
 from twinscope.fixtures.params import AttractiveParams, FixtureParameterError, GripperWallParams, RepulsiveParams, TableScale
 from twinscope.fixtures.paths import PathParams
 from twinscope.twin import assets
@@ -221,7 +225,9 @@ class _ScaleTable:
             try:
                 scale = TableScale(distances=self.s_f_distances, scales=self.s_f_scales)  # type: ignore[arg-type]
             except FixtureParameterError as exc:
-                raise ParameterError(exc.detail, field=f"s_f_{exc.field}") from None
+                raise ParameterError(exc.detail, field=f"s_f_{exc.field or 'distances'}") from None
+            except FixtureCapacityError as exc:
+                raise ParameterError(f"is too long: {exc}", field="s_f_distances") from None
             object.__setattr__(self, "s_f", scale)
 
 

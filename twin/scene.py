@@ -5,7 +5,7 @@ A scene is a TOML file, a shipped one by name (``assets/scenes/dlr.toml`` is ``d
 declares its tables as frozen dataclasses, one per table, read and checked by the one reader
 (:mod:`twinscope.twin.config`). All positions are in the ``world`` frame, SI units. ``[roles]``
 says which robot frame and which objects play the SCT roles, so nothing outside the data names
-this scene's objects.
+this scene's objects. Every key is described in docs/guide.md#scene.
 """
 
 from __future__ import annotations
