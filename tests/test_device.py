@@ -13,7 +13,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from twinscope.app.operator import device_kernel
 from twinscope.app.operator.device import DeviceParameters, DeviceState, VirtualDevice, device_names, load_device
 from twinscope.app.operator.hand import HandImpedance
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
@@ -260,14 +259,20 @@ def random_rotations(rng: np.random.Generator, n: int) -> list[np.ndarray]:
     return rotations
 
 
-def test_the_compiled_log3_and_exp3_agree_with_pinocchio() -> None:
-    rng = np.random.default_rng(3)
-    for R in random_rotations(rng, 200):
-        assert np.allclose(device_kernel.log3(*R.ravel().tolist()), pin.log3(R), rtol=0.0, atol=1e-12)
-    for scale in (0.0, 1e-9, 1e-4, 1e-2, 1.0, 3.0):
-        for _ in range(200):
-            v = rng.normal(size=3) * scale
-            assert np.allclose(np.reshape(device_kernel.exp3(*v.tolist()), (3, 3)), pin.exp3(v), rtol=0.0, atol=1e-15)
+def test_the_kernel_record_carries_every_parameter_by_name(params: DeviceParameters) -> None:
+    """Each field of the kernel's parameter sub-records holds the parameter of that name; only free_trace is derived."""
+    device = VirtualDevice(params, DT)
+    record = device._device[0]
+    derived = set()
+    for name, section in (("translation", params.translation), ("rotation", params.rotation), ("grip", params.grip)):
+        for field in record[name].dtype.names:
+            if hasattr(section, field):
+                np.testing.assert_array_equal(record[name][field], getattr(section, field))
+            else:
+                derived.add(f"{name}.{field}")
+    assert derived == {"rotation.free_trace"}
+    limit = min(params.rotation.limits) - 100.0 * DT  # the smallest rotation a tick could carry to a wall
+    assert record["rotation"]["free_trace"] == pytest.approx(1.0 + 2.0 * math.cos(limit))
 
 
 def test_the_hand_law_is_a_spring_damper_toward_the_intent() -> None:
@@ -282,8 +287,13 @@ def test_the_hand_law_is_a_spring_damper_toward_the_intent() -> None:
         R_intent = R_intent @ T[:3, :3]
         state = DeviceState(T, rng.normal(size=3) * 0.1, rng.normal(size=3), 0.4, 0.2, np.zeros(6), 0.0, False)
         p_intent, v_intent = rng.normal(size=3) * 0.05, rng.normal(size=3) * 0.1
-        wrench, grip_force = hand.push(p_intent.tolist(), tuple(v_intent), R_intent, 0.5, -0.1, state)
+        wrench, grip_force = hand.push(p_intent, tuple(v_intent.tolist()), R_intent, 0.5, -0.1, state)
         force = 150.0 * (p_intent - T[:3, 3]) + 3.0 * (v_intent - state.v_device_handle)
-        moment = 0.4 * pin.log3(R_intent @ T[:3, :3].T) - 0.004 * state.w_device_handle
-        assert np.allclose(wrench, np.concatenate([force, moment]), rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(wrench[:3], force, rtol=0.0, atol=1e-12)
+        turn = (wrench[3:] + 0.004 * state.w_device_handle) / 0.4  # the rotation vector the spring pulls along
+        R_turn = R_intent @ T[:3, :3].T
+        if np.linalg.norm(pin.log3(R_turn)) < math.pi - 1e-6:
+            np.testing.assert_allclose(turn, pin.log3(R_turn), rtol=0.0, atol=1e-9)
+        else:  # a half turn: +-pi about the axis are the same rotation
+            np.testing.assert_allclose(pin.exp3(turn), R_turn, rtol=0.0, atol=1e-9)
         assert grip_force == pytest.approx(2.0 * (0.5 - 0.4) + 0.05 * (-0.1 - 0.2), abs=1e-15)

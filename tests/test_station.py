@@ -97,7 +97,7 @@ def test_the_hand_law_is_a_spring_and_damper_toward_the_intent() -> None:
     hand = HandImpedance.of(params)
     device = VirtualDevice(load_device(), PERIOD_S).reset()
     p_intent = device.T_device_handle[:3, 3] + (0.002, 0.0, 0.0)
-    wrench, grip = hand.push(p_intent.tolist(), (0.0, 0.0, 0.0), device.T_device_handle[:3, :3], device.grip_angle + 0.1, 0.0, device)
+    wrench, grip = hand.push(p_intent, (0.0, 0.0, 0.0), device.T_device_handle[:3, :3], device.grip_angle + 0.1, 0.0, device)
     np.testing.assert_allclose(wrench, (params.hand_stiffness * 0.002, 0.0, 0.0, 0.0, 0.0, 0.0), atol=1e-12)
     assert grip == pytest.approx(params.grip_stiffness * 0.1)
 

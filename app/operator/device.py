@@ -33,18 +33,18 @@ from pathlib import Path
 from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
-import pinocchio as pin
 
-from twinscope.app.operator.device_kernel import DEVICE_CONSTANTS, DEVICE_OUT_SIZE, DEVICE_POSE, DEVICE_SIZE, device_step
+from twinscope.app.operator.device_kernel import DEVICE, STATE, device_step
 from twinscope.twin.config import check_ranges, from_table, parameter
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
+from twinscope.twin.spatial import log3
 
 # A wall contact resolved over several ticks (omega dt), and explicit damping far inside the
 # stability bound of 2 (damping / inertia dt; margin for the hand's damping added on top).
 _MAX_OMEGA_DT = 0.5
 _MAX_DAMPING_DT = 0.5
 _Section = TypeVar("_Section")
-_ZERO_WRENCH = np.zeros(6)
+_ZERO_WRENCH = np.zeros(6)  # the rendered wrench of every tick without assistance (shared: read-only)
 _ZERO_WRENCH.flags.writeable = False
 
 
@@ -122,7 +122,7 @@ class DeviceState(NamedTuple):
     w_device_handle: np.ndarray  # (3,) angular velocity, device axes [rad/s]
     grip_angle: float  # [rad], 0 closed
     grip_velocity: float  # [rad/s]
-    rendered_wrench: np.ndarray  # (6,) rendered [f; m] actually applied, after the actuator limits [N, N m]; read-only
+    rendered_wrench: np.ndarray  # (6,) rendered [f; m] actually applied, after the actuator limits [N, N m]
     rendered_grip_force: float  # rendered grip force actually applied [N], positive opening
     at_workspace_limit: bool  # a translation or rotation wall pushed on the handle this tick
 
@@ -203,62 +203,60 @@ class VirtualDevice:
                     f"(omega dt = {omega_dt:.3g}, damping dt / inertia = {damping_dt:.3g}; both must be <= 0.5 "
                     "so that a contact spans several ticks)"
                 )
-        self._rot_limits = tuple(float(v) for v in rot.limits)
+        self._device = np.zeros(1, DEVICE)  # parameters and state: see device_kernel
+        record = self._device[0]
+        record["dt"] = dt
+        for name, section in (("translation", tr), ("rotation", rot), ("grip", grip)):
+            for field in DEVICE[name].names:
+                if hasattr(section, field):
+                    record[name][field] = getattr(section, field)
         # Below this rotation angle (trace of R above 1 + 2 cos(angle)) no rotation wall can be touched
         # within a tick (the margin covers turning up to 100 rad/s).
-        rot_free_trace = 1.0 + 2.0 * math.cos(max(0.0, min(self._rot_limits) - 100.0 * dt))
-        self._buf = np.zeros(DEVICE_SIZE)  # state, pose and constants: see device_step
-        self._buf[DEVICE_CONSTANTS:] = (
-            dt, tr.damping, tr.workspace_radius, dt / tr.mass, tr.mass, tr.wall_stiffness, tr.wall_damping, tr.force_limit,
-            rot.damping, dt / rot.inertia, rot.inertia, rot.wall_stiffness, rot.wall_damping, rot.torque_limit,
-            *self._rot_limits, rot_free_trace,
-            grip.lever_arm, grip.damping, grip.inertia, grip.angle_min, grip.angle_max, grip.wall_stiffness,
-            grip.wall_damping, grip.force_limit,
-        )  # fmt: skip
-        self._state = self._buf[:DEVICE_POSE]  # p, v, w, grip angle, grip rate
-        self._T = self._buf[DEVICE_POSE:DEVICE_CONSTANTS].reshape(4, 4)  # T_device_handle
+        record["rotation"]["free_trace"] = 1.0 + 2.0 * math.cos(max(0.0, min(rot.limits) - 100.0 * dt))
+        state = self._device["state"]
+        self._T = state["T_device_handle"][0]
+        self._v = state["v_device_handle"][0]
+        self._w = state["w_device_handle"][0]
+        self._rendered = state["rendered_wrench"][0]
         self._no_render = np.zeros(6)  # the rendered-wrench input while assistance is off (never written)
         self.reset()
 
     def reset(self) -> DeviceState:
         """Handle at the workspace centre, at rest, axes along the device's; grip at its rest angle."""
+        state = self._device["state"]
+        state[0] = np.zeros((), STATE)
         self._T[:] = np.eye(4)
-        self._state[:] = 0.0
-        self._state[9] = self.params.grip.rest_angle
-        self._rendered = _ZERO_WRENCH
-        self._rendered_grip = 0.0
-        self._at_limit = False
+        state["grip_angle"] = self.params.grip.rest_angle
         return self.state
 
     @property
     def state(self) -> DeviceState:
-        s = self._state
+        s = self._device["state"][0]
         return DeviceState(
             T_device_handle=self._T.copy(),
-            v_device_handle=s[3:6].copy(),
-            w_device_handle=s[6:9].copy(),
-            grip_angle=s.item(9),
-            grip_velocity=s.item(10),
-            rendered_wrench=self._rendered,
-            rendered_grip_force=self._rendered_grip,
-            at_workspace_limit=self._at_limit,
+            v_device_handle=self._v.copy(),
+            w_device_handle=self._w.copy(),
+            grip_angle=float(s["grip_angle"]),
+            grip_velocity=float(s["grip_velocity"]),
+            rendered_wrench=self._rendered.copy(),
+            rendered_grip_force=float(s["rendered_grip_force"]),
+            at_workspace_limit=bool(s["at_workspace_limit"]),
         )
 
     def kinetic_and_wall_energy(self) -> float:
         """Kinetic energy plus the energy stored in the workspace walls [J] (for passivity checks)."""
         tr, rot, grip = self.params.translation, self.params.rotation, self.params.grip
-        p, v, w = self._state[0:3].tolist(), self._state[3:6].tolist(), self._state[6:9].tolist()
-        g, g_rate = self._state.item(9), self._state.item(10)
-        energy = 0.5 * tr.mass * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2) + 0.5 * rot.inertia * (w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
-        energy += 0.5 * grip.inertia * g_rate**2
-        depth = math.sqrt(p[0] ** 2 + p[1] ** 2 + p[2] ** 2) - tr.workspace_radius
+        s = self._device["state"][0]
+        v, w, g_rate = self._v, self._w, float(s["grip_velocity"])
+        energy = 0.5 * tr.mass * float(v @ v) + 0.5 * rot.inertia * float(w @ w) + 0.5 * grip.inertia * g_rate**2
+        depth = float(np.linalg.norm(self._T[:3, 3])) - tr.workspace_radius
         if depth > 0.0:
             energy += 0.5 * tr.wall_stiffness * depth**2
-        phi = pin.log3(self._T[:3, :3])
-        for i in range(3):
-            excess = abs(phi[i]) - self._rot_limits[i]
+        for angle, limit in zip(log3(self._T), rot.limits, strict=True):
+            excess = abs(angle) - limit
             if excess > 0.0:
                 energy += 0.5 * rot.wall_stiffness * excess**2
+        g = float(s["grip_angle"])
         for excess in (grip.angle_min - g, g - grip.angle_max):
             if excess > 0.0:
                 energy += 0.5 * grip.wall_stiffness * excess**2
@@ -278,24 +276,21 @@ class VirtualDevice:
         """
         if hand_wrench.shape != (6,):
             raise InvalidCommandError(f"the hand wrench must have 6 entries [f; m], got {hand_wrench.size}")
-        out = np.empty(DEVICE_OUT_SIZE)
         if rendered_wrench is None:
-            ok, at_limit, grip, grip_rate, g_render = device_step(
-                self._buf, hand_wrench, hand_grip_force, self._no_render, rendered_grip_force, out
+            ok, at_limit, grip, grip_rate, grip_render = device_step(
+                self._device, hand_wrench, hand_grip_force, self._no_render, rendered_grip_force
             )
             rendered = _ZERO_WRENCH
         else:
             if rendered_wrench.shape != (6,):
                 raise InvalidCommandError(f"the rendered wrench must have 6 entries [f; m], got {rendered_wrench.size}")
-            ok, at_limit, grip, grip_rate, g_render = device_step(
-                self._buf, hand_wrench, hand_grip_force, rendered_wrench, rendered_grip_force, out
+            ok, at_limit, grip, grip_rate, grip_render = device_step(
+                self._device, hand_wrench, hand_grip_force, rendered_wrench, rendered_grip_force
             )
-            rendered = out[22:]
-            rendered.flags.writeable = False  # handed out in every DeviceState without a copy
+            rendered = self._rendered.copy()
         if not ok:
             raise InvalidCommandError("device input contains NaN or inf")
-        self._rendered, self._rendered_grip, self._at_limit = rendered, g_render, at_limit
-        return DeviceState(out[:16].reshape(4, 4), out[16:19], out[19:22], grip, grip_rate, rendered, g_render, at_limit)
+        return DeviceState(self._T.copy(), self._v.copy(), self._w.copy(), grip, grip_rate, rendered, grip_render, at_limit)
 
 
 __all__ = [

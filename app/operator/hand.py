@@ -16,19 +16,48 @@ Legend: p_* positions [m], v_* velocities [m/s], R_* rotations, g_* grip angles 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 
-from twinscope.app.operator.device_kernel import hand_wrench
+from twinscope.twin.spatial import log3, mul3_bt
 
 if TYPE_CHECKING:
     from twinscope.app.operator.device import DeviceState
     from twinscope.app.operator.trainee import TraineeParameters
 
-__all__ = ["HandImpedance"]
+__all__ = ["HandImpedance", "hand_wrench"]
+
+
+@njit(cache=True)
+def hand_wrench(
+    T_device_handle: np.ndarray,
+    v_device_handle: np.ndarray,
+    w_device_handle: np.ndarray,
+    p_intent: np.ndarray | tuple[float, float, float],
+    v_intent: np.ndarray | tuple[float, float, float],
+    R_intent: np.ndarray,
+    stiffness: float,
+    damping: float,
+    rotational_stiffness: float,
+    rotational_damping: float,
+    wrench: np.ndarray,
+) -> None:
+    """The hand's wrench [f; m] on the handle into wrench (6,) [N, N m] (the law above; parameters as :class:`HandImpedance`'s)."""
+    T, v, w = T_device_handle, v_device_handle, w_device_handle
+    px, py, pz = p_intent
+    vx, vy, vz = v_intent
+    wrench[0] = stiffness * (px - T[0, 3]) + damping * (vx - v[0])
+    wrench[1] = stiffness * (py - T[1, 3]) + damping * (vy - v[1])
+    wrench[2] = stiffness * (pz - T[2, 3]) + damping * (vz - v[2])
+    R_turn = np.empty((3, 3))
+    mul3_bt(R_intent, T, R_turn)  # R_intent R_handle^T
+    rx, ry, rz = log3(R_turn)
+    wrench[3] = rotational_stiffness * rx - rotational_damping * w[0]
+    wrench[4] = rotational_stiffness * ry - rotational_damping * w[1]
+    wrench[5] = rotational_stiffness * rz - rotational_damping * w[2]
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -56,8 +85,8 @@ class HandImpedance:
 
     def push(
         self,
-        p_intent: Sequence[float],
-        v_intent: Sequence[float],
+        p_intent: np.ndarray | tuple[float, float, float],
+        v_intent: np.ndarray | tuple[float, float, float],
         R_intent: np.ndarray,
         g_intent: float,
         g_rate_intent: float,
@@ -65,14 +94,11 @@ class HandImpedance:
     ) -> tuple[np.ndarray, float]:
         """The hand's wrench on the handle (6,) [N, N m] and its force on the grip [N, positive opening].
 
-        p_intent and v_intent are 3 numbers each, device frame (it runs every tick: one compiled kernel).
+        p_intent [m] and v_intent [m/s]: (3,) arrays or 3-tuples of floats; R_intent a 3 x 3 rotation; device frame.
         """
-        i0, i1, i2 = p_intent
-        c0, c1, c2 = v_intent
         wrench = np.empty(6)
         hand_wrench(
-            device_state.T_device_handle, device_state.v_device_handle, device_state.w_device_handle, R_intent,
-            i0, i1, i2, c0, c1, c2,
+            device_state.T_device_handle, device_state.v_device_handle, device_state.w_device_handle, p_intent, v_intent, R_intent,
             self.stiffness, self.damping, self.rotational_stiffness, self.rotational_damping, wrench,
         )  # fmt: skip
         grip_force = self.grip_stiffness * (g_intent - device_state.grip_angle)

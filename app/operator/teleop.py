@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from twinscope.app.operator.device_kernel import MAPPING_SIZE, insertion_clamp, jaw_opening, teleop_command
+from twinscope.app.operator.teleop_kernel import MAPPING, insertion_clamp, jaw_opening, teleop_command
 from twinscope.twin.config import check_ranges, from_table, parameter
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.scene import Trocar, rpy_to_matrix
@@ -114,23 +114,23 @@ class Teleoperation:
 
     def __init__(self, params: TeleopParameters, trocar: Trocar) -> None:
         self.params = params
-        self._R_wd = params.R_world_device
-        self._R_dw = self._R_wd.T.copy()
         min_depth = trocar.min_tcp_depth + params.insertion_margin
         if not min_depth < params.max_insertion_depth:
             raise ParameterError(
                 f"TeleopParameters.max_insertion_depth {params.max_insertion_depth!r} m must exceed the trocar's minimum depth "
                 f"plus insertion_margin ({min_depth!r} m)"
             )
-        g = params
-        grip_gain = (g.gripper_angle_open - g.gripper_angle_closed) / (g.device_grip_open - g.device_grip_closed)
-        # The mapping's numbers for teleop_command; the anchors (entries 9-14, 34-42) are set by _anchor.
-        self._mapping = np.zeros(MAPPING_SIZE)
-        self._mapping[0:9] = (params.motion_scaling * self._R_wd).ravel()
-        self._mapping[15:18] = trocar.axis
-        self._mapping[18:21] = float(np.dot(trocar.position, trocar.axis)), min_depth, params.max_insertion_depth
-        self._mapping[21:25] = g.gripper_angle_closed, g.gripper_angle_open, grip_gain, g.device_grip_closed
-        self._mapping[25:34] = self._R_wd.ravel()
+        self._mapping = np.zeros(1, MAPPING)  # the anchors are set by _anchor
+        m = self._mapping[0]
+        m["motion_scaling"] = params.motion_scaling
+        self._R_world_device = params.R_world_device
+        m["R_world_device"] = self._R_world_device
+        m["trocar_axis"] = trocar.axis
+        m["trocar_depth"] = float(np.dot(trocar.position, trocar.axis))
+        m["min_depth"], m["max_depth"] = min_depth, params.max_insertion_depth
+        m["device_grip_closed"], m["gripper_angle_closed"] = params.device_grip_closed, params.gripper_angle_closed
+        m["gripper_angle_open"] = params.gripper_angle_open
+        m["grip_gain"] = (params.gripper_angle_open - params.gripper_angle_closed) / (params.device_grip_open - params.device_grip_closed)
         self._clutch_count = 0
         self._clutched = False
         self._reset_done = False
@@ -177,21 +177,22 @@ class Teleoperation:
             self._clutched = False
             self._anchor(T_device_handle, self._held.T_world_tcp)
         command = np.empty((4, 4))
-        clamped, gripper_angle = teleop_command(T_device_handle, self._mapping, device_grip_angle, command)
-        if clamped < 0:
+        finite, clamped, gripper_angle = teleop_command(self._mapping, T_device_handle, device_grip_angle, command)
+        if not finite:
             raise InvalidCommandError("the device handle position or grip angle is NaN or inf")
-        self._held = TeleopCommand(command, gripper_angle, False, clamped == 1)
+        self._held = TeleopCommand(command, gripper_angle, False, clamped)
         return self._held
 
     def _anchor(self, T_device_handle: np.ndarray, T_world_tcp: np.ndarray) -> None:
         """Engage the mapping at this handle pose and TCP pose.
 
-        R_world_tcp = R_world_device R_device_handle (R_anchor_handle^T R_world_device^T R_anchor_tcp);
-        the bracket is constant until the next anchor.
+        R_world_tcp = R_world_device R_device_handle R_handle_tcp, with
+        R_handle_tcp = R_anchor_handle^T R_world_device^T R_anchor_tcp constant until the next anchor.
         """
-        self._mapping[9:12] = T_device_handle[:3, 3]
-        self._mapping[12:15] = T_world_tcp[:3, 3]
-        self._mapping[34:43] = T_device_handle[:3, :3].T.dot(self._R_dw).dot(T_world_tcp[:3, :3]).ravel()
+        m = self._mapping[0]
+        m["p_anchor_handle"] = T_device_handle[:3, 3]
+        m["p_anchor_tcp"] = T_world_tcp[:3, 3]
+        m["R_handle_tcp"] = T_device_handle[:3, :3].T @ self._R_world_device.T @ T_world_tcp[:3, :3]
 
     @staticmethod
     def _checked(T: np.ndarray, name: str) -> np.ndarray:

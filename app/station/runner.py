@@ -274,7 +274,7 @@ class BrowserHand:
         g_new = self._g + a * (g_goal - self._g)
         self._g_rate = (g_new - self._g) / dt
         self._g = g_new
-        wrench, grip_force = self._hand.push(self._p.tolist(), self._v.tolist(), self._R, self._g, self._g_rate, device_state)
+        wrench, grip_force = self._hand.push(self._p, self._v, self._R, self._g, self._g_rate, device_state)
         return OperatorAction(wrench, grip_force, self.clutch)
 
 
