@@ -27,7 +27,7 @@ from twinscope.app.operator.trainee import (
     _Submovements,
     trainee_presets,
 )
-from twinscope.twin.errors import ParameterError, UnknownNameError
+from twinscope.twin.errors import InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.rdt import RobotTwin
 from twinscope.twin.scene import Scene, homogeneous
 
@@ -497,11 +497,11 @@ def test_the_trainee_reads_neither_scope_nor_fixtures() -> None:
     """Assistance reaches the trainee only as force on the handle: it and its hand import nothing that knows about it."""
     allowed = {
         "twinscope.twin.config", "twinscope.app.operator.device", "twinscope.app.operator.device_kernel", "twinscope.app.operator.hand",
-        "twinscope.app.operator.teleop", "twinscope.app.operator.trainee", "twinscope.app.operator.trainee_kernel", "twinscope.twin.errors",
-        "twinscope.twin.numerics", "twinscope.twin.scene",
+        "twinscope.app.operator.teleop", "twinscope.app.operator.teleop_kernel", "twinscope.app.operator.trainee",
+        "twinscope.app.operator.trainee_kernel", "twinscope.twin.errors", "twinscope.twin.scene", "twinscope.twin.spatial",
     }  # fmt: skip
-    for module in ("trainee", "trainee_kernel", "hand", "device_kernel"):
-        source = Path(__file__).resolve().parents[1] / "app" / f"{module}.py"
+    for module in ("trainee", "trainee_kernel", "hand", "device", "device_kernel", "teleop", "teleop_kernel"):
+        source = Path(__file__).resolve().parents[1] / "app" / "operator" / f"{module}.py"
         imported = set()
         for node in ast.walk(ast.parse(source.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module:
@@ -546,7 +546,7 @@ def test_the_plan_is_the_sum_of_its_minimum_jerk_submovements() -> None:
     t0 = np.sort(np.concatenate([rng.uniform(0.0, 0.5, 20), rng.uniform(0.5, 10.0, 20)]))
     duration = rng.uniform(0.6, 3.0, n)
     delta = rng.uniform(-0.02, 0.02, (n, 3))
-    plan = _Submovements(start.tolist())
+    plan = _Submovements(np.zeros(1, kernel.PLAN), start.tolist())
     added = 0
     for t in np.linspace(0.0, 14.0, 1401):
         while added < n and t0[added] <= t:  # each submovement is added when it starts, as the trainee adds them
@@ -564,58 +564,85 @@ def test_the_plan_is_the_sum_of_its_minimum_jerk_submovements() -> None:
     np.testing.assert_allclose(plan.end(), start + delta.sum(axis=0) + [0.005, 0.0, 0.0], rtol=0.0, atol=1e-12)
 
 
+def test_a_plan_refuses_more_overlapping_submovements_than_it_holds() -> None:
+    plan = _Submovements(np.zeros(1, kernel.PLAN), [0.0, 0.0, 0.0])
+    for _ in range(kernel.MAX_MOVES):
+        plan.add(0.0, 1.0, [0.001, 0.0, 0.0])
+    with pytest.raises(InvalidCommandError, match=f"at most {kernel.MAX_MOVES} overlapping submovements"):
+        plan.add(0.0, 1.0, [0.001, 0.0, 0.0])
+    plan.evaluate(2.0)  # all done: they fold into the base, and the plan has room again
+    plan.add(2.0, 1.0, [0.001, 0.0, 0.0])
+    np.testing.assert_allclose(plan.end(), [0.001 * (kernel.MAX_MOVES + 1), 0.0, 0.0], rtol=1e-12)
+
+
+def _random_record(dtype: np.dtype, rng: np.random.Generator) -> np.ndarray:
+    """An array of shape (1,) of the record dtype with every float field uniform in [-1, 1]."""
+    record = np.zeros(1, dtype)
+
+    def fill(view: np.ndarray) -> None:
+        if view.dtype.names is None:
+            if view.dtype.kind == "f":
+                view[...] = rng.uniform(-1.0, 1.0, view.shape)
+            return
+        for name in view.dtype.names:
+            fill(view[name])
+
+    fill(record)
+    return record
+
+
 @pytest.mark.parametrize("clutching", [False, True])
 def test_the_compiled_hand_intent_is_the_models_arithmetic(clutching: bool) -> None:
     """Tremor resonator, smoothed drift, plan through the internal model of the mapping, re-centring, yielding offset, grip."""
     rng = np.random.default_rng(5)
-    state = rng.uniform(-1.0, 1.0, kernel.STATE_SIZE)
-    state[kernel.NOISE :] = rng.standard_normal(6 * kernel.NOISE_ROWS)
-    state[kernel.CLUTCHING] = 1.0 if clutching else 0.0
+    trainee = _random_record(kernel.TRAINEE, rng)
+    record = trainee[0]
+    record["noise"] = rng.standard_normal((kernel.NOISE_ROWS, 6))
+    record["clutch"]["pressed"] = clutching
     dt = 0.001
-    state[kernel.DT], state[kernel.INV_DT] = dt, 1.0 / dt
-    state[kernel.CLUTCH_DURATION], state[kernel.CLUTCH_T0] = 0.4, 1.1
-    state[kernel.GRIP_T0], state[kernel.GRIP_DURATION] = 1.0, 0.5
+    record["dt"] = dt
+    record["clutch"]["duration"], record["clutch"]["t0"] = 0.4, 1.1
+    record["grip"]["t0"], record["grip"]["duration"] = 1.0, 0.5
     T_device_handle = homogeneous(np.eye(3), rng.uniform(-0.05, 0.05, 3))
-    plan = _Submovements([0.3, -0.4, 0.2])
+    plan = _Submovements(trainee["plan"], [0.3, -0.4, 0.2])
     plan.add(0.5, 2.0, [0.01, -0.02, 0.005])
     t, plan_t = 1.25, 1.0
-    before = state.copy()
-    p_intent, v_intent, g, g_rate = kernel.hand_intent(state, plan.rows, T_device_handle, 2, t, plan_t)
+    before = trainee.copy()[0]
+    g, g_rate = kernel.hand_intent(trainee, T_device_handle, 2, t, plan_t)
 
-    def slot(i: int, n: int = 3) -> np.ndarray:
-        return before[i : i + n]
-
-    w = slot(kernel.NOISE + 6 * 2, 6)  # row 2
-    previous, older = slot(kernel.TREMOR), slot(kernel.TREMOR + 3)
-    tremor = before[kernel.A1] * previous + before[kernel.A2] * older + before[kernel.TREMOR_GAIN] * w[:3]
-    a = before[kernel.DRIFT_DECAY]
-    drift = a * slot(kernel.DRIFT) + (1.0 - a) * slot(kernel.DRIFT_SOURCE)
-    source = a * slot(kernel.DRIFT_SOURCE) + before[kernel.DRIFT_GAIN] * w[3:]
+    w = before["noise"][2]
+    tremor_, drift_, clutch, grip = before["tremor"], before["drift"], before["clutch"], before["grip"]
+    previous, older = tremor_["previous"], tremor_["older"]
+    tremor = tremor_["a1"] * previous + tremor_["a2"] * older + tremor_["gain"] * w[:3]
+    a = drift_["decay"]
+    drift = a * drift_["value"] + (1.0 - a) * drift_["source"]
+    source = a * drift_["source"] + drift_["gain"] * w[3:]
     s, ds = _min_jerk_reference(np.array([(plan_t - 0.5) / 2.0]))
     p_plan = np.array([0.3, -0.4, 0.2]) + s[0] * np.array([0.01, -0.02, 0.005])
     v_plan = ds[0] / 2.0 * np.array([0.01, -0.02, 0.005])
-    R = slot(kernel.R_DW_SCALED, 9).reshape(3, 3)
-    offset = slot(kernel.OFFSET)
+    R = before["R_device_world_scaled"]
+    offset = before["offset"]
     if clutching:
         sj, dsj = _min_jerk_reference(np.array([(t - 1.1) / 0.4]))
-        base = R @ p_plan + offset + sj[0] * slot(kernel.CLUTCH_DELTA)
-        v_base = dsj[0] / 0.4 * slot(kernel.CLUTCH_DELTA)
+        base = R @ p_plan + offset + sj[0] * clutch["delta"]
+        v_base = dsj[0] / 0.4 * clutch["delta"]
     else:
-        offset = offset + dt * slot(kernel.OFFSET_RATE)
+        offset = offset + dt * before["offset_rate"]
         base, v_base = R @ p_plan + offset, R @ v_plan
     intent = base + drift + tremor
     if not clutching:
-        offset = offset + before[kernel.YIELD] * (T_device_handle[:3, 3] - intent)
+        offset = offset + before["yield_per_tick"] * (T_device_handle[:3, 3] - intent)
     sg, dsg = _min_jerk_reference(np.array([(t - 1.0) / 0.5]))
-    span = before[kernel.GRIP_TO] - before[kernel.GRIP_FROM]
+    span = grip["end_angle"] - grip["start_angle"]
 
     close = {"rtol": 1e-12, "atol": 1e-12}
-    np.testing.assert_allclose(p_intent, intent, **close)
-    np.testing.assert_allclose(v_intent, v_base + (tremor - previous) / dt, rtol=1e-9)
-    np.testing.assert_allclose([g, g_rate], [before[kernel.GRIP_FROM] + sg[0] * span, dsg[0] * span / 0.5], **close)
-    np.testing.assert_allclose(state[kernel.TREMOR : kernel.TREMOR + 6], np.concatenate([tremor, previous]), **close)
-    np.testing.assert_allclose(state[kernel.DRIFT : kernel.DRIFT + 3], drift, **close)
-    np.testing.assert_allclose(state[kernel.DRIFT_SOURCE : kernel.DRIFT_SOURCE + 3], source, **close)
-    np.testing.assert_allclose(state[kernel.OFFSET : kernel.OFFSET + 3], offset, **close)
-    np.testing.assert_allclose(state[kernel.P_PLAN : kernel.P_PLAN + 6], np.concatenate([p_plan, v_plan]), **close)
-    np.testing.assert_allclose(state[kernel.INTENT : kernel.INTENT + 3], intent, **close)
+    np.testing.assert_allclose(record["p_intent"], intent, **close)
+    np.testing.assert_allclose(record["v_intent"], v_base + (tremor - previous) / dt, rtol=1e-9)
+    np.testing.assert_allclose([g, g_rate], [grip["start_angle"] + sg[0] * span, dsg[0] * span / 0.5], **close)
+    np.testing.assert_allclose(
+        np.concatenate([record["tremor"]["previous"], record["tremor"]["older"]]), np.concatenate([tremor, previous]), **close
+    )
+    np.testing.assert_allclose(record["drift"]["value"], drift, **close)
+    np.testing.assert_allclose(record["drift"]["source"], source, **close)
+    np.testing.assert_allclose(record["offset"], offset, **close)
+    np.testing.assert_allclose(np.concatenate([record["p_plan"], record["v_plan"]]), np.concatenate([p_plan, v_plan]), **close)

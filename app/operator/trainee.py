@@ -281,7 +281,6 @@ from pathlib import Path
 from typing import Literal, NamedTuple, assert_never
 
 import numpy as np
-import pinocchio as pin
 from scipy.linalg import solve_discrete_lyapunov
 
 import twinscope.app.operator.trainee_kernel as kernel
@@ -291,6 +290,7 @@ from twinscope.app.operator.teleop import TeleopParameters
 from twinscope.twin.config import check_ranges, field_names, from_table, parameter
 from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.scene import Scene
+from twinscope.twin.spatial import log3, rotation_from_vector
 
 Benchmark = Literal[1, 2]
 
@@ -451,55 +451,53 @@ _CARRYING_PHASES = frozenset({Phase.TO_PATH, Phase.FOLLOW_PATH, Phase.TRANSPORT,
 class _Submovements:
     """A position as a base plus overlapping minimum-jerk displacements, on the plan's own clock.
 
-    Stored as the float64 array ``rows`` the compiled tick evaluates (layout in
-    :mod:`twinscope.app.operator.trainee_kernel`): row 0 the base and the bounds of the active rows, then one row
-    (t0, T, dx, dy, dz) per submovement.
+    Works on a :data:`~twinscope.app.operator.trainee_kernel.PLAN` array of shape (1,), the record the
+    compiled tick evaluates (the trainee's ``plan``); it starts at `start` with no submovements.
     """
 
-    def __init__(self, start: list[float]) -> None:
-        self.rows = np.zeros((17, 5))
-        self.rows[0, :3] = start
-        self.rows[0, kernel.FIRST] = self.rows[0, kernel.END] = 1.0
+    def __init__(self, plan: np.ndarray, start: list[float]) -> None:
+        self.plan = plan
+        self._header = plan[0]
+        self._header["base"] = start
+        self._header["first"] = self._header["end"] = 0
 
     @property
     def base(self) -> list[float]:
-        return self.rows[0, :3].tolist()
+        return self._header["base"].tolist()  # type: ignore[no-any-return]
 
     @base.setter
     def base(self, p: list[float]) -> None:
-        self.rows[0, :3] = p
+        self._header["base"] = p
 
     def add(self, t0: float, duration: float, delta: list[float]) -> None:
-        rows = self.rows
-        end = int(rows[0, kernel.END])
-        if end == len(rows):  # full: the active rows move up front, into a larger array if need be
-            first = int(rows[0, kernel.FIRST])
-            n = end - first
-            if n + 1 >= len(rows):
-                rows = self.rows = np.concatenate([rows, np.zeros_like(rows)])
-            rows[1 : n + 1] = rows[first:end].copy()
-            rows[0, kernel.FIRST], rows[0, kernel.END] = 1.0, n + 1.0
-            end = n + 1
-        rows[end] = (t0, duration, delta[0], delta[1], delta[2])
-        rows[0, kernel.END] = end + 1.0
+        header = self._header
+        moves = header["moves"]
+        first, end = int(header["first"]), int(header["end"])
+        if end == kernel.MAX_MOVES:  # full: the active moves go up front
+            if first == 0:
+                raise InvalidCommandError(f"a plan holds at most {kernel.MAX_MOVES} overlapping submovements")
+            moves[: end - first] = moves[first:end].copy()
+            first, end = 0, end - first
+            header["first"] = first
+        moves[end] = (t0, duration, delta)
+        header["end"] = end + 1
 
     def end(self) -> list[float]:
         """Where the plan ends when every submovement is done."""
-        return list(kernel.plan_end(self.rows))
+        return list(kernel.plan_end(self.plan))
 
     def idle(self) -> bool:
-        rows = self.rows
-        return bool(rows[0, kernel.FIRST] == rows[0, kernel.END])
+        return bool(self._header["first"] == self._header["end"])
 
     def evaluate(self, t: float) -> tuple[list[float], list[float]]:
         """Position [m] and velocity [m/s] at plan time t; finished submovements fold into the base."""
-        x, y, z, vx, vy, vz = kernel.evaluate_plan(self.rows, t)
+        x, y, z, vx, vy, vz = kernel.evaluate_plan(self.plan, t)
         return [x, y, z], [vx, vy, vz]
 
     def freeze(self, t: float) -> None:
         """Stop where the plan is at time t."""
         self.base = self.evaluate(t)[0]
-        self.rows[0, kernel.FIRST] = self.rows[0, kernel.END] = 1.0
+        self._header["first"] = self._header["end"] = 0
 
 
 class _Frame(NamedTuple):
@@ -585,12 +583,17 @@ class ScriptedTrainee:
         # Internal model of the mapping and of the device.
         self._scale = mapping.motion_scaling
         self._R_dw = mapping.R_world_device.T.tolist()
-        # The per-tick state the compiled tick works on (slots in trainee_kernel); the constants first.
-        state = self._state = np.zeros(kernel.STATE_SIZE)
-        state[kernel.R_DW_SCALED : kernel.R_DW_SCALED + 9] = [v / mapping.motion_scaling for row in self._R_dw for v in row]
-        state[kernel.DT], state[kernel.INV_DT] = dt, 1.0 / dt
-        state[kernel.YIELD] = params.guidance_yield * dt
-        state[kernel.CLUTCH_DURATION] = params.clutch_duration
+        # The per-tick record the compiled tick works on (trainee_kernel.TRAINEE); the constants first.
+        self._record = np.zeros(1, kernel.TRAINEE)
+        record = self._record[0]
+        record["R_device_world_scaled"] = mapping.R_world_device.T / mapping.motion_scaling
+        record["dt"] = dt
+        record["yield_per_tick"] = params.guidance_yield * dt
+        record["clutch"]["duration"] = params.clutch_duration
+        # Views of the record's parts that the decisions below set.
+        self._tremor, self._drift, self._grip_move, self._clutch = record["tremor"], record["drift"], record["grip"], record["clutch"]
+        self._offset, self._offset_rate, self._noise = record["offset"], record["offset_rate"], record["noise"]
+        self._p_plan, self._p_intent, self._v_intent = record["p_plan"], record["p_intent"], record["v_intent"]
         self._hand = HandImpedance.of(params)
         self._workspace_radius = device.translation.workspace_radius
         self._grip_open = device.grip.angle_max
@@ -604,11 +607,11 @@ class ScriptedTrainee:
         a1 = 2.0 * radius * math.cos(2.0 * math.pi * params.tremor_frequency * dt)
         a2 = -radius * radius
         unit_variance = (1.0 - a2) / ((1.0 + a2) * ((1.0 - a2) ** 2 - a1**2))
-        state[kernel.A1], state[kernel.A2] = a1, a2
-        state[kernel.TREMOR_GAIN] = params.tremor_amplitude / math.sqrt(unit_variance)
+        self._tremor["a1"], self._tremor["a2"] = a1, a2
+        self._tremor["gain"] = params.tremor_amplitude / math.sqrt(unit_variance)
         # Drift: an Ornstein-Uhlenbeck state u smoothed by a first-order lag with the same time
         # constant, so the drift has no velocity jumps.
-        state[kernel.DRIFT_DECAY], self._drift_gain = _smoothed_drift(dt, params.drift_time_constant)
+        self._drift["decay"], self._drift_gain = _smoothed_drift(dt, params.drift_time_constant)
         # The orientation wanders the same way (world axes: tilt about x and y, heading about z), updated every frame.
         self._rot_drift_decay, gain = _smoothed_drift(self._frame_dt, params.rotation_drift_time_constant)
         tilt, heading = params.rotation_drift_amplitude, params.heading_drift_amplitude
@@ -631,12 +634,12 @@ class ScriptedTrainee:
     @property
     def p_device_intent(self) -> np.ndarray:
         """The hand's intended handle position, device frame [m] (tremor and drift included)."""
-        return self._state[kernel.INTENT : kernel.INTENT + 3].copy()
+        return self._p_intent.copy()
 
     @property
     def p_world_plan(self) -> np.ndarray:
         """Where the trainee means the TCP to be now, world [m]."""
-        return self._state[kernel.P_PLAN : kernel.P_PLAN + 3].copy()
+        return self._p_plan.copy()
 
     # ------------------------------------------------------------------ trial
     def reset(self, observation: Observation, device_state: DeviceState) -> OperatorAction:
@@ -646,14 +649,17 @@ class ScriptedTrainee:
         self._t = observation.t
         self._plan_t = 0.0
         self._tick = 0
-        self._plan = _Submovements(p_tcp)
-        state = self._state
-        state[kernel.DRIFT_GAIN : kernel.NOISE] = 0.0
-        state[kernel.P_PLAN : kernel.P_PLAN + 3] = p_tcp
+        self._plan = _Submovements(self._record["plan"], p_tcp)
+        record = self._record
+        record["offset_rate"] = record["v_plan"] = record["v_intent"] = 0.0
+        self._tremor["previous"] = self._tremor["older"] = 0.0
+        self._drift["value"] = self._drift["source"] = self._drift["gain"] = 0.0
+        self._clutch["pressed"], self._clutch["delta"] = False, 0.0
+        self._p_plan[:] = p_tcp
         p_handle = device_state.T_device_handle[:3, 3].tolist()
         ideal = self._to_device(p_tcp, offset=False)
-        state[kernel.OFFSET : kernel.OFFSET + 3] = [p_handle[i] - ideal[i] for i in range(3)]
-        state[kernel.INTENT : kernel.INTENT + 3] = p_handle
+        self._offset[:] = [p_handle[i] - ideal[i] for i in range(3)]
+        self._p_intent[:] = p_handle
         self._R_rest = device_state.T_device_handle[:3, :3].copy()
         self._R_intent = self._R_rest.copy()
         self._rot_drift = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # drift, its source
@@ -666,11 +672,11 @@ class ScriptedTrainee:
         self._descent_end: list[float] = list(p_tcp)  # where the descent goes
         self._fix_target = [0.0, 0.0, 0.0]
         self._fix_tcp = [0.0, 0.0, 0.0]
-        state[kernel.GRIP_FROM] = state[kernel.GRIP_TO] = device_state.grip_angle
-        state[kernel.GRIP_T0], state[kernel.GRIP_DURATION] = self._t, 1.0
+        self._grip_move["start_angle"] = self._grip_move["end_angle"] = device_state.grip_angle
+        self._grip_move["t0"], self._grip_move["duration"] = self._t, 1.0
         self._grip_done = self._t + 1.0
         self._clutch_until: float | None = None
-        state[kernel.CLUTCH_T0] = self._t
+        self._clutch["t0"] = self._t
         self._reaction: tuple[float, Phase] | None = None
         self._regrasps = 0
         self._ring_offset = [0.0, 0.0, -self.params.grasp_height]
@@ -739,7 +745,7 @@ class ScriptedTrainee:
     # ------------------------------------------------------------------ vision frame: decide
     def _look(self, obs: Observation) -> None:
         prm = self.params
-        self._frames.append(self._frame_of(obs, self._state[kernel.P_PLAN : kernel.P_PLAN + 3].tolist()))
+        self._frames.append(self._frame_of(obs, self._p_plan.tolist()))
         frame = self._frames[0]  # the delayed frame the trainee acts on
         if self._t >= self._fixation_until:
             self._fixation_until = self._t + prm.fixation_interval
@@ -748,9 +754,9 @@ class ScriptedTrainee:
         self._drift_rotation()
         if self._clutch_until is not None:
             if self._t >= self._clutch_until:
-                self._state[kernel.OFFSET : kernel.OFFSET + 3] += self._state[kernel.CLUTCH_DELTA : kernel.CLUTCH_DELTA + 3]
+                self._offset += self._clutch["delta"]
                 self._clutch_until = None
-                self._state[kernel.CLUTCHING] = 0.0
+                self._clutch["pressed"] = False
             return
         self._correct(frame)
         self._check_clutch()
@@ -779,7 +785,7 @@ class ScriptedTrainee:
         """Integrate the seen TCP error beyond the deadband into the offset (the visual servo)."""
         k = self.params.correction_gain
         d = self._to_device(self._servo_error(frame), offset=False)
-        self._state[kernel.OFFSET_RATE : kernel.OFFSET_RATE + 3] = [k * d[0], k * d[1], k * d[2]]
+        self._offset_rate[:] = [k * d[0], k * d[1], k * d[2]]
 
     def _correction(self, wanted: list[float], frame: _Frame) -> list[float]:
         """A corrective submovement: the seen TCP displacement wanted, less what the servo will do anyway."""
@@ -793,15 +799,14 @@ class ScriptedTrainee:
         end = self._to_device(self._plan.end())
         if self._phase is Phase.DONE or _norm(end) <= reach:
             return
-        nominal = self._to_device(self._state[kernel.P_PLAN : kernel.P_PLAN + 3].tolist())
+        nominal = self._to_device(self._p_plan.tolist())
         if _norm(_sub(end, nominal)) > reach:  # re-centring would not make room: carry on to the wall
             return
         self._clutch_until = self._t + prm.clutch_duration
-        state = self._state
-        state[kernel.OFFSET_RATE : kernel.OFFSET_RATE + 3] = 0.0
-        state[kernel.CLUTCH_DELTA : kernel.CLUTCH_DELTA + 3] = [-nominal[0], -nominal[1], -nominal[2]]
-        state[kernel.CLUTCH_T0] = self._t
-        state[kernel.CLUTCHING] = 1.0
+        self._offset_rate[:] = 0.0
+        self._clutch["delta"] = [-nominal[0], -nominal[1], -nominal[2]]
+        self._clutch["t0"] = self._t
+        self._clutch["pressed"] = True
 
     def _decide(self, frame: _Frame) -> None:
         prm = self.params
@@ -909,7 +914,7 @@ class ScriptedTrainee:
         if fine and not self._fine:
             self._settle()
         self._phase, self._fine, self._carrying = phase, fine, phase in _CARRYING_PHASES
-        self._state[kernel.DRIFT_GAIN] = self._drift_gain * (prm.fine_drift_amplitude if fine else prm.drift_amplitude)
+        self._drift["gain"] = self._drift_gain * (prm.fine_drift_amplitude if fine else prm.drift_amplitude)
         self._idle_since = self._plan_t
         match phase:
             case Phase.WAIT | Phase.ALIGN | Phase.OVER_PIN | Phase.DONE:
@@ -963,10 +968,10 @@ class ScriptedTrainee:
     def _settle(self) -> None:
         """Settle into careful work: the hand's drift so far stays as a posture error (kept in the offset,
         for the servo to find), stops wandering and the servo watches with the fine deadband."""
-        state = self._state
-        state[kernel.OFFSET : kernel.OFFSET + 3] += state[kernel.DRIFT : kernel.DRIFT + 3]
-        state[kernel.DRIFT : kernel.DRIFT + 6] = 0.0  # the drift and its source
-        state[kernel.DRIFT_GAIN] = self._drift_gain * self.params.fine_drift_amplitude
+        drift = self._drift
+        self._offset += drift["value"]
+        drift["value"] = drift["source"] = 0.0
+        drift["gain"] = self._drift_gain * self.params.fine_drift_amplitude
         self._fine = True
 
     def _start_gross_move(self, goal: list[float], frame: _Frame) -> None:
@@ -984,7 +989,7 @@ class ScriptedTrainee:
         unnoticed = [error[i] - pending[i] for i in range(3)]
         self._plan.base = _sub(self._plan.base, unnoticed)
         shift = self._to_device(unnoticed, offset=False)
-        self._state[kernel.OFFSET : kernel.OFFSET + 3] += shift
+        self._offset += shift
 
     def _gross_chunk(self, frame: _Frame) -> None:
         """One submovement toward the goal as now seen, at most move_chunk long."""
@@ -1087,10 +1092,9 @@ class ScriptedTrainee:
 
     def _grip(self, angle: float, duration: float, start: float | None = None) -> None:
         now = self._t if start is None else start
-        state = self._state
-        state[kernel.GRIP_FROM] = kernel.grip_intent(state, now)[0]
-        state[kernel.GRIP_TO] = angle
-        state[kernel.GRIP_T0], state[kernel.GRIP_DURATION] = now, duration
+        move = self._grip_move
+        move["start_angle"] = kernel.grip_intent(self._record, now)[0]
+        move["end_angle"], move["t0"], move["duration"] = angle, now, duration
         self._grip_done = now + duration  # when the grip's move ends [s]
 
     def _draw_posture_turn(self, R_world_tcp: np.ndarray) -> list[float]:
@@ -1100,8 +1104,8 @@ class ScriptedTrainee:
         spread = prm.posture_spread * self._rng.spawn(1)[0].standard_normal(2)
         azimuth = prm.posture_tilt_azimuth
         tilt = np.array([prm.posture_tilt * math.cos(azimuth) + spread[0], prm.posture_tilt * math.sin(azimuth) + spread[1], 0.0])
-        R_world_posture = pin.exp3(tilt).dot(_jaws_down(R_world_tcp))
-        return pin.log3(R_world_posture.dot(R_world_tcp.T)).tolist()
+        R_world_posture = rotation_from_vector(tilt).dot(_jaws_down(R_world_tcp))
+        return list(log3(R_world_posture.dot(R_world_tcp.T)))
 
     def _drift_rotation(self) -> None:
         """The handle's intended orientation: the turn to the posture plus the wander, world rotations mapped to the device."""
@@ -1120,7 +1124,7 @@ class ScriptedTrainee:
         w0, w1, w2 = turned * p0 + d0, turned * p1 + d1, turned * p2 + d2
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_dw
         w_device = (r00 * w0 + r01 * w1 + r02 * w2, r10 * w0 + r11 * w1 + r12 * w2, r20 * w0 + r21 * w1 + r22 * w2)
-        self._R_intent = pin.exp3(np.array(w_device)).dot(self._R_rest)
+        self._R_intent = rotation_from_vector(w_device).dot(self._R_rest)
 
     # ------------------------------------------------------------------ every tick: the hand
     def _to_device(self, p_world: list[float], offset: bool = True) -> list[float]:
@@ -1130,26 +1134,24 @@ class ScriptedTrainee:
         x, y, z = p_world
         d0, d1, d2 = k * (r00 * x + r01 * y + r02 * z), k * (r10 * x + r11 * y + r12 * z), k * (r20 * x + r21 * y + r22 * z)
         if offset:
-            o0, o1, o2 = self._state[kernel.OFFSET : kernel.OFFSET + 3].tolist()
+            o0, o1, o2 = self._offset.tolist()
             return [d0 + o0, d1 + o1, d2 + o2]
         return [d0, d1, d2]
 
     def _draw_noise(self) -> None:
         """The next block of tremor and drift noise: six unit normal draws a tick."""
-        self._state[kernel.NOISE :] = self._rng.standard_normal((kernel.NOISE_ROWS, 6)).ravel()
+        self._noise[:] = self._rng.standard_normal((kernel.NOISE_ROWS, 6))
         self._noise_row = 0
 
     def _act(self, device_state: DeviceState) -> OperatorAction:
-        """The hand's wrench on the handle this tick (the hot path: one compiled call and the hand's push)."""
+        """The hand's wrench on the handle this tick: the intent, then the hand's push toward it."""
         row = self._noise_row
         if row == kernel.NOISE_ROWS:
             self._draw_noise()
             row = 0
         self._noise_row = row + 1
-        p_intent, v_intent, g_intent, g_rate = kernel.hand_intent(
-            self._state, self._plan.rows, device_state.T_device_handle, row, self._t, self._plan_t
-        )
-        wrench, grip_force = self._hand.push(p_intent, v_intent, self._R_intent, g_intent, g_rate, device_state)
+        g_intent, g_rate = kernel.hand_intent(self._record, device_state.T_device_handle, row, self._t, self._plan_t)
+        wrench, grip_force = self._hand.push(self._p_intent, self._v_intent, self._R_intent, g_intent, g_rate, device_state)
         return OperatorAction(wrench, grip_force, self._clutch_until is not None)
 
 

@@ -1,16 +1,16 @@
-"""The arithmetic of the scripted trainee's tick, compiled (numba): the planned TCP motion and the hand's intent.
+"""The scripted trainee's tick, compiled (numba): the planned TCP motion and the hand's intent.
 
 Each tick the trainee evaluates its plan (minimum-jerk submovements), maps it through its internal
-model of the teleoperation, adds tremor and drift and updates the set-point offset: some sixty float
-operations, which as Python bytecode cost more than the rest of the tick. The maths is that of
-:mod:`twinscope.app.operator.trainee`, which calls these; see its docstring for the model.
+model of the teleoperation, adds tremor and drift and updates the set-point offset; the model is
+described in :mod:`twinscope.app.operator.trainee`, which calls these.
 
-The trainee's per-tick state lives in one float64 array ``state`` (slots below); a plan is a float64
-array ``plan`` whose row 0 holds its base position [m] and the first and the past-the-last row of its
-submovements, each row after it one submovement (t0 [s], duration [s], dx, dy, dz [m], world).
+Data: :data:`TRAINEE`, one record of the trainee's per-tick constants and state (an array of shape
+(1,)), its ``plan`` a :data:`PLAN`: a base position plus overlapping minimum-jerk submovements
+(:data:`SUBMOVEMENT`), at most :data:`MAX_MOVES` of them active at once.
 
-Legend: p_* positions [m], v_* [m/s], world frame for the plan, device frame for the intent; t is the
-simulation time [s], plan_t the plan's own clock [s] (it waits while the clutch is pressed).
+Legend: p_* positions [m], v_* velocities [m/s]; world frame for the plan, device frame for the
+intent; t is the simulation time [s], plan_t the plan's own clock [s] (it waits while the clutch is
+pressed).
 """
 
 from __future__ import annotations
@@ -20,37 +20,77 @@ import math
 import numpy as np
 from numba import njit
 
-# Slots of the state array. Constants of the trial:
-A1, A2, TREMOR_GAIN = 0, 1, 2  # the tremor resonator x_n = a1 x_{n-1} + a2 x_{n-2} + gain w_n
-DRIFT_DECAY = 3  # a of the smoothed Ornstein-Uhlenbeck drift
-R_DW_SCALED = 4  # 9: R_device_world / motion scaling, row-major
-DT, INV_DT = 13, 14  # the tick [s] and 1 / tick [1/s]
-YIELD = 15  # guidance_yield * dt: the share of the handle's lead the set point takes per tick
-CLUTCH_DURATION = 16  # [s]
-# Set by the trainee's decisions:
-DRIFT_GAIN = 17  # noise gain of the drift's source: of the fine or the gross drift amplitude
-OFFSET_RATE = 18  # 3: d offset / dt of the visual servo, device [m/s]
-CLUTCH_T0 = 21  # when the clutch was pressed [s]
-CLUTCH_DELTA = 22  # 3: the re-centring displacement of the hand, device [m]
-GRIP_FROM, GRIP_TO, GRIP_T0, GRIP_DURATION = 25, 26, 27, 28  # the grip's current minimum-jerk move [rad, s]
-# Integrated each tick:
-TREMOR = 29  # 6: x_{n-1} (3), x_{n-2} (3), device [m]
-DRIFT = 35  # 3: the drift, device [m]
-DRIFT_SOURCE = 38  # 3: its Ornstein-Uhlenbeck source, device [m]
-OFFSET = 41  # 3: device position of the internal model's origin, device [m]
-# Outputs of the tick:
-P_PLAN = 44  # 3: planned TCP position, world [m]
-V_PLAN = 47  # 3: planned TCP velocity, world [m/s]
-INTENT = 50  # 3: the hand's intended handle position, device [m]
-# Set by the trainee's decisions, too:
-CLUTCHING = 53  # 1.0 while the clutch is pressed, else 0.0
-# Then a block of unit normal draws, six a tick (tremor x y z, drift x y z), row after row:
-NOISE_ROWS = 1024  # ticks a block lasts
-NOISE = 54
-STATE_SIZE = NOISE + 6 * NOISE_ROWS
+_F8 = np.float64
+NOISE_ROWS = 1024  # ticks a block of noise draws lasts
+MAX_MOVES = 32  # submovements a plan holds at once
 
-# Row 0 of a plan array: the base position [m] in columns 0-2, then
-FIRST, END = 3, 4  # the first active row, the row after the last active one
+TREMOR = np.dtype(
+    [
+        ("a1", _F8),  # the resonator x_n = a1 x_{n-1} + a2 x_{n-2} + gain w_n, per device axis
+        ("a2", _F8),
+        ("gain", _F8),  # [m]
+        ("previous", _F8, (3,)),  # x_{n-1}, device [m]
+        ("older", _F8, (3,)),  # x_{n-2}, device [m]
+    ],
+    align=True,
+)
+DRIFT = np.dtype(
+    [
+        ("decay", _F8),  # a of the smoothed Ornstein-Uhlenbeck drift d' = a d + (1 - a) u, u' = a u + gain w
+        ("gain", _F8),  # noise gain of the source u: of the fine or of the gross drift amplitude [m]
+        ("value", _F8, (3,)),  # d, device [m]
+        ("source", _F8, (3,)),  # u, device [m]
+    ],
+    align=True,
+)
+GRIP_MOVE = np.dtype(
+    [
+        ("start_angle", _F8),  # [rad]
+        ("end_angle", _F8),  # [rad]
+        ("t0", _F8),  # [s]
+        ("duration", _F8),  # [s]
+    ],
+    align=True,
+)
+CLUTCH = np.dtype(
+    [
+        ("pressed", np.bool_),
+        ("t0", _F8),  # when it was pressed [s]
+        ("duration", _F8),  # [s]
+        ("delta", _F8, (3,)),  # the hand's re-centring displacement, device [m]
+    ],
+    align=True,
+)
+SUBMOVEMENT = np.dtype([("t0", _F8), ("duration", _F8), ("delta", _F8, (3,))], align=True)  # start [s], duration [s], world [m]
+PLAN = np.dtype(
+    [
+        ("base", _F8, (3,)),  # where the finished submovements have brought the plan, world [m]
+        ("first", np.int64),  # the active submovements are moves[first:end]
+        ("end", np.int64),
+        ("moves", SUBMOVEMENT, (MAX_MOVES,)),
+    ],
+    align=True,
+)
+TRAINEE = np.dtype(
+    [
+        ("dt", _F8),  # the tick [s]
+        ("R_device_world_scaled", _F8, (3, 3)),  # the internal model of the mapping: R_device_world / motion scaling
+        ("yield_per_tick", _F8),  # guidance_yield dt: the share of the handle's lead the set point takes per tick
+        ("offset", _F8, (3,)),  # device position of the internal model's origin [m]
+        ("offset_rate", _F8, (3,)),  # d offset / dt of the visual servo, device [m/s]
+        ("tremor", TREMOR),
+        ("drift", DRIFT),
+        ("grip", GRIP_MOVE),  # the grip's current minimum-jerk move
+        ("clutch", CLUTCH),
+        ("p_plan", _F8, (3,)),  # planned TCP position, world [m]
+        ("v_plan", _F8, (3,)),  # planned TCP velocity, world [m/s]
+        ("p_intent", _F8, (3,)),  # the hand's intended handle position, device [m]
+        ("v_intent", _F8, (3,)),  # and velocity, device [m/s]
+        ("plan", PLAN),  # the planned TCP motion, on the plan's clock
+        ("noise", _F8, (NOISE_ROWS, 6)),  # unit normal draws, a row a tick: tremor x y z, drift x y z
+    ],
+    align=True,
+)
 
 
 @njit(cache=True)
@@ -61,115 +101,123 @@ def min_jerk(tau: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def evaluate_plan(plan: np.ndarray, t: float) -> tuple[float, float, float, float, float, float]:
-    """Planned position [m] and velocity [m/s] at plan time t [s]; finished leading submovements fold into the base."""
-    first, end = int(plan[0, FIRST]), int(plan[0, END])
-    while first < end and t >= plan[first, 0] + plan[first, 1]:
-        plan[0, 0] += plan[first, 2]
-        plan[0, 1] += plan[first, 3]
-        plan[0, 2] += plan[first, 4]
+def _evaluate(p: np.void, t: float) -> tuple[float, float, float, float, float, float]:
+    moves, base = p.moves, p.base
+    first = p.first
+    while first < p.end and t >= moves[first].t0 + moves[first].duration:
+        delta = moves[first].delta
+        base[0], base[1], base[2] = base[0] + delta[0], base[1] + delta[1], base[2] + delta[2]
         first += 1
-    plan[0, FIRST] = first
-    x, y, z = plan[0, 0], plan[0, 1], plan[0, 2]
+    p.first = first
+    x, y, z = base[0], base[1], base[2]
     vx = vy = vz = 0.0
-    for i in range(first, end):
-        t0, duration, dx, dy, dz = plan[i, 0], plan[i, 1], plan[i, 2], plan[i, 3], plan[i, 4]
+    for i in range(first, p.end):
+        move = moves[i]
+        t0, duration, delta = move.t0, move.duration, move.delta
         if t <= t0:
             continue
         if t >= t0 + duration:
-            x, y, z = x + dx, y + dy, z + dz
+            x, y, z = x + delta[0], y + delta[1], z + delta[2]
             continue
         s, ds = min_jerk((t - t0) / duration)
         ds /= duration
-        x, y, z = x + s * dx, y + s * dy, z + s * dz
-        vx, vy, vz = vx + ds * dx, vy + ds * dy, vz + ds * dz
+        x, y, z = x + s * delta[0], y + s * delta[1], z + s * delta[2]
+        vx, vy, vz = vx + ds * delta[0], vy + ds * delta[1], vz + ds * delta[2]
     return x, y, z, vx, vy, vz
 
 
 @njit(cache=True)
-def grip_intent(state: np.ndarray, t: float) -> tuple[float, float]:
-    """The intended grip angle [rad] and its rate [rad/s] at time t [s]: a minimum-jerk move."""
-    grip_from, grip_to, duration = state[GRIP_FROM], state[GRIP_TO], state[GRIP_DURATION]
-    tau = (t - state[GRIP_T0]) / duration
-    if tau <= 0.0:
-        return grip_from, 0.0
-    if tau >= 1.0:
-        return grip_to, 0.0
-    s, ds = min_jerk(tau)
-    span = grip_to - grip_from
-    return grip_from + s * span, ds * span / duration
+def evaluate_plan(plan: np.ndarray, t: float) -> tuple[float, float, float, float, float, float]:
+    """Planned position [m] and velocity [m/s] at plan time t [s] (plan: a :data:`PLAN` array of shape (1,)).
 
-
-@njit(cache=True)
-def hand_intent(
-    state: np.ndarray, plan: np.ndarray, T_device_handle: np.ndarray, row: int, t: float, plan_t: float
-) -> tuple[tuple[float, float, float], tuple[float, float, float], float, float]:
-    """One tick of the hand's intent: (p_intent, v_intent) device [m, m/s], grip angle and rate [rad, rad/s].
-
-    Row `row` of the state's noise block holds this tick's draws; the state's tremor, drift, offset
-    and plan outputs are updated in place, the plan's finished submovements folded.
+    Finished leading submovements fold into the base.
     """
-    n = NOISE + 6 * row
-    w0, w1, w2, w3, w4, w5 = state[n], state[n + 1], state[n + 2], state[n + 3], state[n + 4], state[n + 5]
-    clutching = state[CLUTCHING] != 0.0
-    # Tremor: resonator per device axis.
-    a1, a2, g = state[A1], state[A2], state[TREMOR_GAIN]
-    p0, p1, p2, q0, q1, q2 = state[TREMOR], state[TREMOR + 1], state[TREMOR + 2], state[TREMOR + 3], state[TREMOR + 4], state[TREMOR + 5]
-    t0, t1, t2 = a1 * p0 + a2 * q0 + g * w0, a1 * p1 + a2 * q1 + g * w1, a1 * p2 + a2 * q2 + g * w2
-    state[TREMOR], state[TREMOR + 1], state[TREMOR + 2] = t0, t1, t2
-    state[TREMOR + 3], state[TREMOR + 4], state[TREMOR + 5] = p0, p1, p2
-    # Drift: smoothed Ornstein-Uhlenbeck per device axis.
-    a = state[DRIFT_DECAY]
-    c = 1.0 - a
-    b = state[DRIFT_GAIN]
-    u0, u1, u2 = state[DRIFT_SOURCE], state[DRIFT_SOURCE + 1], state[DRIFT_SOURCE + 2]
-    d0, d1, d2 = a * state[DRIFT] + c * u0, a * state[DRIFT + 1] + c * u1, a * state[DRIFT + 2] + c * u2
-    state[DRIFT], state[DRIFT + 1], state[DRIFT + 2] = d0, d1, d2
-    state[DRIFT_SOURCE], state[DRIFT_SOURCE + 1], state[DRIFT_SOURCE + 2] = a * u0 + b * w3, a * u1 + b * w4, a * u2 + b * w5
-    # Planned TCP motion through the internal model of the mapping.
-    x, y, z, vx, vy, vz = evaluate_plan(plan, plan_t)
-    state[P_PLAN], state[P_PLAN + 1], state[P_PLAN + 2] = x, y, z
-    state[V_PLAN], state[V_PLAN + 1], state[V_PLAN + 2] = vx, vy, vz
-    r = R_DW_SCALED
-    r00, r01, r02, r10, r11, r12 = state[r], state[r + 1], state[r + 2], state[r + 3], state[r + 4], state[r + 5]
-    r20, r21, r22 = state[r + 6], state[r + 7], state[r + 8]
-    o0, o1, o2 = state[OFFSET], state[OFFSET + 1], state[OFFSET + 2]
-    if not clutching:
-        dt = state[DT]
-        o0, o1, o2 = o0 + state[OFFSET_RATE] * dt, o1 + state[OFFSET_RATE + 1] * dt, o2 + state[OFFSET_RATE + 2] * dt
-    b0 = r00 * x + r01 * y + r02 * z + o0
-    b1 = r10 * x + r11 * y + r12 * z + o1
-    b2 = r20 * x + r21 * y + r22 * z + o2
-    if clutching:  # re-centring: the hand moves back to the workspace centre while the plan waits
-        duration = state[CLUTCH_DURATION]
-        sj, dsj = min_jerk(min(1.0, (t - state[CLUTCH_T0]) / duration))
-        dsj /= duration
-        e0, e1, e2 = state[CLUTCH_DELTA], state[CLUTCH_DELTA + 1], state[CLUTCH_DELTA + 2]
-        b0, b1, b2 = b0 + sj * e0, b1 + sj * e1, b2 + sj * e2
-        c0, c1, c2 = dsj * e0, dsj * e1, dsj * e2
-    else:
-        c0 = r00 * vx + r01 * vy + r02 * vz
-        c1 = r10 * vx + r11 * vy + r12 * vz
-        c2 = r20 * vx + r21 * vy + r22 * vz
-    i0, i1, i2 = b0 + d0 + t0, b1 + d1 + t1, b2 + d2 + t2
-    state[INTENT], state[INTENT + 1], state[INTENT + 2] = i0, i1, i2
-    if not clutching:  # a steady push on the handle moves the hand's set point with it
-        k = state[YIELD]
-        o0, o1, o2 = o0 + k * (T_device_handle[0, 3] - i0), o1 + k * (T_device_handle[1, 3] - i1), o2 + k * (T_device_handle[2, 3] - i2)
-        state[OFFSET], state[OFFSET + 1], state[OFFSET + 2] = o0, o1, o2
-    inv_dt = state[INV_DT]
-    v_intent = (c0 + (t0 - p0) * inv_dt, c1 + (t1 - p1) * inv_dt, c2 + (t2 - p2) * inv_dt)
-    g_intent, g_rate = grip_intent(state, t)
-    return (i0, i1, i2), v_intent, g_intent, g_rate
+    return _evaluate(plan[0], t)
 
 
 @njit(cache=True)
 def plan_end(plan: np.ndarray) -> tuple[float, float, float]:
-    """Where the plan ends when every submovement is done [m]."""
-    x, y, z = plan[0, 0], plan[0, 1], plan[0, 2]
-    for i in range(int(plan[0, FIRST]), int(plan[0, END])):
-        x, y, z = x + plan[i, 2], y + plan[i, 3], z + plan[i, 4]
+    """Where the plan (a :data:`PLAN` array of shape (1,)) ends when every submovement is done [m]."""
+    p = plan[0]
+    x, y, z = p.base[0], p.base[1], p.base[2]
+    for i in range(p.first, p.end):
+        delta = p.moves[i].delta
+        x, y, z = x + delta[0], y + delta[1], z + delta[2]
     return x, y, z
+
+
+@njit(cache=True)
+def _grip_at(grip: np.void, t: float) -> tuple[float, float]:
+    tau = (t - grip.t0) / grip.duration
+    if tau <= 0.0:
+        return grip.start_angle, 0.0
+    if tau >= 1.0:
+        return grip.end_angle, 0.0
+    s, ds = min_jerk(tau)
+    span = grip.end_angle - grip.start_angle
+    return grip.start_angle + s * span, ds * span / grip.duration
+
+
+@njit(cache=True)
+def grip_intent(trainee: np.ndarray, t: float) -> tuple[float, float]:
+    """The intended grip angle [rad] and its rate [rad/s] at time t [s]: the grip's minimum-jerk move."""
+    return _grip_at(trainee[0].grip, t)
+
+
+@njit(cache=True)
+def hand_intent(trainee: np.ndarray, T_device_handle: np.ndarray, row: int, t: float, plan_t: float) -> tuple[float, float]:
+    """One tick of the hand's intent into the record's p_intent and v_intent; returns the grip angle and rate [rad, rad/s].
+
+    Row `row` of the record's noise block holds this tick's draws; the tremor, drift, offset and plan
+    outputs are updated in place, the plan's finished submovements folded; trainee is a :data:`TRAINEE`
+    array of shape (1,).
+    """
+    h = trainee[0]
+    w = h.noise[row]
+    tremor, drift, clutch = h.tremor, h.drift, h.clutch
+    # Tremor: resonator per device axis.
+    previous, older = tremor.previous, tremor.older
+    p0, p1, p2 = previous[0], previous[1], previous[2]
+    t0 = tremor.a1 * p0 + tremor.a2 * older[0] + tremor.gain * w[0]
+    t1 = tremor.a1 * p1 + tremor.a2 * older[1] + tremor.gain * w[1]
+    t2 = tremor.a1 * p2 + tremor.a2 * older[2] + tremor.gain * w[2]
+    previous[0], previous[1], previous[2] = t0, t1, t2
+    older[0], older[1], older[2] = p0, p1, p2
+    # Drift: smoothed Ornstein-Uhlenbeck per device axis.
+    a = drift.decay
+    d, u = drift.value, drift.source
+    d0, d1, d2 = a * d[0] + (1.0 - a) * u[0], a * d[1] + (1.0 - a) * u[1], a * d[2] + (1.0 - a) * u[2]
+    d[0], d[1], d[2] = d0, d1, d2
+    u[0], u[1], u[2] = a * u[0] + drift.gain * w[3], a * u[1] + drift.gain * w[4], a * u[2] + drift.gain * w[5]
+    # Planned TCP motion through the internal model of the mapping.
+    x, y, z, vx, vy, vz = _evaluate(h.plan, plan_t)
+    h.p_plan[0], h.p_plan[1], h.p_plan[2] = x, y, z
+    h.v_plan[0], h.v_plan[1], h.v_plan[2] = vx, vy, vz
+    R, offset, dt = h.R_device_world_scaled, h.offset, h.dt
+    o0, o1, o2 = offset[0], offset[1], offset[2]
+    if not clutch.pressed:
+        rate = h.offset_rate
+        o0, o1, o2 = o0 + rate[0] * dt, o1 + rate[1] * dt, o2 + rate[2] * dt
+    b0 = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + o0
+    b1 = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + o1
+    b2 = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + o2
+    if clutch.pressed:  # re-centring: the hand moves back to the workspace centre while the plan waits
+        sj, dsj = min_jerk(min(1.0, (t - clutch.t0) / clutch.duration))
+        dsj /= clutch.duration
+        e = clutch.delta
+        b0, b1, b2 = b0 + sj * e[0], b1 + sj * e[1], b2 + sj * e[2]
+        c0, c1, c2 = dsj * e[0], dsj * e[1], dsj * e[2]
+    else:
+        c0 = R[0, 0] * vx + R[0, 1] * vy + R[0, 2] * vz
+        c1 = R[1, 0] * vx + R[1, 1] * vy + R[1, 2] * vz
+        c2 = R[2, 0] * vx + R[2, 1] * vy + R[2, 2] * vz
+    i0, i1, i2 = b0 + d0 + t0, b1 + d1 + t1, b2 + d2 + t2
+    h.p_intent[0], h.p_intent[1], h.p_intent[2] = i0, i1, i2
+    h.v_intent[0], h.v_intent[1], h.v_intent[2] = c0 + (t0 - p0) / dt, c1 + (t1 - p1) / dt, c2 + (t2 - p2) / dt
+    if not clutch.pressed:  # a steady push on the handle moves the hand's set point with it
+        k, T = h.yield_per_tick, T_device_handle
+        offset[0], offset[1], offset[2] = o0 + k * (T[0, 3] - i0), o1 + k * (T[1, 3] - i1), o2 + k * (T[2, 3] - i2)
+    return _grip_at(h.grip, t)
 
 
 @njit(cache=True)
@@ -186,3 +234,22 @@ def seen_poses(
             finite = finite and math.isfinite(T_world_tcp[i, j]) and math.isfinite(T_world_ring[i, j])
     T, R = T_world_tcp, T_world_ring
     return finite, (T[0, 3], T[1, 3], T[2, 3]), (T[0, 0], T[1, 0], T[2, 0]), (R[0, 3], R[1, 3], R[2, 3]), (R[0, 2], R[1, 2], R[2, 2])
+
+
+__all__ = [
+    "CLUTCH",
+    "DRIFT",
+    "GRIP_MOVE",
+    "MAX_MOVES",
+    "NOISE_ROWS",
+    "PLAN",
+    "SUBMOVEMENT",
+    "TRAINEE",
+    "TREMOR",
+    "evaluate_plan",
+    "grip_intent",
+    "hand_intent",
+    "min_jerk",
+    "plan_end",
+    "seen_poses",
+]
