@@ -1,4 +1,4 @@
-"""The ODT's compiled tick arithmetic agrees with the same maths in NumPy, on random poses."""
+"""The ODT's compiled tick arithmetic against NumPy and SciPy on random poses, and the PyBullet boundary's quaternions."""
 
 from __future__ import annotations
 
@@ -6,10 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
+from twinscope.twin.odt import _from_bullet, _to_bullet
 from twinscope.twin.odt_kernel import clevis_twist, command_pose, hold_slip, tcp_offset
-from twinscope.twin.scene import homogeneous
-from twinscope.twin.transforms import matrix_from_quat_wxyz, quat_wxyz_from_matrix
+from twinscope.twin.scene import homogeneous, rpy_to_matrix
 
 
 def _random_pose(rng: np.random.Generator, max_angle: float = math.pi) -> np.ndarray:
@@ -21,8 +24,10 @@ def _random_pose(rng: np.random.Generator, max_angle: float = math.pi) -> np.nda
     return homogeneous(R, rng.uniform(-0.5, 0.5, 3))
 
 
-def _xyzw(wxyz: tuple[float, ...]) -> tuple[float, ...]:
-    return (*wxyz[1:], wxyz[0])
+def _scipy_xyzw(R: np.ndarray) -> np.ndarray:
+    """SciPy's quaternion (x, y, z, w) of R, the sign chosen with w >= 0 (as the project's)."""
+    q = Rotation.from_matrix(R).as_quat()
+    return -q if q[3] < 0.0 else q
 
 
 def test_command_pose_is_the_product_and_its_quaternion() -> None:
@@ -34,8 +39,15 @@ def test_command_pose_is_the_product_and_its_quaternion() -> None:
         expected = T_world_tcp @ T_tcp_clevis
         assert finite
         assert pytest.approx(expected, abs=1e-15) == T
-        assert position == tuple(T[:3, 3].tolist())
-        assert xyzw == _xyzw(quat_wxyz_from_matrix(T[:3, :3]))  # the same operations: bit for bit
+        assert position == pytest.approx(expected[:3, 3], abs=1e-15)
+        np.testing.assert_allclose(xyzw, _scipy_xyzw(expected[:3, :3]), atol=1e-12)
+
+
+def test_a_half_turn_about_x_is_the_quaternion_x() -> None:
+    """By hand: R = diag(1, -1, -1) is a half turn about x, quaternion (x, y, z, w) = (1, 0, 0, 0)."""
+    T_tcp_clevis = homogeneous(np.diag([1.0, -1.0, -1.0]), (0.0, 0.0, 0.0))
+    finite, _, xyzw = command_pose(np.eye(4), T_tcp_clevis, np.empty((4, 4)))
+    assert finite and xyzw == pytest.approx((1.0, 0.0, 0.0, 0.0), abs=1e-15)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
@@ -57,13 +69,7 @@ def test_clevis_twist_reaches_the_next_pose_in_one_step() -> None:
             assert velocity == pytest.approx((T1[:3, 3] - T0[:3, 3]) * inv_dt + [0.0, 0.0, 0.25], abs=1e-12)
             # the rotation vector spin / inv_dt turns T0 into T1
             w = np.asarray(spin) / inv_dt
-            angle = float(np.linalg.norm(w))
-            if angle < 1e-12:
-                assert max_angle < 1e-6
-                continue
-            K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]]) / angle
-            R = np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
-            assert R @ T0[:3, :3] == pytest.approx(T1[:3, :3], abs=1e-9)
+            np.testing.assert_allclose(Rotation.from_rotvec(w).as_matrix() @ T0[:3, :3], T1[:3, :3], atol=1e-9)
 
 
 def test_tcp_offset_is_the_distance_and_angle_between_the_tcps() -> None:
@@ -73,12 +79,12 @@ def test_tcp_offset_is_the_distance_and_angle_between_the_tcps() -> None:
         T_world_clevis = _random_pose(rng)
         T_world_tcp = T_world_clevis @ T_clevis_tcp @ _random_pose(rng, 0.3)
         T_world_tcp[:3, 3] += rng.uniform(-1e-3, 1e-3, 3)
-        xyzw = _xyzw(quat_wxyz_from_matrix(T_world_clevis[:3, :3]))
+        xyzw = tuple(_scipy_xyzw(T_world_clevis[:3, :3]).tolist())
         distance, angle = tcp_offset(tuple(T_world_clevis[:3, 3].tolist()), xyzw, T_world_tcp, T_clevis_tcp)
         T_physics = T_world_clevis @ T_clevis_tcp
         assert distance == pytest.approx(float(np.linalg.norm(T_physics[:3, 3] - T_world_tcp[:3, 3])), abs=1e-12)
-        cosine = 0.5 * (np.trace(T_physics[:3, :3].T @ T_world_tcp[:3, :3]) - 1.0)
-        assert angle == pytest.approx(math.acos(min(1.0, max(-1.0, cosine))), abs=1e-7)
+        expected = Rotation.from_matrix(T_physics[:3, :3].T @ T_world_tcp[:3, :3]).magnitude()
+        assert angle == pytest.approx(expected, abs=1e-7)
 
 
 def test_hold_slip_is_the_ring_s_distance_and_turn_from_where_the_hold_keeps_it() -> None:
@@ -87,12 +93,24 @@ def test_hold_slip_is_the_ring_s_distance_and_turn_from_where_the_hold_keeps_it(
         T_world_clevis, T_clevis_ring, T_offset = _random_pose(rng), _random_pose(rng), _random_pose(rng, 0.2)
         T_offset[:3, 3] *= 1e-2
         T_world_ring = T_world_clevis @ T_clevis_ring @ T_offset
-        q_world_ring = quat_wxyz_from_matrix(T_world_ring[:3, :3])
-        slip, turn = hold_slip(
-            T_world_clevis, T_clevis_ring[:3, 3].copy(), quat_wxyz_from_matrix(T_clevis_ring[:3, :3]),
-            _xyzw(quat_wxyz_from_matrix(T_world_clevis[:3, :3])), tuple(T_world_ring[:3, 3].tolist()), _xyzw(q_world_ring),
-        )  # fmt: skip
+        xyzw = tuple(_scipy_xyzw(T_world_ring[:3, :3]).tolist())
+        slip, turn = hold_slip(T_world_clevis, T_clevis_ring, tuple(T_world_ring[:3, 3].tolist()), xyzw)
         expected = T_world_clevis @ T_clevis_ring
         assert slip == pytest.approx(float(np.linalg.norm(T_world_ring[:3, 3] - expected[:3, 3])), abs=1e-12)
-        R = expected[:3, :3].T @ matrix_from_quat_wxyz(q_world_ring)
-        assert turn == pytest.approx(math.acos(min(1.0, max(-1.0, 0.5 * (np.trace(R) - 1.0)))), abs=1e-7)
+        assert turn == pytest.approx(Rotation.from_matrix(T_offset[:3, :3]).magnitude(), abs=1e-7)
+
+
+angles = st.floats(min_value=-math.pi, max_value=math.pi, allow_nan=False)
+
+
+@given(st.tuples(angles, angles, angles), st.tuples(*(st.floats(-1.0, 1.0) for _ in range(3))))
+def test_pybullet_boundary_round_trip(rpy: tuple[float, float, float], position: tuple[float, float, float]) -> None:
+    T = homogeneous(rpy_to_matrix(rpy), position)
+    bullet_position, xyzw = _to_bullet(T)
+    assert bullet_position == pytest.approx(position, abs=0.0)
+    assert xyzw[3] >= 0.0
+    if xyzw[3] > 1e-9:  # at w = 0 both signs are the rotation
+        np.testing.assert_allclose(xyzw, _scipy_xyzw(T[:3, :3]), atol=1e-12)  # PyBullet's order, as SciPy's
+    assert _from_bullet(tuple(bullet_position), xyzw) == pytest.approx(T, abs=1e-12)
+    scaled = tuple(3.0 * v for v in xyzw)  # normalised first
+    assert _from_bullet(tuple(bullet_position), scaled) == pytest.approx(T, abs=1e-12)

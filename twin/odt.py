@@ -70,9 +70,9 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from twinscope.twin.errors import AssetError, InvalidCommandError, TwinscopeError, UnknownNameError
-from twinscope.twin.odt_kernel import clevis_twist, command_pose, hold_slip, tcp_offset
+from twinscope.twin.odt_kernel import bullet_quaternion, clevis_twist, command_pose, hold_slip, pose_from_bullet, tcp_offset
 from twinscope.twin.scene import Ring, Scene, homogeneous, rpy_to_matrix
-from twinscope.twin.transforms import quat_wxyz_from_matrix
+from twinscope.twin.spatial import clamp, transform_point
 
 INSTRUMENT = "instrument"
 PAD = "pad"
@@ -183,33 +183,16 @@ def _connect() -> BulletClient:
         os.close(devnull)
 
 
-def _xyzw(wxyz: tuple[float, ...]) -> tuple[float, float, float, float]:
-    """The project's quaternion (w, x, y, z) in PyBullet's order (x, y, z, w)."""
-    w, x, y, z = wxyz
-    return (x, y, z, w)
-
-
 def _to_bullet(T: np.ndarray) -> tuple[list[float], tuple[float, float, float, float]]:
     """4x4 pose -> PyBullet (position, quaternion x y z w)."""
-    return T[:3, 3].tolist(), _xyzw(quat_wxyz_from_matrix(T[:3, :3]))
+    return T[:3, 3].tolist(), bullet_quaternion(T)
 
 
 def _from_bullet(position: tuple[float, ...], xyzw: tuple[float, ...]) -> np.ndarray:
-    """PyBullet (position, quaternion x y z w) -> 4x4 pose; the quaternion is normalised first.
-
-    The rotation is that of :func:`twinscope.twin.transforms.matrix_from_quat_wxyz`, in plain floats.
-    """
-    x, y, z, w = xyzw
-    px, py, pz = position
-    s = 2.0 / (w * w + x * x + y * y + z * z)
-    return np.array(
-        (
-            (1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y), px),
-            (s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x), py),
-            (s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y), pz),
-            (0.0, 0.0, 0.0, 1.0),
-        )
-    )
+    """PyBullet (position, quaternion x y z w) -> a new 4x4 pose; the quaternion is normalised first."""
+    T = np.empty((4, 4))
+    pose_from_bullet(position, xyzw, T)
+    return T
 
 
 _NOT_FINITE = "instrument: the TCP pose or gripper angle contains NaN or inf"
@@ -444,8 +427,7 @@ class _Hold:
     def anchor(self, constraint: int, T_clevis_ring: np.ndarray) -> None:
         """The constraint now keeps the ring at T_clevis_ring."""
         self.constraint = constraint
-        self.p_clevis_ring = T_clevis_ring[:3, 3].copy()
-        self.q_clevis_ring = quat_wxyz_from_matrix(T_clevis_ring[:3, :3])
+        self.T_clevis_ring = T_clevis_ring.copy()
 
 
 class _RingState:
@@ -646,7 +628,7 @@ class ObjectTwin:
             linkPositions=[p for p, _ in joints],
             linkOrientations=[q for _, q in joints],
             linkInertialFramePositions=[list(jaw.com) for jaw in jaws],
-            linkInertialFrameOrientations=[_xyzw((1.0, 0.0, 0.0, 0.0))] * 2,
+            linkInertialFrameOrientations=[bullet_quaternion(np.eye(3))] * 2,
             linkParentIndices=[0, 0],
             linkJointTypes=[pybullet.JOINT_REVOLUTE] * 2,
             linkJointAxis=[list(jaw.axis) for jaw in jaws],
@@ -771,11 +753,11 @@ class ObjectTwin:
 
     def _clamp_gripper(self, angle: float) -> float:
         low, high = self.gripper_range
-        return min(max(float(angle), low), high)
+        return clamp(float(angle), low, high)
 
     def _jaw_targets(self, angle: float) -> tuple[float, float]:
         (low_u, high_u), (low_l, high_l) = self._jaw_limits
-        return (min(max(0.5 * angle, low_u), high_u), min(max(-0.5 * angle, low_l), high_l))
+        return clamp(0.5 * angle, low_u, high_u), clamp(-0.5 * angle, low_l, high_l)
 
     def step(self) -> None:
         """Advance the physics by one step dt and update grasps, releases and the blow-up check."""
@@ -799,7 +781,7 @@ class ObjectTwin:
         opening = k_open * (angle - q_u + q_l) + d_open * (rate - w_u + w_l)
         center = -k_center * 0.5 * (q_u + q_l) - d_center * 0.5 * (w_u + w_l)
         limit_u, limit_l = self._grip_torques
-        torques = (min(max(0.5 * center + opening, -limit_u), limit_u), min(max(0.5 * center - opening, -limit_l), limit_l))
+        torques = (clamp(0.5 * center + opening, -limit_u, limit_u), clamp(0.5 * center - opening, -limit_l, limit_l))
         api.motors(instrument, self._jaw_links, pybullet.TORQUE_CONTROL, forces=torques)
         api.step()
         self._start, self._start_bullet = T1, self._target_bullet
@@ -875,7 +857,7 @@ class ObjectTwin:
         hold.reaction = reaction
         force = math.sqrt(reaction[0] ** 2 + reaction[1] ** 2 + reaction[2] ** 2)
         # against where the hold would keep the ring: T_world_clevis T_clevis_ring
-        slip, turn = hold_slip(self._start, hold.p_clevis_ring, hold.q_clevis_ring, self._start_bullet[1], position, orientation)
+        slip, turn = hold_slip(self._start, hold.T_clevis_ring, position, orientation)
         if force > hold.force_limit:
             reason = f"load {force:.3g} N exceeds the grasp's friction capacity {hold.force_limit:.3g} N"
         elif slip > settings.hold_max_slip or turn > settings.hold_max_slip_angle:
@@ -1168,9 +1150,7 @@ class ObjectTwin:
     def _reference_point(self, name: str) -> tuple[float, float, float]:
         """The point [m] a wrench on an object is taken about (see the module docstring)."""
         if name == INSTRUMENT:
-            (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz), _ = self._start.tolist()
-            ax, ay, az = self._p_clevis_tcp_floats
-            return (r00 * ax + r01 * ay + r02 * az + tx, r10 * ax + r11 * ay + r12 * az + ty, r20 * ax + r21 * ay + r22 * az + tz)
+            return transform_point(self._start, *self._p_clevis_tcp_floats)  # type: ignore[no-any-return]
         if name in self._rings:
             return self._base_pose(self._rings[name].body)[0]  # type: ignore[return-value]
         T = self._T_world_pad if name == PAD else self._T_world_pins[name]
@@ -1204,10 +1184,9 @@ class ObjectTwin:
 
     def _pin_through(self, state: _RingState) -> str | None:
         """The pin that passes through the ring's hole within its height, or None."""
-        (cx, cy, cz), (x, y, z, w) = self._base_pose(state.body)
-        # the ring's axis (its z) in world, from the quaternion as in _from_bullet
-        s = 2.0 / (w * w + x * x + y * y + z * z)
-        nx, ny, nz = s * (x * z + w * y), s * (y * z - w * x), 1.0 - s * (x * x + y * y)
+        T_world_ring = _from_bullet(*self._base_pose(state.body))
+        nx, ny, nz = T_world_ring[:3, 2].tolist()  # the ring's axis (its z), world
+        cx, cy, cz = T_world_ring[:3, 3].tolist()
         if abs(nz) < 0.5:
             return None  # a ring standing on edge is on no pin
         ring = state.ring
