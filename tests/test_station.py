@@ -41,7 +41,7 @@ from twinscope.app.station.runner import (
 )
 from twinscope.app.trials.store import StoreError, TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop
-from twinscope.twin.transforms import quat_wxyz_from_matrix
+from twinscope.twin.spatial import quat_wxyz_from_matrix
 
 VOLATILE = ("wall_time_s", "tick_us_p50", "tick_us_p99")
 

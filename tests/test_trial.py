@@ -15,7 +15,7 @@ from tests.test_project import _twinscope
 from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.errors import UnknownNameError
-from twinscope.twin.transforms import matrix_from_quat_wxyz
+from twinscope.twin.spatial import rotation_from_quat_wxyz
 
 CONTRACT = [
     "trial_id",
@@ -195,7 +195,7 @@ class _RecordedTcp:
     def command(self, t: float) -> tuple[np.ndarray, float]:
         row = min(int(np.searchsorted(self.t, t - 1e-9)), len(self.t) - 1)
         T = np.eye(4)
-        T[:3, :3] = matrix_from_quat_wxyz(self.pose[row, 3:])
+        T[:3, :3] = rotation_from_quat_wxyz(self.pose[row, 3:])
         T[:3, 3] = self.pose[row, :3]
         return T, float(self.gripper[row])
 

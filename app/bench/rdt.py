@@ -11,10 +11,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from twinscope.twin.rdt import RobotTwin
 from twinscope.twin.scene import Scene, homogeneous, load_scene
+from twinscope.twin.spatial import rotation_from_vector
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -35,7 +35,7 @@ class Lissajous:
         R0 = T_world_center[:3, :3]
         out = np.empty((times.size, 4, 4))
         for k in range(times.size):
-            out[k] = homogeneous(pin.exp3(rotvec[k]) @ R0, T_world_center[:3, 3] + offset[k])
+            out[k] = homogeneous(rotation_from_vector(rotvec[k]) @ R0, T_world_center[:3, 3] + offset[k])
         return out
 
 

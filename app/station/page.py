@@ -62,7 +62,7 @@ from twinscope.scope.sct import load_benchmark
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.rdt import RobotTwin
 from twinscope.twin.scene import Scene, homogeneous, load_scene
-from twinscope.twin.transforms import matrix_from_quat_wxyz, quat_wxyz_from_matrix
+from twinscope.twin.spatial import quat_wxyz_from_matrix, rotation_from_quat_wxyz
 
 __all__ = ["ServeError", "StationUi", "check_port", "serve", "start_viser", "stop_viser"]
 
@@ -231,7 +231,7 @@ class _Replay:
     def _pose(row: np.ndarray) -> np.ndarray:
         T = np.eye(4)
         T[:3, 3] = row[:3]
-        T[:3, :3] = matrix_from_quat_wxyz(tuple(row[3:7]))
+        T[:3, :3] = rotation_from_quat_wxyz(row[3:7])
         return T
 
     def _fixture_sets(self, events: Sequence[TrialEvent]) -> list[_FixtureSet]:

@@ -58,7 +58,6 @@ from pathlib import Path
 from typing import Any, Literal, get_args
 
 import numpy as np
-import pinocchio as pin
 
 from twinscope.app.operator.device import DeviceParameters, DeviceState, load_device
 from twinscope.app.operator.hand import HandImpedance
@@ -68,7 +67,7 @@ from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.scene import load_scene
-from twinscope.twin.transforms import matrix_from_quat_wxyz
+from twinscope.twin.spatial import log3, rotation_from_quat_wxyz, rotation_from_vector
 
 __all__ = [
     "BrowserHand",
@@ -246,7 +245,7 @@ class BrowserHand:
         p = np.asarray(p_world_gizmo, dtype=float)
         if p.shape != (3,) or not np.isfinite(p).all() or not all(math.isfinite(x) for x in wxyz_world_gizmo):
             return  # a malformed browser message moves nothing
-        self._target_p, self._target_R = self.mapping.to_device(p, matrix_from_quat_wxyz(tuple(wxyz_world_gizmo)))
+        self._target_p, self._target_R = self.mapping.to_device(p, rotation_from_quat_wxyz(wxyz_world_gizmo))
         self._target_grip = min(1.0, max(0.0, float(grip)))
         self.clutch = bool(clutch)
         self.inputs += 1
@@ -269,7 +268,7 @@ class BrowserHand:
         p_new = self._p + a * (self._target_p - self._p)
         self._v = (p_new - self._p) / dt
         self._p = p_new
-        self._R = self._R.dot(pin.exp3(a * pin.log3(self._R.T.dot(self._target_R))))
+        self._R = self._R.dot(rotation_from_vector(np.multiply(a, log3(self._R.T.dot(self._target_R)))))
         g_goal = self._grip_open + self._target_grip * (self._grip_closed - self._grip_open)
         g_new = self._g + a * (g_goal - self._g)
         self._g_rate = (g_new - self._g) / dt

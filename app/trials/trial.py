@@ -42,7 +42,7 @@ from twinscope.scope.sct import FixtureSpec, Sct, load_benchmark
 from twinscope.twin.digital_twin import DigitalTwin
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.scene import load_scene, scene_names
-from twinscope.twin.transforms import quat_wxyz_from_matrix
+from twinscope.twin.spatial import quat_wxyz_from_matrix
 
 Outcome = Literal["placed", "timeout", "invalid"]
 OperatorKind = Literal["scripted", "person", "replay"]  # who moves the instrument
@@ -378,15 +378,15 @@ class TrialLoop:
         assert self._recorder is not None
         self._recorder.series.record(
             t=self.t,
-            device_pose=(*T_handle[:3, 3].tolist(), *quat_wxyz_from_matrix(T_handle[:3, :3])),
+            device_pose=(*T_handle[:3, 3].tolist(), *quat_wxyz_from_matrix(T_handle)),
             device_grip=device_state.grip_angle,
-            tcp_pose=(*T_tcp[:3, 3].tolist(), *quat_wxyz_from_matrix(T_tcp[:3, :3])),
+            tcp_pose=(*T_tcp[:3, 3].tolist(), *quat_wxyz_from_matrix(T_tcp)),
             gripper_angle=state.gripper_angle,
             sct_state=self.engine.state,
             rendered_wrench=device_state.rendered_wrench,
             computed_wrench=output.wrench_tcp,
             contact_wrench=contact,
-            ring_pose=(*T_ring[:3, 3].tolist(), *quat_wxyz_from_matrix(T_ring[:3, :3])),
+            ring_pose=(*T_ring[:3, 3].tolist(), *quat_wxyz_from_matrix(T_ring)),
         )
 
     # ------------------------------------------------------------------ running
