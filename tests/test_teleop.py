@@ -93,15 +93,28 @@ def test_while_clutched_the_tcp_holds_and_on_release_the_mapping_reanchors(scene
     assert teleop.clutch_count == 3
 
 
-def test_the_grip_maps_linearly_onto_the_jaw_range_and_clamps(scene: Scene, station: TeleopParameters) -> None:
+def test_the_grip_maps_linearly_onto_the_jaw_range(scene: Scene, station: TeleopParameters) -> None:
     teleop = Teleoperation(station, scene.trocar)
     closed, opened = station.device_grip_closed, station.device_grip_open
+    gain = (0.21 - 0.002) / (0.40 - 0.05)  # the dlr preset's two points, by hand
     assert teleop.gripper_angle(closed) == pytest.approx(0.002)
     assert teleop.gripper_angle(opened) == pytest.approx(0.21)
     assert teleop.gripper_angle(0.5 * (closed + opened)) == pytest.approx(0.106)
-    assert teleop.gripper_angle(0.0) == 0.002 and teleop.gripper_angle(0.5) == 0.21
+    assert teleop.gripper_angle(0.0) == pytest.approx(0.002 - 0.05 * gain)  # the same line beyond the two points
+    assert teleop.gripper_angle(0.5) == pytest.approx(0.21 + 0.10 * gain)
     teleop.reset(handle(), scene.start.T_world_tcp, opened)
     assert teleop.step(handle(), closed + 0.25 * (opened - closed), False).gripper_angle == pytest.approx(0.002 + 0.25 * 0.208)
+
+
+def test_the_robot_twin_keeps_the_commanded_jaws_in_their_range(scene: Scene, station: TeleopParameters, robot: RobotTwin) -> None:
+    """The one clamp of the gripper angle: the robot twin's, to the instrument's jaw range (the URDF's 0.002 .. 0.21 rad)."""
+    teleop = Teleoperation(station, scene.trocar)
+    robot.reset()
+    teleop.reset(handle(), scene.start.T_world_tcp, 0.45)
+    for device_grip, jaws, limited in ((0.0, 0.002, True), (0.2, 0.002 + 0.15 / 0.35 * 0.208, False), (0.5, 0.21, True)):
+        command = teleop.step(handle(), device_grip, False)
+        state = robot.step(command.T_world_tcp, command.gripper_angle)
+        assert state.gripper_angle == pytest.approx(jaws) and state.gripper_limited is limited
 
 
 def test_commands_behind_the_trocar_are_clamped_into_the_patient(scene: Scene, station: TeleopParameters, robot: RobotTwin) -> None:

@@ -131,8 +131,11 @@ class ClosedLoop:
         )
         state = loop.device.reset()
         command = loop.teleop.reset(state.T_device_handle, scene.start.T_world_tcp, state.grip_angle)
-        loop.T_world_tcp = command.T_world_tcp if loop.robot is None else loop.robot.reset().T_world_tcp
-        loop.gripper_angle = command.gripper_angle
+        if loop.robot is None:
+            loop.T_world_tcp, loop.gripper_angle = command.T_world_tcp, command.gripper_angle
+        else:  # the robot twin's jaws: the command clamped to their range
+            reached = loop.robot.reset(command.T_world_tcp, command.gripper_angle)
+            loop.T_world_tcp, loop.gripper_angle = reached.T_world_tcp, reached.gripper_angle
         loop.action = trainee.reset(loop.observation(), state)
         loop.phases.append((0.0, trainee.phase))
         return loop

@@ -465,8 +465,6 @@ class ObjectTwin:
         self._gravity_dt = self.settings.gravity * self.settings.dt  # [m/s] gravity's pull on the clevis in one step
         self._max_speed2 = self.settings.max_speed**2
         self._max_spin2 = self.settings.max_angular_speed**2
-        upper, lower = self.instrument.jaws
-        self.gripper_range = (upper.lower - lower.upper, upper.upper - lower.lower)
         self._client = _connect()
         self._api = _Api(self._client)
         reserved = {INSTRUMENT, PAD, TABLE} & {o.name for o in (*scene.pins, *scene.rings)}
@@ -712,7 +710,7 @@ class ObjectTwin:
         self._target, self._target_bullet = T, _to_bullet(T)
         self._start, self._start_bullet = self._target, self._target_bullet
         self._forget()
-        angle = self._clamp_gripper(gripper_angle)
+        angle = float(gripper_angle)
         self._gripper_command = self._gripper_previous = angle
         c = self._client
         c.resetBasePositionAndOrientation(self._instrument, *self._start_bullet)
@@ -728,7 +726,8 @@ class ObjectTwin:
         """Command the instrument for the next step: TCP pose (4x4, world) and gripper opening [rad].
 
         The clevis reaches the pose at the end of the step; the jaws move toward the opening with a
-        grip torque limited to the URDF effort, so they stop at what they close on.
+        grip torque limited to the URDF effort, so they stop at what they close on. The opening is taken
+        as given: the robot twin keeps it in the jaws' range (:class:`~twinscope.twin.rdt.RobotTwin`).
         """
         self._check_shape(T_world_tcp)
         if T_world_tcp.dtype != np.float64:
@@ -738,7 +737,7 @@ class ObjectTwin:
         if not (finite and math.isfinite(gripper_angle)):
             raise InvalidCommandError(_NOT_FINITE)
         self._target, self._target_bullet = T, (position, xyzw)
-        self._gripper_command = self._clamp_gripper(gripper_angle)
+        self._gripper_command = float(gripper_angle)
 
     @classmethod
     def _check_command(cls, T_world_tcp: np.ndarray, gripper_angle: float) -> None:
@@ -751,11 +750,8 @@ class ObjectTwin:
         if not isinstance(T_world_tcp, np.ndarray) or T_world_tcp.shape != (4, 4):
             raise InvalidCommandError(f"instrument: the TCP pose must be a 4x4 array, got {getattr(T_world_tcp, 'shape', T_world_tcp)!r}")
 
-    def _clamp_gripper(self, angle: float) -> float:
-        low, high = self.gripper_range
-        return clamp(float(angle), low, high)
-
     def _jaw_targets(self, angle: float) -> tuple[float, float]:
+        """Joint positions of the upper and lower jaw [rad] for an opening, each within its joint limits."""
         (low_u, high_u), (low_l, high_l) = self._jaw_limits
         return clamp(0.5 * angle, low_u, high_u), clamp(-0.5 * angle, low_l, high_l)
 

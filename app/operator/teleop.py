@@ -4,7 +4,7 @@ Relative (clutched) position-position mapping, as in paper 003 eq. (2) with a ha
 
     p_world_tcp   = p_anchor_tcp + s R_world_device (p_device_handle - p_anchor_handle)
     R_world_tcp   = R_world_device (R_device_handle R_anchor_handle^T) R_world_device^T R_anchor_tcp
-    gripper angle = linear map of the device grip angle, clamped to the instrument's range
+    gripper angle = linear map of the device grip angle (the robot twin clamps it to the jaws' range)
 
 with s the motion scaling and R_world_device the hand-eye rotation (the device frame as the operator
 sees it in the endoscope image, expressed in world). Orientation is not scaled. The anchors are the
@@ -104,7 +104,7 @@ class TeleopCommand(NamedTuple):
     """What the mapping commands this tick."""
 
     T_world_tcp: np.ndarray  # 4x4 TCP command
-    gripper_angle: float  # instrument jaw opening [rad]
+    gripper_angle: float  # commanded jaw opening [rad] (the robot twin clamps it to the jaws' range)
     clutched: bool  # the clutch is pressed (the command is held)
     insertion_clamped: bool  # the position was moved along the trocar axis to stay in the safe range
 
@@ -129,7 +129,6 @@ class Teleoperation:
         m["trocar_depth"] = float(np.dot(trocar.position, trocar.axis))
         m["min_depth"], m["max_depth"] = min_depth, params.max_insertion_depth
         m["device_grip_closed"], m["gripper_angle_closed"] = params.device_grip_closed, params.gripper_angle_closed
-        m["gripper_angle_open"] = params.gripper_angle_open
         m["grip_gain"] = (params.gripper_angle_open - params.gripper_angle_closed) / (params.device_grip_open - params.device_grip_closed)
         self._clutch_count = 0
         self._clutched = False
@@ -145,7 +144,7 @@ class Teleoperation:
         return self._clutched
 
     def gripper_angle(self, device_grip_angle: float) -> float:
-        """Instrument jaw opening [rad] for a device grip angle [rad] (linear, clamped)."""
+        """Instrument jaw opening [rad] for a device grip angle [rad] (linear; the robot twin clamps it to the jaws' range)."""
         return jaw_opening(self._mapping, device_grip_angle)
 
     def reset(self, T_device_handle: np.ndarray, T_world_tcp: np.ndarray, device_grip_angle: float) -> TeleopCommand:

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from twinscope.twin.spatial import clamp, mul3
+from twinscope.twin.spatial import mul3
 
 _F8 = np.float64
 
@@ -31,7 +31,6 @@ MAPPING = np.dtype(
         ("max_depth", _F8),  # deepest TCP command along the axis [m]
         ("device_grip_closed", _F8),  # device grip angle mapped to gripper_angle_closed [rad]
         ("gripper_angle_closed", _F8),  # [rad]
-        ("gripper_angle_open", _F8),  # [rad]
         ("grip_gain", _F8),  # jaw opening per device grip angle [-]
     ],
     align=True,
@@ -79,11 +78,9 @@ def insertion_clamp(mapping: np.ndarray, command: np.ndarray) -> bool:
 
 @njit(cache=True)
 def jaw_opening(mapping: np.ndarray, device_grip_angle: float) -> float:
-    """The jaw opening [rad] commanded by a device grip angle [rad]: the station's linear map, clamped to its jaw range."""
+    """The jaw opening [rad] commanded by a device grip angle [rad]: the station's linear map (the robot twin clamps it)."""
     m = mapping[0]
-    return clamp(
-        m.gripper_angle_closed + m.grip_gain * (device_grip_angle - m.device_grip_closed), m.gripper_angle_closed, m.gripper_angle_open
-    )
+    return m.gripper_angle_closed + m.grip_gain * (device_grip_angle - m.device_grip_closed)
 
 
 __all__ = ["MAPPING", "insertion_clamp", "jaw_opening", "teleop_command"]
