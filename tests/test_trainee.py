@@ -600,7 +600,8 @@ def test_the_compiled_hand_intent_is_the_models_arithmetic(clutching: bool) -> N
     rng = np.random.default_rng(5)
     trainee = _random_record(kernel.TRAINEE, rng)
     record = trainee[0]
-    record["noise"] = rng.standard_normal((kernel.NOISE_ROWS, 6))
+    record["noise"]["tremor"] = rng.standard_normal((kernel.NOISE_ROWS, 3))
+    record["noise"]["drift"] = rng.standard_normal((kernel.NOISE_ROWS, 3))
     record["clutch"]["pressed"] = clutching
     dt = 0.001
     record["dt"] = dt
@@ -613,13 +614,13 @@ def test_the_compiled_hand_intent_is_the_models_arithmetic(clutching: bool) -> N
     before = trainee.copy()[0]
     g, g_rate = kernel.hand_intent(trainee, T_device_handle, 2, t, plan_t)
 
-    w = before["noise"][2]
+    draw = before["noise"][2]
     tremor_, drift_, clutch, grip = before["tremor"], before["drift"], before["clutch"], before["grip"]
     previous, older = tremor_["previous"], tremor_["older"]
-    tremor = tremor_["a1"] * previous + tremor_["a2"] * older + tremor_["gain"] * w[:3]
+    tremor = tremor_["a1"] * previous + tremor_["a2"] * older + tremor_["gain"] * draw["tremor"]
     a = drift_["decay"]
     drift = a * drift_["value"] + (1.0 - a) * drift_["source"]
-    source = a * drift_["source"] + drift_["gain"] * w[3:]
+    source = a * drift_["source"] + drift_["gain"] * draw["drift"]
     s, ds = _min_jerk_reference(np.array([(plan_t - 0.5) / 2.0]))
     p_plan = np.array([0.3, -0.4, 0.2]) + s[0] * np.array([0.01, -0.02, 0.005])
     v_plan = ds[0] / 2.0 * np.array([0.01, -0.02, 0.005])

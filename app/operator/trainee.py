@@ -463,7 +463,7 @@ class _Submovements:
 
     @property
     def base(self) -> list[float]:
-        return self._header["base"].tolist()  # type: ignore[no-any-return]
+        return self._header["base"].tolist()
 
     @base.setter
     def base(self, p: list[float]) -> None:
@@ -1139,8 +1139,9 @@ class ScriptedTrainee:
         return [d0, d1, d2]
 
     def _draw_noise(self) -> None:
-        """The next block of tremor and drift noise: six unit normal draws a tick."""
-        self._noise[:] = self._rng.standard_normal((kernel.NOISE_ROWS, 6))
+        """The next block of tremor and drift noise: six unit normal draws a tick (tremor x y z, drift x y z)."""
+        draws = self._rng.standard_normal((kernel.NOISE_ROWS, 6))
+        self._noise["tremor"], self._noise["drift"] = draws[:, :3], draws[:, 3:]
         self._noise_row = 0
 
     def _act(self, device_state: DeviceState) -> OperatorAction:

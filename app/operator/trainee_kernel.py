@@ -16,6 +16,7 @@ pressed).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -61,6 +62,7 @@ CLUTCH = np.dtype(
     ],
     align=True,
 )
+NOISE_DRAW = np.dtype([("tremor", _F8, (3,)), ("drift", _F8, (3,))], align=True)  # a tick's unit normal draws, device axes
 SUBMOVEMENT = np.dtype([("t0", _F8), ("duration", _F8), ("delta", _F8, (3,))], align=True)  # start [s], duration [s], world [m]
 PLAN = np.dtype(
     [
@@ -87,7 +89,7 @@ TRAINEE = np.dtype(
         ("p_intent", _F8, (3,)),  # the hand's intended handle position, device [m]
         ("v_intent", _F8, (3,)),  # and velocity, device [m/s]
         ("plan", PLAN),  # the planned TCP motion, on the plan's clock
-        ("noise", _F8, (NOISE_ROWS, 6)),  # unit normal draws, a row a tick: tremor x y z, drift x y z
+        ("noise", NOISE_DRAW, (NOISE_ROWS,)),  # a block of draws, one a tick
     ],
     align=True,
 )
@@ -101,7 +103,7 @@ def min_jerk(tau: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def _evaluate(p: np.void, t: float) -> tuple[float, float, float, float, float, float]:
+def _evaluate(p: Any, t: float) -> tuple[float, float, float, float, float, float]:  # p: a PLAN record
     moves, base = p.moves, p.base
     first = p.first
     while first < p.end and t >= moves[first].t0 + moves[first].duration:
@@ -147,7 +149,7 @@ def plan_end(plan: np.ndarray) -> tuple[float, float, float]:
 
 
 @njit(cache=True)
-def _grip_at(grip: np.void, t: float) -> tuple[float, float]:
+def _grip_at(grip: Any, t: float) -> tuple[float, float]:  # grip: a GRIP_MOVE record
     tau = (t - grip.t0) / grip.duration
     if tau <= 0.0:
         return grip.start_angle, 0.0
@@ -168,12 +170,13 @@ def grip_intent(trainee: np.ndarray, t: float) -> tuple[float, float]:
 def hand_intent(trainee: np.ndarray, T_device_handle: np.ndarray, row: int, t: float, plan_t: float) -> tuple[float, float]:
     """One tick of the hand's intent into the record's p_intent and v_intent; returns the grip angle and rate [rad, rad/s].
 
-    Row `row` of the record's noise block holds this tick's draws; the tremor, drift, offset and plan
+    Draw `row` of the record's noise block is this tick's; the tremor, drift, offset and plan
     outputs are updated in place, the plan's finished submovements folded; trainee is a :data:`TRAINEE`
     array of shape (1,).
     """
     h = trainee[0]
-    w = h.noise[row]
+    draw = h.noise[row]
+    w, n = draw.tremor, draw.drift
     tremor, drift, clutch = h.tremor, h.drift, h.clutch
     # Tremor: resonator per device axis.
     previous, older = tremor.previous, tremor.older
@@ -188,7 +191,7 @@ def hand_intent(trainee: np.ndarray, T_device_handle: np.ndarray, row: int, t: f
     d, u = drift.value, drift.source
     d0, d1, d2 = a * d[0] + (1.0 - a) * u[0], a * d[1] + (1.0 - a) * u[1], a * d[2] + (1.0 - a) * u[2]
     d[0], d[1], d[2] = d0, d1, d2
-    u[0], u[1], u[2] = a * u[0] + drift.gain * w[3], a * u[1] + drift.gain * w[4], a * u[2] + drift.gain * w[5]
+    u[0], u[1], u[2] = a * u[0] + drift.gain * n[0], a * u[1] + drift.gain * n[1], a * u[2] + drift.gain * n[2]
     # Planned TCP motion through the internal model of the mapping.
     x, y, z, vx, vy, vz = _evaluate(h.plan, plan_t)
     h.p_plan[0], h.p_plan[1], h.p_plan[2] = x, y, z
@@ -241,6 +244,7 @@ __all__ = [
     "DRIFT",
     "GRIP_MOVE",
     "MAX_MOVES",
+    "NOISE_DRAW",
     "NOISE_ROWS",
     "PLAN",
     "SUBMOVEMENT",
