@@ -59,7 +59,7 @@ import math
 import os
 import sys
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -183,7 +183,7 @@ def _connect() -> BulletClient:
         os.close(devnull)
 
 
-def _to_bullet(T: np.ndarray) -> tuple[list[float], tuple[float, float, float, float]]:
+def _to_bullet(T: np.ndarray) -> tuple[Sequence[float], tuple[float, float, float, float]]:
     """4x4 pose -> PyBullet (position, quaternion x y z w)."""
     return T[:3, 3].tolist(), bullet_quaternion(T)
 
@@ -1065,7 +1065,7 @@ class ObjectTwin:
         if self._invalid is not None:
             self._require_valid()
         position, xyzw = self._api.base_pose(self._instrument)
-        return tcp_offset(position, xyzw, T_world_tcp, self.instrument.T_clevis_tcp)  # type: ignore[no-any-return]
+        return tcp_offset(position, xyzw, T_world_tcp, self.instrument.T_clevis_tcp)
 
     def jaw_poses(self) -> dict[str, np.ndarray]:
         """4x4 world poses of the jaw links (URDF link frames), as the physics has them."""
@@ -1146,7 +1146,7 @@ class ObjectTwin:
     def _reference_point(self, name: str) -> tuple[float, float, float]:
         """The point [m] a wrench on an object is taken about (see the module docstring)."""
         if name == INSTRUMENT:
-            return transform_point(self._start, *self._p_clevis_tcp_floats)  # type: ignore[no-any-return]
+            return transform_point(self._start, *self._p_clevis_tcp_floats)
         if name in self._rings:
             return self._base_pose(self._rings[name].body)[0]  # type: ignore[return-value]
         T = self._T_world_pad if name == PAD else self._T_world_pins[name]

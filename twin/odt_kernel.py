@@ -21,7 +21,7 @@ QuatXyzw = tuple[float, float, float, float]
 
 
 @njit(cache=True)
-def pose_from_bullet(position: Vector3, xyzw: QuatXyzw, T: np.ndarray) -> None:
+def pose_from_bullet(position: tuple[float, ...], xyzw: tuple[float, ...], T: np.ndarray) -> None:
     """The 4x4 pose T of a PyBullet position [m] and quaternion (x, y, z, w), normalised first."""
     x, y, z, w = xyzw
     matrix_from_quat_wxyz(w, x, y, z, T)
@@ -70,7 +70,9 @@ def clevis_twist(T0: np.ndarray, T1: np.ndarray, inv_dt: float, gravity_dt: floa
 
 
 @njit(cache=True)
-def tcp_offset(position: Vector3, xyzw: QuatXyzw, T_world_tcp: np.ndarray, T_clevis_tcp: np.ndarray) -> tuple[float, float]:
+def tcp_offset(
+    position: tuple[float, ...], xyzw: tuple[float, ...], T_world_tcp: np.ndarray, T_clevis_tcp: np.ndarray
+) -> tuple[float, float]:
     """Distance [m] and rotation angle [rad] from the TCP of a clevis pose (PyBullet's) to T_world_tcp."""
     T_world_clevis = np.empty((4, 4))
     pose_from_bullet(position, xyzw, T_world_clevis)
@@ -81,7 +83,9 @@ def tcp_offset(position: Vector3, xyzw: QuatXyzw, T_world_tcp: np.ndarray, T_cle
 
 
 @njit(cache=True)
-def hold_slip(T_world_clevis: np.ndarray, T_clevis_ring: np.ndarray, position: Vector3, xyzw: QuatXyzw) -> tuple[float, float]:
+def hold_slip(
+    T_world_clevis: np.ndarray, T_clevis_ring: np.ndarray, position: tuple[float, ...], xyzw: tuple[float, ...]
+) -> tuple[float, float]:
     """How far a held ring has moved from where its hold keeps it: distance [m], rotation angle [rad].
 
     The hold keeps the ring at T_clevis_ring in the clevis, which is at T_world_clevis; the ring is

@@ -207,7 +207,7 @@ class VirtualDevice:
         record = self._device[0]
         record["dt"] = dt
         for name, section in (("translation", tr), ("rotation", rot), ("grip", grip)):
-            for field in DEVICE[name].names:
+            for field in DEVICE[name].names or ():
                 if hasattr(section, field):
                     record[name][field] = getattr(section, field)
         # Below this rotation angle (trace of R above 1 + 2 cos(angle)) no rotation wall can be touched

@@ -231,7 +231,7 @@ class _Replay:
     def _pose(row: np.ndarray) -> np.ndarray:
         T = np.eye(4)
         T[:3, 3] = row[:3]
-        T[:3, :3] = rotation_from_quat_wxyz(row[3:7])
+        T[:3, :3] = rotation_from_quat_wxyz(tuple(row[3:7]))
         return T
 
     def _fixture_sets(self, events: Sequence[TrialEvent]) -> list[_FixtureSet]:
