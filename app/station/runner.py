@@ -67,7 +67,7 @@ from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.scene import load_scene
-from twinscope.twin.spatial import log3, rotation_from_quat_wxyz, rotation_from_vector
+from twinscope.twin.spatial import clamp, log3, rotation_from_quat_wxyz, rotation_from_vector
 
 __all__ = [
     "BrowserHand",
@@ -246,7 +246,7 @@ class BrowserHand:
         if p.shape != (3,) or not np.isfinite(p).all() or not all(math.isfinite(x) for x in wxyz_world_gizmo):
             return  # a malformed browser message moves nothing
         self._target_p, self._target_R = self.mapping.to_device(p, rotation_from_quat_wxyz(wxyz_world_gizmo))
-        self._target_grip = min(1.0, max(0.0, float(grip)))
+        self._target_grip = clamp(float(grip), 0.0, 1.0)
         self.clutch = bool(clutch)
         self.inputs += 1
 
