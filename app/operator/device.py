@@ -208,7 +208,7 @@ class VirtualDevice:
         record["dt"] = dt
         for name, section in (("translation", tr), ("rotation", rot), ("grip", grip)):
             for field in DEVICE[name].names or ():
-                if hasattr(section, field):
+                if field != "free_trace":  # every other field is the parameter of its name
                     record[name][field] = getattr(section, field)
         # Below this rotation angle (trace of R above 1 + 2 cos(angle)) no rotation wall can be touched
         # within a tick (the margin covers turning up to 100 rad/s).
