@@ -277,19 +277,17 @@ class VirtualDevice:
         if hand_wrench.shape != (6,):
             raise InvalidCommandError(f"the hand wrench must have 6 entries [f; m], got {hand_wrench.size}")
         if rendered_wrench is None:
-            ok, at_limit, grip, grip_rate, grip_render = device_step(
+            at_limit, grip, grip_rate, grip_render = device_step(
                 self._device, hand_wrench, hand_grip_force, self._no_render, rendered_grip_force
             )
             rendered = _ZERO_WRENCH
         else:
             if rendered_wrench.shape != (6,):
                 raise InvalidCommandError(f"the rendered wrench must have 6 entries [f; m], got {rendered_wrench.size}")
-            ok, at_limit, grip, grip_rate, grip_render = device_step(
+            at_limit, grip, grip_rate, grip_render = device_step(
                 self._device, hand_wrench, hand_grip_force, rendered_wrench, rendered_grip_force
             )
             rendered = self._rendered.copy()
-        if not ok:
-            raise InvalidCommandError("device input contains NaN or inf")
         return DeviceState(self._T.copy(), self._v.copy(), self._w.copy(), grip, grip_rate, rendered, grip_render, at_limit)
 
 

@@ -16,6 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
+from twinscope.twin.errors import InvalidCommandError
 from twinscope.twin.spatial import clamp, exp3, limit_norm, log3, mul3
 
 _F8 = np.float64
@@ -109,13 +110,13 @@ def _rotation_wall(phi: float, w: float, limit: float, dt: float, inertia: float
 @njit(cache=True)
 def device_step(
     device: np.ndarray, hand_wrench: np.ndarray, hand_grip_force: float, rendered_wrench: np.ndarray, rendered_grip_force: float
-) -> tuple[bool, bool, float, float, float]:
+) -> tuple[bool, float, float, float]:
     """One tick of the device (a :data:`DEVICE` array of shape (1,)), in place.
 
     hand_wrench, rendered_wrench (6,): the hand's and the requested rendered wrench (zeros when
     assistance is off); the rendered ones are limited to the actuators' force, torque and grip-force
-    limits, direction kept. Returns (input finite, a workspace wall pushed, grip angle [rad], grip
-    velocity [rad/s], rendered grip force [N]); with non-finite input nothing changes.
+    limits, direction kept. Returns (a workspace wall pushed, grip angle [rad], grip velocity [rad/s],
+    rendered grip force [N]). Raises InvalidCommandError for non-finite input, and then nothing changes.
     """
     d = device[0]
     dt, tr, rot, grip, s = d.dt, d.translation, d.rotation, d.grip, d.state
@@ -126,7 +127,7 @@ def device_step(
     h = hand_wrench
     total = h[0] + h[1] + h[2] + h[3] + h[4] + h[5] + fx + fy + fz + mx + my + mz + hand_grip_force + rendered_grip_force
     if not math.isfinite(total):
-        return False, False, s.grip_angle, s.grip_velocity, 0.0
+        raise InvalidCommandError("device input contains NaN or inf")
     grip_render = clamp(rendered_grip_force, -grip.force_limit, grip.force_limit)
 
     # Translation: free motion first, then the workspace wall along the outward normal.
@@ -186,7 +187,7 @@ def device_step(
     rendered = s.rendered_wrench
     rendered[0], rendered[1], rendered[2], rendered[3], rendered[4], rendered[5] = fx, fy, fz, mx, my, mz
     s.rendered_grip_force, s.at_workspace_limit = grip_render, at_limit
-    return True, at_limit, g, g_rate, grip_render
+    return at_limit, g, g_rate, grip_render
 
 
 __all__ = ["DEVICE", "GRIP", "ROTATION", "STATE", "TRANSLATION", "device_step"]

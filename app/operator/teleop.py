@@ -176,9 +176,7 @@ class Teleoperation:
             self._clutched = False
             self._anchor(T_device_handle, self._held.T_world_tcp)
         command = np.empty((4, 4))
-        finite, clamped, gripper_angle = teleop_command(self._mapping, T_device_handle, device_grip_angle, command)
-        if not finite:
-            raise InvalidCommandError("the device handle position or grip angle is NaN or inf")
+        clamped, gripper_angle = teleop_command(self._mapping, T_device_handle, device_grip_angle, command)
         self._held = TeleopCommand(command, gripper_angle, False, clamped)
         return self._held
 

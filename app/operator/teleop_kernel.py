@@ -13,6 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
+from twinscope.twin.errors import InvalidCommandError
 from twinscope.twin.spatial import mul3
 
 _F8 = np.float64
@@ -38,14 +39,12 @@ MAPPING = np.dtype(
 
 
 @njit(cache=True)
-def teleop_command(
-    mapping: np.ndarray, T_device_handle: np.ndarray, device_grip_angle: float, command: np.ndarray
-) -> tuple[bool, bool, float]:
+def teleop_command(mapping: np.ndarray, T_device_handle: np.ndarray, device_grip_angle: float, command: np.ndarray) -> tuple[bool, float]:
     """The TCP command T_world_tcp into command (4, 4), and the instrument's jaw opening [rad].
 
-    mapping: a :data:`MAPPING` array of shape (1,). Returns (the position and grip angle are finite,
-    the position was moved along the trocar axis into the depth range, the jaw opening); with a
-    non-finite input command is not meaningful.
+    mapping: a :data:`MAPPING` array of shape (1,). Returns (the position was moved along the trocar
+    axis into the depth range, the jaw opening). Raises InvalidCommandError for a non-finite handle
+    position or grip angle.
     """
     m = mapping[0]
     T, R, s = T_device_handle, m.R_world_device, m.motion_scaling
@@ -54,12 +53,12 @@ def teleop_command(
     y = m.p_anchor_tcp[1] + s * (R[1, 0] * d0 + R[1, 1] * d1 + R[1, 2] * d2)
     z = m.p_anchor_tcp[2] + s * (R[2, 0] * d0 + R[2, 1] * d1 + R[2, 2] * d2)
     if not math.isfinite(x + y + z + device_grip_angle):
-        return False, False, 0.0
+        raise InvalidCommandError("the device handle position or grip angle is NaN or inf")
     mul3(R, T, m.R_world_handle)
     mul3(m.R_world_handle, m.R_handle_tcp, command)
     command[0, 3], command[1, 3], command[2, 3] = x, y, z
     command[3, 0], command[3, 1], command[3, 2], command[3, 3] = 0.0, 0.0, 0.0, 1.0
-    return True, insertion_clamp(mapping, command), jaw_opening(mapping, device_grip_angle)
+    return insertion_clamp(mapping, command), jaw_opening(mapping, device_grip_angle)
 
 
 @njit(cache=True)
