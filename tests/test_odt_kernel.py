@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -103,6 +103,7 @@ def test_hold_slip_is_the_ring_s_distance_and_turn_from_where_the_hold_keeps_it(
 angles = st.floats(min_value=-math.pi, max_value=math.pi, allow_nan=False)
 
 
+@settings(deadline=None)  # the first example may compile the kernels
 @given(st.tuples(angles, angles, angles), st.tuples(*(st.floats(-1.0, 1.0) for _ in range(3))))
 def test_pybullet_boundary_round_trip(rpy: tuple[float, float, float], position: tuple[float, float, float]) -> None:
     T = homogeneous(rpy_to_matrix(rpy), position)
