@@ -273,7 +273,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from enum import Enum
 from importlib import resources
@@ -455,7 +455,7 @@ class _Submovements:
     compiled tick evaluates (the trainee's ``plan``); it starts at `start` with no submovements.
     """
 
-    def __init__(self, plan: np.ndarray, start: list[float]) -> None:
+    def __init__(self, plan: np.ndarray, start: Sequence[float]) -> None:
         self.plan = plan
         self._header = plan[0]
         self._header["base"] = start
@@ -466,7 +466,7 @@ class _Submovements:
         return self._header["base"].tolist()
 
     @base.setter
-    def base(self, p: list[float]) -> None:
+    def base(self, p: Sequence[float]) -> None:
         self._header["base"] = p
 
     def add(self, t0: float, duration: float, delta: list[float]) -> None:
@@ -523,11 +523,11 @@ def _smoothed_drift(dt: float, time_constant: float) -> tuple[float, float]:
     return a, 1.0 / math.sqrt(covariance[1, 1])
 
 
-def _norm(v: list[float]) -> float:
+def _norm(v: Sequence[float]) -> float:
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
-def _sub(a: list[float], b: list[float]) -> list[float]:
+def _sub(a: Sequence[float], b: Sequence[float]) -> list[float]:
     return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 
 
@@ -715,7 +715,7 @@ class ScriptedTrainee:
             raise InvalidCommandError("the trainee's observation must hold finite 4x4 poses and a finite gripper angle")
         return _Frame(p_plan, p_tcp, x_tcp, p_ring, z_ring, obs.gripper_angle)
 
-    def _perceived(self, p: list[float], distance: float, unit_error: list[float]) -> list[float]:
+    def _perceived(self, p: Sequence[float], distance: float, unit_error: list[float]) -> list[float]:
         """A position as perceived at a distance [m] from the instrument, with this fixation's error."""
         prm = self.params
         sigma = prm.perception_noise + prm.perception_noise_ratio * distance
@@ -1072,7 +1072,7 @@ class ScriptedTrainee:
         arc = self._path_arc
         return self._path_points[min(int(np.searchsorted(arc, min(length, float(arc[-1])))), len(arc) - 1)].tolist()
 
-    def _on_pad(self, p: list[float]) -> bool:
+    def _on_pad(self, p: Sequence[float]) -> bool:
         """A position above the pad's top face (not beside the pad, not below its top)."""
         (x0, y0, _), (sx, sy, _) = self._pad_center, self._pad_size
         return abs(p[0] - x0) <= 0.5 * sx and abs(p[1] - y0) <= 0.5 * sy and p[2] >= self._pad_top
@@ -1127,7 +1127,7 @@ class ScriptedTrainee:
         self._R_intent = rotation_from_vector(w_device).dot(self._R_rest)
 
     # ------------------------------------------------------------------ every tick: the hand
-    def _to_device(self, p_world: list[float], offset: bool = True) -> list[float]:
+    def _to_device(self, p_world: Sequence[float], offset: bool = True) -> list[float]:
         """Internal model: device position for a world TCP position (offset=False: a displacement)."""
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_dw
         k = 1.0 / self._scale
