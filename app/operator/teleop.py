@@ -4,7 +4,7 @@ Relative (clutched) position-position mapping, as in paper 003 eq. (2) with a ha
 
     p_world_tcp   = p_anchor_tcp + s R_world_device (p_device_handle - p_anchor_handle)
     R_world_tcp   = R_world_device (R_device_handle R_anchor_handle^T) R_world_device^T R_anchor_tcp
-    gripper angle = linear map of the device grip angle, clamped to the instrument's range
+    gripper angle = linear map of the device grip angle (the robot twin clamps it to the jaws' range)
 
 with s the motion scaling and R_world_device the hand-eye rotation (the device frame as the operator
 sees it in the endoscope image, expressed in world). Orientation is not scaled. The anchors are the
@@ -31,8 +31,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from twinscope.app.operator.device_kernel import MAPPING_SIZE, insertion_clamp, jaw_opening, teleop_command
-from twinscope.twin import assets
+from twinscope.app.operator.teleop_kernel import MAPPING, insertion_clamp, jaw_opening, teleop_command
+from twinscope.twin.assets import names
 from twinscope.twin.config import check_ranges, parameter, read_asset
 from twinscope.twin.errors import InvalidCommandError, ParameterError
 from twinscope.twin.scene import Trocar, rpy_to_matrix
@@ -71,7 +71,7 @@ class TeleopParameters:
 
 def teleop_names() -> list[str]:
     """Names of the shipped teleoperation presets (assets/teleop)."""
-    return assets.names("teleop")
+    return names("teleop")
 
 
 def load_teleop(name_or_path: str | Path = "dlr") -> TeleopParameters:
@@ -83,7 +83,7 @@ class TeleopCommand(NamedTuple):
     """What the mapping commands this tick."""
 
     T_world_tcp: np.ndarray  # 4x4 TCP command
-    gripper_angle: float  # instrument jaw opening [rad]
+    gripper_angle: float  # commanded jaw opening [rad] (the robot twin clamps it to the jaws' range)
     clutched: bool  # the clutch is pressed (the command is held)
     insertion_clamped: bool  # the position was moved along the trocar axis to stay in the safe range
 
@@ -93,23 +93,22 @@ class Teleoperation:
 
     def __init__(self, params: TeleopParameters, trocar: Trocar) -> None:
         self.params = params
-        self._R_wd = params.R_world_device
-        self._R_dw = self._R_wd.T.copy()
         min_depth = trocar.min_tcp_depth + params.insertion_margin
         if not min_depth < params.max_insertion_depth:
             raise ParameterError(
                 f"TeleopParameters.max_insertion_depth {params.max_insertion_depth!r} m must exceed the trocar's minimum depth "
                 f"plus insertion_margin ({min_depth!r} m)"
             )
-        g = params
-        grip_gain = (g.gripper_angle_open - g.gripper_angle_closed) / (g.device_grip_open - g.device_grip_closed)
-        # The mapping's numbers for teleop_command; the anchors (entries 9-14, 34-42) are set by _anchor.
-        self._mapping = np.zeros(MAPPING_SIZE)
-        self._mapping[0:9] = (params.motion_scaling * self._R_wd).ravel()
-        self._mapping[15:18] = trocar.axis
-        self._mapping[18:21] = float(np.dot(trocar.position, trocar.axis)), min_depth, params.max_insertion_depth
-        self._mapping[21:25] = g.gripper_angle_closed, g.gripper_angle_open, grip_gain, g.device_grip_closed
-        self._mapping[25:34] = self._R_wd.ravel()
+        self._mapping = np.zeros(1, MAPPING)  # the anchors are set by _anchor
+        m = self._mapping[0]
+        m["motion_scaling"] = params.motion_scaling
+        self._R_world_device = params.R_world_device
+        m["R_world_device"] = self._R_world_device
+        m["trocar_axis"] = trocar.axis
+        m["trocar_depth"] = float(np.dot(trocar.position, trocar.axis))
+        m["min_depth"], m["max_depth"] = min_depth, params.max_insertion_depth
+        m["device_grip_closed"], m["gripper_angle_closed"] = params.device_grip_closed, params.gripper_angle_closed
+        m["grip_gain"] = (params.gripper_angle_open - params.gripper_angle_closed) / (params.device_grip_open - params.device_grip_closed)
         self._clutch_count = 0
         self._clutched = False
         self._reset_done = False
@@ -124,7 +123,7 @@ class Teleoperation:
         return self._clutched
 
     def gripper_angle(self, device_grip_angle: float) -> float:
-        """Instrument jaw opening [rad] for a device grip angle [rad] (linear, clamped)."""
+        """Instrument jaw opening [rad] for a device grip angle [rad] (linear; the robot twin clamps it to the jaws' range)."""
         return jaw_opening(self._mapping, device_grip_angle)
 
     def reset(self, T_device_handle: np.ndarray, T_world_tcp: np.ndarray, device_grip_angle: float) -> TeleopCommand:
@@ -156,21 +155,20 @@ class Teleoperation:
             self._clutched = False
             self._anchor(T_device_handle, self._held.T_world_tcp)
         command = np.empty((4, 4))
-        clamped, gripper_angle = teleop_command(T_device_handle, self._mapping, device_grip_angle, command)
-        if clamped < 0:
-            raise InvalidCommandError("the device handle position or grip angle is NaN or inf")
-        self._held = TeleopCommand(command, gripper_angle, False, clamped == 1)
+        clamped, gripper_angle = teleop_command(self._mapping, T_device_handle, device_grip_angle, command)
+        self._held = TeleopCommand(command, gripper_angle, False, clamped)
         return self._held
 
     def _anchor(self, T_device_handle: np.ndarray, T_world_tcp: np.ndarray) -> None:
         """Engage the mapping at this handle pose and TCP pose.
 
-        R_world_tcp = R_world_device R_device_handle (R_anchor_handle^T R_world_device^T R_anchor_tcp);
-        the bracket is constant until the next anchor.
+        R_world_tcp = R_world_device R_device_handle R_handle_tcp, with
+        R_handle_tcp = R_anchor_handle^T R_world_device^T R_anchor_tcp constant until the next anchor.
         """
-        self._mapping[9:12] = T_device_handle[:3, 3]
-        self._mapping[12:15] = T_world_tcp[:3, 3]
-        self._mapping[34:43] = T_device_handle[:3, :3].T.dot(self._R_dw).dot(T_world_tcp[:3, :3]).ravel()
+        m = self._mapping[0]
+        m["p_anchor_handle"] = T_device_handle[:3, 3]
+        m["p_anchor_tcp"] = T_world_tcp[:3, 3]
+        m["R_handle_tcp"] = T_device_handle[:3, :3].T @ self._R_world_device.T @ T_world_tcp[:3, :3]
 
     @staticmethod
     def _checked(T: np.ndarray, name: str) -> np.ndarray:
