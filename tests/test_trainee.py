@@ -211,9 +211,9 @@ def test_unknown_names_list_the_valid_ones() -> None:
 
 
 def test_an_out_of_range_override_names_the_parameter_and_unit() -> None:
-    with pytest.raises(ParameterError, match=r"TraineeParameters.tremor_frequency \[Hz\] must be <= 30.0, got 45.0"):
+    with pytest.raises(ParameterError, match=r"TraineeParameters.tremor_frequency must be a finite number in \[1.0, 30.0\] Hz, got 45.0"):
         TraineeParameters.from_preset("expert", overrides={"tremor_frequency": 45.0})
-    with pytest.raises(ParameterError, match=r"TraineeParameters.peak_speed \[m/s\] must be a finite number"):
+    with pytest.raises(ParameterError, match=r"TraineeParameters.peak_speed must be a finite number in \(0.0, 1.0\] m/s, got nan"):
         TraineeParameters.from_preset("expert", overrides={"peak_speed": math.nan})
 
 
@@ -501,7 +501,8 @@ def test_the_trainee_reads_neither_scope_nor_fixtures() -> None:
     allowed = {
         "twinscope.twin.config", "twinscope.app.operator.device", "twinscope.app.operator.device_kernel", "twinscope.app.operator.hand",
         "twinscope.app.operator.teleop", "twinscope.app.operator.teleop_kernel", "twinscope.app.operator.trainee",
-        "twinscope.app.operator.trainee_kernel", "twinscope.twin.errors", "twinscope.twin.scene", "twinscope.twin.spatial",
+        "twinscope.app.operator.trainee_kernel", "twinscope.twin.assets", "twinscope.twin.device", "twinscope.twin.errors",
+        "twinscope.twin.scene", "twinscope.twin.spatial",
     }  # fmt: skip
     for module in ("trainee", "trainee_kernel", "hand", "device", "device_kernel", "teleop", "teleop_kernel"):
         source = Path(__file__).resolve().parents[1] / "app" / "operator" / f"{module}.py"

@@ -1,6 +1,6 @@
 """A scripted trainee: a stand-in for a person holding the haptic device.
 
-Use: ``params = TraineeParameters.from_preset("novice")`` (presets in ``assets/trainees.toml``),
+Use: ``params = TraineeParameters.from_preset("novice")`` (presets in ``assets/trainees/dlr.toml``),
 ``trainee = ScriptedTrainee(params, scene, benchmark, rng, mapping=..., device=...)``, then
 :meth:`ScriptedTrainee.reset` at the start of a trial and :meth:`ScriptedTrainee.step` every tick;
 each returns the :class:`OperatorAction` on the handle. Where each preset's numbers come from:
@@ -112,12 +112,10 @@ haptic device's base frame, ``handle`` its handle.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from enum import Enum
-from importlib import resources
 from pathlib import Path
 from typing import Literal, NamedTuple, assert_never
 
@@ -128,8 +126,8 @@ import twinscope.app.operator.trainee_kernel as kernel
 from twinscope.app.operator.device import DeviceParameters, DeviceState
 from twinscope.app.operator.hand import HandImpedance
 from twinscope.app.operator.teleop import TeleopParameters
-from twinscope.twin.config import check_ranges, field_names, from_table, parameter
-from twinscope.twin.errors import AssetError, InvalidCommandError, ParameterError, UnknownNameError
+from twinscope.twin.config import check_ranges, field_names, parameter, read_asset
+from twinscope.twin.errors import InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.scene import Scene
 from twinscope.twin.spatial import log3, rotation_from_vector
 
@@ -138,7 +136,7 @@ Benchmark = Literal[1, 2]
 
 @dataclass(frozen=True, kw_only=True)
 class TraineeParameters:
-    """Everything that makes one synthetic trainee; presets in ``assets/trainees.toml``."""
+    """Everything that makes one synthetic trainee; presets in ``assets/trainees/dlr.toml``."""
 
     # Timing of perception and action.
     start_delay: float = parameter("s", 0.0, 60.0)  # from the trial's start to the first movement
@@ -206,15 +204,15 @@ class TraineeParameters:
         check_ranges(self)
 
     @classmethod
-    def from_preset(cls, name: str, overrides: Mapping[str, float] | None = None) -> TraineeParameters:
-        """A preset of ``assets/trainees.toml`` with some parameters replaced.
+    def from_preset(cls, name: str, overrides: Mapping[str, float] | None = None, *, presets: str | Path = "dlr") -> TraineeParameters:
+        """A preset of a trainee preset file (shipped by name, ``dlr``, or by path) with some parameters replaced.
 
         Unknown preset or parameter names raise :class:`UnknownNameError` listing the valid ones.
         """
-        presets = _read_presets()
-        if name not in presets:
-            raise UnknownNameError("trainee preset", name, sorted(presets))
-        params = presets[name]
+        table = _read_presets(presets)
+        if name not in table:
+            raise UnknownNameError("trainee preset", name, sorted(table), hint=f" in the trainee preset file {str(presets)!r}")
+        params = table[name]
         if overrides:
             valid = field_names(cls)
             for key in overrides:
@@ -224,26 +222,13 @@ class TraineeParameters:
         return params
 
 
-def trainee_presets() -> list[str]:
-    """Names of the presets in assets/trainees.toml."""
-    return sorted(_read_presets())
+def trainee_presets(presets: str | Path = "dlr") -> list[str]:
+    """Names of the presets in a trainee preset file (the shipped ``dlr``, assets/trainees/dlr.toml, by default)."""
+    return sorted(_read_presets(presets))
 
 
-def _read_presets() -> dict[str, TraineeParameters]:
-    path = Path(str(resources.files("twinscope.assets").joinpath("trainees.toml")))
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise AssetError(f"trainee presets {path} could not be read: {exc}") from exc
-    presets = {}
-    for name, table in data.items():
-        if not isinstance(table, dict):
-            raise AssetError(f"trainees.toml: [{name}] must be a table of parameters")
-        try:
-            presets[name] = from_table(TraineeParameters, table, where=f"trainees.toml [{name}]", kind="trainee")
-        except ParameterError as exc:
-            raise AssetError(str(exc)) from None
-    return presets
+def _read_presets(presets: str | Path) -> dict[str, TraineeParameters]:
+    return read_asset(dict[str, TraineeParameters], "trainees", presets)
 
 
 class Observation(NamedTuple):
@@ -394,8 +379,6 @@ class ScriptedTrainee:
         mapping: TeleopParameters,
         device: DeviceParameters,
         dt: float = 0.001,
-        ring: str = "ring",
-        goal_pin: str = "goal",
     ) -> None:
         if benchmark not in (1, 2):
             raise UnknownNameError("benchmark", str(benchmark), ["1", "2"])
@@ -406,8 +389,8 @@ class ScriptedTrainee:
         self.dt = dt
         self._rng = rng
         # What the trainee knows of the layout.
-        self._ring = scene.ring(ring)
-        pin_ = scene.pin(goal_pin)
+        self._ring = scene.ring(scene.roles.ring)  # the ring and the pin the task is about: the scene's roles
+        pin_ = scene.pin(scene.roles.goal_pin)
         self._pad_top = scene.pad.top_z
         self._pad_center, self._pad_size = scene.pad.center, scene.pad.size
         self._pin_xy = (pin_.base[0], pin_.base[1])
