@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import shutil
 import signal
 import sqlite3
+import subprocess
+import sys
 from contextlib import closing
 from pathlib import Path
 from typing import Any
@@ -409,8 +412,52 @@ def test_a_store_path_that_is_a_file_is_refused(tmp_path: Path) -> None:
     assert path.read_text() == "subject,trial\n"
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+# Opens the store in argv[1] and prints the refusal: run in a process that sees the folder read-only.
+_OPEN_STORE = """
+import sys
+from twinscope.app.trials.store import StoreError, TrialStore
+try:
+    TrialStore.open(sys.argv[1]).close()
+except StoreError as exc:
+    print(exc)
+    sys.exit(3)
+"""
+# In a private mount namespace: the folder bind-mounted onto itself read-only, then the command after it.
+_READ_ONLY_MOUNT = 'mount --bind "$1" "$1" && mount -o remount,bind,ro "$1" && shift && exec "$@"'
+
+
+def _through_a_read_only_mount(folder: Path) -> subprocess.CompletedProcess[str]:
+    """Open the store in `folder` seen through a read-only mount, where root too cannot write.
+
+    Root makes the mount namespace itself; any other user makes it in a user namespace where it is
+    root (``unshare --map-root-user``). Skips where neither is permitted (a container without them).
+    """
+    namespace = ["--mount", "--propagation", "private"] if os.geteuid() == 0 else ["--user", "--map-root-user", "--mount"]
+    if shutil.which("unshare") is None or shutil.which("mount") is None:
+        pytest.skip("a read-only mount needs util-linux's unshare and mount")
+    probe = subprocess.run(["unshare", *namespace, "--", "sh", "-c", _READ_ONLY_MOUNT, "sh", str(folder), "true"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"no private read-only mount here: {probe.stderr.decode().strip()}")
+    command = [sys.executable, "-c", _OPEN_STORE, str(folder)]
+    return subprocess.run(
+        ["unshare", *namespace, "--", "sh", "-c", _READ_ONLY_MOUNT, "sh", str(folder), *command], capture_output=True, text=True
+    )
+
+
 def test_a_read_only_store_folder_is_refused_untouched(tmp_path: Path) -> None:
+    folder = tmp_path / "store"
+    with TrialStore.open(folder) as store:
+        write_trial(store, store.create_session("s", "simulated"), None, seed=0, n_rows=10)
+    before = folder_bytes(folder)
+    opened = _through_a_read_only_mount(folder)
+    assert (opened.returncode, opened.stdout, opened.stderr) == (3, f"trial store {folder} is not writable\n", "")
+    assert folder_bytes(folder) == before
+    with TrialStore.open(folder) as store:  # the same folder, writable again
+        assert [t.seed for t in store.trials()] == [0]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root ignores permission bits (the read-only mount above holds root too)")
+def test_a_store_folder_without_write_permission_is_refused_untouched(tmp_path: Path) -> None:
     folder = tmp_path / "store"
     with TrialStore.open(folder) as store:
         write_trial(store, store.create_session("s", "simulated"), None, seed=0, n_rows=10)
