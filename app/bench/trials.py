@@ -3,24 +3,122 @@
 For every (trainee, benchmark, assistance, seed) one whole trial runs headless (worker processes,
 one trial each; results do not depend on the worker count). Prints the outcomes, the assistance
 effect (novice, benchmark two: follow_path force integral, assistance on against off over the same
-seeds), the durations against the study's human range, the TCP's bounding box against the volume
+seeds; and over the seeds placed both ways, which one trial stuck until the time limit cannot swing), the durations against the study's human range, the TCP's bounding box against the volume
 the people's TCP used in the logs (with --logs), the largest RCM error and rendered force. All of it
 is synthetic: scripted trainees, not people.
+
+Each figure named in `trials_bands.toml` is checked against its band there (each band with its
+reason): ``band.<figure>`` gives the figure's value, the band and whether it holds, ``bands_hold``
+whether all do, ``band_violations`` the ones that do not (figures that need --logs are listed in
+``bands_not_measured`` without it).
 """
 
 from __future__ import annotations
 
+import math
 import os
+import tomllib
+from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from twinscope.twin.errors import TwinscopeError
+from twinscope.twin.config import from_table
+from twinscope.twin.errors import ParameterError, TwinscopeError
 
 TRAINEES = ("novice", "intermediate")
 HUMAN_DURATION_S = (25.0, 113.0)  # the study's trials (../shared/dlr-dataset README)
+BANDS_FILE = "trials_bands.toml"  # beside this module
+LOGS_FIGURES = ("human_trials_for_volume", "human_tcp_box_mm", "trials_inside_human_volume", "worst_excess_outside_human_volume_mm")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Band:
+    """The range a figure of the matrix must stay within: low <= figure <= high (inf: open).
+
+    A figure "a/b" (a count of b trials) is compared as the fraction a/b, a list of trials by its
+    length; with ``per_seed`` a count is divided by the number of seeds first (so a band on
+    successes per cell holds for any seed range).
+    """
+
+    low: float
+    high: float
+    per_seed: bool
+    reason: str
+
+    def __post_init__(self) -> None:
+        for name in ("low", "high"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
+                raise ParameterError(f"band {name} must be a number (inf or -inf for an open side), got {value!r}")
+        if self.low > self.high:
+            raise ParameterError(f"band low {self.low!r} is above its high {self.high!r}")
+        if not isinstance(self.per_seed, bool):
+            raise ParameterError(f"band per_seed must be true or false, got {self.per_seed!r}")
+        if not isinstance(self.reason, str) or not self.reason.strip():
+            raise ParameterError(f"band reason must say why the band is where it is, got {self.reason!r}")
+
+    def holds(self, value: float) -> bool:
+        return self.low <= value <= self.high
+
+    def describe(self) -> str:
+        if math.isinf(self.high):
+            return f">= {self.low:g}"
+        if math.isinf(self.low):
+            return f"<= {self.high:g}"
+        return f"{self.low:g}..{self.high:g}"
+
+
+def load_bands(text: str | None = None, source: str = BANDS_FILE) -> dict[str, Band]:
+    """Figure name -> band, from `trials_bands.toml` (or from `text`, named `source` in messages)."""
+    if text is None:
+        text = (files("twinscope.app.bench") / BANDS_FILE).read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{source}: {exc}") from None
+    bands = {}
+    for figure, table in data.items():
+        if not isinstance(table, dict):
+            raise ParameterError(f"{source}: {figure!r} must be a table [{figure}] with low, high, per_seed and reason")
+        bands[figure] = from_table(Band, table, where=f"{source} [{figure}]", kind="band")
+    return bands
+
+
+def _compared(figure: Any) -> float:
+    """A figure as the number its band is compared with ("a/b": the fraction a/b; a list of trials: how many)."""
+    if isinstance(figure, str):
+        count, _, total = figure.partition("/")
+        return int(count) / int(total)
+    if isinstance(figure, list):
+        return float(len(figure))
+    return float(figure)
+
+
+def check_bands(figures: Mapping[str, Any], bands: Mapping[str, Band], n_seeds: int, source: str = BANDS_FILE) -> dict[str, Any]:
+    """``band.<figure>``: value, band, holds; ``bands_hold``; ``band_violations``; ``bands_not_measured``."""
+    checked: dict[str, Any] = {}
+    violations, not_measured = [], []
+    for name, band in bands.items():
+        if name not in figures:
+            if name in LOGS_FIGURES:
+                not_measured.append(name)
+                continue
+            raise ParameterError(f"{source} [{name}]: the trial matrix has no figure {name!r}; its figures are: {', '.join(figures)}")
+        if figures[name] is None:  # e.g. the median duration of a cell where no trial placed the ring
+            checked[f"band.{name}"] = {"value": None, "band": band.describe(), "holds": False}
+            violations.append(f"{name} has no value (no trial to measure it on), band {band.describe()}")
+            continue
+        value = _compared(figures[name]) / (n_seeds if band.per_seed else 1)
+        holds = band.holds(value)
+        checked[f"band.{name}"] = {"value": value, "band": band.describe(), "holds": holds}
+        if not holds:
+            violations.append(f"{name} = {value:.4g}, band {band.describe()}")
+    return checked | {"bands_hold": not violations, "band_violations": violations, "bands_not_measured": not_measured}
 
 
 def one_trial(job: tuple[str, int, bool, int]) -> dict[str, Any]:
@@ -62,9 +160,11 @@ def jobs(seeds: range) -> list[tuple[str, int, bool, int]]:
 
 
 def run(seeds: range = range(20), workers: int | None = None, logs: Path | None = None) -> dict[str, Any]:
+    bands = load_bands()
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         results = list(pool.map(one_trial, jobs(seeds)))
-    return summarise(results, seeds, logs)
+    figures = summarise(results, seeds, logs)
+    return figures | check_bands(figures, bands, len(seeds))
 
 
 def summarise(results: list[dict[str, Any]], seeds: range, logs: Path | None = None) -> dict[str, Any]:
@@ -94,6 +194,16 @@ def summarise(results: list[dict[str, Any]], seeds: range, logs: Path | None = N
     figures["novice_b2_follow_path_force_integral_Ns_on"] = integral_on
     figures["novice_b2_follow_path_force_integral_Ns_off"] = integral_off
     figures["novice_b2_follow_path_reduction_percent"] = 100.0 * (1.0 - integral_on / integral_off)
+    # the same over the seeds placed with and without assistance: one trial stuck until the time limit
+    # (its follow_path integral tens of times the others) cannot swing it
+    pairs = [s for s in seeds if on[s]["outcome"] == off[s]["outcome"] == "placed"]
+    figures["novice_b2_seeds_placed_on_and_off"] = len(pairs)
+    if pairs:
+        paired_on = float(np.mean([on[s]["follow_path_force_integral_Ns"] for s in pairs]))
+        paired_off = float(np.mean([off[s]["follow_path_force_integral_Ns"] for s in pairs]))
+        figures["novice_b2_follow_path_reduction_percent_placed_pairs"] = 100.0 * (1.0 - paired_on / paired_off)
+    else:
+        figures["novice_b2_follow_path_reduction_percent_placed_pairs"] = None
     worst_rcm = max(results, key=lambda r: r["rcm_error_max_mm"])
     figures["rcm_error_max_mm"] = worst_rcm["rcm_error_max_mm"]
     figures["rcm_error_max_trial"] = _label(worst_rcm)
