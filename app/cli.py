@@ -21,6 +21,7 @@ BENCHMARKS = {
     "scope": "twinscope.app.bench.scope",
     "trial": "twinscope.app.bench.trial",
     "trials": "twinscope.app.bench.trials",
+    "golden": "twinscope.app.bench.golden",
     "realtime": "twinscope.app.bench.realtime",
 }
 
