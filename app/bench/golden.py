@@ -3,16 +3,16 @@
 A seed gives the same trial on one machine with one set of libraries; across CPUs, library versions
 or a rewritten kernel the results move in the last bits and, through contact physics, a little
 more. The golden trials hold the code to its behaviour within tolerances measured for that: each
-trial is rerun with its start perturbed by amounts of last-bit size (the ring's start position moved
-by 1e-12 m or 1e-9 m, the start TCP by 1e-12 m), and each field's tolerance covers the spread seen,
-times a margin (`tests/golden/README.md` has the derivation and the figures).
+trial (and an evidence trial beside it) is rerun under perturbations of last-bit size (`perturbed`:
+the ring's start or the start TCP moved, or every tick's command), and each field's tolerance covers
+the spread seen, times a margin (`tests/golden/README.md` has the derivation and the figures).
 
 `twinscope bench golden` reruns the stored trials and compares (run it from the repository's root).
-The module as a program (also runnable by path in an older checkout's environment, which has the
-flat `twinscope.app.trial` layout, to get the "before" figures):
+As a program (by path also in an older checkout's environment, whose trial loop is the flat
+`twinscope.app.trial`, to get the "before" figures of a before/after table):
 
-    python -m twinscope.app.bench.golden write [--out FILE] [--workers N]   # trials, perturbations, tolerances
-    python -m twinscope.app.bench.golden write --no-perturbations --out before.json
+    python -m twinscope.app.bench.golden write [--out FILE] [--workers N]   # the golden file, with tolerances
+    python -m twinscope.app.bench.golden write --no-perturbations --out before/golden_trials.json
     python -m twinscope.app.bench.golden check [--golden FILE] [--workers N]
     python -m twinscope.app.bench.golden table BEFORE.json AFTER.json
 """
@@ -124,13 +124,13 @@ def perturbed(perturbation: Mapping[str, Any]) -> Iterator[None]:
     from twinscope.twin.digital_twin import DigitalTwin
 
     ring_start, reset, step = TrialLoop._ring_start, DigitalTwin.reset, DigitalTwin.step
-    ring_shift = perturbation.get("ring_shift_m")
-    tcp_shift = perturbation.get("tcp_shift_m")
-    noise = perturbation.get("command_noise_m")
+    ring_shift = np.asarray(perturbation.get("ring_shift_m", (0.0, 0.0, 0.0)), dtype=float)
+    tcp_shift = np.asarray(perturbation.get("tcp_shift_m", (0.0, 0.0, 0.0)), dtype=float)
+    noise = float(perturbation.get("command_noise_m", 0.0))
     rng = np.random.default_rng(perturbation.get("noise_seed", 0))
 
     def shifted_ring_start(loop: Any, *args: Any) -> np.ndarray:
-        T_world_ring = np.array(ring_start(loop, *args))
+        T_world_ring = np.array(ring_start(loop, *args), dtype=float)
         T_world_ring[:3, 3] += ring_shift
         return T_world_ring
 
@@ -144,16 +144,19 @@ def perturbed(perturbation: Mapping[str, Any]) -> Iterator[None]:
         T[:3, 3] += rng.uniform(-noise, noise, 3)
         return step(twin, T, *args, **kwargs)
 
-    if ring_shift is not None:
-        TrialLoop._ring_start = shifted_ring_start
-    if tcp_shift is not None:
-        DigitalTwin.reset = shifted_reset  # type: ignore[method-assign]
-    if noise is not None:
-        DigitalTwin.step = noisy_step  # type: ignore[method-assign]
+    patches: tuple[tuple[type, str, Any, Any, str], ...] = (
+        (TrialLoop, "_ring_start", ring_start, shifted_ring_start, "ring_shift_m"),
+        (DigitalTwin, "reset", reset, shifted_reset, "tcp_shift_m"),
+        (DigitalTwin, "step", step, noisy_step, "command_noise_m"),
+    )
+    for owner, method, _, replacement, key in patches:
+        if key in perturbation:
+            setattr(owner, method, replacement)
     try:
         yield
     finally:
-        TrialLoop._ring_start, DigitalTwin.reset, DigitalTwin.step = ring_start, reset, step  # type: ignore[method-assign]
+        for owner, method, original, _, _ in patches:
+            setattr(owner, method, original)
 
 
 def run_trial(job: tuple[Mapping[str, Any], Mapping[str, Any]]) -> dict[str, Any]:
@@ -164,7 +167,7 @@ def run_trial(job: tuple[Mapping[str, Any], Mapping[str, Any]]) -> dict[str, Any
     return {"fields": fields(summary), "wall_time_s": summary["wall_time_s"]}
 
 
-def run_trials(jobs: list[tuple[Mapping[str, Any], Mapping[str, Any]]], workers: int | None) -> list[dict[str, Any]]:
+def run_trials(jobs: Sequence[tuple[Mapping[str, Any], Mapping[str, Any]]], workers: int | None) -> list[dict[str, Any]]:
     """The jobs in worker processes (each trial alone in its process; results do not depend on the count)."""
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         return list(pool.map(run_trial, jobs))
@@ -182,6 +185,12 @@ def spreads(nominal: Mapping[str, Any], perturbed: Sequence[Mapping[str, Any]]) 
     return spread
 
 
+def _widest(spread: Mapping[str, float]) -> str | None:
+    """The trial with the largest spread (None when nothing moved)."""
+    widest = max(spread, key=spread.__getitem__, default=None)
+    return widest if widest is not None and spread[widest] > 0.0 else None
+
+
 def tolerances(trials: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
     """Each field's tolerance from the spreads measured on `trials` (golden and evidence trials).
 
@@ -195,24 +204,18 @@ def tolerances(trials: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]
     for name in (name for name in trials[0]["golden"] if name != "outcome"):
         spread = {t["name"]: t["spread"][name] for t in trials}
         if field_kind(name) == "count":
-            widest = max(spread, key=spread.__getitem__)
-            result[name] = {
-                "kind": "count",
-                "abs": math.ceil(MARGIN * spread[widest]),
-                "spread_max": spread[widest],
-                "spread_max_trial": widest,
-            }
+            widest = max(spread.values())
+            result[name] = {"kind": "count", "abs": math.ceil(MARGIN * widest), "spread_max": widest, "spread_max_trial": _widest(spread)}
             continue
         relative = {t["name"]: spread[t["name"]] / abs(t["golden"][name]) for t in trials if t["golden"][name] != 0.0}
         at_zero = [spread[t["name"]] for t in trials if t["golden"][name] == 0.0]
-        widest = max(relative, key=relative.__getitem__, default=None)
         floor = DURATION_STEP_S if name.endswith("duration_s") else 0.0
         result[name] = {
             "kind": "value",
-            "rel": MARGIN * relative[widest] if widest else 0.0,
+            "rel": MARGIN * max(relative.values(), default=0.0),
             "abs": max(MARGIN * max(at_zero, default=0.0), floor),
-            "relative_spread_max": relative[widest] if widest else 0.0,
-            "relative_spread_max_trial": widest,
+            "relative_spread_max": max(relative.values(), default=0.0),
+            "relative_spread_max_trial": _widest(relative),
             "spread_at_zero_max": max(at_zero, default=0.0),
         }
     return result
@@ -237,7 +240,8 @@ def violations(golden: Mapping[str, Any], measured: Mapping[str, Any], tolerance
             if measured[name] != value:
                 found.append(f"{name}: {measured[name]!r}, golden {value!r}")
         elif not abs(measured[name] - value) <= allowed(tolerance[name], value):
-            found.append(f"{name}: {measured[name]:.6g}, golden {value:.6g} +- {allowed(tolerance[name], value):.3g}")
+            change, limit = measured[name] - value, allowed(tolerance[name], value)
+            found.append(f"{name}: {measured[name]:.9g}, golden {value:.9g}: moved {change:+.3g}, tolerance {limit:.3g}")
     return found
 
 
@@ -313,7 +317,8 @@ def load(path: Path) -> dict[str, Any]:
         document: dict[str, Any] = json.loads(path.read_text())
     except FileNotFoundError:
         raise TwinscopeError(
-            f"golden trials file {path} not found in {Path.cwd()}; run from the repository's root or name the file"
+            f"golden trials file {path} not found in {Path.cwd()}; run from the repository's root, "
+            "or name the file: python -m twinscope.app.bench.golden check --golden FILE"
         ) from None
     except (OSError, json.JSONDecodeError) as exc:
         raise TwinscopeError(f"golden trials file {path} cannot be read: {exc}") from None
@@ -350,7 +355,7 @@ def run(workers: int | None = None) -> dict[str, Any]:
 def table(before: Mapping[str, Any], after: Mapping[str, Any]) -> str:
     """Each field of each trial in two golden files, the change and the tolerance (from `after`, else `before`)."""
     tolerance = after.get("tolerances") or before.get("tolerances") or {}
-    lines = [f"before: {before['written_by']['git']}  after: {after['written_by']['git']}"]
+    lines = [f"before: {_written_by(before)}", f"after:  {_written_by(after)}"]
     lines.append(f"{'trial / field':<44} {'before':>12} {'after':>12} {'change':>11} {'allowed':>10}  within")
     after_trials = {trial["name"]: trial for trial in after["trials"]}
     for trial in before["trials"]:
@@ -366,7 +371,14 @@ def table(before: Mapping[str, Any], after: Mapping[str, Any]) -> str:
             limit = allowed(tolerance[name], value) if name in tolerance else math.nan
             within = "" if math.isnan(limit) else ("yes" if abs(new - value) <= limit else "NO")
             lines.append(f"  {name:<42} {value:>12.6g} {new:>12.6g} {new - value:>+11.3g} {limit:>10.3g}  {within}")
+    outside = sum(line.endswith("  NO") for line in lines)
+    lines.append(f"{outside} field(s) outside their tolerance")
     return "\n".join(lines)
+
+
+def _written_by(document: Mapping[str, Any]) -> str:
+    written_by = document["written_by"]
+    return written_by["git"] or f"twinscope {written_by['twinscope']} at {written_by['source']}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -395,7 +407,8 @@ def _command(args: argparse.Namespace) -> int:
         document = write(args.out, args.workers, perturb=not args.no_perturbations)
         print(f"wrote {args.out}: {len(document['trials'])} trials in {document['wall_time_s']:.0f} s")
         for trial in document["trials"]:
-            print(f"  {trial['name']}: {trial['golden']['outcome']}, outcomes under perturbation {trial['spread']['outcome']}")
+            under = f", outcomes under perturbation {trial['spread']['outcome']}" if "spread" in trial else ""
+            print(f"  {trial['name']}: {trial['golden']['outcome']}{under}")
         return 0
     if args.command == "check":
         figures = check(args.golden, args.workers)
