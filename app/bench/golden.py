@@ -33,7 +33,7 @@ import time
 from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -93,7 +93,10 @@ def fields(summary: Mapping[str, Any]) -> dict[str, Any]:
     return flat
 
 
-def field_kind(name: str) -> str:
+FieldKind = Literal["exact", "count", "value"]
+
+
+def field_kind(name: str) -> FieldKind:
     """How a field's tolerance is stated: ``exact`` (the outcome), ``count`` (an integer), ``value`` (a float)."""
     if name == "outcome":
         return "exact"
@@ -103,10 +106,12 @@ def field_kind(name: str) -> str:
 
 
 def spec_of(trainee: str, benchmark: int, assist: bool, seed: int) -> dict[str, Any]:
+    """A golden trial's TrialSpec fields (the rest at their defaults: the shipped scene, device, time limit)."""
     return {"trainee": trainee, "benchmark": benchmark, "assist": assist, "seed": seed}
 
 
 def trial_name(spec: Mapping[str, Any]) -> str:
+    """``novice_b2_assist_on_seed0``: how trials are named in the golden file and in messages."""
     return f"{spec['trainee']}_b{spec['benchmark']}_assist_{'on' if spec['assist'] else 'off'}_seed{spec['seed']}"
 
 
@@ -176,12 +181,12 @@ def run_trials(jobs: Sequence[tuple[Mapping[str, Any], Mapping[str, Any]]], work
 # --- tolerances ------------------------------------------------------------------------------
 
 
-def spreads(nominal: Mapping[str, Any], perturbed: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """Largest deviation of each field from the unperturbed trial (the outcome: every outcome seen)."""
-    spread: dict[str, Any] = {"outcome": sorted({nominal["outcome"], *(p["outcome"] for p in perturbed)})}
+def spreads(nominal: Mapping[str, Any], runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Largest deviation of each field of the perturbed runs from the unperturbed trial (the outcome: every outcome seen)."""
+    spread: dict[str, Any] = {"outcome": sorted({nominal["outcome"], *(run["outcome"] for run in runs)})}
     for name, value in nominal.items():
         if name != "outcome":
-            spread[name] = max((abs(p[name] - value) for p in perturbed), default=0.0)
+            spread[name] = max((abs(run[name] - value) for run in runs), default=0.0)
     return spread
 
 
@@ -283,11 +288,11 @@ def write(out: Path, workers: int | None, perturb: bool = True) -> dict[str, Any
     trials, runs = [], {}
     for spec in specs:
         nominal = next(results)
-        perturbed = [next(results)["fields"] for _ in perturbations]
+        under_perturbations = [next(results)["fields"] for _ in perturbations]
         trial = {"name": trial_name(spec), "spec": spec, "golden": nominal["fields"], "wall_time_s": nominal["wall_time_s"]}
         if perturb:
-            trial["spread"] = spreads(nominal["fields"], perturbed)
-            runs[trial["name"]] = [list(run.values()) for run in perturbed]
+            trial["spread"] = spreads(nominal["fields"], under_perturbations)
+            runs[trial["name"]] = [list(run.values()) for run in under_perturbations]
         trials.append(trial)
     document: dict[str, Any] = {
         "written_by": code_version(),
