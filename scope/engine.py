@@ -14,6 +14,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
+import numpy as np
+
 from twinscope.scope.sct import (
     Benchmark,
     Condition,
@@ -28,17 +30,40 @@ from twinscope.scope.sct import (
 
 class ContextView(Protocol):
     """What a condition can read: target minus reference, world axes [m]; gripper [rad]; wrench
-    norms [N, N m]; squeeze, the jaws' grip on the target ring [N]."""
+    norms [N, N m]; squeeze, the jaws' grip on the target ring [N]; the poses of reference and target (4x4, world)."""
 
-    d: float
-    dxy: float
-    dx: float
-    dy: float
-    dz: float
-    gripper: float
-    force: float
-    torque: float
-    squeeze: float
+    @property
+    def T_world_ref(self) -> np.ndarray: ...
+
+    @property
+    def T_world_tar(self) -> np.ndarray: ...
+
+    @property
+    def d(self) -> float: ...
+
+    @property
+    def dxy(self) -> float: ...
+
+    @property
+    def dx(self) -> float: ...
+
+    @property
+    def dy(self) -> float: ...
+
+    @property
+    def dz(self) -> float: ...
+
+    @property
+    def gripper(self) -> float: ...
+
+    @property
+    def force(self) -> float: ...
+
+    @property
+    def torque(self) -> float: ...
+
+    @property
+    def squeeze(self) -> float: ...
 
 
 class ContextSource(Protocol):
@@ -76,6 +101,10 @@ def _quantities_first(conditions: tuple[Condition, ...]) -> tuple[Condition, ...
 
 class ScopeEngine:
     """Steps through a benchmark's SCT sequence from the twin's context."""
+
+    _sct: Sct  # the active SCT and state, set on entering them
+    _state: str
+    _start_time: float
 
     def __init__(
         self,

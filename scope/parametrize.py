@@ -110,12 +110,12 @@ class FixtureFactory:
         if spec.kind == "attractive":
             T_world_af = np.eye(4)
             T_world_af[:3, :3] = _jaws_down(T_world_tcp)
-            T_world_tar = np.asarray(context.T_world_tar)  # type: ignore[attr-defined]
+            T_world_tar = np.asarray(context.T_world_tar)
             target = T_world_tar[:3, 3]
             if spec.anchor == "target_tube":
                 target = tube_point(T_world_tar, self._major_radius, T_world_tcp)
             elif spec.anchor == "target_via_reference":
-                reference = np.asarray(context.T_world_ref)[:3, 3]  # type: ignore[attr-defined]
+                reference = np.asarray(context.T_world_ref)[:3, 3]
                 target = target + (T_world_tcp[:3, 3] - reference)
             T_world_af[:3, 3] = target
             T_world_af[2, 3] += p.get("height", 0.0)

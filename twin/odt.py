@@ -463,7 +463,7 @@ class ObjectTwin:
         self._max_spin2 = self.settings.max_angular_speed**2
         self._client = _connect()
         self._api = _Api(self._client)
-        reserved = {INSTRUMENT, PAD, TABLE} & {o.name for o in (*scene.pins, *scene.rings)}
+        reserved = {INSTRUMENT, PAD, TABLE} & ({p.name for p in scene.pins} | {r.name for r in scene.rings})
         if reserved:
             raise AssetError(f"{scene.source.name}: object names {sorted(reserved)} are reserved by the twin")
         self.reset(T_world_rings)
@@ -646,8 +646,8 @@ class ObjectTwin:
         # Servo of the two jaw modes, opening o = q_u - q_l and centre s = (q_u + q_l) / 2, whose
         # inertias are I / 2 and 2 I: critically damped at the bandwidth, torques limited per jaw.
         omega = 2.0 * math.pi * settings.jaw_bandwidth
-        inertia = 0.5 * (axis_inertia[0] + axis_inertia[1])
-        self._servo = (0.5 * inertia * omega**2, inertia * omega, 2.0 * inertia * omega**2, 4.0 * inertia * omega)
+        jaw_inertia = 0.5 * (axis_inertia[0] + axis_inertia[1])
+        self._servo = (0.5 * jaw_inertia * omega**2, jaw_inertia * omega, 2.0 * jaw_inertia * omega**2, 4.0 * jaw_inertia * omega)
 
     def _near_pad_edge(self, x: float, y: float, reach: float) -> bool:
         """Whether a point [m] (world x, y) is within `reach` of the pad's edge or beyond it."""
@@ -1146,7 +1146,7 @@ class ObjectTwin:
         if name in self._rings:
             return self._base_pose(self._rings[name].body)[0]  # type: ignore[return-value]
         T = self._T_world_pad if name == PAD else self._T_world_pins[name]
-        return tuple(T[:3, 3].tolist())  # type: ignore[return-value]
+        return tuple(T[:3, 3].tolist())
 
     def _all_contacts(self) -> tuple[tuple, ...]:
         if self._contacts_tick != self._tick:

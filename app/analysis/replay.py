@@ -390,7 +390,7 @@ def ring_start(motion: LoggedMotion, scene: Scene, events: TrialEvents | None = 
     (:func:`twinscope.app.analysis.scene_estimate.ring_start_xy`). Without a grasp in the log, the scene's
     ring start.
     """
-    ring = scene.ring("ring")
+    ring = scene.ring(scene.roles.ring)
     T = np.eye(4)
     T[:3, 3] = ring.center
     events = trial_events(motion.trial) if events is None else events
@@ -421,7 +421,7 @@ def prepare(folder: Path, scene: str = "dlr", *, match_heights: bool = True) -> 
         raise ReplayError(f"the twin ticks every {loop.dt} s; the replay resamples to {TICK_S} s")
     T_ring, source = ring_start(motion, loop.scene, events)
     # TrialLoop places the ring at the scene's start with a seeded jitter; a replay wants it where it was.
-    loop.twin.reset(*command.command(0.0), T_world_rings={"ring": T_ring})
+    loop.twin.reset(*command.command(0.0), T_world_rings={loop.ring: T_ring})
     loop.ring_start = T_ring
     command.ring_source = source
     return motion, command, loop
@@ -475,7 +475,7 @@ def _stored_comparison(comparison: dict[str, Any]) -> dict[str, Any]:
 def compare(motion: LoggedMotion, command: ResampledCommand, loop: TrialLoop, summary: dict[str, Any], series: Any) -> dict[str, Any]:
     """The comparison of one replay with its log (see the module docstring)."""
     trial = motion.trial
-    logged_visits = entries(motion.state_t, motion.states)
+    logged_visits = entries(motion.state_t.tolist(), motion.states)
     our_visits = [(state, float(t)) for state, t in summary["states"]]
     logged_states = [s for s, _ in logged_visits]
     our_states = [s for s, _ in our_visits]
@@ -495,18 +495,16 @@ def compare(motion: LoggedMotion, command: ResampledCommand, loop: TrialLoop, su
     }  # fmt: skip
 
     def within(states: Sequence[str]) -> bool:
-        timed = [s for s in states if transitions[s]["logged_s"] is not None]
-        return bool(timed) and all(
-            transitions[s]["delta_s"] is not None and abs(transitions[s]["delta_s"]) <= TIMING_TOLERANCE_S for s in timed
-        )
+        deltas = [transitions[s]["delta_s"] for s in states if transitions[s]["logged_s"] is not None]
+        return bool(deltas) and all(delta is not None and abs(delta) <= TIMING_TOLERANCE_S for delta in deltas)
 
     timing_ok = within(TIMED_STATES)
     timing_physical_ok = within(("grasp_physical", "goal_state", "placed"))
     twin = loop.twin
-    on_pin = twin.semantic("ring_on_pin", "ring") if twin.valid else None
-    grasped = bool(twin.semantic("ring_grasped", "ring")) if twin.valid else None
-    T_ring = twin.objects.pose("ring") if twin.valid else np.full((4, 4), np.nan)
-    pin = np.asarray(loop.scene.pin("goal").base)
+    on_pin = twin.semantic("ring_on_pin", loop.ring) if twin.valid else None
+    grasped = bool(twin.semantic("ring_grasped", loop.ring)) if twin.valid else None
+    T_ring = twin.objects.pose(loop.ring) if twin.valid else np.full((4, 4), np.nan)
+    pin = np.asarray(loop.scene.pin(loop.goal_pin).base)
     t_series = np.asarray(series.array("t"), dtype=float)
     computed = np.asarray(series.array("computed_wrench"), dtype=float)
     tracking = tracking_errors(command, t_series, np.asarray(series.array("tcp_pose"), dtype=float))
@@ -531,7 +529,7 @@ def compare(motion: LoggedMotion, command: ResampledCommand, loop: TrialLoop, su
         "replayed_visits": [[s, t] for s, t in our_visits],
         "transitions": transitions,
         "log_ends_placed": ends_placed,
-        "ring_on_goal_pin": on_pin == "goal" and grasped is False,
+        "ring_on_goal_pin": on_pin == loop.goal_pin and grasped is False,
         "ring_final": {
             "on_pin": on_pin,
             "grasped": grasped,
@@ -542,7 +540,7 @@ def compare(motion: LoggedMotion, command: ResampledCommand, loop: TrialLoop, su
             "skill_order": skills["equal"],
             "transition_timing": timing_ok,
             "transition_timing_physical_grasp": timing_physical_ok,
-            "ring_on_pin": (on_pin == "goal" and grasped is False) if ends_placed else None,
+            "ring_on_pin": (on_pin == loop.goal_pin and grasped is False) if ends_placed else None,
         },
         "force_correlation": force_correlation(motion, t_series, np.linalg.norm(computed[:, :3], axis=1)),
         "tracking": tracking,
@@ -618,7 +616,7 @@ def _pooled_tracking(per_trial: Sequence[dict[str, Any]]) -> dict[str, float | N
     if not per_trial:
         return {}
     keys = per_trial[0]["tracking"].keys()
-    return {key: (max if "max" in key else _median)([r["tracking"][key] for r in per_trial]) for key in keys}  # type: ignore[operator]
+    return {key: (max if "max" in key else _median)([r["tracking"][key] for r in per_trial]) for key in keys}
 
 
 TABLE_HEADER = (

@@ -245,9 +245,9 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
     ratings = tuple(
         WorkloadRating(
             subject=name, group=record.group, benchmark=benchmark, trial_index=trial_index, rating=float(record.summary["workload"])
-        )  # type: ignore[arg-type, index]
+        )
         for (name, benchmark, trial_index), record in sorted(by_cell.items())
-        if record.summary and record.summary.get("workload") is not None
+        if record.group is not None and record.summary and record.summary.get("workload") is not None
     )
     synthetic = bool(by_cell) and all(record.synthetic for record in by_cell.values())
     notes = [f"{count} trials {outcome}" for outcome, count in sorted(outcomes.items())]

@@ -11,9 +11,12 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from twinscope.twin.errors import TwinscopeError
+
+if TYPE_CHECKING:  # Playwright is a test dependency: imported where a page is opened
+    from playwright.sync_api import ViewportSize
 
 __all__ = ["CHROMIUM", "CHROMIUM_ARGS", "BrowserError", "chromium_page", "wait_for_station"]
 
@@ -27,7 +30,7 @@ CHROMIUM_ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
-VIEWPORT = {"width": 1400, "height": 900}
+VIEWPORT: ViewportSize = {"width": 1400, "height": 900}
 
 
 class BrowserError(TwinscopeError):
@@ -35,7 +38,7 @@ class BrowserError(TwinscopeError):
 
 
 @contextmanager
-def chromium_page(url: str, *, viewport: dict[str, int] | None = None, timeout_s: float = 90.0) -> Iterator[Any]:
+def chromium_page(url: str, *, viewport: ViewportSize | None = None, timeout_s: float = 90.0) -> Iterator[Any]:
     """A Playwright page of headless Chromium showing `url`, the page's canvas present."""
     try:
         from playwright.sync_api import sync_playwright

@@ -37,7 +37,7 @@ from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pinocchio as pin
@@ -85,6 +85,9 @@ BLUE, YELLOW, RED, GREEN = (40, 110, 230), (240, 200, 30), (220, 40, 40), (30, 1
 ORANGE, MAGENTA, CYAN, FELT = (255, 140, 0), (200, 0, 200), (0, 170, 200), (230, 30, 30)
 BACKGROUND = np.array((255, 255, 255), dtype=float)
 TRACE_COLOR = np.array((90, 40, 160), dtype=float)
+
+
+NoteColor = Literal["red", "blue", "yellow", "green"]  # of a notification in the page
 
 
 class ServeError(TwinscopeError):
@@ -253,7 +256,7 @@ class _Replay:
                     f"trial {self.trial_id} names fixtures {', '.join(unknown)} in {sct.name}.toml, which has "
                     f"{', '.join(sct.fixtures)}; it was recorded with other SCT files"
                 )
-            row = int(min(len(self.t) - 1, np.searchsorted(self.t, t - 1e-9)))
+            row = min(len(self.t) - 1, int(np.searchsorted(self.t, t - 1e-9)))
             poses = _RecordedPoses(self._object_pose(sct.reference, row, scene), self._object_pose(sct.target, row, scene))
             specs = tuple(sct.fixtures[name] for name in names)
             built = factory.build(sct, specs, poses, self._pose(self.series["tcp_pose"][row]))  # type: ignore[arg-type]
@@ -274,7 +277,7 @@ class _Replay:
         return self.fixture_sets[max(0, int(np.searchsorted(self._set_times, t + 1e-9)) - 1)]
 
     def frame(self, t: float) -> _Frame:
-        i = int(min(len(self.t) - 1, max(0, np.searchsorted(self.t, t))))
+        i = min(len(self.t) - 1, max(0, int(np.searchsorted(self.t, t))))
         s = self.series
         T_tcp = self._pose(s["tcp_pose"][i])
         gripper = float(s["gripper_angle"][i])
@@ -377,11 +380,11 @@ class StationUi:
         )
         pad = trimesh.creation.box(extents=scene.pad.size)
         sc.add_mesh_simple(
-            "/pad", pad.vertices.astype(np.float32), pad.faces.astype(np.uint32), color=(235, 225, 205), position=tuple(scene.pad.center)
+            "/pad", pad.vertices.astype(np.float32), pad.faces.astype(np.uint32), color=(235, 225, 205), position=scene.pad.center
         )
         for pin_ in scene.pins:
             mesh = trimesh.creation.cylinder(radius=pin_.radius, height=pin_.height, sections=24)
-            color = (200, 60, 60) if pin_.name == "goal" else (150, 150, 150)
+            color = (200, 60, 60) if pin_.name == scene.roles.goal_pin else (150, 150, 150)
             sc.add_mesh_simple(
                 f"/pins/{pin_.name}",
                 mesh.vertices.astype(np.float32),
@@ -394,11 +397,11 @@ class StationUi:
         drawn = scene.path.point(s)
         drawn[:, 2] = top
         sc.add_line_segments("/path_drawn", np.stack((drawn[:-1], drawn[1:]), axis=1).astype(np.float32), colors=GREEN, thickness=0.0012)
-        ring = scene.ring("ring")
+        ring = scene.ring(scene.roles.ring)
         torus = trimesh.creation.torus(major_radius=ring.major_radius, minor_radius=ring.tube_radius, major_sections=48, minor_sections=12)
         self.ring = sc.add_mesh_simple("/ring", torus.vertices.astype(np.float32), torus.faces.astype(np.uint32), color=(255, 120, 30))
         trocar = scene.trocar
-        sc.add_icosphere("/trocar", radius=0.004, color=(255, 160, 0), position=tuple(trocar.position))
+        sc.add_icosphere("/trocar", radius=0.004, color=(255, 160, 0), position=trocar.position)
         axis = np.array(trocar.axis) / np.linalg.norm(trocar.axis)
         p = np.array(trocar.position)
         sc.add_line_segments(
@@ -661,8 +664,8 @@ class StationUi:
         self.operator.on_update(self._on_operator)
         for control in (self.benchmark, self.assist, self.operator, self.seed, self.scaling):
             control.on_update(self._on_setting)
-        for control in (self.grip, self.clutch):
-            control.on_update(self._on_hand_control)
+        for hand_control in (self.grip, self.clutch):
+            hand_control.on_update(self._on_hand_control)
         self.rate_button.on_click(self._on_rate)
         self.report_button.on_click(self._on_report)
         self.download_button.on_click(self._on_download)
@@ -684,15 +687,15 @@ class StationUi:
             motion_scaling=float(self.scaling.value),
         )
 
-    def _tell(self, client: viser.ClientHandle | int | None, title: str, body: str, *, color: str = "red") -> None:
+    def _tell(self, client: viser.ClientHandle | int | None, title: str, body: str, *, color: NoteColor = "red") -> None:
         if isinstance(client, int):
             client = self.server.get_clients().get(client)
         if client is None:
             return
         with contextlib.suppress(Exception):  # the tab may be gone meanwhile
-            client.add_notification(title, body, auto_close_seconds=8.0, color=color)  # type: ignore[arg-type]
+            client.add_notification(title, body, auto_close_seconds=8.0, color=color)
 
-    def _tell_all(self, title: str, body: str, *, color: str = "blue") -> None:
+    def _tell_all(self, title: str, body: str, *, color: NoteColor = "blue") -> None:
         for client in self.server.get_clients().values():
             self._tell(client, title, body, color=color)
 
@@ -990,7 +993,7 @@ class StationUi:
             frame = replay.frame(replay_t)
             active = replay.fixtures_at(frame.t)
             with self.server.atomic():
-                key = ("replay", replay.trial_id, active.t)
+                key: tuple[Any, ...] = ("replay", replay.trial_id, active.t)
                 if key != self._fixtures_drawn:
                     self._fixtures_drawn = key
                     self._draw_fixtures(active.fixtures)

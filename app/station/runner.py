@@ -64,6 +64,7 @@ from twinscope.app.operator.trainee import Observation, OperatorAction, TraineeP
 from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
+from twinscope.twin.odt import INSTRUMENT
 from twinscope.twin.scene import load_scene
 from twinscope.twin.spatial import clamp, log3, rotation_from_quat_wxyz, rotation_from_vector
 
@@ -506,7 +507,7 @@ class SnapshotSlot:
             if seq & 1:
                 time.sleep(0)
                 continue
-            numbers = np.frombuffer(self._numbers, dtype=np.float64).copy()
+            numbers = np.ctypeslib.as_array(self._numbers).copy()
             version = self._static_version.value
             static = None
             if version != static_version:
@@ -649,7 +650,7 @@ class _Simulation:
             device = load_device(spec.device)
             hand = BrowserHand(TraineeParameters.from_preset(settings.hand), device, load_teleop(spec.teleop), mapping, PERIOD_S)
         loop = TrialLoop(spec, operator=hand)  # None: the spec's scripted trainee
-        goal = loop.scene.pin("goal")
+        goal = loop.scene.pin(loop.goal_pin)
         self._goal_top = np.array(goal.base) + (0.0, 0.0, goal.height)
         self.loop, self.hand, self.mapping = loop, hand, mapping
         self.phase = "prepared"
@@ -663,7 +664,7 @@ class _Simulation:
         subjects = {s.name: s for s in self.store.subjects(self.session_id)}
         subject = subjects.get(settings.trainee)
         if subject is None:
-            parameters = {"operator": settings.operator}
+            parameters: dict[str, str] = {"operator": settings.operator}
             if settings.operator == "scripted":
                 parameters["preset"] = settings.trainee
             return self.store.add_subject(self.session_id, settings.trainee, settings.group, parameters)
@@ -822,7 +823,7 @@ class _Simulation:
         device = loop.device
         output = loop.output
         engine = loop.engine
-        T_ring = twin.objects.pose("ring")
+        T_ring = twin.objects.pose(loop.ring)
         p_tcp, p_ring = state.T_world_tcp[:3, 3], T_ring[:3, 3]
         numbers = self._numbers
         computed = output.wrench_tcp if output is not None else _ZERO6
@@ -838,7 +839,7 @@ class _Simulation:
         numbers[offsets["clutched"]] = loop.teleop.clutched
         numbers[offsets["rendered_wrench_device"]] = device_state.rendered_wrench
         numbers[offsets["computed_wrench_tcp"]] = computed
-        numbers[offsets["contact_wrench_tcp"]] = twin.objects.wrench("instrument", "ring")
+        numbers[offsets["contact_wrench_tcp"]] = twin.objects.wrench(INSTRUMENT, loop.ring)
         d = p_tcp - p_ring if engine.sct.name == "pick" else p_ring - self._goal_top
         numbers[offsets["distance_to_target_m"]] = math.sqrt(float(d.dot(d)))
         f = computed[:3]

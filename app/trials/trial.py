@@ -41,6 +41,7 @@ from twinscope.scope.parametrize import FixtureFactory, workspace_limit
 from twinscope.scope.sct import FixtureSpec, Sct, load_benchmark
 from twinscope.twin.digital_twin import DigitalTwin
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
+from twinscope.twin.odt import INSTRUMENT
 from twinscope.twin.scene import load_scene, scene_names
 from twinscope.twin.spatial import quat_wxyz_from_matrix
 
@@ -150,6 +151,7 @@ class TrialLoop:
         """The operator defaults to the spec's scripted trainee; a tcp_source replaces device and operator."""
         self.spec = spec
         scene = self.scene = load_scene(spec.scene)
+        self.ring, self.goal_pin = scene.roles.ring, scene.roles.goal_pin  # the objects the task moves and aims at
         self.twin = DigitalTwin(scene)
         self.dt = self.twin.robot.settings.dt
         self.device = VirtualDevice(load_device(spec.device), self.dt)
@@ -158,9 +160,9 @@ class TrialLoop:
         self.ring_start = self._ring_start(rng)
         self.tcp_source = tcp_source
         if tcp_source is None:
-            self.twin.reset(T_world_rings={"ring": self.ring_start})
+            self.twin.reset(T_world_rings={self.ring: self.ring_start})
         else:
-            self.twin.reset(*tcp_source.command(0.0), T_world_rings={"ring": self.ring_start})
+            self.twin.reset(*tcp_source.command(0.0), T_world_rings={self.ring: self.ring_start})
         if operator is None and tcp_source is None:
             params = TraineeParameters.from_preset(spec.trainee, dict(spec.trainee_overrides))
             operator = ScriptedTrainee(
@@ -211,7 +213,7 @@ class TrialLoop:
     # ------------------------------------------------------------------ set-up helpers
     def _ring_start(self, rng: np.random.Generator) -> np.ndarray:
         """The ring's start pose: the scene's, offset by up to 1 mm and 3 deg (seeded), as a person sets it down."""
-        ring = self.scene.ring("ring")
+        ring = self.scene.ring(self.ring)
         offset = rng.uniform(-1e-3, 1e-3, 2)
         yaw = rng.uniform(-math.radians(3.0), math.radians(3.0))
         T = np.eye(4)
@@ -228,7 +230,7 @@ class TrialLoop:
     def _observation(self) -> Observation:
         state = self.twin.state
         return Observation(
-            t=self.t, T_world_tcp=state.T_world_tcp, gripper_angle=state.gripper_angle, T_world_ring=self.twin.objects.pose("ring")
+            t=self.t, T_world_tcp=state.T_world_tcp, gripper_angle=state.gripper_angle, T_world_ring=self.twin.objects.pose(self.ring)
         )
 
     # ------------------------------------------------------------------ the tick
@@ -323,9 +325,9 @@ class TrialLoop:
         """Grasp attempts: the jaws closing near the ring (checked against a grasp soon after)."""
         angle = state.gripper_angle
         if self._gripper_prev >= GRIPPER_CLOSING > angle and not self._grasped:
-            ring = self.twin.objects.pose("ring")[:3, 3]
+            ring = self.twin.objects.pose(self.ring)[:3, 3]
             tcp = state.T_world_tcp[:3, 3]
-            tube = self.scene.ring("ring").major_radius
+            tube = self.scene.ring(self.ring).major_radius
             radial = math.hypot(tcp[0] - ring[0], tcp[1] - ring[1])
             if math.hypot(radial - tube, tcp[2] - ring[2]) < NEAR_RING:
                 self._close_started = self.t
@@ -333,7 +335,7 @@ class TrialLoop:
 
     def _watch_semantics(self, state: Any) -> None:
         twin = self.twin
-        grasped = bool(twin.semantic("ring_grasped", "ring"))
+        grasped = bool(twin.semantic("ring_grasped", self.ring))
         if grasped:
             self._close_started = None
         elif self._close_started is not None and self.t - self._close_started > GRASP_WINDOW_S:
@@ -347,9 +349,9 @@ class TrialLoop:
                 self.failures.drop_en_route += 1
                 self._event("drop_en_route")
         self._grasped = grasped
-        on_pin = twin.semantic("ring_on_pin", "ring")
+        on_pin = twin.semantic("ring_on_pin", self.ring)
         if self._release_check is not None and self.t >= self._release_check:
-            if on_pin != "goal":
+            if on_pin != self.goal_pin:
                 self.failures.dropoff_failure += 1
                 self._event("dropoff_failure")
             self._release_check = None
@@ -358,7 +360,7 @@ class TrialLoop:
             self.failures.pad_collisions += 1
             self._event("pad_collision")
         self._touching_pad = touching
-        if on_pin == "goal" and not grasped:
+        if on_pin == self.goal_pin and not grasped:
             if self._placed_since is None:
                 self._placed_since = self.t
             elif self.t - self._placed_since >= PLACED_HOLD_S:
@@ -373,8 +375,8 @@ class TrialLoop:
     def _record(self, state: Any, device_state: DeviceState, output: FixtureOutput) -> None:
         T_handle = device_state.T_device_handle
         T_tcp = state.T_world_tcp
-        T_ring = self.twin.objects.pose("ring")
-        contact = self.twin.objects.wrench("instrument", "ring")
+        T_ring = self.twin.objects.pose(self.ring)
+        contact = self.twin.objects.wrench(INSTRUMENT, self.ring)
         assert self._recorder is not None
         self._recorder.series.record(
             t=self.t,
@@ -481,7 +483,7 @@ class TrialLoop:
         """Reach, carry and place as straight lines (benchmark two: along the path) [m]."""
         start = self.scene.start.T_world_tcp[:3, 3]
         ring = self.ring_start[:3, 3]
-        pin = np.asarray(self.scene.pin("goal").base)
+        pin = np.asarray(self.scene.pin(self.goal_pin).base)
         if self.spec.benchmark == 1:
             return float(np.linalg.norm(ring - start) + np.linalg.norm(pin - ring))
         points = self.scene.path.point(np.linspace(0.0, 1.0, 400))
