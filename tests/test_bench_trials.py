@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from twinscope.app.bench import trials as bench_trials
-from twinscope.twin.errors import ParameterError
+from twinscope.twin.errors import ConfigError, ParameterError
 
 
 def _result(
@@ -147,25 +147,30 @@ def test_a_cell_without_a_placed_trial_fails_its_median_band() -> None:
     [
         (
             "[invalid]\nlow = 0\nhigh = 0\nper_seed = false\nreason = 'x'\nhihg = 1\n",
-            "bands.toml [invalid]: unknown band parameter 'hihg'; valid band parameters are: low, high, per_seed, reason",
+            "bands.toml: [invalid.hihg] is not a known key; valid keys are: low, high, per_seed, reason",
         ),
-        ("[invalid]\nlow = 0\nhigh = 0\nper_seed = false\n", "bands.toml [invalid]: missing band parameter(s) reason"),
-        ("[invalid]\nlow = 1\nhigh = 0\nper_seed = false\nreason = 'x'\n", "bands.toml [invalid]: band low 1 is above its high 0"),
-        ("[invalid]\nlow = 0\nhigh = 'none'\nper_seed = false\nreason = 'x'\n", "bands.toml [invalid]: band high must be a number"),
-        ("[invalid]\nlow = 0\nhigh = 0\nper_seed = 1\nreason = 'x'\n", "bands.toml [invalid]: band per_seed must be true or false, got 1"),
-        ("[invalid]\nlow = 0\nhigh = 0\nper_seed = false\nreason = ' '\n", "bands.toml [invalid]: band reason must say why"),
-        ("invalid = 0\n", "bands.toml: 'invalid' must be a table [invalid] with low, high, per_seed and reason"),
-        ("[invalid\n", "bands.toml: "),
+        ("[invalid]\nlow = 0\nhigh = 0\nper_seed = false\n", "bands.toml: [invalid.reason] is missing"),
+        ("[invalid]\nlow = 1\nhigh = 0\nper_seed = false\nreason = 'x'\n", "bands.toml: [invalid.low] 1.0 is above high 0.0"),
+        ("[invalid]\nper_seed = false\nreason = 'x'\n", "bands.toml: [invalid.low] needs low, high or both"),
+        ("[invalid]\nlow = 0\nhigh = 'none'\nper_seed = false\nreason = 'x'\n", "bands.toml: [invalid.high] must be a finite number"),
+        ("[invalid]\nlow = 0\nhigh = 0\nper_seed = 1\nreason = 'x'\n", "bands.toml: [invalid.per_seed] must be true or false, got 1"),
+        ("[invalid]\nlow = 0\nhigh = 0\nper_seed = false\nreason = ''\n", "bands.toml: [invalid.reason] must be a non-empty string"),
+        ("invalid = 0\n", "bands.toml: [invalid] must be a table"),
+        ("[invalid\n", "bands.toml is not valid TOML"),
     ],
 )
-def test_a_malformed_band_file_is_refused_naming_the_file_and_band(text: str, message: str) -> None:
-    with pytest.raises(ParameterError) as refused:
-        bench_trials.load_bands(text, source="bands.toml")
+def test_a_malformed_band_file_is_refused_naming_the_file_and_band(text: str, message: str, tmp_path: Path) -> None:
+    path = tmp_path / "bands.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as refused:
+        bench_trials.load_bands(path)
     assert str(refused.value).startswith(message)
 
 
-def test_a_band_on_a_figure_the_matrix_does_not_have_names_the_figures() -> None:
-    bands = bench_trials.load_bands("[novice_placed]\nlow = 0.5\nhigh = 1.0\nper_seed = true\nreason = 'x'\n", source="bands.toml")
+def test_a_band_on_a_figure_the_matrix_does_not_have_names_the_figures(tmp_path: Path) -> None:
+    path = tmp_path / "bands.toml"
+    path.write_text("[novice_placed]\nlow = 0.5\nhigh = 1.0\nper_seed = true\nreason = 'x'\n")
+    bands = bench_trials.load_bands(path)
     figures = bench_trials.summarise(_matrix(), range(20))
     with pytest.raises(
         ParameterError, match=r"bands.toml \[novice_placed\]: the trial matrix has no figure 'novice_placed'; its figures are: seeds, "

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -27,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from twinscope.twin.config import from_table
+from twinscope.twin.config import check_ranges, parameter, read_file
 from twinscope.twin.errors import ParameterError, TwinscopeError
 
 TRAINEES = ("novice", "intermediate")
@@ -38,55 +37,40 @@ LOGS_FIGURES = ("human_trials_for_volume", "human_tcp_box_mm", "trials_inside_hu
 
 @dataclass(frozen=True, kw_only=True)
 class Band:
-    """The range a figure of the matrix must stay within: low <= figure <= high (inf: open).
+    """The range a figure of the matrix must stay within: low <= figure <= high (a side left out is open).
 
     A figure "a/b" (a count of b trials) is compared as the fraction a/b, a list of trials by its
     length; with ``per_seed`` a count is divided by the number of seeds first (so a band on
     successes per cell holds for any seed range).
     """
 
-    low: float
-    high: float
+    low: float | None = parameter("-", default=None)
+    high: float | None = parameter("-", default=None)
     per_seed: bool
-    reason: str
+    reason: str  # why the band is where it is (the evidence)
 
     def __post_init__(self) -> None:
-        for name in ("low", "high"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
-                raise ParameterError(f"band {name} must be a number (inf or -inf for an open side), got {value!r}")
-        if self.low > self.high:
-            raise ParameterError(f"band low {self.low!r} is above its high {self.high!r}")
-        if not isinstance(self.per_seed, bool):
-            raise ParameterError(f"band per_seed must be true or false, got {self.per_seed!r}")
-        if not isinstance(self.reason, str) or not self.reason.strip():
-            raise ParameterError(f"band reason must say why the band is where it is, got {self.reason!r}")
+        check_ranges(self)
+        if self.low is None and self.high is None:
+            raise ParameterError("needs low, high or both", owner="Band", field="low")
+        if self.low is not None and self.high is not None and self.low > self.high:
+            raise ParameterError(f"{self.low!r} is above high {self.high!r}", owner="Band", field="low")
 
     def holds(self, value: float) -> bool:
-        return self.low <= value <= self.high
+        return (self.low is None or value >= self.low) and (self.high is None or value <= self.high)
 
     def describe(self) -> str:
-        if math.isinf(self.high):
+        if self.high is None:
             return f">= {self.low:g}"
-        if math.isinf(self.low):
+        if self.low is None:
             return f"<= {self.high:g}"
         return f"{self.low:g}..{self.high:g}"
 
 
-def load_bands(text: str | None = None, source: str = BANDS_FILE) -> dict[str, Band]:
-    """Figure name -> band, from `trials_bands.toml` (or from `text`, named `source` in messages)."""
-    if text is None:
-        text = (files("twinscope.app.bench") / BANDS_FILE).read_text()
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{source}: {exc}") from None
-    bands = {}
-    for figure, table in data.items():
-        if not isinstance(table, dict):
-            raise ParameterError(f"{source}: {figure!r} must be a table [{figure}] with low, high, per_seed and reason")
-        bands[figure] = from_table(Band, table, where=f"{source} [{figure}]", kind="band")
-    return bands
+def load_bands(path: Path | None = None) -> dict[str, Band]:
+    """Figure name -> band, from `trials_bands.toml` beside this module (or the file at `path`)."""
+    path = Path(str(files("twinscope.app.bench") / BANDS_FILE)) if path is None else path
+    return read_file(dict[str, Band], path, kind="trial-matrix bands")
 
 
 def _compared(figure: Any) -> float:
