@@ -15,7 +15,6 @@ whether all do, ``band_violations`` the ones that do not (figures that need --lo
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
