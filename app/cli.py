@@ -60,7 +60,7 @@ def _trial(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from twinscope.app.trials.store import TrialStore
-    from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+    from twinscope.app.trials.trial import TrialSpec, run_and_store
 
     spec = TrialSpec(
         benchmark=args.benchmark,
@@ -71,24 +71,7 @@ def _trial(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit,
     )
     with TrialStore.open(Path(args.store)) as store:
-        session = store.create_session("twinscope trial", "simulated")
-        loop = TrialLoop(spec)
-        with store.begin_trial(
-            session,
-            None,
-            benchmark=spec.benchmark,
-            assist=spec.assist,
-            trainee=spec.trainee,
-            seed=spec.seed,
-            scene=spec.scene,
-            trial_index=None,
-            synthetic=True,
-            columns=SERIES_COLUMNS,
-        ) as handle:
-            summary = loop.run(handle)
-            metrics = {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
-            handle.finish(summary["outcome"], summary, metrics)
-        summary = {"trial_id": handle.trial_id, **summary}
+        summary = run_and_store(store, store.create_session("twinscope trial", "simulated"), None, spec)
     if args.json:
         print(json.dumps(summary))
     else:

@@ -40,7 +40,7 @@ from twinscope.app.station.runner import (
     _Simulation,
 )
 from twinscope.app.trials.store import StoreError, TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, warm_up
 from twinscope.twin.spatial import quat_wxyz_from_matrix
 
 VOLATILE = ("wall_time_s", "tick_us_p50", "tick_us_p99")
@@ -367,6 +367,7 @@ def test_a_trial_ticks_without_the_cyclic_collector_and_leaves_no_cycles_to_coll
 ) -> None:
     """The collector is off for every tick (a collection costs a tick up to about 2 ms), on again
     after the trial; the collections then find no garbage cycles: none piled up while it was off."""
+    warm_up()  # as the simulation process does before it serves its first trial
     collector_on_at_tick: set[bool] = set()
     advance = TrialLoop.advance
 

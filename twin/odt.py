@@ -202,7 +202,6 @@ class _Api:
         self.reset_velocity = client.resetBaseVelocity
         self.motors = client.setJointMotorControlArray
         self.step = client.stepSimulation
-        self.matrix_from_quaternion = client.getMatrixFromQuaternion
         self.joint_states = client.getJointStates
         self.base_pose = client.getBasePositionAndOrientation
         self.base_velocity = client.getBaseVelocity

@@ -48,7 +48,7 @@ from twinscope.app.analysis.dlr_logs import LogFormatError, LoggedTrial, find_tr
 from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
 from twinscope.app.analysis.scene_estimate import TrialEvents, grasp_height_offset, ring_start_xy, trial_events
 from twinscope.app.trials.store import TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, skill_metrics
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.odt import OdtEventKind
 from twinscope.twin.scene import Scene, load_scene
@@ -461,7 +461,7 @@ def replay_trial(
     ) as handle:  # fmt: skip
         summary = _run(loop, handle, end_ticks)
         comparison = compare(motion, command, loop, summary, handle.series)
-        metrics = {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
+        metrics = skill_metrics(summary)
         metrics.update({f"replay.{key}": value for key, value in comparison["tracking"].items()})
         handle.finish(summary["outcome"], {**summary, "replay": _stored_comparison(comparison)}, metrics)
     comparison["trial_id"] = handle.trial_id

@@ -62,7 +62,7 @@ from twinscope.app.operator.hand import HandImpedance
 from twinscope.app.operator.teleop import TeleopParameters, load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
 from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, skill_metrics, warm_up
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.odt import INSTRUMENT
 from twinscope.twin.scene import load_scene
@@ -800,7 +800,7 @@ class _Simulation:
             summary["workload_modelled"] = summary["workload"]
             summary["workload"] = None
             summary["workload_synthetic"] = False
-        metrics = {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
+        metrics = skill_metrics(summary)
         handle.finish(summary["outcome"], summary, metrics)
         self.phase = "finished"
         self._send(
@@ -913,6 +913,7 @@ def _sim_main(
         try:
             session_id = store.create_session(label, "browser")
             simulation = _Simulation(store, session_id, requests, events, slot, scheduling)
+            warm_up()  # no trial of the session stalls on a kernel compiled or loaded in its first ticks
             events.send(("ready", {"session_id": session_id, "scheduling": scheduling, "pid": os.getpid()}))
             simulation.serve()
         except (BrokenPipeError, EOFError):

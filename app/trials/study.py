@@ -40,7 +40,7 @@ import numpy as np
 
 from twinscope.app.operator.trainee import TraineeParameters, trainee_presets
 from twinscope.app.trials.store import TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.app.trials.trial import TrialSpec, run_and_store
 from twinscope.twin.config import check_ranges, declaration, field_names, parameter, read_asset
 from twinscope.twin.errors import ParameterError, TwinscopeError, UnknownNameError
 
@@ -57,7 +57,6 @@ __all__ = [
     "SyntheticSubject",
     "load_cohort",
     "plan_study",
-    "run_and_store",
     "run_study",
     "trial_seed",
 ]
@@ -268,38 +267,6 @@ def plan_study(protocol: str, *, subjects: int, seed: int, time_limit_s: float, 
 
 
 # --- running -------------------------------------------------------------------------------------
-
-
-def run_and_store(
-    store: TrialStore,
-    session_id: int,
-    subject_id: int | None,
-    spec: TrialSpec,
-    *,
-    trial_index: int | None = None,
-    extra: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Run one trial and store it (committed in one transaction at its end); its summary with `trial_id`.
-
-    `extra` fields are added to the stored summary.
-    """
-    loop = TrialLoop(spec)
-    with store.begin_trial(
-        session_id,
-        subject_id,
-        benchmark=spec.benchmark,
-        assist=spec.assist,
-        trainee=spec.trainee,
-        seed=spec.seed,
-        scene=spec.scene,
-        trial_index=trial_index,
-        synthetic=True,
-        columns=SERIES_COLUMNS,
-    ) as handle:
-        summary = {**loop.run(handle), **(extra or {})}
-        metrics = {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
-        handle.finish(summary["outcome"], summary, metrics)
-    return {"trial_id": handle.trial_id, **summary}
 
 
 def _run_planned(store_folder: Path, session_id: int, subject_id: int, trial: PlannedTrial) -> dict[str, Any]:

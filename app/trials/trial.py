@@ -22,9 +22,11 @@ the ring without grasping it), drop en route (the ring lost from closed jaws), d
 from __future__ import annotations
 
 import math
+import tempfile
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
@@ -33,7 +35,7 @@ from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
 from twinscope.app.operator.device import DeviceState, VirtualDevice, load_device
 from twinscope.app.operator.teleop import Teleoperation, load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, ScriptedTrainee, TraineeParameters, trainee_presets
-from twinscope.app.trials.store import SeriesColumn, TrialHandle
+from twinscope.app.trials.store import SeriesColumn, TrialHandle, TrialStore
 from twinscope.app.trials.workload import workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
 from twinscope.scope.engine import ContextView, ScopeEngine
@@ -489,3 +491,56 @@ class TrialLoop:
         points = self.scene.path.point(np.linspace(0.0, 1.0, 400))
         along = float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
         return float(np.linalg.norm(ring - start) + np.linalg.norm(points[0] - ring) + along + np.linalg.norm(pin - points[-1]))
+
+
+def skill_metrics(summary: Mapping[str, Any]) -> dict[str, float]:
+    """A trial summary's per-skill figures as the store's metrics: ``"<skill>.<figure>"`` -> value."""
+    return {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
+
+
+def run_and_store(
+    store: TrialStore,
+    session_id: int,
+    subject_id: int | None,
+    spec: TrialSpec,
+    *,
+    trial_index: int | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run one trial and store it (committed in one transaction at its end); its summary with `trial_id`.
+
+    `extra` fields are added to the stored summary.
+    """
+    loop = TrialLoop(spec)
+    with store.begin_trial(
+        session_id,
+        subject_id,
+        benchmark=spec.benchmark,
+        assist=spec.assist,
+        trainee=spec.trainee,
+        seed=spec.seed,
+        scene=spec.scene,
+        trial_index=trial_index,
+        synthetic=True,
+        columns=SERIES_COLUMNS,
+    ) as handle:
+        summary = {**loop.run(handle), **(extra or {})}
+        handle.finish(summary["outcome"], summary, skill_metrics(summary))
+    return {"trial_id": handle.trial_id, **summary}
+
+
+WARM_UP = TrialSpec(benchmark=2, assist=True, trainee="intermediate", seed=0, time_limit_s=60.0)
+
+
+def warm_up(spec: TrialSpec = WARM_UP) -> float:
+    """Run one scripted trial, recorded into a throwaway store, and return its wall time [s].
+
+    numba compiles a kernel (or loads it from its cache) when it is first called with a given
+    combination of argument types, and the tick's kernels are first called in a trial's first ticks,
+    some only once the ring is grasped. A loop that must keep to the wall clock (the station) runs
+    this first, so no trial of its own stalls on that.
+    """
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="twinscope-warm-up-") as folder, TrialStore.open(Path(folder)) as store:
+        run_and_store(store, store.create_session("warm-up", "simulated"), None, spec)
+    return time.perf_counter() - start
