@@ -83,3 +83,24 @@ def test_finds_every_trial_folder(dlr_dataset: Path) -> None:
 def test_a_folder_without_trials_is_named(tmp_path: Path) -> None:
     with pytest.raises(LogFormatError, match="no trial folders"):
         find_trial_folders(tmp_path)
+
+
+def test_records_pair_by_index_over_what_every_file_kept(dlr_dataset: Path, tmp_path: Path) -> None:
+    whole = read_trial(dlr_dataset / "VP9" / "VP9_with_2")
+    n = whole.streams["gripper_pos"].times.size
+    assert whole.paired_records("sct_data", "gripper_pos", "gripper_angle") == n
+    cut = read_trial(dlr_dataset / "VP9" / "VP9_with_3")  # every file cut short at its own length
+    counts = {name: cut.streams[name].times.size for name in ("sct_data", "gripper_pos", "gripper_angle")}
+    assert cut.paired_records(*counts) == min(counts.values()) and len(set(counts.values())) == 3
+    folder = tmp_path / "VP9" / "VP9_with_2"
+    folder.mkdir(parents=True)
+    for name in ("sct_data", "gripper_pos"):
+        shutil.copy(dlr_dataset / "VP9" / "VP9_with_2" / f"{name}.p", folder)
+    angles = read_stream(dlr_dataset / "VP9" / "VP9_with_2" / "gripper_angle.p")
+    (folder / "gripper_angle.p").write_bytes(
+        b"".join(pickle.dumps([float(t), float(a)], protocol=0) for t, a in zip(angles.times[:-5], angles.payloads[:-5], strict=True))
+    )
+    short = read_trial(folder)
+    assert not short.truncated
+    with pytest.raises(LogFormatError, match=rf"record counts differ \(gripper_pos.p {n}, gripper_angle.p {n - 5}\)"):
+        short.paired_records("gripper_pos", "gripper_angle")

@@ -241,6 +241,23 @@ class LoggedTrial:
     def has(self, *names: str) -> bool:
         return all(name in self.streams for name in names)
 
+    def paired_records(self, *names: str) -> int:
+        """How many records the named streams hold in common, paired by index.
+
+        The logger writes one record per stream per cycle, so records of equal index belong together;
+        a file cut short (:attr:`LogStream.truncated`) pairs the records it kept. Whole files of
+        different lengths cannot be paired: :class:`LogFormatError` names their counts.
+        """
+        streams = {name: self.streams[name] for name in names}
+        whole = {name: s.times.size for name, s in streams.items() if not s.truncated}
+        longest_whole = max(whole.values(), default=None)
+        if longest_whole is not None and (
+            len(set(whole.values())) > 1 or any(s.times.size > longest_whole for s in streams.values() if s.truncated)
+        ):
+            counts = ", ".join(f"{name}.p {s.times.size}{' (cut short)' if s.truncated else ''}" for name, s in streams.items())
+            raise LogFormatError(f"{self.folder.name}: record counts differ ({counts}): the records cannot be paired by index")
+        return min(s.times.size for s in streams.values())
+
 
 def read_trial(folder: Path) -> LoggedTrial:
     match = _FOLDER.match(folder.name)
