@@ -138,6 +138,11 @@ def _add_replay_commands(commands: Any) -> None:
     replay = commands.add_parser("replay", help="replay recorded human trials through the twin and SCOPE and compare with the log")
     replay.add_argument("log", metavar="LOG", help="a logged trial folder (with --all: a folder holding trial folders)")
     replay.add_argument("--all", action="store_true", help="replay every trial folder under LOG and print a summary table")
+    replay.add_argument(
+        "--leave-one-participant-out",
+        action="store_true",
+        help="with --all: each participant's trials with the scene estimated from the other participants' logs only",
+    )
     replay.add_argument("--scene", default="dlr")
     replay.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
     replay.add_argument("--no-store", action="store_true", help="compare only, store nothing")

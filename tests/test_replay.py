@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 import shutil
 import subprocess
 import sys
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twinscope.app.analysis.dlr_logs import read_stream
 from twinscope.app.analysis.replay import TIMING_TOLERANCE_S, alignment, collapse, edit_distance, entries, replay_trial, skills_of
 from twinscope.app.trials.store import TrialStore
 
@@ -42,7 +44,17 @@ def _copy_trial(source: Path, target: Path) -> None:
         shutil.copy(path, target / path.name)
 
 
-def test_replay_all_reports_truncated_and_missing_files_and_skips_them(dlr_dataset: Path, tmp_path: Path) -> None:
+def _rewrite(path: Path, keep: int | None = None, payload: object = None) -> None:
+    """A log file rewritten whole: its first `keep` records, or every record with the payload replaced."""
+    stream = read_stream(path)
+    count = stream.times.size if keep is None else keep
+    with path.open("wb") as out:
+        for t, original in zip(stream.times[:count], stream.payloads[:count], strict=True):
+            value = original if payload is None else payload
+            out.write(pickle.dumps([float(t), value.tolist() if isinstance(value, np.ndarray) else value], protocol=0))
+
+
+def test_replay_all_reports_each_unusable_trial_with_its_reason_and_skips_it(dlr_dataset: Path, tmp_path: Path) -> None:
     root = tmp_path / "logs"
     source = dlr_dataset / "VP9" / "VP9_with_1"
     cut = root / "VP9" / "VP9_with_1"
@@ -52,6 +64,12 @@ def test_replay_all_reports_truncated_and_missing_files_and_skips_them(dlr_datas
     gap = root / "VP9" / "VP9_with_2"
     _copy_trial(source, gap)
     (gap / "gripper_angle.p").unlink()
+    short = root / "VP9" / "VP9_with_3"  # whole files, one of them 100 records fewer
+    _copy_trial(source, short)
+    _rewrite(short / "gripper_angle.p", keep=read_stream(source / "gripper_angle.p").times.size - 100)
+    never = root / "VP9" / "VP9_without_1"  # the jaws stay open throughout
+    _copy_trial(source, never)
+    _rewrite(never / "gripper_angle.p", payload=0.2)
     done = subprocess.run(
         [sys.executable, "-m", "twinscope.app.cli", "replay", "--all", str(root), "--json", "--no-store"],
         capture_output=True, text=True, timeout=120, check=False,
@@ -60,7 +78,14 @@ def test_replay_all_reports_truncated_and_missing_files_and_skips_them(dlr_datas
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert result["trials"] == 0 and result["per_trial"] == []
     reasons = {s["trial"]: s["reason"] for s in result["skipped_trials"]}
-    assert reasons == {"VP9_with_1": "truncated gripper_pos.p", "VP9_with_2": "missing gripper_angle.p"}
+    n = read_stream(source / "gripper_pos.p").times.size
+    assert reasons == {
+        "VP9_with_1": "truncated gripper_pos.p",
+        "VP9_with_2": "missing gripper_angle.p",
+        "VP9_with_3": f"record counts differ (sct_data.p {n}, gripper_pos.p {n}, gripper_angle.p {n - 100}, fixture_forces_info1.p {n}): "
+        "the records cannot be paired by index",
+        "VP9_without_1": "no grasp: the jaws never close (the opening never falls below 0.08 rad)",
+    }
     assert result["skill_order_fraction"] is None and result["ring_on_pin_fraction"] is None
 
 
@@ -97,7 +122,7 @@ def test_resampling_hits_the_logged_samples_and_slerps_between(dlr_dataset: Path
     from twinscope.app.analysis.replay import ResampledCommand, logged_motion
 
     motion = logged_motion(read_trial(dlr_dataset / "VP9" / "VP9_with_1"))
-    assert motion.alignment["sct_data"] == "index" and motion.alignment["gripper_angle"] == "index"
+    assert motion.state_t.size == motion.trial.streams["sct_data"].times.size  # every state record on the pose clock
     command = ResampledCommand(motion, 0.001)
     rng = np.random.default_rng(0)
     for i in rng.integers(0, motion.t.size - 1, 20):

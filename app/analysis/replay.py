@@ -1,33 +1,37 @@
 """Replay recorded human trials through the digital twin and SCOPE, and compare with the log.
 
 :func:`replay_trial` replays one logged trial folder (``dlr-dataset`` layout, read by
-:mod:`twinscope.app.analysis.dlr_logs`), :func:`replay_all` every trial folder under a root;
+:mod:`twinscope.app.analysis.dlr_logs`), :func:`replay_all` every trial folder under a root (with
+``leave_one_participant_out``, each participant against a scene estimated from the others only);
 ``twinscope replay`` is the command. A logged trial holds, per cycle of the real system's logger,
 the TCP pose, the gripper opening, the real SCOPE's state and the fixture wrenches. The replay
 
-1. aligns the streams on the pose stream's clock: records of equal index belong together; streams
-   of another length are placed by their own time stamps instead;
-2. resamples pose and gripper to the 1 kHz tick (positions: monotone cubic, orientations: slerp,
-   gripper: linear) and drives the twin with them through :class:`~twinscope.app.trials.trial.TrialLoop`
-   (no device, no operator): the RDT tracks the logged TCP pose (turned into our TCP frame by the
-   scene's ``[logs] tcp_yaw``) through the trocar, the ODT simulates the ring, SCOPE runs the
-   benchmark's SCT sequence and the fixtures are computed as in any trial. The ring's start comes
-   from the trial's own log (:func:`ring_start`), and the motion is shifted vertically so that the
-   grasp sits at the scene's grasp height
-   (:func:`twinscope.app.analysis.scene_estimate.grasp_height_offset`; reported as ``z_offset_mm``);
-3. stores the result as a trial of a ``human_log`` session (not synthetic) when a store is given;
-4. compares with the log: the state and skill sequences (collapsed, aligned with
+1. pairs the streams' records by index, on the pose stream's clock (a trial whose files are cut
+   short or hold different numbers of records is reported and skipped);
+2. finds the grasp and the release from what the jaws and the TCP did
+   (:mod:`twinscope.app.analysis.physical_events`) and, from them and the session's other trials,
+   where the ring lay, where the session's goal pin stood and how the heights differ
+   (:mod:`twinscope.app.analysis.session_estimate`); a trial without a grasp is reported and skipped;
+3. resamples pose and gripper to the 1 kHz tick (positions: monotone cubic, orientations: slerp,
+   gripper: linear), moved into the twin's scene (the session's pin onto the scene's, the trial's
+   two-anchor height correction), and drives the twin with them through
+   :class:`~twinscope.app.trials.trial.TrialLoop` (no device, no operator): the RDT tracks the
+   logged TCP pose (turned into our TCP frame by the scene's ``[logs] tcp_yaw``) through the trocar,
+   the ODT simulates the ring from where this trial's lay, SCOPE runs the benchmark's SCT sequence
+   and the fixtures are computed as in any trial;
+4. stores the result as a trial of a ``human_log`` session (not synthetic) when a store is given;
+5. compares with the log: the state and skill sequences (collapsed, aligned with
    :class:`difflib.SequenceMatcher`, plus their edit distance), the first entry of the key states,
    whether the ring ended on the goal pin, the per-skill correlation of the fixture force we compute
-   with the logged one, and how closely the RDT followed the logged pose.
+   with the logged one, and how closely the RDT followed the logged pose; the estimates with their
+   flags are reported beside (``estimate``).
 
 Criteria of :func:`replay_all`: the skills in the logged order; the grasp (``ring_grasped``),
 ``goal_state`` and ``placed`` entries within :data:`TIMING_TOLERANCE_S` of the logged ones; the ring
 on the goal pin at the end (over trials whose log ends in ``placed``). A second timing figure
 compares the ODT's grasp, the jaws holding the ring, with the log's close of the jaws
-(``grasp_physical``). A trial that lacks a file the replay needs, or whose files are cut short, is
-reported and skipped. Why the alignment, the per-trial ring and height, and the early
-``ring_grasped``: docs/calibration.md#replay.
+(``grasp_physical``). Why the pairing, the per-trial ring, the per-session pin, the heights and the
+early ``ring_grasped``: docs/calibration.md#replay.
 """
 
 from __future__ import annotations
@@ -46,12 +50,14 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from twinscope.app.analysis.dlr_logs import LogFormatError, LoggedTrial, find_trial_folders, read_trial
 from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
-from twinscope.app.analysis.scene_estimate import TrialEvents, grasp_height_offset, ring_start_xy, trial_events
+from twinscope.app.analysis.physical_events import EventsError, TrialEvents, trial_events
+from twinscope.app.analysis.scene_estimate import SceneEstimateError, estimate_scene
+from twinscope.app.analysis.session_estimate import TrialEstimate, estimate_trial
 from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, skill_metrics
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.odt import OdtEventKind
-from twinscope.twin.scene import Scene, load_scene
+from twinscope.twin.scene import load_scene
 
 __all__ = [
     "KEY_STATES",
@@ -103,7 +109,6 @@ class LoggedMotion:
     state_t: np.ndarray  # (M,) [s] times of the state samples
     states: tuple[str, ...]  # (M,) the real SCOPE's state ('' before its first)
     forces: dict[str, tuple[np.ndarray, np.ndarray]]  # fixture file -> (times [s], (K, 6) wrench [N, N m])
-    alignment: dict[str, str]  # stream -> "index" or "timestamps"
 
     @property
     def duration_s(self) -> float:
@@ -111,7 +116,7 @@ class LoggedMotion:
 
 
 def replay_problems(trial: LoggedTrial) -> list[str]:
-    """Why a trial cannot be replayed (empty when it can): missing or truncated files."""
+    """Why a trial cannot be replayed (empty when it can): missing, truncated or unpairable files."""
     problems = []
     missing = [name for name in REQUIRED_STREAMS if not trial.has(name)]
     if missing:
@@ -119,18 +124,16 @@ def replay_problems(trial: LoggedTrial) -> list[str]:
     cut = [name for name in trial.truncated]
     if cut:
         problems.append("truncated " + ", ".join(f"{name}.p" for name in cut))
+    if not problems:
+        try:
+            trial.paired_records(*trial.streams)
+        except LogFormatError as exc:
+            problems.append(str(exc).removeprefix(f"{trial.folder.name}: "))
     return problems
 
 
-def _on_pose_clock(times: np.ndarray, n: int, t_pose: np.ndarray) -> tuple[np.ndarray, str]:
-    """Times of a stream on the pose clock: by record index if it has the pose's length, else its own."""
-    if times.size == n:
-        return t_pose, "index"
-    return times, "timestamps"
-
-
 def logged_motion(trial: LoggedTrial) -> LoggedMotion:
-    """The trial's streams on the pose clock; raises UnreplayableTrialError for missing/truncated files."""
+    """The trial's streams on the pose clock (records paired by index); UnreplayableTrialError when it cannot be replayed."""
     problems = replay_problems(trial)
     if problems:
         raise UnreplayableTrialError(trial.folder, "; ".join(problems))
@@ -139,55 +142,49 @@ def logged_motion(trial: LoggedTrial) -> LoggedMotion:
     if n < 2:
         raise UnreplayableTrialError(trial.folder, f"gripper_pos.p holds {n} record(s)")
     t0 = float(t_pose[0])
-    alignment = {"gripper_pos": "own"}
-    t_angle, angle = trial.gripper_angles()
-    t_angle, alignment["gripper_angle"] = _on_pose_clock(t_angle, n, t_pose)
-    t_state, states = trial.states()
-    t_state, alignment["sct_data"] = _on_pose_clock(t_state, n, t_pose)
+    _, angle = trial.gripper_angles()
+    _, states = trial.states()
     forces = {}
     for name in ("fixture_forces_info1", "fixture_forces_info2", "calculated_spline_forces_for_gripper_pos"):
         if trial.has(name):
-            t_force, wrench = trial.wrenches(name)
-            t_force, alignment[name] = _on_pose_clock(t_force, n, t_pose)
-            forces[name] = (t_force - t0, wrench)
+            forces[name] = (t_pose - t0, trial.wrenches(name)[1])
     # Keep strictly increasing pose times (a few records repeat a time stamp).
     keep = np.concatenate([[True], np.diff(t_pose) > 0.0])
-    t = t_pose[keep] - t0
-    gripper = np.interp(t, *_increasing(t_angle - t0, angle))
     return LoggedMotion(
         trial=trial,
-        t=t,
+        t=t_pose[keep] - t0,
         positions=poses[keep, :3, 3],
         rotations=poses[keep, :3, :3],
-        gripper=gripper,
-        state_t=t_state - t0,
+        gripper=angle[keep],
+        state_t=t_pose - t0,
         states=tuple(states),
         forces=forces,
-        alignment=alignment,
     )
-
-
-def _increasing(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    keep = np.concatenate([[True], np.diff(t) > 0.0])
-    return t[keep], values[keep]
 
 
 class ResampledCommand:
     """The logged motion at the tick rate, as the trial loop's TCP source (``command(t)``)."""
 
-    def __init__(self, motion: LoggedMotion, dt: float, R_logtcp_tcp: np.ndarray | None = None, *, z_offset: float = 0.0) -> None:
+    def __init__(
+        self,
+        motion: LoggedMotion,
+        dt: float,
+        R_logtcp_tcp: np.ndarray | None = None,
+        *,
+        offset: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
         """Positions monotone cubic (PCHIP), orientations slerp, gripper linear; dt [s].
 
-        R_logtcp_tcp turns the logged TCP frame into ours (the scene's [logs] tcp_yaw); z_offset [m]
-        shifts the whole motion vertically.
+        R_logtcp_tcp turns the logged TCP frame into ours (the scene's [logs] tcp_yaw); offset maps
+        times (N,) [s] to the (N, 3) shift [m] of the logged positions into the twin's scene
+        (:meth:`~twinscope.app.analysis.session_estimate.TrialEstimate.offsets`).
         """
         self.dt = dt
-        self.z_offset = z_offset
-        self.ring_source = "scene"
         n = math.floor(motion.duration_s / dt) + 1
         self.t = np.arange(n) * dt
         self.positions = PchipInterpolator(motion.t, motion.positions, axis=0)(self.t)
-        self.positions[:, 2] += z_offset
+        if offset is not None:
+            self.positions += offset(self.t)
         logged = motion.rotations if R_logtcp_tcp is None else motion.rotations @ R_logtcp_tcp
         rotations = Rotation.from_matrix(logged)  # orthonormalises the logged matrices
         self.rotations = Slerp(motion.t, rotations)(self.t).as_matrix()
@@ -289,8 +286,7 @@ def logged_force(motion: LoggedMotion) -> tuple[np.ndarray, np.ndarray, str] | N
         if trial.folder_key.startswith("without") and "calculated_spline_forces_for_gripper_pos" in forces:
             path_file = "calculated_spline_forces_for_gripper_pos"
         if path_file in forces:
-            t2, w2 = forces[path_file]
-            path_norm = np.interp(t1, *_increasing(t2, np.linalg.norm(w2[:, :3], axis=1)))
+            path_norm = np.linalg.norm(forces[path_file][1][:, :3], axis=1)  # paired by index with info1
             state_now = _states_at(motion, t1)
             uses_path = np.array([("transition" in s or "grasped" in s) for s in state_now])
             norm = np.where(uses_path, path_norm, norm)
@@ -382,49 +378,67 @@ def _run(loop: TrialLoop, recorder: Any, end_ticks: int) -> dict[str, Any]:
     return summary
 
 
-def ring_start(motion: LoggedMotion, scene: Scene, events: TrialEvents | None = None) -> tuple[np.ndarray, str]:
-    """The ring's start pose (4x4) for a replay and where it comes from.
+def session_events(folder: Path, participant: str) -> list[TrialEvents]:
+    """The physical events of the participant's trials in the folder's parent (its session); unusable ones left out."""
+    out = []
+    for other in find_trial_folders(folder.parent):
+        try:
+            trial = read_trial(other)
+            if trial.participant == participant:
+                out.append(trial_events(trial))
+        except (EventsError, LogFormatError):
+            continue
+    return out
 
-    The ring was set down by hand, a few millimetres differently in each trial; it lay where the
-    open jaws last came down onto it before the grasp, one major radius along the closing axis
-    (:func:`twinscope.app.analysis.scene_estimate.ring_start_xy`). Without a grasp in the log, the scene's
-    ring start.
+
+@dataclass(frozen=True, kw_only=True)
+class Prepared:
+    """A replay ready to run: the log, its estimate, the resampled command and the trial loop (ring placed)."""
+
+    motion: LoggedMotion
+    estimate: TrialEstimate
+    command: ResampledCommand
+    loop: TrialLoop
+
+
+def prepare(
+    folder: Path, scene: str = "dlr", *, session: Sequence[TrialEvents] | None = None, fallback_pin_xy: tuple[float, float] | None = None
+) -> Prepared:
+    """A logged trial set up for its replay in the scene (:class:`UnreplayableTrialError` when it cannot be).
+
+    session: the physical events of the trial's session (default: its participant's trials in the
+    folder's parent); fallback_pin_xy [m]: the goal pin when no other trial of the session has a
+    release (default: the scene's). The ring starts where this trial's grasp says it lay, and the
+    motion is moved into the scene by :meth:`~twinscope.app.analysis.session_estimate.TrialEstimate.offsets`.
     """
-    ring = scene.ring(scene.roles.ring)
-    T = np.eye(4)
-    T[:3, 3] = ring.center
-    events = trial_events(motion.trial) if events is None else events
-    if events.T_grasp is None:
-        return T, "scene"
-    T[:2, 3] = ring_start_xy(events, scene.logs.tcp_yaw, ring.major_radius, ring.tube_radius)
-    return T, "grasp"
-
-
-def prepare(folder: Path, scene: str = "dlr", *, match_heights: bool = True) -> tuple[LoggedMotion, ResampledCommand, TrialLoop]:
-    """The logged motion, its 1 kHz resampling and a trial loop driven by it, ring placed (not yet run).
-
-    match_heights shifts the motion vertically so that the grasp sits at the scene's grasp height
-    (:func:`twinscope.app.analysis.scene_estimate.grasp_height_offset`).
-    """
-    motion = logged_motion(read_trial(Path(folder)))
-    trial = motion.trial
+    folder = Path(folder)
+    trial = read_trial(folder)
+    motion = logged_motion(trial)
+    try:
+        events = trial_events(trial)
+    except EventsError as exc:
+        raise UnreplayableTrialError(folder, str(exc).removeprefix(f"{folder.name}: ")) from None
+    if events.grasp_problem is not None:
+        raise UnreplayableTrialError(folder, f"no grasp: {events.grasp_problem}")
+    layout = load_scene(scene)
+    estimate = estimate_trial(
+        events, session_events(folder, trial.participant) if session is None else session, layout, fallback_pin_xy=fallback_pin_xy
+    )
+    command = ResampledCommand(motion, TICK_S, layout.logs.T_logtcp_tcp[:3, :3], offset=estimate.offsets)
     spec = TrialSpec(
         benchmark=trial.benchmark, assist=trial.assist, trainee=trial.participant, seed=REPLAY_SEED,
         operator="replay", scene=scene, time_limit_s=motion.duration_s,
     )  # fmt: skip
-    layout = load_scene(scene)
-    events = trial_events(trial)
-    z_offset = grasp_height_offset(events, layout) if match_heights else 0.0
-    command = ResampledCommand(motion, TICK_S, layout.logs.T_logtcp_tcp[:3, :3], z_offset=z_offset)
     loop = TrialLoop(spec, tcp_source=command)
     if abs(loop.dt - TICK_S) > 1e-12:
         raise ReplayError(f"the twin ticks every {loop.dt} s; the replay resamples to {TICK_S} s")
-    T_ring, source = ring_start(motion, loop.scene, events)
-    # TrialLoop places the ring at the scene's start with a seeded jitter; a replay wants it where it was.
+    # TrialLoop places the ring at the scene's start with a seeded jitter; a replay puts it where this trial's was.
+    T_ring = np.eye(4)
+    T_ring[:2, 3] = np.add(estimate.ring_xy, estimate.shift_xy)
+    T_ring[2, 3] = layout.ring(layout.roles.ring).center[2]
     loop.twin.reset(*command.command(0.0), T_world_rings={loop.ring: T_ring})
     loop.ring_start = T_ring
-    command.ring_source = source
-    return motion, command, loop
+    return Prepared(motion=motion, estimate=estimate, command=command, loop=loop)
 
 
 def replay_trial(
@@ -434,19 +448,21 @@ def replay_trial(
     store: TrialStore | None = None,
     session_id: int | None = None,
     subjects: dict[str, int] | None = None,
+    session: Sequence[TrialEvents] | None = None,
+    fallback_pin_xy: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     """Replay one logged trial folder; the comparison (a JSON-ready dict). Stores it when a store is given.
 
-    session_id and subjects (participant -> subject id) let several replays share one session.
+    session_id and subjects (participant -> subject id) let several replays share one store session;
+    session and fallback_pin_xy are :func:`prepare`'s.
     """
-    motion, command, loop = prepare(Path(folder), scene)
-    trial = motion.trial
-    end_ticks = command.t.size - 1
+    prepared = prepare(Path(folder), scene, session=session, fallback_pin_xy=fallback_pin_xy)
+    trial, loop = prepared.motion.trial, prepared.loop
+    end_ticks = prepared.command.t.size - 1
     if store is None:
         recorder: Any = _MemoryRecorder()
         summary = _run(loop, recorder, end_ticks)
-        comparison = compare(motion, command, loop, summary, recorder.series)
-        return comparison
+        return compare(prepared, summary, recorder.series)
     if session_id is None:
         session_id = store.create_session(f"twinscope replay {trial.folder.name}", "human_log")
     subjects = {} if subjects is None else subjects
@@ -460,7 +476,7 @@ def replay_trial(
         synthetic=False, columns=SERIES_COLUMNS,
     ) as handle:  # fmt: skip
         summary = _run(loop, handle, end_ticks)
-        comparison = compare(motion, command, loop, summary, handle.series)
+        comparison = compare(prepared, summary, handle.series)
         metrics = skill_metrics(summary)
         metrics.update({f"replay.{key}": value for key, value in comparison["tracking"].items()})
         handle.finish(summary["outcome"], {**summary, "replay": _stored_comparison(comparison)}, metrics)
@@ -472,8 +488,9 @@ def _stored_comparison(comparison: dict[str, Any]) -> dict[str, Any]:
     return plain({key: value for key, value in comparison.items() if key != "summary"})
 
 
-def compare(motion: LoggedMotion, command: ResampledCommand, loop: TrialLoop, summary: dict[str, Any], series: Any) -> dict[str, Any]:
+def compare(prepared: Prepared, summary: dict[str, Any], series: Any) -> dict[str, Any]:
     """The comparison of one replay with its log (see the module docstring)."""
+    motion, command, loop, estimate = prepared.motion, prepared.command, prepared.loop, prepared.estimate
     trial = motion.trial
     logged_visits = entries(motion.state_t.tolist(), motion.states)
     our_visits = [(state, float(t)) for state, t in summary["states"]]
@@ -485,8 +502,8 @@ def compare(motion: LoggedMotion, command: ResampledCommand, loop: TrialLoop, su
     for state in KEY_STATES:
         a, b = logged_first[state], our_first[state]
         transitions[state] = {"logged_s": a, "replayed_s": b, "delta_s": None if a is None or b is None else b - a}
-    # The jaws closing on the ring: the log's grasp close (scene_estimate.trial_events) vs the ODT's hold.
-    t_close = trial_events(trial).t_grasp
+    # The jaws closing on the ring: the log's grasp (physical_events) vs the ODT's hold.
+    t_close = estimate.events.t_grasp
     holds = [e.time for e in loop.twin.events if e.kind is OdtEventKind.GRASP]
     ours_grasp = holds[0] if holds else None
     transitions["grasp_physical"] = {
@@ -518,9 +535,9 @@ def compare(motion: LoggedMotion, command: ResampledCommand, loop: TrialLoop, su
         "assist": trial.assist,
         "trial_index": trial.trial_index,
         "duration_s": motion.duration_s,
-        "alignment": motion.alignment,
-        "ring_start": {"source": command.ring_source, "position": loop.ring_start[:3, 3].tolist()},
-        "z_offset_mm": command.z_offset * 1e3,
+        "ring_start": {"source": "grasp", "position": loop.ring_start[:3, 3].tolist()},
+        "z_offset_mm": estimate.height.grasp_shift * 1e3,
+        "estimate": estimate.as_dict(),
         "outcome": summary["outcome"],
         "invalid_reason": summary["invalid_reason"],
         "skills": skills,
@@ -555,56 +572,133 @@ def _fraction(values: Sequence[bool]) -> float | None:
     return None if not values else float(sum(values)) / len(values)
 
 
+def _figures(per_trial: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The criteria's fractions over replayed trials (None without any)."""
+    return {
+        "trials": len(per_trial),
+        "skill_order_fraction": _fraction([r["criteria"]["skill_order"] for r in per_trial]),
+        "transition_timing_fraction": _fraction([r["criteria"]["transition_timing"] for r in per_trial]),
+        "transition_timing_fraction_physical_grasp": _fraction([r["criteria"]["transition_timing_physical_grasp"] for r in per_trial]),
+        "ring_on_pin_fraction": _fraction([r["criteria"]["ring_on_pin"] for r in per_trial if r["criteria"]["ring_on_pin"] is not None]),
+        "placed_logs": sum(1 for r in per_trial if r["log_ends_placed"]),
+    }
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Fold:
+    """What the trials of one participant are replayed with: the fallback goal pin and where it came from."""
+
+    pin_xy: tuple[float, float] | None  # [m]; None: no estimate (then a session without releases cannot be replayed)
+    scene: dict[str, Any]  # the estimate from the other participants (leave one participant out), or the shipped scene
+
+
+def _folds(root: Path, participants: Sequence[str], scene: str, leave_one_out: bool) -> dict[str, _Fold]:
+    layout = load_scene(scene)
+    shipped = _Fold(pin_xy=tuple(layout.pin(layout.roles.goal_pin).base[:2]), scene={"source": f"scene {scene}"})  # type: ignore[arg-type]
+    if not leave_one_out:
+        return dict.fromkeys(participants, shipped)
+    folds = {}
+    for participant in participants:
+        others = [p for p in participants if p != participant]
+        try:
+            fold = estimate_scene(root, scene, participants=others, fit_tcp_yaw=False)
+        except SceneEstimateError as exc:
+            folds[participant] = _Fold(pin_xy=None, scene={"source": f"estimated from {', '.join(others) or 'nobody'}", "error": str(exc)})
+            continue
+        folds[participant] = _Fold(
+            pin_xy=fold.goal_pin[:2],
+            scene={
+                "source": f"estimated from {', '.join(others)} (template {scene}, its tcp_yaw kept)",
+                "trials": list(fold.trials), "placed_trials": list(fold.placed_trials),
+                "skipped": [{"trial": t, "reason": r} for t, r in fold.skipped],
+                "goal_pin": list(fold.goal_pin), "pad_top": fold.pad_top, "ring_center": list(fold.ring_center),
+            },
+        )  # fmt: skip
+    return folds
+
+
 def replay_all(
     root: Path,
     *,
     scene: str = "dlr",
     store: TrialStore | None = None,
     progress: Callable[[str], None] | None = None,
+    leave_one_participant_out: bool = False,
 ) -> dict[str, Any]:
-    """Replay every trial folder under root; skipped ones (missing or truncated files) are listed with the reason."""
-    folders = find_trial_folders(Path(root))
-    per_trial: list[dict[str, Any]] = []
+    """Replay every trial folder under root, each with its session's estimates; skipped ones are listed with the reason.
+
+    leave_one_participant_out: each participant's trials get the goal pin, where a session has no
+    other release, from the scene estimated from the other participants' logs only
+    (:func:`~twinscope.app.analysis.scene_estimate.estimate_scene`, this scene as the template);
+    the figures are pooled over the participants and given per participant too.
+    """
+    root = Path(root)
+    trials: list[LoggedTrial] = []
     skipped: list[dict[str, str]] = []
+
+    def skip(name: str, reason: str) -> None:
+        skipped.append({"trial": name, "reason": reason})
+        if progress:
+            progress(f"{name}: skipped ({reason})")
+
+    for folder in find_trial_folders(root):
+        try:
+            trials.append(read_trial(folder))
+        except LogFormatError as exc:
+            skip(folder.name, str(exc))
+    participants = sorted({t.participant for t in trials})
+    sessions: dict[str, list[TrialEvents]] = {p: [] for p in participants}
+    for trial in trials:
+        try:
+            sessions[trial.participant].append(trial_events(trial))
+        except EventsError:
+            continue  # said below if it is to be replayed; it only gives its session nothing
+    folds = _folds(root, participants, scene, leave_one_participant_out)
+    per_trial: list[dict[str, Any]] = []
     session_id = None
     subjects: dict[str, int] = {}
-    for folder in folders:
-        try:
-            trial = read_trial(folder)
-        except LogFormatError as exc:
-            skipped.append({"trial": folder.name, "reason": str(exc)})
-            continue
+    for trial in trials:
+        folder, fold = trial.folder, folds[trial.participant]
         problems = replay_problems(trial)
         if problems:
-            skipped.append({"trial": folder.name, "reason": "; ".join(problems)})
-            if progress:
-                progress(f"{folder.name}: skipped ({'; '.join(problems)})")
+            skip(folder.name, "; ".join(problems))
             continue
         if store is not None and session_id is None:
-            session_id = store.create_session(f"twinscope replay --all {Path(root).name}", "human_log")
+            label = " --leave-one-participant-out" if leave_one_participant_out else ""
+            session_id = store.create_session(f"twinscope replay --all {root.name}{label}", "human_log")
+        session = sessions[trial.participant]
+        has_release = any(e.name != folder.name and e.i_release is not None for e in session)
+        if fold.pin_xy is None and not has_release:
+            skip(
+                folder.name, f"no other trial of the session has a release, and no scene from the other participants: {fold.scene['error']}"
+            )
+            continue
         try:
-            result = replay_trial(folder, scene=scene, store=store, session_id=session_id, subjects=subjects)
+            result = replay_trial(
+                folder, scene=scene, store=store, session_id=session_id, subjects=subjects, session=session, fallback_pin_xy=fold.pin_xy
+            )
         except UnreplayableTrialError as exc:
-            skipped.append({"trial": folder.name, "reason": exc.reason})
+            skip(folder.name, exc.reason)
             continue
         result.pop("summary", None)
         per_trial.append(result)
         if progress:
             progress(table_row(result))
-    return {
+    out: dict[str, Any] = {
         "root": str(root),
         "scene": scene,
-        "trials": len(per_trial),
+        "leave_one_participant_out": leave_one_participant_out,
+        **_figures(per_trial),
         "skipped_trials": skipped,
-        "skill_order_fraction": _fraction([r["criteria"]["skill_order"] for r in per_trial]),
-        "transition_timing_fraction": _fraction([r["criteria"]["transition_timing"] for r in per_trial]),
-        "transition_timing_fraction_physical_grasp": _fraction([r["criteria"]["transition_timing_physical_grasp"] for r in per_trial]),
-        "ring_on_pin_fraction": _fraction([r["criteria"]["ring_on_pin"] for r in per_trial if r["criteria"]["ring_on_pin"] is not None]),
-        "placed_logs": sum(1 for r in per_trial if r["log_ends_placed"]),
         "tracking": _pooled_tracking(per_trial),
         "force_correlation_median": {skill: _median([r["force_correlation"][skill] for r in per_trial]) for skill in (*SKILLS, "overall")},
         "per_trial": per_trial,
     }
+    if leave_one_participant_out:
+        out["per_participant"] = {
+            p: {**_figures([r for r in per_trial if r["participant"] == p]), "scene": folds[p].scene} for p in participants
+        }
+    return out
 
 
 def _median(values: Sequence[float | None]) -> float | None:
@@ -682,11 +776,16 @@ def run_command(args: Any) -> int:
 
     opened = nullcontext(None) if args.no_store else TrialStore.open(Path(args.store))
     with opened as store:
+        if args.leave_one_participant_out and not args.all:
+            raise ReplayError("--leave-one-participant-out needs --all (a folder of participants' trial folders)")
         if args.all:
             find_trial_folders(Path(args.log))  # a bad folder is an error before any output
             if not args.json:
                 print(TABLE_HEADER)
-            result = replay_all(Path(args.log), scene=args.scene, store=store, progress=None if args.json else print)
+            result = replay_all(
+                Path(args.log), scene=args.scene, store=store, progress=None if args.json else print,
+                leave_one_participant_out=args.leave_one_participant_out,
+            )  # fmt: skip
             if args.json:
                 print(json.dumps(plain(result)))
             else:
@@ -698,6 +797,13 @@ def run_command(args: Any) -> int:
                 ):
                     value = result[key]
                     print(f"{key:<44} {'-' if value is None else f'{value:.2f}'}")
+                for participant, figures in result.get("per_participant", {}).items():
+                    shown = ", ".join(
+                        f"{k.removesuffix('_fraction')} {'-' if v is None else f'{v:.2f}'}"
+                        for k, v in figures.items()
+                        if k.endswith("_fraction")
+                    )
+                    print(f"  {participant} ({figures['trials']} trials; scene {figures['scene']['source']}): {shown}")
                 print(f"replayed {result['trials']}, skipped {len(result['skipped_trials'])}")
             return 0
         result = replay_trial(Path(args.log), scene=args.scene, store=store)

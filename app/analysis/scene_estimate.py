@@ -5,16 +5,14 @@ and returns a :class:`SceneEstimate`; :func:`scene_toml` writes it into the temp
 key, keeping every other key and comment and marking each written value with ``# estimate-scene:``.
 
 The logs hold the TCP pose, the gripper opening, the real SCOPE's state and, for benchmark two, the
-closest point on the path spline, but not the ring or the pins. Per trial (on the pose stream's
-clock, records aligned by index as in :mod:`twinscope.app.analysis.replay`), :func:`trial_events`
-finds the grasp (the close after the first ``valid_grasp_position`` that stays closed for
-:data:`HOLD_MIN_S`) and, in trials whose log reaches ``placed``, the release (the first opening after
-it). From them:
+closest point on the path spline, but not the ring or the pins. Per trial, the grasp and the release
+are found from what the jaws and the TCP did (:mod:`twinscope.app.analysis.physical_events`, no
+SCOPE state). From them:
 
 - the ring's centre at the grasp: one major radius from the TCP along the jaws' closing axis
   (:func:`ring_center_at_grasp`), the TCP :data:`GRASP_HEIGHT` above the tube's centre;
 - ``tcp_yaw``, the turn about the jaws' axis from the logged TCP frame to ours: the one that makes
-  the goal-pin positions implied by the releases agree best;
+  the goal-pin positions implied by the releases agree best (or the template's, ``fit_tcp_yaw=False``);
 - the goal pin: the point within the ring's clearance of the most release positions
   (:func:`consensus_point`);
 - the pad's top from the grasp heights, the ring's start and the start position as medians;
@@ -29,7 +27,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,29 +36,26 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from twinscope.app.analysis.dlr_logs import LogFormatError, LoggedTrial, find_trial_folders, read_trial
+from twinscope.app.analysis.physical_events import EventsError, TrialEvents, trial_events
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.scene import Scene, load_scene, rpy_to_matrix
 
 __all__ = [
     "GRASP_HEIGHT",
-    "GRIPPER_CLOSED",
-    "HOLD_MIN_S",
+    "TIP_BELOW_TCP",
     "SceneEstimate",
     "SceneEstimateError",
-    "TrialEvents",
+    "carried_ring_centers",
+    "consensus_point",
     "estimate_scene",
-    "grasp_height_offset",
+    "release_center",
     "ring_center_at_grasp",
     "ring_start_xy",
     "scene_toml",
-    "trial_events",
 ]
 
-GRIPPER_CLOSED = 0.1  # [rad] an opening below this is a closed gripper (the ring's tube holds it at about 0.14)
-HOLD_MIN_S = 2.0  # [s] a close that stays closed this long is the grasp that carried the ring
 GRASP_HEIGHT = 0.0005  # [m] TCP above the tube's centre at a grasp (assets/robots/mirosurge.urdf, tcp_frame)
 YAW_STEP = math.radians(1.0)  # [rad] resolution of the closing-axis search
-APPROACH_S = 5.0  # [s] of the approach before a grasp searched for the jaws' first reach of the tube
 TIP_BELOW_TCP = 0.001  # [m] the jaw tips beyond the TCP along the jaws (assets/robots/mirosurge.urdf)
 PATH_POINT_MIN_Z = 0.1  # [m] the spline logs write (0.0675, 0.0115, 0) when no path is active
 
@@ -70,77 +65,29 @@ class SceneEstimateError(TwinscopeError):
 
 
 @dataclass(frozen=True, kw_only=True)
-class TrialEvents:
-    """What one logged trial says about the layout; poses are the logged T_world_logtcp (4x4)."""
+class PathSamples:
+    """A benchmark-two trial's path samples [m]: the logged closest points on the spline, the TCP in transition_with_spline."""
 
-    name: str
-    participant: str
-    benchmark: int
-    T_start: np.ndarray
-    gripper_start: float  # [rad]
-    t_grasp: float | None  # [s] from the first pose sample
-    T_grasp: np.ndarray | None
-    t_release: float | None  # only when the log reaches 'placed'
-    T_release: np.ndarray | None
-    approach: np.ndarray  # (K, 4, 4) poses of the APPROACH_S before the grasp (empty without one)
-    path_points: np.ndarray  # (K, 3) logged closest points on the path spline [m]
-    path_tcp: np.ndarray  # (L, 3) TCP in transition_with_spline states [m]
+    spline: np.ndarray  # (K, 3)
+    tcp: np.ndarray  # (L, 3)
 
 
-def _aligned(times: np.ndarray, n: int, t_pose: np.ndarray) -> np.ndarray:
-    return t_pose if times.size == n else times
-
-
-def trial_events(trial: LoggedTrial) -> TrialEvents:
-    """Grasp, release, start pose and path samples of one trial (needs sct_data, gripper_pos, gripper_angle)."""
-    missing = [name for name in ("sct_data", "gripper_pos", "gripper_angle") if not trial.has(name)]
-    if missing:
-        raise SceneEstimateError(f"{trial.folder.name}: missing {', '.join(m + '.p' for m in missing)}")
-    t_pose, poses = trial.tcp_poses()
-    n = t_pose.size
-    t_angle, angle = trial.gripper_angles()
-    t_angle = _aligned(t_angle, n, t_pose)
-    t_state, states = trial.states()
-    t_state = _aligned(t_state, n, t_pose)
-    order = np.argsort(t_angle, kind="stable")
-    gripper = np.interp(t_pose, t_angle[order], angle[order])
-    state_index = np.clip(np.searchsorted(t_state, t_pose, side="right") - 1, 0, len(states) - 1)
-    state_at = np.asarray(states, dtype=object)[state_index]
-    t = t_pose - t_pose[0]
-
-    grasp = release = None
-    valid = np.flatnonzero(state_at == "valid_grasp_position")
-    if valid.size:
-        closed = gripper < GRIPPER_CLOSED
-        closes = np.flatnonzero(~closed[:-1] & closed[1:]) + 1
-        opens = np.flatnonzero(closed[:-1] & ~closed[1:]) + 1
-        for i in closes[closes > valid[0]]:
-            later = opens[opens > i]
-            end = t[later[0]] if later.size else t[-1]
-            if end - t[i] >= HOLD_MIN_S:
-                grasp = int(i)
-                reached_placed = np.flatnonzero(state_at[i:] == "placed")
-                if later.size and reached_placed.size:
-                    release = int(later[0])
-                break
-    path_points = np.empty((0, 3))
-    if trial.benchmark == 2 and trial.has("point_on_spline_data2"):
+def path_samples(trial: LoggedTrial) -> PathSamples:
+    """The path samples of a trial (empty for benchmark one or without the files); records paired by index."""
+    empty = PathSamples(spline=np.empty((0, 3)), tcp=np.empty((0, 3)))
+    if trial.benchmark != 2 or not trial.has("sct_data"):
+        return empty
+    spline = np.empty((0, 3))
+    if trial.has("point_on_spline_data2"):
         points = trial.streams["point_on_spline_data2"].matrix(3)
-        path_points = points[points[:, 2] > PATH_POINT_MIN_Z]
-    return TrialEvents(
-        name=trial.folder.name,
-        participant=trial.participant,
-        benchmark=trial.benchmark,
-        T_start=poses[0],
-        gripper_start=float(gripper[0]),
-        t_grasp=None if grasp is None else float(t[grasp]),
-        T_grasp=None if grasp is None else poses[grasp],
-        t_release=None if release is None else float(t[release]),
-        T_release=None if release is None else poses[release],
-        approach=np.empty((0, 4, 4)) if grasp is None else poses[(t >= t[grasp] - APPROACH_S) & (t <= t[grasp])],
-        path_points=path_points,
-        path_tcp=poses[state_at == "transition_with_spline", :3, 3],
-    )
+        spline = points[points[:, 2] > PATH_POINT_MIN_Z]
+    tcp = np.empty((0, 3))
+    if trial.has("gripper_pos"):
+        n = trial.paired_records("sct_data", "gripper_pos")
+        _, states = trial.states()
+        _, poses = trial.tcp_poses()
+        tcp = poses[:n, :3, 3][np.asarray(states[:n], dtype=object) == "transition_with_spline"]
+    return PathSamples(spline=spline, tcp=tcp)
 
 
 def _closing_axis(R_world_logtcp: np.ndarray, tcp_yaw: float) -> np.ndarray:
@@ -176,24 +123,23 @@ def ring_start_xy(event: TrialEvents, tcp_yaw: float, major_radius: float, tube_
     return ring_center_at_grasp(T, tcp_yaw, major_radius)
 
 
-def grasp_height_offset(event: TrialEvents, scene: Scene) -> float:
-    """Vertical shift [m] that puts the trial's grasp at the scene's grasp height (0 without a grasp).
+def carried_ring_centers(event: TrialEvents, tcp_yaw: float, major_radius: float) -> np.ndarray:
+    """(K, 3) [m] the ring's centre carried rigidly in the jaws, every record from the grasp to the release.
 
-    The logged TCP heights at the grasps vary by several millimetres between trials (the nylon pad
-    gives, the arm deflects under the press: compliance a kinematic log does not see), more than
-    the jaws' tolerance on the 3 mm tube; a replay shifts each trial's motion by this much.
+    At the grasp the ring lies on the pad, its centre :data:`GRASP_HEIGHT` below the TCP and one
+    major radius along the closing axis; in the TCP frame it stays where it was then.
     """
-    if event.T_grasp is None:
-        return 0.0
-    return scene.pad.top_z + scene.ring(scene.roles.ring).tube_radius + GRASP_HEIGHT - float(event.T_grasp[2, 3])
+    assert event.i_grasp is not None and event.i_release is not None and event.T_grasp is not None
+    T_grasp = event.T_grasp
+    center = np.append(ring_center_at_grasp(T_grasp, tcp_yaw, major_radius), T_grasp[2, 3] - GRASP_HEIGHT)
+    p_tcp_ring = T_grasp[:3, :3].T.dot(center - T_grasp[:3, 3])  # in the TCP frame at the grasp
+    carry = event.poses[event.i_grasp : event.i_release + 1]
+    return carry[:, :3, 3] + np.einsum("nij,j->ni", carry[:, :3, :3], p_tcp_ring)
 
 
-def _release_center(event: TrialEvents, tcp_yaw: float, major_radius: float) -> np.ndarray:
-    """xy [m] of the ring's centre at the release, carried rigidly from the grasp."""
-    assert event.T_grasp is not None and event.T_release is not None
-    c = np.append(ring_center_at_grasp(event.T_grasp, tcp_yaw, major_radius), event.T_grasp[2, 3])
-    offset = event.T_grasp[:3, :3].T.dot(c - event.T_grasp[:3, 3])  # in the TCP frame at the grasp
-    return (event.T_release[:3, 3] + event.T_release[:3, :3].dot(offset))[:2]
+def release_center(event: TrialEvents, tcp_yaw: float, major_radius: float) -> np.ndarray:
+    """xy [m] of the ring's centre at the release, carried rigidly from the grasp: where the goal pin must have been."""
+    return carried_ring_centers(event, tcp_yaw, major_radius)[-1, :2]
 
 
 def consensus_point(points: np.ndarray, radius: float, step: float = 1e-4) -> tuple[np.ndarray, int]:
@@ -293,6 +239,7 @@ class SceneEstimate:
     placed_trials: tuple[str, ...]  # trials that gave a release
     start_trials: int  # trials whose first pose went into the start pose
     tcp_yaw: float  # [rad] our TCP frame in the logged one, about the jaws' axis
+    tcp_yaw_fitted: bool  # False: the template's
     pin_spread_m: float  # median distance of the per-trial implied pins from their median
     pin_spread_untuned_m: float  # the same with the logged frame taken as ours (tcp_yaw = 0 or pi)
     pad_top: float  # [m]
@@ -305,7 +252,7 @@ class SceneEstimate:
     start_position: tuple[float, float, float]
     start_rpy: tuple[float, float, float]
     start_gripper: float
-    path: PathFit  # the TCP in transition_with_spline states (the path our fixture and trainee give the TCP)
+    path: PathFit | None  # the TCP in transition_with_spline states (the path our fixture and trainee give the TCP); None: the template's
     path_other: PathFit | None  # the logged path spline's fit, for comparison
     notes: tuple[str, ...] = field(default=())
 
@@ -317,6 +264,7 @@ class SceneEstimate:
             "skipped": [{"trial": t, "reason": r} for t, r in self.skipped],
             "placed_trials": list(self.placed_trials),
             "tcp_yaw_rad": self.tcp_yaw,
+            "tcp_yaw_fitted": self.tcp_yaw_fitted,
             "pin_spread_mm": self.pin_spread_m * 1e3,
             "pin_spread_untuned_mm": self.pin_spread_untuned_m * 1e3,
             "pad_top": self.pad_top,
@@ -327,26 +275,36 @@ class SceneEstimate:
             "goal_pin_inliers": self.goal_pin_inliers,
             "pin_clearance_mm": self.pin_clearance_m * 1e3,
             "start": {"tcp_position": list(self.start_position), "tcp_rpy": list(self.start_rpy), "gripper_angle": self.start_gripper},
-            "path": {**path.__dict__, "rms_mm": path.rms_m * 1e3},
+            "path": None if path is None else {**path.__dict__, "rms_mm": path.rms_m * 1e3},
             "path_spline": None if self.path_other is None else {**self.path_other.__dict__, "rms_mm": self.path_other.rms_m * 1e3},
             "notes": list(self.notes),
         }
 
 
-def estimate_scene(root: Path, template: str | Path = "dlr") -> SceneEstimate:
-    """Estimate the layout from every trial folder under root; the template gives what the logs cannot."""
+def estimate_scene(
+    root: Path, template: str | Path = "dlr", *, participants: Collection[str] | None = None, fit_tcp_yaw: bool = True
+) -> SceneEstimate:
+    """Estimate the layout from the trial folders under root; the template gives what the logs cannot.
+
+    participants: only their trials (default: all); fit_tcp_yaw False keeps the template's ``[logs] tcp_yaw``.
+    """
     scene = load_scene(template)
     ring = scene.ring(scene.roles.ring)
     events: list[TrialEvents] = []
+    paths: list[PathSamples] = []
     skipped: list[tuple[str, str]] = []
     for folder in find_trial_folders(Path(root)):
         try:
-            event = trial_events(read_trial(folder))
-        except (SceneEstimateError, LogFormatError) as exc:
+            trial = read_trial(folder)
+            if participants is not None and trial.participant not in participants:
+                continue
+            event = trial_events(trial)
+            paths.append(path_samples(trial))
+        except (EventsError, LogFormatError) as exc:
             skipped.append((folder.name, str(exc).removeprefix(f"{folder.name}: ")))
             continue
-        if event.T_grasp is None:
-            skipped.append((folder.name, "no grasp found (no close held for 2 s after valid_grasp_position)"))
+        if event.grasp_problem is not None:
+            skipped.append((folder.name, event.grasp_problem))
         events.append(event)
     grasped = [e for e in events if e.T_grasp is not None]
     placed = [e for e in grasped if e.T_release is not None]
@@ -354,18 +312,21 @@ def estimate_scene(root: Path, template: str | Path = "dlr") -> SceneEstimate:
         raise SceneEstimateError(f"{root}: {len(placed)} trial(s) with a grasp and a release; at least 2 are needed")
 
     def pin_spread(yaw: float) -> float:
-        return _spread(np.array([_release_center(e, yaw, ring.major_radius) for e in placed]))
+        return _spread(np.array([release_center(e, yaw, ring.major_radius) for e in placed]))
 
-    yaws = np.arange(0.0, 2.0 * math.pi, YAW_STEP)
-    spreads = np.array([pin_spread(float(yaw)) for yaw in yaws])
-    tcp_yaw = float(yaws[int(np.argmin(spreads))])
+    if fit_tcp_yaw:
+        yaws = np.arange(0.0, 2.0 * math.pi, YAW_STEP)
+        spreads = np.array([pin_spread(float(yaw)) for yaw in yaws])
+        tcp_yaw = float(yaws[int(np.argmin(spreads))])
+    else:
+        tcp_yaw = scene.logs.tcp_yaw
     untuned = min(pin_spread(0.0), pin_spread(math.pi))
 
     grasp_z = np.array([e.T_grasp[2, 3] for e in grasped])  # type: ignore[index]
     pad_top = float(np.median(grasp_z)) - GRASP_HEIGHT - ring.tube_radius
     centers = {e.name: ring_start_xy(e, tcp_yaw, ring.major_radius, ring.tube_radius) for e in grasped}
     center_xy = np.median(np.array(list(centers.values())), axis=0)
-    pins = {e.name: _release_center(e, tcp_yaw, ring.major_radius) for e in placed}
+    pins = {e.name: release_center(e, tcp_yaw, ring.major_radius) for e in placed}
     clearance = ring.major_radius - ring.tube_radius - scene.pin(scene.roles.goal_pin).radius
     pin_xy, inliers = consensus_point(np.array(list(pins.values())), clearance)
 
@@ -373,8 +334,8 @@ def estimate_scene(root: Path, template: str | Path = "dlr") -> SceneEstimate:
     R_starts = [e.T_start[:3, :3] @ rpy_to_matrix((0.0, 0.0, tcp_yaw)) for e in events]
     start_rpy = _rpy(_mean_rotation(R_starts))
 
-    points = np.concatenate([e.path_points for e in events if e.benchmark == 2] or [np.empty((0, 3))])
-    tcp_points = np.concatenate([e.path_tcp for e in events if e.benchmark == 2] or [np.empty((0, 3))])
+    points = np.concatenate([p.spline for p in paths] or [np.empty((0, 3))])
+    tcp_points = np.concatenate([p.tcp for p in paths] or [np.empty((0, 3))])
     notes = []
     path_tcp = None
     if tcp_points.shape[0] >= 20:
@@ -390,7 +351,7 @@ def estimate_scene(root: Path, template: str | Path = "dlr") -> SceneEstimate:
             notes.append(f"spline-based path fit failed: {exc}")
     path = path_tcp if path_tcp is not None else path_spline
     if path is None:
-        raise SceneEstimateError(f"{root}: no path samples (transition_with_spline states or point_on_spline_data2.p)")
+        notes.append("no path samples (transition_with_spline states or point_on_spline_data2.p): the template's path is kept")
     return SceneEstimate(
         root=str(root),
         trials=tuple(e.name for e in grasped),
@@ -398,7 +359,8 @@ def estimate_scene(root: Path, template: str | Path = "dlr") -> SceneEstimate:
         placed_trials=tuple(e.name for e in placed),
         start_trials=len(events),
         tcp_yaw=tcp_yaw,
-        pin_spread_m=float(spreads.min()),
+        tcp_yaw_fitted=fit_tcp_yaw,
+        pin_spread_m=pin_spread(tcp_yaw),
         pin_spread_untuned_m=untuned,
         pad_top=pad_top,
         ring_center=(float(center_xy[0]), float(center_xy[1]), pad_top + ring.tube_radius),
@@ -411,7 +373,7 @@ def estimate_scene(root: Path, template: str | Path = "dlr") -> SceneEstimate:
         start_rpy=start_rpy,
         start_gripper=float(np.median([e.gripper_start for e in events])),
         path=path,
-        path_other=path_spline if path is path_tcp else None,
+        path_other=path_spline if path is not None and path is path_tcp else None,
         notes=tuple(notes),
     )
 
@@ -491,22 +453,27 @@ def scene_toml(estimate: SceneEstimate, template: Scene, data_label: str) -> str
             )
     _set(lines, "[[rings]]", "center", _vector(ring),
          f"median ring centre at the {n} grasps ({per}); a replay puts each trial's ring at its own", name=template.roles.ring)  # fmt: skip
-    _set(
-        lines,
-        "[path]",
-        "x_start",
-        _number(path.x_start),
-        f"sine fitted to {path.samples} samples of {path.source} (rms {path.rms_m * 1e3:.1f} mm)",
-    )
-    _set(lines, "[path]", "x_end", _number(path.x_end), "one period after x_start")
-    _set(lines, "[path]", "z", _number(path.z), f"median height of the {path.source} samples")
-    _set(lines, "[path]", "y_center", _number(path.y_center), "fitted")
-    _set(lines, "[path]", "amplitude", _number(path.amplitude), "fitted; signed (negative: the sine first swings toward -y)")
+    if path is not None:
+        _set(
+            lines,
+            "[path]",
+            "x_start",
+            _number(path.x_start),
+            f"sine fitted to {path.samples} samples of {path.source} (rms {path.rms_m * 1e3:.1f} mm)",
+        )
+        _set(lines, "[path]", "x_end", _number(path.x_end), "one period after x_start")
+        _set(lines, "[path]", "z", _number(path.z), f"median height of the {path.source} samples")
+        _set(lines, "[path]", "y_center", _number(path.y_center), "fitted")
+        _set(lines, "[path]", "amplitude", _number(path.amplitude), "fitted; signed (negative: the sine first swings toward -y)")
     text = "\n".join(lines) + "\n"
+    how = (
+        f"the turn about the jaws' axis that makes the {n_placed} placed trials' implied goal pins agree\n{MARK} best"
+        if estimate.tcp_yaw_fitted
+        else f"kept from the template; with it the {n_placed} placed trials' implied goal pins agree"
+    )
     logs = (
         "[logs]\n"
-        f"{MARK} the turn about the jaws' axis that makes the {n_placed} placed trials' implied goal pins agree\n"
-        f"{MARK} best (median spread {estimate.pin_spread_m * 1e3:.1f} mm; {estimate.pin_spread_untuned_m * 1e3:.1f} mm with the logged frame as ours)\n"
+        f"{MARK} {how} (median spread {estimate.pin_spread_m * 1e3:.1f} mm; {estimate.pin_spread_untuned_m * 1e3:.1f} mm with the logged frame as ours)\n"
         f"tcp_yaw = {_number(estimate.tcp_yaw, 4)}\n"
     )
     if re.search(r"^\[logs\]\s*$", text, flags=re.MULTILINE):
@@ -525,7 +492,7 @@ def describe(estimate: SceneEstimate, old: Scene) -> list[str]:
     path = estimate.path
     rows = [
         f"trials used {len(estimate.trials)} (placed {len(estimate.placed_trials)}), skipped {len(estimate.skipped)}",
-        f"tcp_yaw {math.degrees(estimate.tcp_yaw):.0f} deg: implied goal pins agree within {estimate.pin_spread_m * 1e3:.1f} mm "
+        f"tcp_yaw {math.degrees(estimate.tcp_yaw):.0f} deg{'' if estimate.tcp_yaw_fitted else ' (the template)'}: implied goal pins agree within {estimate.pin_spread_m * 1e3:.1f} mm "
         f"(median; {estimate.pin_spread_untuned_m * 1e3:.1f} mm with the logged frame as ours)",
         f"pad top {estimate.pad_top:.4f} (was {old.pad.top_z:.4f})",
         f"ring centre {_vector(estimate.ring_center)} (was {_vector(old.ring(old.roles.ring).center)})",
@@ -533,15 +500,19 @@ def describe(estimate: SceneEstimate, old: Scene) -> list[str]:
         f"{estimate.pin_clearance_m * 1e3:.1f} mm of {estimate.goal_pin_inliers} of {len(estimate.placed_trials)} release positions",
         f"start {_vector(estimate.start_position)} (was {_vector(old.start.tcp_position)}); logged mean start rpy {_vector(estimate.start_rpy, 3)} "
         f"(not written, kept {_vector(old.start.tcp_rpy, 3)})",
-        f"path x {path.x_start:.4f}..{path.x_end:.4f} y {path.y_center:.4f} {path.amplitude:+.4f} sin z {path.z:.4f}, rms {path.rms_m * 1e3:.1f} mm "
-        f"from {path.samples} {path.source} (was x {old.path.x_start}..{old.path.x_end} y {old.path.y_center} {old.path.amplitude:+} sin z {old.path.z})",
     ]
+    if path is not None:
+        rows.append(
+            f"path x {path.x_start:.4f}..{path.x_end:.4f} y {path.y_center:.4f} {path.amplitude:+.4f} sin z {path.z:.4f}, rms {path.rms_m * 1e3:.1f} mm "
+            f"from {path.samples} {path.source} (was x {old.path.x_start}..{old.path.x_end} y {old.path.y_center} {old.path.amplitude:+} sin z {old.path.z})"
+        )
     if estimate.path_other is not None:
         fit = estimate.path_other
         rows.append(
             f"  {fit.source} fit (not written): x {fit.x_start:.4f}..{fit.x_end:.4f} y {fit.y_center:.4f} {fit.amplitude:+.4f} sin "
             f"z {fit.z:.4f}, rms {fit.rms_m * 1e3:.1f} mm ({fit.samples} samples)"
         )
+    rows += [f"note: {note}" for note in estimate.notes]
     rows += [f"skipped {name}: {reason}" for name, reason in estimate.skipped]
     return rows
 

@@ -1,0 +1,224 @@
+"""Per-session estimates for a replay: where a logged trial's ring, pin and heights go in the twin's scene.
+
+A session is one participant's trials on one layout of the pad (in the ``dlr-dataset`` layout: one
+participant's folder). From the trial's physical events (:mod:`twinscope.app.analysis.physical_events`)
+and those of the session's other trials, :func:`estimate_trial` gives a :class:`TrialEstimate`:
+
+- the ring's start, from the trial's own grasp (:func:`~twinscope.app.analysis.scene_estimate.ring_start_xy`);
+- its implied pin: the ring carried rigidly from the grasp to the release
+  (:func:`~twinscope.app.analysis.scene_estimate.release_center`);
+- the session's goal pin: the consensus of the *other* trials' implied pins
+  (:func:`~twinscope.app.analysis.scene_estimate.consensus_point`), or the layout's pin when no other
+  trial of the session has a release (said in :attr:`SessionPin.source`);
+- the height correction (:class:`HeightCorrection`): the grasp at the scene's grasp height, and from
+  the carry's landing on the motion raised as far as the rigidly carried ring (and the jaws' tips)
+  must be to stay out of the pad, blended between the lift and the landing;
+- sanity flags: the TCP at the close beyond the open jaws' reach of the ring's tube, the implied pin
+  beyond the pin's clearance from the session's pin.
+
+:meth:`TrialEstimate.offsets` is the map from the log into the twin: the session's pin onto the
+twin's goal pin (a horizontal shift) and the trial's height correction. The closing axis
+(``[logs] tcp_yaw``) is the scene's, never refitted per session. Evidence: docs/calibration.md#replay.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from twinscope.app.analysis.physical_events import LIFT_MIN, TrialEvents
+from twinscope.app.analysis.scene_estimate import (
+    GRASP_HEIGHT,
+    TIP_BELOW_TCP,
+    carried_ring_centers,
+    consensus_point,
+    release_center,
+    ring_start_xy,
+)
+from twinscope.twin.scene import Scene
+
+__all__ = ["JAWS_HALF_GAP", "HeightCorrection", "SessionPin", "TrialEstimate", "estimate_trial", "height_correction"]
+
+JAWS_HALF_GAP = 0.0022  # [m] half the gap of the fully open jaws at the TCP (mirosurge.urdf: 21 mm from the hinge, 0.105 rad a jaw)
+
+
+@dataclass(frozen=True, kw_only=True)
+class HeightCorrection:
+    """Vertical shift [m] of a trial's motion: grasp_shift up to the lift, release_shift from the landing, linear between."""
+
+    grasp_shift: float
+    release_shift: float
+    t_lift: float | None  # [s] from the first pose record; None: one shift for the whole trial
+    t_landing: float | None
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """The shift [m] at times t [s]."""
+        if self.t_lift is None or self.t_landing is None:
+            return np.full(np.shape(t), self.grasp_shift)
+        return np.interp(t, [self.t_lift, self.t_landing], [self.grasp_shift, self.release_shift])
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "grasp_shift_mm": self.grasp_shift * 1e3,
+            "release_shift_mm": self.release_shift * 1e3,
+            "lift_s": self.t_lift,
+            "landing_s": self.t_landing,
+        }
+
+
+def height_correction(events: TrialEvents, scene: Scene, tcp_yaw: float) -> HeightCorrection:
+    """The two-anchor height correction of a trial with a grasp (see the module docstring).
+
+    The grasp anchor puts the TCP at the close at the scene's grasp height (the tube's centre on the
+    pad plus :data:`~twinscope.app.analysis.scene_estimate.GRASP_HEIGHT`). The release anchor raises
+    that by as much as the ring, carried rigidly from the grasp, would otherwise sink below lying on
+    the pad, or the jaws' tips below the pad's top, from the landing (the first record after the lift
+    with the ring within reach of the pin it is released at: major + tube + pin radius) to the release.
+    """
+    assert events.i_grasp is not None
+    ring = scene.ring(scene.roles.ring)
+    lying = scene.pad.top_z + ring.tube_radius  # [m] a ring's centre lying on the pad
+    z = events.poses[:, 2, 3]
+    shift = lying + GRASP_HEIGHT - float(z[events.i_grasp])
+    if events.i_release is None:
+        return HeightCorrection(grasp_shift=shift, release_shift=shift, t_lift=None, t_landing=None)
+    carry = np.arange(events.i_grasp, events.i_release + 1)
+    centers = carried_ring_centers(events, tcp_yaw, ring.major_radius)
+    lifted = carry[z[carry] >= z[events.i_grasp] + LIFT_MIN]
+    reach = ring.major_radius + ring.tube_radius + scene.pin(scene.roles.goal_pin).radius
+    near = carry[np.linalg.norm(centers[:, :2] - centers[-1, :2], axis=1) <= reach]
+    i_lift = int(lifted[0])
+    after = near[near > i_lift]
+    i_lift, i_landing = (i_lift, int(after[0])) if after.size else (events.i_grasp, int(near[0]))
+    landing = slice(i_landing - events.i_grasp, None)
+    sink = max(
+        0.0,
+        lying - (float(centers[landing, 2].min()) + shift),
+        scene.pad.top_z + TIP_BELOW_TCP - (float(z[i_landing : events.i_release + 1].min()) + shift),
+    )
+    return HeightCorrection(
+        grasp_shift=shift,
+        release_shift=shift + sink,
+        t_lift=float(events.t[i_lift]),
+        t_landing=float(events.t[max(i_landing, i_lift + 1)]),
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class SessionPin:
+    """The goal pin of a trial's session [m, xy in the log's world], and what it rests on."""
+
+    xy: tuple[float, float]
+    source: Literal["session", "scene"]  # the session's other releases, or the layout's pin (none in the session)
+    trials: tuple[str, ...]  # the other trials whose implied pins it was found from
+    inliers: int  # of them, within the pin's clearance of it
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"xy": list(self.xy), "source": self.source, "trials": list(self.trials), "inliers": self.inliers}
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrialEstimate:
+    """What a replay takes from a trial's log and its session (positions [m] in the log's world)."""
+
+    events: TrialEvents
+    ring_xy: tuple[float, float]  # the ring's centre before the grasp
+    implied_pin_xy: tuple[float, float] | None  # the ring's centre at the release (None without one)
+    pin: SessionPin
+    twin_pin_xy: tuple[float, float]  # the goal pin of the twin's scene, where the session's pin goes
+    scene_ring_xy: tuple[float, float]  # the twin's scene's ring start, for the reported offset
+    height: HeightCorrection
+    tube_distance: float  # [m] the TCP at the close from the centre line of the ring's tube at its start
+    clearance: float  # [m] the pin's clearance in the ring: major - tube - pin radius
+    flags: tuple[str, ...]
+
+    @property
+    def shift_xy(self) -> np.ndarray:
+        """The horizontal shift [m] from the log into the twin: the session's pin onto the twin's."""
+        return np.subtract(self.twin_pin_xy, self.pin.xy)
+
+    def offsets(self, t: np.ndarray) -> np.ndarray:
+        """(N, 3) shift [m] from the logged TCP position to the twin's at times t [s]."""
+        out = np.empty((np.size(t), 3))
+        out[:, :2] = self.shift_xy
+        out[:, 2] = self.height.at(np.asarray(t, dtype=float))
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        def mm(v: np.ndarray | None) -> list[float] | None:
+            return None if v is None else (np.asarray(v) * 1e3).tolist()
+
+        ring_twin = np.add(self.ring_xy, self.shift_xy)
+        implied = None if self.implied_pin_xy is None else np.subtract(self.implied_pin_xy, self.pin.xy)
+        return {
+            "events": self.events.as_dict(),
+            "ring_xy": list(self.ring_xy),
+            "ring_offset_mm": mm(ring_twin - np.asarray(self.scene_ring_xy)),  # in the twin, from the scene's ring start
+            "implied_pin_xy": None if self.implied_pin_xy is None else list(self.implied_pin_xy),
+            "implied_pin_offset_mm": mm(implied),  # from the session's pin
+            "session_pin": self.pin.as_dict(),
+            "session_pin_offset_mm": mm(-self.shift_xy),  # from the twin's goal pin
+            "shift_xy_mm": mm(self.shift_xy),
+            "height": self.height.as_dict(),
+            "tube_distance_mm": self.tube_distance * 1e3,
+            "flags": list(self.flags),
+        }
+
+
+def _session_pin(
+    name: str, session: Sequence[TrialEvents], fallback_xy: tuple[float, float], tcp_yaw: float, major: float, clearance: float
+) -> SessionPin:
+    others = [e for e in session if e.name != name and e.i_release is not None]
+    if not others:
+        return SessionPin(xy=fallback_xy, source="scene", trials=(), inliers=0)
+    xy, inliers = consensus_point(np.array([release_center(e, tcp_yaw, major) for e in others]), clearance)
+    return SessionPin(xy=(float(xy[0]), float(xy[1])), source="session", trials=tuple(e.name for e in others), inliers=inliers)
+
+
+def estimate_trial(
+    events: TrialEvents, session: Sequence[TrialEvents], scene: Scene, *, fallback_pin_xy: tuple[float, float] | None = None
+) -> TrialEstimate:
+    """The estimate of a trial with a grasp; session: the events of its session's trials (it may be among them).
+
+    scene is the twin's (its ``[logs] tcp_yaw``, ring, pin and pad); fallback_pin_xy [m] is the pin
+    when no other trial of the session has a release (default: the scene's goal pin).
+    """
+    assert events.i_grasp is not None and events.T_grasp is not None
+    tcp_yaw = scene.logs.tcp_yaw
+    ring = scene.ring(scene.roles.ring)
+    goal = scene.pin(scene.roles.goal_pin)
+    clearance = ring.major_radius - ring.tube_radius - goal.radius
+    twin_pin = (float(goal.base[0]), float(goal.base[1]))
+    pin = _session_pin(
+        events.name, session, twin_pin if fallback_pin_xy is None else fallback_pin_xy, tcp_yaw, ring.major_radius, clearance
+    )
+    ring_xy = ring_start_xy(events, tcp_yaw, ring.major_radius, ring.tube_radius)
+    implied = None if events.i_release is None else release_center(events, tcp_yaw, ring.major_radius)
+    tube_distance = abs(float(np.linalg.norm(events.T_grasp[:2, 3] - ring_xy)) - ring.major_radius)
+    flags = []
+    reach = JAWS_HALF_GAP + ring.tube_radius
+    if tube_distance > reach:
+        flags.append(
+            f"the TCP at the close is {tube_distance * 1e3:.1f} mm from the ring's tube (the open jaws reach {reach * 1e3:.1f} mm)"
+        )
+    if implied is not None:
+        off = float(np.linalg.norm(implied - np.asarray(pin.xy)))
+        if off > clearance:
+            flags.append(f"the implied pin is {off * 1e3:.1f} mm from the session's pin (beyond the clearance {clearance * 1e3:.1f} mm)")
+    if pin.source == "scene":
+        flags.append("no other trial of the session has a release: the goal pin is the scene's")
+    return TrialEstimate(
+        events=events,
+        ring_xy=(float(ring_xy[0]), float(ring_xy[1])),
+        implied_pin_xy=None if implied is None else (float(implied[0]), float(implied[1])),
+        pin=pin,
+        twin_pin_xy=twin_pin,
+        scene_ring_xy=(float(ring.center[0]), float(ring.center[1])),
+        height=height_correction(events, scene, tcp_yaw),
+        tube_distance=tube_distance,
+        clearance=clearance,
+        flags=tuple(flags),
+    )
