@@ -108,3 +108,18 @@ def test_the_logs_grasps_and_releases_fall_where_the_real_scope_saw_them(dlr_dat
         else:
             assert events.release_problem is not None and trial.truncated, folder.name
     assert found == 15  # 13 logs reaching placed and 2 cut short after the release
+
+
+def test_noise_and_dropped_cycles_move_the_events_by_a_record_or_two(dlr_dataset: Path) -> None:
+    """Every third logger cycle dropped (from every file alike), the opening +-0.01 rad and the TCP
+    +-0.3 mm of noise: the same grasp and release, within the records dropped around them."""
+    rng = np.random.default_rng(0)
+    for name in ("VP3_with_2", "VP9_spline_with_1", "VP9_without_1"):
+        events = trial_events(read_trial(dlr_dataset / name.split("_")[0] / name))
+        keep = np.arange(events.t.size) % 3 != 2
+        positions = events.poses[keep, :3, 3] + rng.uniform(-3e-4, 3e-4, (int(keep.sum()), 3))
+        gripper = events.gripper[keep] + rng.uniform(-0.01, 0.01, int(keep.sum()))
+        t = events.t[keep]
+        grasp, release, _, _ = find_transport(jaw_closes(gripper), positions, t)
+        assert grasp is not None and release is not None and events.t_grasp is not None and events.t_release is not None
+        assert abs(t[grasp] - events.t_grasp) < 0.03 and abs(t[release] - events.t_release) < 0.03, name

@@ -39,7 +39,7 @@ __all__ = [
 ]
 
 JAWS_CLOSED = 0.08  # [rad] below: the jaws are closed (closed on the ring 0.002-0.04, open 0.15-0.21 in the logs)
-JAWS_OPEN = 0.12  # [rad] above: open again (hysteresis over the logged noise of a held close)
+JAWS_OPEN = 0.12  # [rad] above: open again; below the 0.14 rad that takes the 3 mm tube between the faces at the TCP
 LIFT_MIN = 0.010  # [m] a transport lifts the TCP this far above its height at the close
 CARRY_MIN = 0.030  # [m] and carries it this far horizontally; a release this far from the grasp placed the ring elsewhere
 APPROACH_S = 5.0  # [s] of the approach before a grasp kept for the ring's start (scene_estimate.ring_start_xy)

@@ -382,6 +382,8 @@ def session_events(folder: Path, participant: str) -> list[TrialEvents]:
     """The physical events of the participant's trials in the folder's parent (its session); unusable ones left out."""
     out = []
     for other in find_trial_folders(folder.parent):
+        if other.parent != folder.parent:
+            continue
         try:
             trial = read_trial(other)
             if trial.participant == participant:
@@ -647,10 +649,11 @@ def replay_all(
         except LogFormatError as exc:
             skip(folder.name, str(exc))
     participants = sorted({t.participant for t in trials})
-    sessions: dict[str, list[TrialEvents]] = {p: [] for p in participants}
+    sessions: dict[tuple[Path, str], list[TrialEvents]] = {}  # (folder, participant): one layout of the pad
     for trial in trials:
+        session = sessions.setdefault((trial.folder.parent, trial.participant), [])
         try:
-            sessions[trial.participant].append(trial_events(trial))
+            session.append(trial_events(trial))
         except EventsError:
             continue  # said below if it is to be replayed; it only gives its session nothing
     folds = _folds(root, participants, scene, leave_one_participant_out)
@@ -666,7 +669,7 @@ def replay_all(
         if store is not None and session_id is None:
             label = " --leave-one-participant-out" if leave_one_participant_out else ""
             session_id = store.create_session(f"twinscope replay --all {root.name}{label}", "human_log")
-        session = sessions[trial.participant]
+        session = sessions[(folder.parent, trial.participant)]
         has_release = any(e.name != folder.name and e.i_release is not None for e in session)
         if fold.pin_xy is None and not has_release:
             skip(
