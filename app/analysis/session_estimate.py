@@ -93,11 +93,12 @@ def height_correction(events: TrialEvents, scene: Scene, tcp_yaw: float) -> Heig
     i_lift = int(lifted[0])
     after = near[near > i_lift]
     i_lift, i_landing = (i_lift, int(after[0])) if after.size else (events.i_grasp, int(near[0]))
-    landing = slice(i_landing - events.i_grasp, None)
+    landing = slice(i_landing, events.i_release + 1)
+    tips = z[landing] + TIP_BELOW_TCP * events.poses[landing, 2, 2]  # the TCP's z axis points along the jaws to their tips
     sink = max(
         0.0,
-        lying - (float(centers[landing, 2].min()) + shift),
-        scene.pad.top_z + TIP_BELOW_TCP - (float(z[i_landing : events.i_release + 1].min()) + shift),
+        lying - (float(centers[i_landing - events.i_grasp :, 2].min()) + shift),
+        scene.pad.top_z - (float(tips.min()) + shift),
     )
     return HeightCorrection(
         grasp_shift=shift,
