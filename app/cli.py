@@ -153,6 +153,8 @@ def _add_replay_commands(commands: Any) -> None:
     estimate.add_argument("log_root", metavar="LOG_ROOT", help="a folder of logged trials (dlr-dataset layout)")
     estimate.add_argument("--out", help="write the scene TOML to this file (default: print it)")
     estimate.add_argument("--template", default="dlr", help="scene giving what the logs cannot (default dlr)")
+    estimate.add_argument("--participants", help="only these participants' trials, comma-separated (e.g. VP3,VP9; default all)")
+    estimate.add_argument("--keep-tcp-yaw", action="store_true", help="keep the template's [logs] tcp_yaw instead of fitting it")
     estimate.add_argument("--json", action="store_true", help="print the estimate as one JSON object")
     estimate.set_defaults(handler=_estimate_scene)
 

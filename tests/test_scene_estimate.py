@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinscope.app.analysis.scene_estimate import consensus_point, estimate_scene, fit_sine, scene_toml
+from twinscope.app.analysis.scene_estimate import SceneEstimateError, consensus_point, estimate_scene, fit_sine, scene_toml
 from twinscope.twin.errors import AssetError
 from twinscope.twin.scene import Scene, load_scene
 
@@ -70,6 +70,8 @@ def test_a_scene_from_one_participant_keeps_the_templates_closing_axis(dlr_datas
         estimate = estimate_scene(dlr_dataset, participants={participant}, fit_tcp_yaw=False)
         assert estimate.trials and all(name.startswith(f"{participant}_") for name in estimate.trials)
         assert estimate.tcp_yaw == scene.logs.tcp_yaw and not estimate.tcp_yaw_fitted
+    with pytest.raises(SceneEstimateError, match=r"no trials of VP7; participants are: VP3, VP9"):
+        estimate_scene(dlr_dataset, participants={"VP7", "VP9"})
     refitted = estimate_scene(dlr_dataset, participants={"VP9"})
     assert refitted.tcp_yaw_fitted and abs(refitted.tcp_yaw - scene.logs.tcp_yaw) > math.radians(10.0)  # barely identified by one
 

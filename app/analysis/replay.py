@@ -687,6 +687,8 @@ def replay_all(
         per_trial.append(result)
         if progress:
             progress(table_row(result))
+            for flag in result["estimate"]["flags"]:
+                progress(f"  {flag}")
     out: dict[str, Any] = {
         "root": str(root),
         "scene": scene,
@@ -770,6 +772,13 @@ def _print_one(result: dict[str, Any]) -> None:
     forces = result["force_correlation"]
     shown = ", ".join(f"{k} {'-' if forces.get(k) is None else f'{forces[k]:+.2f}'}" for k in (*SKILLS, "overall"))
     print(f"  force r {shown}")
+    estimate = result["estimate"]
+    pin, height = estimate["session_pin"], estimate["height"]
+    offset = ", ".join(f"{v:+.1f}" for v in estimate["session_pin_offset_mm"])
+    print(f"  pin     the session's ({pin['source']}: {', '.join(pin['trials']) or 'no other release'}), ({offset}) mm from the scene's")
+    print(f"  heights shifted {height['grasp_shift_mm']:+.1f} mm at the grasp, {height['release_shift_mm']:+.1f} mm from the landing")
+    for flag in estimate["flags"]:
+        print(f"  flag    {flag}")
 
 
 def run_command(args: Any) -> int:

@@ -293,9 +293,11 @@ def estimate_scene(
     events: list[TrialEvents] = []
     paths: list[PathSamples] = []
     skipped: list[tuple[str, str]] = []
+    seen: set[str] = set()
     for folder in find_trial_folders(Path(root)):
         try:
             trial = read_trial(folder)
+            seen.add(trial.participant)
             if participants is not None and trial.participant not in participants:
                 continue
             event = trial_events(trial)
@@ -306,6 +308,9 @@ def estimate_scene(
         if event.grasp_problem is not None:
             skipped.append((folder.name, event.grasp_problem))
         events.append(event)
+    unknown = sorted(set(participants or ()) - seen)
+    if unknown:
+        raise SceneEstimateError(f"{root}: no trials of {', '.join(unknown)}; participants are: {', '.join(sorted(seen))}")
     grasped = [e for e in events if e.T_grasp is not None]
     placed = [e for e in grasped if e.T_release is not None]
     if len(placed) < 2:
@@ -523,7 +528,8 @@ def run_command(args: Any) -> int:
     import sys
 
     template = load_scene(args.template)
-    estimate = estimate_scene(Path(args.log_root), args.template)
+    participants = None if args.participants is None else {p.strip() for p in args.participants.split(",") if p.strip()}
+    estimate = estimate_scene(Path(args.log_root), args.template, participants=participants, fit_tcp_yaw=not args.keep_tcp_yaw)
     label = f"{Path(args.log_root).resolve().name}: {', '.join(sorted({t.split('_')[0] for t in estimate.trials}))}"
     text = scene_toml(estimate, template, label)
     if args.out:
