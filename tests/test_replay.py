@@ -28,7 +28,12 @@ def test_a_vp9_trial_replays_its_skills_in_order_and_ends_on_the_pin(dlr_dataset
     # when the person closed them.
     for state in ("ring_grasped", "goal_state", "placed", "grasp_physical"):
         assert abs(transitions[state]["delta_s"]) <= TIMING_TOLERANCE_S, state
-    assert result["ring_start"]["source"] == "grasp"
+    # the ring starts where this trial's jaws came down onto it, moved with the log into the scene
+    estimate = result["estimate"]
+    np.testing.assert_allclose(
+        result["ring_start"]["position"][:2], np.add(estimate["ring_xy"], np.asarray(estimate["shift_xy_mm"]) * 1e-3), atol=1e-12
+    )
+    assert estimate["session_pin"]["source"] == "session" and "VP9_with_2" not in estimate["session_pin"]["trials"]
     # the logged pose is followed through the trocar: the orientation is reachable
     assert result["tracking"]["position_error_max_mm"] < 0.01
     assert result["tracking"]["orientation_error_max_deg"] < 0.01

@@ -537,7 +537,7 @@ def compare(prepared: Prepared, summary: dict[str, Any], series: Any) -> dict[st
         "assist": trial.assist,
         "trial_index": trial.trial_index,
         "duration_s": motion.duration_s,
-        "ring_start": {"source": "grasp", "position": loop.ring_start[:3, 3].tolist()},
+        "ring_start": {"position": loop.ring_start[:3, 3].tolist()},  # in the twin: estimate.ring_xy moved by shift_xy
         "z_offset_mm": estimate.height.grasp_shift * 1e3,
         "estimate": estimate.as_dict(),
         "outcome": summary["outcome"],
@@ -767,7 +767,8 @@ def _print_one(result: dict[str, Any]) -> None:
         print(f"  {state:<22} {shown}")
     ring = result["ring_final"]
     print(
-        f"  ring    on pin {ring['on_pin']}, {ring['xy_from_goal_pin_mm']:.1f} mm from the goal pin's axis; start from {result['ring_start']['source']}"
+        f"  ring    on pin {ring['on_pin']}, {ring['xy_from_goal_pin_mm']:.1f} mm from the goal pin's axis; "
+        f"it lay ({', '.join(f'{v:+.1f}' for v in result['estimate']['ring_offset_mm'])}) mm from the scene's ring start"
     )
     forces = result["force_correlation"]
     shown = ", ".join(f"{k} {'-' if forces.get(k) is None else f'{forces[k]:+.2f}'}" for k in (*SKILLS, "overall"))

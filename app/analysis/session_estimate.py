@@ -130,7 +130,7 @@ class TrialEstimate:
     implied_pin_xy: tuple[float, float] | None  # the ring's centre at the release (None without one)
     pin: SessionPin
     twin_pin_xy: tuple[float, float]  # the goal pin of the twin's scene, where the session's pin goes
-    scene_ring_xy: tuple[float, float]  # the twin's scene's ring start, for the reported offset
+    scene_ring_xy: tuple[float, float]  # the scene's ring start, for the reported offset
     height: HeightCorrection
     tube_distance: float  # [m] the TCP at the close from the centre line of the ring's tube at its start
     clearance: float  # [m] the pin's clearance in the ring: major - tube - pin radius
@@ -152,12 +152,11 @@ class TrialEstimate:
         def mm(v: np.ndarray | None) -> list[float] | None:
             return None if v is None else (np.asarray(v) * 1e3).tolist()
 
-        ring_twin = np.add(self.ring_xy, self.shift_xy)
         implied = None if self.implied_pin_xy is None else np.subtract(self.implied_pin_xy, self.pin.xy)
         return {
             "events": self.events.as_dict(),
             "ring_xy": list(self.ring_xy),
-            "ring_offset_mm": mm(ring_twin - np.asarray(self.scene_ring_xy)),  # in the twin, from the scene's ring start
+            "ring_offset_mm": mm(np.subtract(self.ring_xy, self.scene_ring_xy)),  # where it lay, from the scene's ring start
             "implied_pin_xy": None if self.implied_pin_xy is None else list(self.implied_pin_xy),
             "implied_pin_offset_mm": mm(implied),  # from the session's pin
             "session_pin": self.pin.as_dict(),
