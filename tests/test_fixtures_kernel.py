@@ -8,6 +8,7 @@ closest point, python-fcl's contact (the library the pipeline queries) for the c
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -112,7 +113,8 @@ def _closest_parameter(curve: SineCurve, p: np.ndarray) -> float:
     return float(result.x)
 
 
-def _path_reference(pf: PathParams, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+def _path_reference(pf: PathParams, T_world_poi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    p, w = T_world_poi[:3, 3], T_world_poi[:3, 2]
     curve = pf.curve
     assert isinstance(curve, SineCurve)
     s = _closest_parameter(curve, p)
@@ -128,7 +130,8 @@ def _path_reference(pf: PathParams, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         return np.zeros(3)
     n = -q / np.linalg.norm(q)
     h = pf.s_f.half_distance  # type: ignore[union-attr]
-    return 1.0 / (1.0 + (np.linalg.norm(r) / h) ** 2) * _spring_force(x, v @ n, pf.stiffness, pf.damping, pf.damping_ramp) * n
+    f = 1.0 / (1.0 + (np.linalg.norm(r) / h) ** 2) * _spring_force(x, v @ n, pf.stiffness, pf.damping, pf.damping_ramp) * n
+    return (np.eye(3) - (1.0 - pf.axial_scale) * np.outer(w, w)) @ f
 
 
 def _joint_torques(robot: RobotTwin, frame: str, wrench: np.ndarray, point: np.ndarray) -> np.ndarray:
@@ -177,8 +180,8 @@ def test_one_tick_of_every_fixture_kind_matches_the_laws_written_out_in_numpy(ro
         damping=5.0,
         pois=("tcp", "wrist", shaft),
     )
-    curve = SineCurve.from_scene(scene.path)
-    pf = PathParams(curve=curve, td_af=0.0005, stiffness=300.0, damping=4.0)
+    curve = dataclasses.replace(SineCurve.from_scene(scene.path), z=scene.path.z - 0.006)  # below the TCP: a pull along the jaws
+    pf = PathParams(curve=curve, td_af=0.0005, stiffness=300.0, damping=4.0, axial_scale=0.3)
     wall = GripperWallParams(angle=0.165, force=1.5, width=0.02)
     workspace = WorkspaceLimitParams(normal=(0.0, 0.0, 1.0), offset=p_tcp[2] + 0.002, pois=("tcp", "wrist"), stiffness=2000.0, damping=5.0)
 
@@ -215,7 +218,9 @@ def test_one_tick_of_every_fixture_kind_matches_the_laws_written_out_in_numpy(ro
     x_before = Ta[:3, :3] @ Tb[:3, :3].T @ (x - Tb[:3, 3]) + Ta[:3, 3]  # where the body point was a tick ago
     f_shaft = _push_reference(depth, np.array(normal), (x - x_before) / DT, rf.stiffness, rf.damping, rf.damping_ramp, rf.pd_rf)
     applied.append(("shaft_base", np.concatenate([f_shaft, np.zeros(3)]), x))
-    applied.append(("tcp", np.concatenate([_path_reference(pf, p_tcp, v["tcp"]), np.zeros(3)]), p_tcp))
+    f_path = _path_reference(pf, poses_b["tcp"], v["tcp"])
+    assert abs(f_path @ poses_b["tcp"][:3, 2]) > 0.01  # the path pulls partly along the jaws, where axial_scale acts
+    applied.append(("tcp", np.concatenate([f_path, np.zeros(3)]), p_tcp))
     f_floor = _push_reference(workspace.offset - p_tcp[2], np.array([0.0, 0.0, 1.0]), v["tcp"], 2000.0, 5.0, 0.001, math.inf)
     applied.append(("tcp", np.concatenate([f_floor, np.zeros(3)]), p_tcp))
     assert np.linalg.norm(f_floor) > 1.0 and np.linalg.norm(f_shaft) > 1.0 and np.linalg.norm(applied[0][1][3:]) > 1e-3

@@ -241,6 +241,14 @@ def test_workspace_limit_pushes_back_into_the_half_space_only_below_it() -> None
 
 
 # ------------------------------------------------------------------------------------- path
+def _pf_pose(rng: np.random.Generator, p: np.ndarray) -> np.ndarray:
+    """A POI at p with a random orientation: its z axis (the instrument's) anywhere."""
+    T = np.eye(4)
+    T[:3, :3] = pin.exp3(rng.normal(size=3))
+    T[:3, 3] = p
+    return T
+
+
 def test_pf_force_pulls_to_the_attractive_point_on_the_path() -> None:
     curve = SineCurve(x_start=0.325, x_end=0.4, y_center=-0.381, amplitude=0.014, periods=1.0, z=0.205)
     pf = PathParams(curve=curve, td_af=0.001, stiffness=300.0, s_f=LorentzianScale(half_distance=0.01))
@@ -252,8 +260,53 @@ def test_pf_force_pulls_to_the_attractive_point_on_the_path() -> None:
         distance = rng.uniform(0.0015, 0.006)
         p = np.array(c) + distance * normal
         s_closest = closest_parameter_global(curve, tuple(p))
-        f = path_force(p, np.zeros(3), s_closest, pf)
+        f = path_force(_pf_pose(rng, p), np.zeros(3), s_closest, pf)
         np.testing.assert_allclose(f, -pf.s_f(distance) * 300.0 * (distance - 0.001) * normal, atol=1e-9)
+
+
+def test_pf_spring_is_softer_along_the_instrument_axis_by_its_axial_scale() -> None:
+    """F = K (I - (1 - a) w w^T) (|rho| - td) (-rho / |rho|): the identified law, written out."""
+    curve = SineCurve(x_start=0.33, x_end=0.39, y_center=-0.381, amplitude=-0.015, periods=0.7, z=0.205)
+    pf = PathParams(curve=curve, td_af=0.002, stiffness=3000.0, damping=0.0, axial_scale=0.5, s_f=ConstantScale(value=1.0))
+    rng = np.random.default_rng(19)
+    for _ in range(50):
+        s = rng.uniform(0.05, 0.95)
+        c, dc, _ = curve.evaluate(s)
+        rho = rng.uniform(0.0025, 0.03) * _unit_perpendicular(rng, np.array(dc) / np.linalg.norm(dc))  # curve to POI
+        T = _pf_pose(rng, np.array(c) + rho)
+        w = T[:3, 2]
+        distance = np.linalg.norm(rho)
+        expected = 3000.0 * (np.eye(3) - 0.5 * np.outer(w, w)) @ (-(distance - 0.002) * rho / distance)
+        np.testing.assert_allclose(path_force(T, np.zeros(3), s, pf), expected, atol=1e-9)
+    # along the axis half the pull, across it the whole: no fall-off at 26 mm
+    T = np.eye(4)
+    T[:3, 3] = np.array(curve.evaluate(0.5)[0]) + (0.0, 0.0, 0.026)
+    assert path_force(T, np.zeros(3), 0.5, pf) == pytest.approx((0.0, 0.0, -0.5 * 3000.0 * 0.024), abs=1e-9)
+    T[:3, :3] = pin.exp3(np.array([0.5 * math.pi, 0.0, 0.0]))  # the instrument lying along y: z is across it now
+    assert path_force(T, np.zeros(3), 0.5, pf) == pytest.approx((0.0, 0.0, -3000.0 * 0.024), abs=1e-9)
+
+
+def test_pf_has_a_hard_dead_zone_and_pulls_radially_about_the_tangent_at_the_curve_ends() -> None:
+    curve = SineCurve(x_start=0.33, x_end=0.39, y_center=-0.381, amplitude=-0.015, periods=0.7, z=0.205)
+    pf = PathParams(curve=curve, td_af=0.002, stiffness=3000.0, damping=0.0, axial_scale=0.5, s_f=ConstantScale(value=1.0))
+    rng = np.random.default_rng(3)
+    c, dc, _ = curve.evaluate(0.3)
+    for _ in range(20):  # inside the tube: nothing
+        inside = rng.uniform(0.0, 0.00199) * _unit_perpendicular(rng, np.array(dc) / np.linalg.norm(dc))
+        assert not path_force(_pf_pose(rng, np.array(c) + inside), rng.normal(size=3), 0.3, pf).any()
+    start, tangent, _ = curve.evaluate(0.0)
+    t = np.array(tangent) / np.linalg.norm(tangent)
+    before = np.array(start) - 0.01 * t + (0.0, 0.0, 0.008)  # 10 mm before the start, 8 mm above it
+    T = np.eye(4)
+    T[:3, 3] = before
+    T[:3, :3] = pin.exp3(np.array([0.5 * math.pi, 0.0, 0.0]))  # z along -y: the pull up is across the instrument
+    f = path_force(T, np.zeros(3), 0.0, pf)
+    radial = before - np.array(start)
+    radial -= (radial @ t) * t  # the part across the end tangent: no pull back along the path
+    expected = -3000.0 * (np.linalg.norm(radial) - 0.002) * radial / np.linalg.norm(radial)
+    expected -= 0.5 * (expected @ T[:3, 2]) * T[:3, 2]
+    np.testing.assert_allclose(f, expected, atol=1e-9)
+    assert abs(f @ t) < 1e-9
 
 
 # ---------------------------------------------------------------------------------- gripper
