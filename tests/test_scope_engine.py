@@ -105,7 +105,7 @@ def test_the_transition_log_says_what_fired() -> None:
     _walk_benchmark_two(engine, twin)
     close = next(c for c in engine.log if c.target == "close_to_ring")
     assert close.source == "start_state" and close.sct == "pick"
-    assert close.fired_by == {"d < 0.03": 0.02, "gripper > 0.1": 0.21}
+    assert close.fired_by == {"d < 0.03": 0.02}
     # The jaws came down to the ring, still open: ring_grasped, as the real SCOPE logged it ...
     down = next(c for c in engine.log if c.target == "ring_grasped")
     assert (down.sct, down.target_sct, down.source) == ("pick", "pick", "valid_grasp_position")
@@ -155,4 +155,65 @@ def test_a_drop_during_transport_leads_back_to_pick() -> None:
     assert engine.state == "transition_with_spline"
     twin.semantics.update(ring_grasped=False, ring_dropped=True)
     _run(engine, twin, t, 0.2, gripper=0.21, squeeze=0.0)
+    assert (engine.sct.name, engine.state) == ("pick", "init_state")
+
+
+def _engine(benchmark: int = 2) -> tuple[ScopeEngine, ScriptedTwin]:
+    twin = ScriptedTwin()
+    return ScopeEngine(load_benchmark(benchmark), twin, objects={"tcp": "tcp", "ring": "ring", "goal_pin": "goal"}), twin
+
+
+def test_closed_jaws_approach_the_ring_as_open_ones_do() -> None:
+    """Other participants came to the ring with the jaws almost closed (0.015-0.04 rad) and the real SCOPE advanced."""
+    entries = {}
+    for gripper in (0.21, 0.02):
+        engine, twin = _engine()
+        t = _run(engine, twin, 0.0, 0.5, gripper=gripper)
+        t = _run(engine, twin, t, 0.2, d=0.02)
+        entries[gripper] = dict(engine.visited()).get("close_to_ring")
+    assert entries[0.02] is not None and entries[0.02] == entries[0.21]
+
+
+def test_straight_down_from_over_the_ring_to_ring_grasped() -> None:
+    """The logged x_y_perfectly_over_ring -> ring_grasped edge: down to the ring without valid_grasp_position's centring."""
+    engine, twin = _engine()
+    t = _run(engine, twin, 0.0, 0.5)
+    t = _run(engine, twin, t, 0.2, d=0.02)
+    t = _run(engine, twin, t, 0.2, dxy=0.008, dz=-0.04)  # over the ring, more than 30 mm above it
+    assert engine.state == "x_y_perfectly_over_ring"
+    _run(engine, twin, t, 0.2, dxy=0.0105, dz=-0.005)  # down to it, off centre for valid_grasp_position
+    assert [s for s, _ in engine.visited()][-2:] == ["x_y_perfectly_over_ring", "ring_grasped"]
+
+
+def _walk_to_the_release(engine: ScopeEngine, twin: ScriptedTwin) -> float:
+    t = _walk_to_the_path(engine, twin)
+    t = _run(engine, twin, t, 0.6, dx=0.004)
+    t = _run(engine, twin, t, 0.2, dxy=0.015)
+    t = _run(engine, twin, t, 0.2, dxy=0.002, dz=-0.02)
+    t = _run(engine, twin, t, 0.2, dz=-0.008)
+    assert (engine.sct.name, engine.state) == ("place", "valid_release_position")
+    return t
+
+
+def test_a_ring_let_go_around_the_pin_is_placed_before_it_settles() -> None:
+    """Released with the pin through its hole and still falling (not yet on the pin by the physics, not
+    grasped, away from the jaws): placed, 0.1 s after the release, not back to pick."""
+    engine, twin = _engine()
+    t = _walk_to_the_release(engine, twin)
+    twin.semantics.update(ring_grasped=False, ring_dropped=True, ring_on_pin=None)
+    released = t
+    t = _run(engine, twin, t, 0.3, gripper=0.2, squeeze=0.0, dxy=0.003, dz=-0.006)
+    assert engine.done and engine.state == "placed"
+    assert 0.1 <= engine.visited()[-1][1] - released <= 0.11
+
+
+def test_a_ring_dropped_against_the_pin_keeps_the_place_and_one_dropped_away_goes_back_to_pick() -> None:
+    engine, twin = _engine()
+    t = _walk_to_the_release(engine, twin)
+    twin.semantics.update(ring_grasped=False, ring_dropped=True, ring_on_pin=None)
+    t = _run(engine, twin, t, 2.0, gripper=0.2, squeeze=0.0, dxy=0.008, dz=-0.004)  # leaning on the pin, its hole beside it
+    assert engine.sct.name == "place" and not engine.done
+    t = _run(engine, twin, t, 0.45, dxy=0.03, dz=-0.0015)  # rolled off, 30 mm away
+    assert engine.sct.name == "place"
+    _run(engine, twin, t, 0.1)
     assert (engine.sct.name, engine.state) == ("pick", "init_state")
