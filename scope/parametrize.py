@@ -10,7 +10,7 @@ scene and from the context C at the moment the state is entered:
 - ``attractive`` at ``target_tube`` (pick): the same on the vertical axis through the grasp point
   on the ring's tube (:func:`tube_point`), where the jaws will close, instead of the ring's centre;
 - ``repulsive`` at ``pad``: the pad's box, grown by ``margin``;
-- ``path`` at ``scene_path``: the scene's benchmark path;
+- ``path`` at ``scene_path``: the scene's ``[path_fixture]`` curve (without one, its drawn ``[path]``);
 - ``gripper_wall``: a detent on the gripper angle.
 
 An attractive or path fixture takes the SCT's s_f table when it gives one, else the fixture
@@ -32,24 +32,39 @@ import numpy as np
 
 from twinscope.fixtures import (
     AttractiveParams,
+    FixtureCapacityError,
+    FixtureParameterError,
     FixtureParams,
     GripperWallParams,
     PathParams,
     RepulsiveParams,
     SineCurve,
+    SplineCurve,
     WorkspaceLimitParams,
 )
+from twinscope.fixtures.paths import Curve
 from twinscope.scope.engine import ContextView
 from twinscope.scope.sct import Benchmark, FixtureSpec, Sct, SctError
 from twinscope.twin.config import where
-from twinscope.twin.errors import ParameterError
-from twinscope.twin.scene import Scene
+from twinscope.twin.errors import AssetError, ParameterError
+from twinscope.twin.scene import Scene, SinePath, SplinePath
 
 
 def workspace_limit(scene: Scene) -> WorkspaceLimitParams:
     """The always-on system fixture: neither the TCP nor the wrist below the pad's bottom face."""
     bottom = scene.pad.center[2] - 0.5 * scene.pad.size[2]
     return WorkspaceLimitParams(normal=(0.0, 0.0, 1.0), offset=bottom, pois=(scene.roles.tcp, "wrist"))
+
+
+def fixture_curve(scene: Scene) -> Curve:
+    """The curve the scene's path fixture pulls toward: its ``[path_fixture]``, else the drawn ``[path]``."""
+    path: SinePath | SplinePath = scene.path_fixture or scene.path
+    if isinstance(path, SinePath):
+        return SineCurve.from_scene(path)
+    try:
+        return SplineCurve(waypoints=path.points)
+    except (FixtureCapacityError, FixtureParameterError) as exc:  # e.g. more waypoints than the kernel holds
+        raise AssetError(f"{where(scene.source, ('path_fixture', 'points'))} {exc}") from None
 
 
 def tube_point(T_world_ring: np.ndarray, major_radius: float, T_world_tcp: np.ndarray) -> np.ndarray:
@@ -93,6 +108,7 @@ class FixtureFactory:
         self._tcp = scene.roles.tcp
         self._major_radius = scene.ring(scene.roles.ring).major_radius  # [m] of the ring the SCTs' `ring` target is
         self._static: dict[tuple[object, ...], FixtureParams] = {}
+        self._curve = fixture_curve(scene)  # built now, so a curve the kernel cannot hold fails at set-up
         for sct in benchmark.sequence if benchmark is not None else ():
             for spec in sct.fixtures.values():
                 if spec.kind != "attractive":
@@ -148,10 +164,10 @@ class FixtureFactory:
             )
         elif spec.kind == "path":
             built = PathParams(
-                curve=SineCurve.from_scene(self.scene.path),
+                curve=self._curve,
                 td_af=p["td_af"],
                 poi=self._tcp,
-                **_given(spec, "stiffness", "damping", "s_f"),
+                **_given(spec, "stiffness", "damping", "axial_scale", "s_f"),
             )
         elif spec.kind == "gripper_wall":
             built = GripperWallParams(angle=p["angle"], force=p["force"], width=p["width"])

@@ -264,6 +264,7 @@ class _PathTable(_ScaleTable):
     td_af: float = declared_as(PathParams, "td_af")
     stiffness: float | None = declared_as(PathParams, "stiffness", default=None)
     damping: float | None = declared_as(PathParams, "damping", default=None)
+    axial_scale: float | None = declared_as(PathParams, "axial_scale", default=None)
 
     def __post_init__(self) -> None:
         self._scale()

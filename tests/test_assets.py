@@ -71,7 +71,7 @@ BAD_FILES = [
     ("scene", "unknown key", "jaw_friction = 1.0", "jaw_friction = 1.0\njaw_frction = 1.0",
      "FILE: [instrument.jaw_frction] is not a known key; valid keys are: jaw_friction"),
     ("scene", "misspelt table", "[table]", "[tabel]",
-     "FILE: [tabel] is not a known key; valid keys are: scene, robot, trocar, start, instrument, pad, table, pins, rings, path, roles, logs"),
+     "FILE: [tabel] is not a known key; valid keys are: scene, robot, trocar, start, instrument, pad, table, pins, rings, path, path_fixture, roles, logs"),
     ("scene", "wrong type", "radius = 0.003", 'radius = "3 mm"', "FILE: [pins[0].radius] must be a finite number > 0.0 m, got '3 mm'"),
     ("scene", "out of range", "contact_stiffness = 3000.0", "contact_stiffness = -3000.0",
      "FILE: [pad.contact_stiffness] must be a finite number > 0.0 N/m, got -3000.0"),

@@ -1,19 +1,25 @@
-"""Paths and the path-following fixture's closest-point tracking (true closest point, no branch jumps)."""
+"""Paths and the path-following fixture's closest-point tracking (true closest point, no branch jumps); the
+one curve pooled from several sessions' logged closest points, and the scene's path-fixture curve from the logs."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from twinscope.app.analysis.dlr_logs import find_trial_folders, read_trial
 from twinscope.fixtures import (
+    FixtureParameterError,
     PathParams,
     PathTracker,
     PolynomialCurve,
     SineCurve,
     SplineCurve,
+    pool_sessions,
 )
+from twinscope.scope.sct import load_benchmark
 from twinscope.twin.scene import Scene
 
 
@@ -140,3 +146,79 @@ def test_reset_searches_the_whole_curve_again(sine: SineCurve) -> None:
     tracker.reset()
     assert tracker.s is None
     assert tracker.update(sine.evaluate(0.9)[0]) == pytest.approx(0.9, abs=1e-9)
+
+
+# ------------------------------------------------------------------------------ pooled curve
+def _sessions(curve: SplineCurve, shifts: list[tuple[float, float]], rng: np.random.Generator) -> list[np.ndarray]:
+    """Points on `curve` moved by each shift in x, y: most along it, a tenth piled up on its ends (a clamped closest point)."""
+    sessions = []
+    for dx, dy in shifts:
+        s = np.concatenate([rng.uniform(0.0, 1.0, 3000), np.zeros(200), np.ones(100)])
+        sessions.append(curve.points(s) + (dx, dy, 0.0))
+    return sessions
+
+
+def test_pooled_sessions_give_the_one_curve_and_each_session_s_translation() -> None:
+    rng = np.random.default_rng(4)
+    x = np.linspace(0.334, 0.394, 13)
+    true = SplineCurve(waypoints=tuple((xi, -0.381 - 0.015 * math.sin(2 * math.pi * (xi - 0.319) / 0.086), 0.205) for xi in x))
+    shifts = [(0.0032, 0.0018), (0.0, 0.0), (-0.001, 0.0025)]
+    pooled = pool_sessions(_sessions(true, shifts, rng), z=0.205)
+    median = np.median(np.array(shifts), axis=0)  # the pooled curve sits at the sessions' median translation
+    np.testing.assert_allclose(pooled.offsets, np.array(shifts) - median, atol=5e-6)
+    dense = true.points(np.linspace(0.0, 1.0, 20001))[:, :2] + median
+    got = SplineCurve(waypoints=pooled.waypoints).points(np.linspace(0.0, 1.0, 2001))
+    gap = np.min(np.linalg.norm(got[:, None, :2] - dense[None], axis=2), axis=1)
+    assert gap.max() < 3e-5 and pooled.residual_max < 5e-5
+    assert all(p[2] == 0.205 for p in pooled.waypoints)
+    assert np.linalg.norm(np.array(pooled.waypoints[0][:2]) - dense[0]) < 1e-4  # the ends are the curve's
+    assert np.linalg.norm(np.array(pooled.waypoints[-1][:2]) - dense[-1]) < 1e-4
+
+
+@pytest.mark.parametrize(
+    ("sessions", "options", "message"),
+    [
+        ([], {}, "needs at least one session"),
+        ([np.zeros((5, 3))], {}, "session 0 must be at least 10 finite 3-D points, got shape \\(5, 3\\)"),
+        ([np.full((20, 3), np.nan)], {}, "session 0 must be at least 10 finite"),
+        ([np.zeros((20, 2))], {}, "session 0 must be at least 10 finite 3-D points, got shape \\(20, 2\\)"),
+        ([np.random.default_rng(0).uniform(size=(20, 3))], {"waypoints": 65}, "waypoints must be 2 to 64"),
+    ],
+)
+def test_pool_sessions_refuses_what_it_cannot_pool(sessions: list[np.ndarray], options: dict, message: str) -> None:
+    with pytest.raises(FixtureParameterError, match=message):
+        pool_sessions(sessions, z=0.205, **options)
+
+
+def _logged_curve_points(root: Path) -> dict[str, np.ndarray]:
+    """Per participant, the closest points the real path fixture logged in the follow_path and place states."""
+    benchmark = load_benchmark(2)
+    states = sorted({s for sct in benchmark.sequence if sct.name in ("follow_path", "place") for s in sct.states})
+    sessions: dict[str, list[np.ndarray]] = {}
+    for folder in find_trial_folders(root):
+        trial = read_trial(folder)
+        if trial.benchmark != 2 or not trial.has("sct_data", "point_on_spline_data2"):
+            continue
+        names = np.array(trial.states()[1])
+        points = trial.streams["point_on_spline_data2"].matrix(3)
+        n = min(len(names), len(points))  # one record per stream and cycle; a truncated file ends early
+        keep = np.isin(names[:n], states) & (points[:n, 2] > 0.1)  # z 0: the logger's value before start_state
+        sessions.setdefault(trial.participant, []).append(points[:n][keep])
+    return {name: np.concatenate(parts) for name, parts in sessions.items()}
+
+
+def test_the_scene_s_path_fixture_curve_is_the_pooled_logged_curve(dlr_dataset: Path, scene: Scene) -> None:
+    sessions = _logged_curve_points(dlr_dataset)
+    assert scene.path_fixture is not None and scene.path_fixture.kind == "spline"
+    pooled = pool_sessions(list(sessions.values()), z=scene.path_fixture.points[0][2])
+    np.testing.assert_allclose(scene.path_fixture.points, pooled.waypoints, atol=1e-6)  # as written, to the micrometre
+    assert pooled.residual_rms < 5e-5 and pooled.residual_max < 2e-4
+    # One rigid curve per session: each participant's curve alone is the other's moved by the offsets' difference.
+    alone = {name: SplineCurve(waypoints=pool_sessions([points], z=0.205).waypoints) for name, points in sessions.items()}
+    (a, curve_a), (b, curve_b) = alone.items()
+    offsets = dict(zip(sessions, pooled.offsets, strict=True))
+    move = np.array(offsets[a]) - np.array(offsets[b])
+    inner = curve_b.points(np.linspace(0.05, 0.95, 500))[:, :2] + move
+    dense = curve_a.points(np.linspace(0.0, 1.0, 20001))[:, :2]
+    assert np.min(np.linalg.norm(inner[:, None] - dense[None], axis=2), axis=1).max() < 1e-4
+    assert 2e-3 < np.linalg.norm(move) < 6e-3  # and the sessions' curves do differ (the pad stood elsewhere)

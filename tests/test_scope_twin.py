@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -12,14 +13,24 @@ import pytest
 
 from tests.test_scope_engine import BENCHMARK_TWO_STATES
 from twinscope.app.analysis.paper_metrics import skill_of_state
-from twinscope.app.bench.odt import pick_and_place
+from twinscope.app.bench.odt import ScriptedOperator, opening_direction, pick_and_place
 from twinscope.app.bench.scope import ScriptedScopeRun, scripted_scope_run
-from twinscope.fixtures import AttractiveParams, LorentzianScale, attractive_wrench
-from twinscope.scope.engine import ScopeEngine
-from twinscope.scope.parametrize import FixtureFactory, tube_point
-from twinscope.scope.sct import load_benchmark
+from twinscope.fixtures import (
+    AttractiveParams,
+    FixturePipeline,
+    LorentzianScale,
+    PathParams,
+    SineCurve,
+    SplineCurve,
+    TableScale,
+    attractive_wrench,
+)
+from twinscope.scope.engine import ContextView, ScopeEngine
+from twinscope.scope.parametrize import FixtureFactory, tube_point, workspace_limit
+from twinscope.scope.sct import FixtureSpec, Sct, load_benchmark
 from twinscope.twin.digital_twin import DigitalTwin
-from twinscope.twin.scene import Scene, homogeneous, rpy_to_matrix
+from twinscope.twin.errors import AssetError, ParameterError
+from twinscope.twin.scene import Scene, SplinePath, homogeneous, load_scene, rpy_to_matrix
 
 KIND_CLASS = {"attractive": "AttractiveParams", "repulsive": "RepulsiveParams", "path": "PathParams", "gripper_wall": "GripperWallParams"}
 
@@ -77,6 +88,44 @@ def test_a_drop_on_the_path_leads_back_to_pick(scene: Scene) -> None:
     after = states[states.index("transition_with_spline") + 1 :]
     assert after and after[0] == "init_state"  # back to pick's start: a regrasp is needed
     assert engine.sct.name == "pick"
+
+
+def test_the_ring_attractor_guides_an_approach_with_closed_jaws_as_with_open_ones(scene: Scene) -> None:
+    """A trainee coming to the ring with the jaws almost closed (others in the study did, 0.015-0.04 rad) gets
+    close_to_ring and its attractor when an open-jaw approach does."""
+    entries = {}
+    for gripper in (0.2, 0.03):
+        twin = DigitalTwin(scene)
+        pipeline = FixturePipeline(twin.robot, workspace_limit(scene))
+        factory = FixtureFactory(scene)
+        guided: list[float] = []
+
+        def parametrize(
+            sct: Sct,
+            state: str,
+            specs: tuple[FixtureSpec, ...],
+            context: ContextView,
+            twin: DigitalTwin = twin,
+            pipeline: FixturePipeline = pipeline,
+            factory: FixtureFactory = factory,
+            guided: list[float] = guided,
+        ) -> None:
+            pipeline.set_fixtures(factory.build(sct, specs, context, twin.state.T_world_tcp))
+            if any(isinstance(p, AttractiveParams) for p in pipeline.fixtures):
+                guided.append(twin.time)
+
+        engine = ScopeEngine(load_benchmark(1), twin, objects=scene.roles.objects(), parametrize=parametrize)
+        operator = ScriptedOperator(twin, on_tick=lambda engine=engine, twin=twin: engine.tick(twin.time))
+        operator.grip(gripper, 0.2)
+        ring = twin.objects.pose("ring")[:3, 3]
+        above = ring + scene.rings[0].major_radius * opening_direction(scene) + (0.0, 0.0, 0.015)  # over the tube
+        operator.move(above, 0.02)
+        operator.wait(0.3)
+        assert twin.state.gripper_angle == pytest.approx(gripper, abs=1e-3)
+        visits = dict(engine.visited())
+        assert "close_to_ring" in visits and guided and guided[0] == pytest.approx(visits["close_to_ring"], abs=1e-9)
+        entries[gripper] = visits["close_to_ring"]
+    assert entries[0.03] == pytest.approx(entries[0.2], abs=0.01)
 
 
 def _ring_and_tcp(scene: Scene, tcp_yaw: float, tcp_tilt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -156,3 +205,68 @@ def test_an_attractive_fixture_without_a_table_keeps_the_default_scale(scene: Sc
     context = SimpleNamespace(T_world_ref=T_world_tcp, T_world_tar=T_world_ring)
     (af,) = FixtureFactory(scene).build(pick, (spec,), context, T_world_tcp)  # type: ignore[arg-type]
     assert isinstance(af, AttractiveParams) and af.s_f == LorentzianScale()
+
+
+def _scene_text(scene: Scene, tmp_path: Path, old: str, new: str) -> Path:
+    text = scene.source.read_text()
+    assert old in text
+    path = tmp_path / "variant.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def _path_fixture(factory: FixtureFactory) -> PathParams:
+    sct = load_benchmark(2).sct("follow_path")
+    (built,) = [p for p in factory.build(sct, (sct.fixtures["path_guide"],), SimpleNamespace(), np.eye(4)) if isinstance(p, PathParams)]
+    return built
+
+
+def test_the_path_fixture_follows_the_scene_s_path_fixture_curve_with_the_sct_s_law(scene: Scene, tmp_path: Path) -> None:
+    pf = _path_fixture(FixtureFactory(scene))
+    assert scene.path_fixture is not None and isinstance(pf.curve, SplineCurve)
+    assert pf.curve.waypoints == scene.path_fixture.points
+    assert (pf.stiffness, pf.axial_scale, pf.td_af, pf.damping) == (3000.0, 0.5, 0.002, 2.0)
+    assert isinstance(pf.s_f, TableScale) and pf.s_f(0.05) == 1.0  # no fall-off
+    # without a [path_fixture] the fixture pulls toward the drawn path
+    text = scene.source.read_text()
+    table = text[text.index("\n# The curve the path fixture pulls toward") : text.index("\n# How the frames of the recorded trials")]
+    drawn = load_scene(_scene_text(scene, tmp_path, table, ""))
+    assert drawn.path_fixture is None
+    curve = _path_fixture(FixtureFactory(drawn)).curve
+    assert isinstance(curve, SineCurve) and curve == SineCurve.from_scene(scene.path)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ('kind = "spline"', 'kind = "polyline"', "\\[path_fixture.kind\\] is 'polyline'; valid choices are: sine, spline"),
+        ("    [0.338261, -0.394462, 0.2050],", "    [0.333900, -0.391420, 0.2050],", "\\[path_fixture.points\\] repeats waypoint 0"),
+        ("    [0.338261, -0.394462, 0.2050],", "    [0.338261, -0.394462],", "\\[path_fixture.points\\] must be a list of at least two"),
+        (
+            "    [0.338261, -0.394462, 0.2050],",
+            "    [0.338261, nan, 0.2050],",
+            "\\[path_fixture.points\\] must be a list .* got .*, \\[0.338261, nan, 0.205\\]",
+        ),
+    ],
+)
+def test_a_broken_path_fixture_table_is_one_clear_error(scene: Scene, tmp_path: Path, old: str, new: str, message: str) -> None:
+    with pytest.raises(AssetError, match=message):
+        load_scene(_scene_text(scene, tmp_path, old, new))
+
+
+def test_a_path_fixture_curve_longer_than_the_kernel_holds_fails_when_the_trial_is_set_up(scene: Scene, tmp_path: Path) -> None:
+    points = "\n".join(f"    [{0.33 + 0.001 * k:.3f}, -0.38, 0.205]," for k in range(65))
+    text = scene.source.read_text()
+    start = text.index("points = [\n", text.index("[path_fixture]"))
+    end = text.index("]\n", text.index("\n]", start)) + 2
+    path = tmp_path / "long.toml"
+    path.write_text(text[:start] + "points = [\n" + points + "\n]\n" + text[end:])
+    with pytest.raises(
+        AssetError, match=r"long.toml: \[path_fixture.points\] SplineCurve waypoints: 65 is more than the fixture kernel holds \(64"
+    ):
+        FixtureFactory(load_scene(path), load_benchmark(2))
+
+
+def test_a_spline_path_built_in_code_is_checked_too() -> None:
+    with pytest.raises(ParameterError, match=r"SplinePath\.points must be 3 finite numbers"):
+        SplinePath(kind="spline", points=((0.33, -0.38, 0.205), (0.34, math.inf, 0.205)))

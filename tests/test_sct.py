@@ -222,3 +222,16 @@ def test_a_missing_sct_file_is_named(tmp_path: Path) -> None:
     (folder / "carry.toml").unlink()
     with pytest.raises(SctError, match=r"carry.toml does not exist"):
         load_benchmark(1, folder)
+
+
+def test_the_path_fixture_s_axial_scale_is_read_and_checked_against_its_one_declaration(tmp_path: Path) -> None:
+    guide = load_benchmark(2).sct("follow_path").fixtures["path_guide"]
+    assert guide.parameters == {"td_af": 0.002, "stiffness": 3000.0, "damping": 2.0, "axial_scale": 0.5}
+    folder = tmp_path / "sct"
+    shutil.copytree(sct_folder(), folder)
+    follow = folder / "follow_path.toml"
+    follow.write_text(follow.read_text().replace("axial_scale = 0.5", "axial_scale = 1.5"))
+    with pytest.raises(
+        SctError, match=r"follow_path.toml: \[fixtures.path_guide.axial_scale\] must be a finite number in \[0.0, 1.0\], got 1.5"
+    ):
+        load_benchmark(2, folder)

@@ -1,4 +1,4 @@
-"""Scene files: where the robot, trocar, pad, pins, rings and the benchmark path are.
+"""Scene files: where the robot, trocar, pad, pins, rings, the benchmark path and the path fixture's curve are.
 
 A scene is a TOML file, a shipped one by name (``assets/scenes/dlr.toml`` is ``dlr``) or any path
 (:func:`load_scene`). Every number of the benchmark layout lives in such a file; this module
@@ -10,6 +10,7 @@ this scene's objects. Every key is described in docs/guide.md#scene.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -18,10 +19,11 @@ from typing import Literal
 import numpy as np
 
 from twinscope.twin import assets
-from twinscope.twin.config import check_ranges, parameter, read_asset
+from twinscope.twin.config import Declaration, check_ranges, check_value, parameter, read_asset
 from twinscope.twin.errors import ParameterError, UnknownNameError
 
 Vector3 = tuple[float, float, float]
+_POSITION = Declaration(unit="m")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -195,6 +197,23 @@ class SinePath:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SplinePath:
+    """A curve through waypoints: the natural cubic spline through them (twinscope.fixtures.paths.SplineCurve)."""
+
+    kind: Literal["spline"]
+    points: tuple[Vector3, ...] = parameter(min_items=2, what="a list of at least two [x, y, z] waypoints [m]")  # world
+
+    def __post_init__(self) -> None:
+        for point in self.points:
+            check_value(point, _POSITION, owner="SplinePath", field="points")
+        for i, (a, b) in enumerate(itertools.pairwise(self.points)):
+            if a == b:
+                raise ParameterError(
+                    f"repeats waypoint {i} {list(a)}; consecutive waypoints must differ", owner="SplinePath", field="points"
+                )
+
+
+@dataclass(frozen=True, kw_only=True)
 class LogFrames:
     """How the frames of recorded trials (the DLR logs) relate to this scene's; world is shared.
 
@@ -242,6 +261,7 @@ class Scene:
     pins: tuple[Pin, ...] = parameter(min_items=1)
     rings: tuple[Ring, ...] = parameter(min_items=1)
     path: SinePath
+    path_fixture: SinePath | SplinePath | None = None  # the curve the path fixture pulls toward (None: `path`)
     roles: Roles
     logs: LogFrames = LogFrames()  # identity when absent
 
