@@ -198,6 +198,75 @@ def test_a_ring_pushed_onto_a_pin_top_turns_in_the_jaws_stays_grasped_and_falls_
     assert fastest < 1.0  # it falls off the jaws and the pin's top; nothing flings it
 
 
+def test_a_held_ring_pressed_onto_the_pad_stays_held_and_slides_up_the_jaws(scene: Scene) -> None:
+    """VP3 held the ring 0.6-1.5 s at or below its grasp height near the pin, the carried ring 2.8-5.8 mm
+    into the pad by the logged TCP, and placed it every time: pressed down so, the grip holds."""
+    twin = DigitalTwin(scene)
+    operator = _grasp_and_lift(twin, lift=0.01)
+    odt, ring = twin.objects, scene.rings[0]
+    grasp_z = operator.T[2, 3] - 0.01
+    lying = scene.pad.top_z + ring.tube_radius
+    for depth in (0.003, 0.006):
+        press = operator.T[:3, 3].copy()
+        press[2] = grasp_z - depth
+        operator.move(press, 0.01)
+        operator.wait(1.5)
+        assert odt.semantic("ring_grasped", ring.name) is True
+        assert not any(e.kind is OdtEventKind.HOLD_BROKEN for e in twin.events)
+        assert lying - 1e-3 < odt.pose(ring.name)[2, 3] < lying + 2e-4  # on the pad (a little into it), not up the jaws
+    operator.move(operator.T[:3, 3] + (0.0, 0.0, 0.02), 0.02)
+    assert odt.semantic("ring_grasped", ring.name) is True
+    assert odt.pose(ring.name)[2, 3] > lying + 0.01  # lifted with the jaws, held higher in them
+
+
+def test_a_held_ring_pressed_onto_a_pin_top_stays_held_while_pressed(scene: Scene) -> None:
+    """The tube on the pin's top, pressed 4 mm past touching and held there 1.5 s (VP3 held the ring 2.2-4.9 s at
+    the pin before letting go)."""
+    twin = DigitalTwin(scene)
+    operator = _grasp_and_lift(twin, lift=0.025)
+    ring, pin = scene.rings[0], scene.pin("goal")
+    odt = twin.objects
+    offset = operator.T[:3, 3] - odt.pose(ring.name)[:3, 3]
+    along_tube = np.cross([0.0, 0.0, 1.0], opening_direction(scene))
+    over = np.array(pin.base) - ring.major_radius * along_tube + offset  # the pin under the tube
+    over[2] = operator.T[2, 3]
+    operator.move(over, 0.04)
+    push = over.copy()
+    push[2] = pin.base[2] + pin.height + ring.tube_radius + offset[2] - 0.004
+    operator.move(push, 0.02)
+    operator.wait(1.5)
+    assert odt.semantic("ring_grasped", ring.name) is True
+    assert not any(e.kind is OdtEventKind.HOLD_BROKEN for e in twin.events)
+    assert odt.pose(ring.name)[2, 3] < pin.base[2] + pin.height + ring.tube_radius + 1e-3  # on the pin's top, not up the jaws
+
+
+@pytest.mark.parametrize(("share", "held"), [(0.5, True), (2.0, False)])
+def test_a_pull_beyond_the_grip_s_friction_slides_the_ring_out_of_the_jaws(scene: Scene, share: float, held: bool) -> None:
+    """The grip's friction: mu (ring on jaw, the engine multiplies the two) times the squeeze of both jaws at their
+    drives' torque (the URDF effort) on the TCP's lever arm. A pull toward the jaws' tips of half of it holds, of twice
+    it the ring slides out and falls."""
+    twin = DigitalTwin(scene)
+    operator = _grasp_and_lift(twin, lift=0.02)
+    odt, ring = twin.objects, scene.rings[0]
+    instrument = odt.instrument
+    squeeze = sum(jaw.grip_torque for jaw in instrument.jaws) / float(np.linalg.norm(instrument.T_clevis_tcp[:3, 3]))
+    friction = ring.friction * scene.instrument.jaw_friction * squeeze  # about 1.6 N
+    out = twin.state.T_world_tcp[:3, 2]  # along the jaws, toward their tips
+    for _ in range(300):  # pulled for 0.3 s, or until it is out
+        if not odt.semantic("ring_grasped", ring.name):
+            break
+        odt.apply_external_force(ring.name, share * friction * out)
+        operator.tick(operator.T[:3, 3], operator.gripper)
+    assert odt.semantic("ring_grasped", ring.name) is held
+    broken = [e for e in twin.events if e.kind is OdtEventKind.HOLD_BROKEN]
+    if held:
+        assert not broken
+    else:
+        assert len(broken) == 1 and "slid out of the jaws" in broken[0].detail
+        operator.wait(0.5)
+        assert odt.semantic("ring_dropped", ring.name) is True
+
+
 @pytest.mark.parametrize("run", [0, 7, 13])
 def test_scripted_pick_along_the_path_and_place_on_the_goal_pin(scene: Scene, run: int) -> None:
     poses = ring_start_offsets(scene, runs=20, seed=20240603)[run]

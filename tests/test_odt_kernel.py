@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from twinscope.twin.odt import _from_bullet, _to_bullet
-from twinscope.twin.odt_kernel import clevis_twist, command_pose, hold_slip, tcp_offset
+from twinscope.twin.odt_kernel import carried_pose, clevis_twist, command_pose, hold_slip, tcp_offset
 from twinscope.twin.scene import homogeneous, rpy_to_matrix
 
 
@@ -115,3 +115,14 @@ def test_pybullet_boundary_round_trip(rpy: tuple[float, float, float], position:
     assert _from_bullet(tuple(bullet_position), xyzw) == pytest.approx(T, abs=1e-12)
     scaled = tuple(3.0 * v for v in xyzw)  # normalised first
     assert _from_bullet(tuple(bullet_position), scaled) == pytest.approx(T, abs=1e-12)
+
+
+def test_a_carried_pose_keeps_the_ring_where_it_was_in_the_clevis() -> None:
+    """T_world_clevis_new inv(T_world_clevis) T_world_ring, against NumPy's inverse and SciPy's quaternion."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        T_old, T_new, T_ring = _random_pose(rng), _random_pose(rng), _random_pose(rng)
+        position, xyzw = carried_pose(T_new, *_to_bullet(T_old), *_to_bullet(T_ring))
+        expected = T_new @ np.linalg.inv(T_old) @ T_ring
+        assert position == pytest.approx(expected[:3, 3], abs=1e-12)
+        np.testing.assert_allclose(xyzw, _scipy_xyzw(expected[:3, :3]), atol=1e-12)

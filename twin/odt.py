@@ -27,13 +27,15 @@ How it is modelled
   drives then squeeze with their full grip torque (the URDF effort) at where the jaws touch it. A fixed
   hold constraint (pivot at the TCP) then carries the ring; the jaws stay where they closed and
   their contacts with the ring pause, so that the squeeze does not fight the constraint. The hold
-  stands for the friction of the grasp: a load beyond the squeeze's sliding capacity mu N pulls the
-  ring out, and the hold breaks. A slip beyond ``hold_max_slip`` / ``hold_max_slip_angle`` (the ring
-  pushed onto the pad or a pin turns and slides between the jaw faces) moves the ring in the grasp:
-  while its tube is still between the faces the hold takes it where it went, and breaks only once
-  the tube has left them. The constraint itself carries the torques of a grasp; a ring does not
-  pivot in the jaws under them (the rigid constraint cannot), it turns only as far as contacts push
-  it. After a break the jaws stay at the opening they held and only their contacts hold the ring,
+  stands for the friction of the grasp: it gives at most the squeeze's sliding capacity mu N, so a
+  larger load moves the ring in the jaws (pressed onto the pad or a pin it slides up the jaws or
+  turns between the faces; pulled, it slides out). A slip beyond ``hold_max_slip`` /
+  ``hold_max_slip_angle``: while the ring's tube is still between the faces the hold takes it where
+  it went and holds it there, and it breaks once the tube has left them. Each step starts the clevis
+  at its commanded pose, and a held ring moves with it, so that an instrument held back by the pad
+  or a pin (it lags its command) does not read as a slip. The constraint carries the torques of a
+  grasp; pushed against the pad or a pin, a ring turns in the jaws and the hold takes it so.
+  After a break the jaws stay at the opening they held and only their contacts hold the ring,
   so it can slip and drop. Opening the gripper past the held opening by ``release_margin`` releases
   it. After a hold ends, the jaws' contacts with the ring come back only once jaws and ring are
   apart: the ring may have turned in the jaws while the hold carried it, and contacts switched on
@@ -66,7 +68,7 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from twinscope.twin.errors import AssetError, InvalidCommandError, TwinscopeError, UnknownNameError
-from twinscope.twin.odt_kernel import bullet_quaternion, clevis_twist, command_pose, hold_slip, pose_from_bullet, tcp_offset
+from twinscope.twin.odt_kernel import bullet_quaternion, carried_pose, clevis_twist, command_pose, hold_slip, pose_from_bullet, tcp_offset
 from twinscope.twin.scene import Ring, Scene, homogeneous, rpy_to_matrix
 from twinscope.twin.spatial import clamp, transform_point
 
@@ -133,8 +135,8 @@ class OdtSettings:
     grasp_force: float = 0.5  # [N] each jaw must press on the ring at least this hard for a grasp
     grasp_ticks: int = 5  # consecutive ticks the grasp condition must hold
     squeeze_margin: float = 0.005  # [rad] command below the jaws' opening by this = closing on something
-    hold_max_slip: float = 5e-4  # [m] displacement of the ring in the jaws that breaks the hold
-    hold_max_slip_angle: float = 0.1  # [rad] rotation of the ring in the jaws that breaks the hold
+    hold_max_slip: float = 5e-4  # [m] displacement of the ring in the jaws after which the hold takes it where it went
+    hold_max_slip_angle: float = 0.1  # [rad] rotation of the ring in the jaws, the same
     release_margin: float = 0.02  # [rad] gripper command past the held opening that lets the ring go
     max_speed: float = 5.0  # [m/s] a ring faster than this is a physics blow-up
     max_angular_speed: float = 2000.0  # [rad/s]
@@ -410,11 +412,11 @@ def torus_inertia(mass: float, major_radius: float, tube_radius: float) -> tuple
 
 
 class _Hold:
-    """The constraint that carries a grasped ring, and the limits that break it."""
+    """The constraint that carries a grasped ring, where it keeps it, and the most it carries."""
 
     def __init__(self, constraint: int, T_clevis_ring: np.ndarray, force_limit: float) -> None:
         self.anchor(constraint, T_clevis_ring)
-        self.force_limit = force_limit  # [N]
+        self.force_limit = force_limit  # [N] the grasp's sliding capacity mu N, the constraint's largest force
         # Wrench the ring exerts on the instrument through the hold, last step: force [N] in world
         # axes, moment [N m] about the TCP in clevis axes (PyBullet's convention for the parent).
         self.reaction: tuple[float, ...] = (0.0,) * 6
@@ -757,6 +759,9 @@ class ObjectTwin:
         api, instrument = self._api, self._instrument
         T0, T1 = self._start, self._target
         velocity, spin = clevis_twist(T0, T1, self._inv_dt, self._gravity_dt)  # gravity acts on the clevis during the step
+        for state in self._rings.values():
+            if state.hold is not None:
+                self._carry(state)
         api.reset_base(instrument, *self._start_bullet)
         api.reset_velocity(instrument, velocity, spin)
         angle = self._gripper_command
@@ -792,6 +797,15 @@ class ObjectTwin:
             self._update_ring(name, state, closing)
             if self._invalid is not None:
                 return
+
+    def _carry(self, state: _RingState) -> None:
+        """Move a held ring with the jaws as the step puts them back on their command.
+
+        Each step starts the clevis at its commanded pose; pressed onto the pad or a pin it ended the
+        last one short of it, and a held ring moved by the constraint alone would lag that reset, the
+        lag read as a slip in the grasp.
+        """
+        self._api.reset_base(state.body, *carried_pose(self._start, *self._base_pose(self._instrument), *self._base_pose(state.body)))
 
     def _forget(self) -> None:
         """Drop what was read from the physics since it last changed."""
@@ -844,30 +858,29 @@ class ObjectTwin:
         if self._gripper_command > self._held_opening + settings.release_margin:
             self._end_hold(name, state, OdtEventKind.RELEASE, "the gripper opened")
             return
-        reaction = api.constraint_state(hold.constraint)
-        hold.reaction = reaction
-        force = math.sqrt(reaction[0] ** 2 + reaction[1] ** 2 + reaction[2] ** 2)
-        # against where the hold would keep the ring: T_world_clevis T_clevis_ring
-        slip, turn = hold_slip(self._start, hold.T_clevis_ring, position, orientation)
-        if force > hold.force_limit:
-            reason = f"load {force:.3g} N exceeds the grasp's friction capacity {hold.force_limit:.3g} N"
-        elif slip > settings.hold_max_slip or turn > settings.hold_max_slip_angle:
-            # Pushed against the pad or a pin, the ring turns and slides between the jaw faces; the
-            # grasp holds it where it went as long as the tube is still between them.
-            if self._tube_between_jaws(state, position, orientation):
-                self._reanchor(state, position, orientation)
-                return
-            reason = f"the ring slid out of the jaws (slipped {slip * 1e3:.2f} mm, turned {math.degrees(turn):.1f} deg)"
-        else:
+        hold.reaction = api.constraint_state(hold.constraint)
+        # Against where the hold keeps the ring on the jaws as the physics has them (pressed onto the
+        # pad or a pin, the instrument lags its command by what blocks it).
+        T_world_clevis = _from_bullet(*self._base_pose(self._instrument))
+        slip, turn = hold_slip(T_world_clevis, hold.T_clevis_ring, position, orientation)
+        if slip <= settings.hold_max_slip and turn <= settings.hold_max_slip_angle:
             return
+        # A load beyond the grip's friction (the hold gives at most mu N) moved the ring in the jaws:
+        # pushed onto the pad or a pin it slides and turns between the jaw faces, pulled it slides out.
+        # The grasp holds it where it went as long as its tube is still between the faces.
+        if self._tube_between_jaws(state, T_world_clevis, position, orientation):
+            self._reanchor(state, T_world_clevis, position, orientation)
+            return
+        reason = f"the ring slid out of the jaws (slipped {slip * 1e3:.2f} mm, turned {math.degrees(turn):.1f} deg)"
         self._end_hold(name, state, OdtEventKind.HOLD_BROKEN, reason)
         state.armed = False
 
-    def _tube_between_jaws(self, state: _RingState, position: tuple[float, ...], orientation: tuple[float, ...]) -> bool:
-        """Whether the ring's tube still passes between the jaw faces (within their width and length)."""
+    def _tube_between_jaws(
+        self, state: _RingState, T_clevis: np.ndarray, position: tuple[float, ...], orientation: tuple[float, ...]
+    ) -> bool:
+        """Whether the ring's tube still passes between the jaw faces (within their width and length), the clevis at T_clevis (world)."""
         T_world_ring = _from_bullet(position, orientation)
         center, axis = T_world_ring[:3, 3], T_world_ring[:3, 2]
-        T_clevis = self._start
         tcp = T_clevis[:3, :3].dot(self._p_clevis_tcp) + T_clevis[:3, 3]
         radial = tcp - center
         radial -= radial.dot(axis) * axis
@@ -885,12 +898,13 @@ class ObjectTwin:
         gap = p[along] * math.tan(0.5 * (self._held_opening or 0.0))
         return abs(p[opening]) <= gap + state.ring.tube_radius + instrument.jaw_thickness
 
-    def _hold_constraint(self, state: _RingState, T_world_ring: np.ndarray, force_limit: float) -> tuple[int, np.ndarray]:
-        """A fixed constraint (pivot at the TCP) that keeps the ring where it is in the jaws; and T_clevis_ring.
-
-        It may carry twice the grasp's sliding capacity, so the reaction it reports shows an overload.
-        """
-        T_clevis_ring = np.linalg.solve(self._start, T_world_ring)
+    def _hold_constraint(
+        self, state: _RingState, T_world_clevis: np.ndarray, T_world_ring: np.ndarray, force_limit: float
+    ) -> tuple[int, np.ndarray]:
+        """A fixed constraint (pivot at the TCP) that keeps the ring where it is in the jaws, the clevis at
+        T_world_clevis; and T_clevis_ring. It carries at most the grasp's sliding capacity: a larger load
+        moves the ring in the jaws, as friction gives."""
+        T_clevis_ring = np.linalg.solve(T_world_clevis, T_world_ring)
         T_ring_tcp = np.linalg.solve(T_clevis_ring, self.instrument.T_clevis_tcp)
         parent_position, parent_orientation = _to_bullet(self.instrument.T_clevis_tcp)
         child_position, child_orientation = _to_bullet(T_ring_tcp)
@@ -898,14 +912,14 @@ class ObjectTwin:
             self._instrument, -1, state.body, -1, pybullet.JOINT_FIXED, [0.0, 0.0, 0.0],
             parent_position, child_position, parent_orientation, child_orientation,
         )  # fmt: skip
-        self._client.changeConstraint(constraint, maxForce=2.0 * force_limit)
+        self._client.changeConstraint(constraint, maxForce=force_limit)
         return constraint, T_clevis_ring
 
-    def _reanchor(self, state: _RingState, position: tuple[float, ...], orientation: tuple[float, ...]) -> None:
+    def _reanchor(self, state: _RingState, T_world_clevis: np.ndarray, position: tuple[float, ...], orientation: tuple[float, ...]) -> None:
         hold = state.hold
         assert hold is not None
         self._client.removeConstraint(hold.constraint)
-        constraint, T_clevis_ring = self._hold_constraint(state, _from_bullet(position, orientation), hold.force_limit)
+        constraint, T_clevis_ring = self._hold_constraint(state, T_world_clevis, _from_bullet(position, orientation), hold.force_limit)
         hold.anchor(constraint, T_clevis_ring)
 
     def _start_hold(self, name: str, state: _RingState, position: tuple[float, ...], orientation: tuple[float, ...]) -> None:
@@ -913,7 +927,8 @@ class ObjectTwin:
         # coefficient is the product of the two bodies'): sliding mu N.
         mu = state.ring.friction * self.scene.instrument.jaw_friction
         force_limit = mu * self._full_grip(state.body)
-        constraint, T_clevis_ring = self._hold_constraint(state, _from_bullet(position, orientation), force_limit)
+        T_world_clevis = _from_bullet(*self._base_pose(self._instrument))
+        constraint, T_clevis_ring = self._hold_constraint(state, T_world_clevis, _from_bullet(position, orientation), force_limit)
         state.hold = _Hold(constraint, T_clevis_ring, force_limit)
         # The hold now carries the ring and the jaws stay where they closed on it; their contacts with
         # the ring are switched off so that they do not fight the constraint (the squeeze is internal

@@ -99,4 +99,31 @@ def hold_slip(
     return math.sqrt(dx * dx + dy * dy + dz * dz), rotation_angle(expected, actual)
 
 
-__all__ = ["bullet_quaternion", "clevis_twist", "command_pose", "hold_slip", "pose_from_bullet", "tcp_offset"]
+@njit(cache=True)
+def carried_pose(
+    T_world_clevis: np.ndarray,
+    position: tuple[float, ...],
+    xyzw: tuple[float, ...],
+    ring_position: tuple[float, ...],
+    ring_xyzw: tuple[float, ...],
+) -> tuple[Vector3, QuatXyzw]:
+    """Where a ring held at (ring_position, ring_xyzw) goes when the clevis moves from (position, xyzw) to
+    T_world_clevis, carried rigidly: T_world_clevis T_clevis_ring. PyBullet's poses in and out."""
+    A = np.empty((4, 4))
+    pose_from_bullet(position, xyzw, A)
+    R = np.empty((4, 4))
+    pose_from_bullet(ring_position, ring_xyzw, R)
+    A_inv = np.zeros((4, 4))  # the rigid inverse of A
+    for i in range(3):
+        for j in range(3):
+            A_inv[i, j] = A[j, i]
+        A_inv[i, 3] = -(A[0, i] * A[0, 3] + A[1, i] * A[1, 3] + A[2, i] * A[2, 3])
+    A_inv[3, 3] = 1.0
+    T_clevis_ring = np.empty((4, 4))
+    mul4(A_inv, R, T_clevis_ring)
+    T = np.empty((4, 4))
+    mul4(T_world_clevis, T_clevis_ring, T)
+    return (T[0, 3], T[1, 3], T[2, 3]), bullet_quaternion(T)
+
+
+__all__ = ["bullet_quaternion", "carried_pose", "clevis_twist", "command_pose", "hold_slip", "pose_from_bullet", "tcp_offset"]
