@@ -88,8 +88,8 @@ class StateChange:
     fired_by: dict[str, float | bool | str | None]  # condition text -> the value that satisfied it
 
 
-# (sct, state, active fixtures, context at the change) -> None
-ParametrizeCallback = Callable[[Sct, str, tuple[FixtureSpec, ...], ContextView], None]
+# (sct, state, active fixtures, context at the change, names of those among them kept as built from the state before) -> None
+ParametrizeCallback = Callable[[Sct, str, tuple[FixtureSpec, ...], ContextView, tuple[str, ...]], None]
 
 
 def _quantities_first(conditions: tuple[Condition, ...]) -> tuple[Condition, ...]:
@@ -104,6 +104,7 @@ class ScopeEngine:
 
     _sct: Sct  # the active SCT and state, set on entering them
     _state: str
+    _kept: tuple[FixtureSpec, ...]  # fixtures a hand-over kept on from the SCT before, while in its target state
     _start_time: float
 
     def __init__(
@@ -157,7 +158,8 @@ class ScopeEngine:
 
     @property
     def active_fixtures(self) -> tuple[FixtureSpec, ...]:
-        return tuple(self._sct.fixtures[name] for name in self._sct.states[self._state])
+        """The state's fixtures, after those a hand-over kept on from the SCT before."""
+        return self._kept + tuple(self._sct.fixtures[name] for name in self._sct.states[self._state])
 
     def visited(self) -> list[tuple[str, float]]:
         """The visited states in order with their entry times [s].
@@ -185,7 +187,8 @@ class ScopeEngine:
             if isinstance(candidate, Transition):
                 return self._enter(self._sct, candidate.target, time_s, fired, context)
             target_sct = self._resolve(candidate.to_sct)
-            return self._enter(target_sct, target_sct.start, time_s, fired, context)
+            kept = tuple(self._sct.fixtures[name] for name in candidate.keep)
+            return self._enter(target_sct, target_sct.start, time_s, fired, context, kept)
         return None
 
     def _holds(self, conditions: tuple[Condition, ...], context: ContextView) -> dict[str, float | bool | str | None] | None:
@@ -217,6 +220,7 @@ class ScopeEngine:
         time_s: float,
         fired: dict[str, float | bool | str | None] | None,
         context: ContextView | None = None,
+        kept: tuple[FixtureSpec, ...] = (),
     ) -> StateChange | None:
         change = None
         if fired is not None:
@@ -226,11 +230,13 @@ class ScopeEngine:
             self._start_time = time_s
         self._sct = sct
         self._state = state
+        self._kept = kept
         self._reference = self.objects[sct.reference]
         self._target = self.objects[sct.target]
         self._ring = self.objects["ring"]
         self._options = self._candidates[(sct.name, state)]
         self._since: dict[int, float] = {}
         if self.parametrize is not None:
-            self.parametrize(sct, state, self.active_fixtures, context or self.twin.context(self._reference, self._target))
+            context = context or self.twin.context(self._reference, self._target)
+            self.parametrize(sct, state, self.active_fixtures, context, tuple(spec.name for spec in kept))
         return change

@@ -26,6 +26,7 @@ fails when the trial is set up, not when the state is entered.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, assert_never
 
 import numpy as np
@@ -56,9 +57,15 @@ def workspace_limit(scene: Scene) -> WorkspaceLimitParams:
     return WorkspaceLimitParams(normal=(0.0, 0.0, 1.0), offset=bottom, pois=(scene.roles.tcp, "wrist"))
 
 
-def fixture_curve(scene: Scene) -> Curve:
-    """The curve the scene's path fixture pulls toward: its ``[path_fixture]``, else the drawn ``[path]``."""
+def fixture_curve(scene: Scene, offset_xy: tuple[float, float] = (0.0, 0.0)) -> Curve:
+    """The curve the scene's path fixture pulls toward: its ``[path_fixture]``, else the drawn ``[path]``;
+    moved by offset_xy in world x, y [m] (where a session's pad stood)."""
     path: SinePath | SplinePath = scene.path_fixture or scene.path
+    dx, dy = offset_xy
+    if isinstance(path, SinePath):
+        path = replace(path, x_start=path.x_start + dx, x_end=path.x_end + dx, y_center=path.y_center + dy)
+    else:
+        path = replace(path, points=tuple((x + dx, y + dy, z) for x, y, z in path.points))
     if isinstance(path, SinePath):
         return SineCurve.from_scene(path)
     try:
@@ -108,6 +115,7 @@ class FixtureFactory:
         self._tcp = scene.roles.tcp
         self._major_radius = scene.ring(scene.roles.ring).major_radius  # [m] of the ring the SCTs' `ring` target is
         self._static: dict[tuple[object, ...], FixtureParams] = {}
+        self._built: dict[str, FixtureParams] = {}  # the last state's fixtures by name
         self._curve = fixture_curve(scene)  # built now, so a curve the kernel cannot hold fails at set-up
         for sct in benchmark.sequence if benchmark is not None else ():
             for spec in sct.fixtures.values():
@@ -118,8 +126,13 @@ class FixtureFactory:
                         keys = ("fixtures", spec.name, *((exc.field,) if exc.field in spec.parameters else ()))
                         raise SctError(f"{where(sct.source, keys)} {exc.detail} (in scene {scene.name!r})") from None
 
-    def build(self, sct: Sct, specs: tuple[FixtureSpec, ...], context: ContextView, T_world_tcp: np.ndarray) -> list[FixtureParams]:
-        return [self._build(sct, spec, context, T_world_tcp) for spec in specs]
+    def build(
+        self, sct: Sct, specs: tuple[FixtureSpec, ...], context: ContextView, T_world_tcp: np.ndarray, kept: tuple[str, ...] = ()
+    ) -> list[FixtureParams]:
+        """The state's fixtures; those named in kept are the ones the last call built, as they were."""
+        built = [self._built[spec.name] if spec.name in kept else self._build(sct, spec, context, T_world_tcp) for spec in specs]
+        self._built = {spec.name: params for spec, params in zip(specs, built, strict=True)}
+        return built
 
     def _build(self, sct: Sct, spec: FixtureSpec, context: ContextView, T_world_tcp: np.ndarray) -> FixtureParams:
         p = spec.parameters
@@ -144,6 +157,15 @@ class FixtureFactory:
             )
         return self._build_static(spec)
 
+    def path(self, spec: FixtureSpec, curve: Curve | None = None) -> PathParams:
+        """A path fixture's parameters, on the scene's fixture curve or on `curve`."""
+        return PathParams(
+            curve=self._curve if curve is None else curve,
+            td_af=spec.parameters["td_af"],
+            poi=self._tcp,
+            **_given(spec, "stiffness", "damping", "axial_scale", "s_f"),
+        )
+
     def _build_static(self, spec: FixtureSpec) -> FixtureParams:
         p = spec.parameters
         key = (spec.kind, spec.anchor, spec.pois, tuple(sorted(p.items())), spec.s_f)
@@ -163,12 +185,7 @@ class FixtureFactory:
                 **_given(spec, "stiffness", "damping"),
             )
         elif spec.kind == "path":
-            built = PathParams(
-                curve=self._curve,
-                td_af=p["td_af"],
-                poi=self._tcp,
-                **_given(spec, "stiffness", "damping", "axial_scale", "s_f"),
-            )
+            built = self.path(spec)
         elif spec.kind == "gripper_wall":
             built = GripperWallParams(angle=p["angle"], force=p["force"], width=p["width"])
         elif spec.kind == "attractive":

@@ -127,6 +127,7 @@ class Handover:
     conditions: tuple[Condition, ...]
     dwell_s: float
     from_states: tuple[str, ...]  # states of this SCT the hand-over may fire in
+    keep: tuple[str, ...] = ()  # fixtures of those states that stay on, as built, in the next SCT's first state
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -315,6 +316,7 @@ class _Exit:
     when: tuple[str, ...] = parameter(min_items=1, what=_CONDITIONS)
     dwell: float = parameter("s", 0.0, 10.0, default=0.0)
     source: tuple[str, ...] | None = parameter(key="from", default=None)  # None: every state
+    keep: tuple[str, ...] = ()  # fixtures active in every `from` state that stay on, as built, until the next SCT leaves its first state
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -403,9 +405,17 @@ def load_sct(path: Path, known_scts: tuple[str, ...] = ()) -> Sct:
         for name in e.source or ():
             if name not in states:
                 raise fail(("exits", i, "from"), f"unknown state {name!r}; states are: {', '.join(state_names)}")
+        from_states = e.source or state_names
+        for name in e.keep:
+            missing = [state for state in from_states if name not in states[state]]
+            if missing:
+                raise fail(
+                    ("exits", i, "keep"),
+                    f"{name!r} is not active in {', '.join(missing)}; a kept fixture must be active in every `from` state",
+                )
         exits.append(
             Handover(
-                to_sct=e.to_sct, conditions=conditions(("exits", i, "when"), e.when), dwell_s=e.dwell, from_states=e.source or state_names
+                to_sct=e.to_sct, conditions=conditions(("exits", i, "when"), e.when), dwell_s=e.dwell, from_states=from_states, keep=e.keep
             )
         )
 

@@ -120,8 +120,8 @@ def test_each_state_change_parameterises_its_fixtures() -> None:
     twin = ScriptedTwin()
     seen: list[tuple[str, str, tuple[str, ...]]] = []
 
-    def parametrize(sct: Sct, state: str, fixtures: tuple[FixtureSpec, ...], context: object) -> None:
-        seen.append((sct.name, state, tuple(f.name for f in fixtures)))
+    def parametrize(sct: Sct, state: str, fixtures: tuple[FixtureSpec, ...], context: object, kept: tuple[str, ...]) -> None:
+        seen.append((sct.name, state, tuple(f.name for f in fixtures if f.name not in kept)))
 
     engine = ScopeEngine(load_benchmark(2), twin, objects={"tcp": "tcp", "ring": "ring", "goal_pin": "goal"}, parametrize=parametrize)
     _walk_benchmark_two(engine, twin)
@@ -217,3 +217,19 @@ def test_a_ring_dropped_against_the_pin_keeps_the_place_and_one_dropped_away_goe
     assert engine.sct.name == "place"
     _run(engine, twin, t, 0.1)
     assert (engine.sct.name, engine.state) == ("pick", "init_state")
+
+
+def test_the_hand_over_keeps_pick_s_ring_attractor_as_built_until_the_transport_leaves_ring_grasped() -> None:
+    twin = ScriptedTwin()
+    kept_in: list[tuple[str, str, tuple[str, ...], tuple[str, ...]]] = []
+
+    def parametrize(sct: Sct, state: str, fixtures: tuple[FixtureSpec, ...], context: object, kept: tuple[str, ...]) -> None:
+        kept_in.append((sct.name, state, tuple(f.name for f in fixtures), kept))
+
+    engine = ScopeEngine(load_benchmark(2), twin, objects={"tcp": "tcp", "ring": "ring", "goal_pin": "goal"}, parametrize=parametrize)
+    _walk_benchmark_two(engine, twin)
+    entered = {(sct, state): (names, kept) for sct, state, names, kept in kept_in}
+    names, kept = entered[("follow_path", "ring_grasped")]
+    assert kept == ("ring_attractor",) and names == ("ring_attractor", "pad_guard")
+    assert all(kept == () for (sct, state), (_, kept) in entered.items() if (sct, state) != ("follow_path", "ring_grasped"))
+    assert entered[("follow_path", "transition_with_spline")][0] == ("pad_guard", "path_guide")

@@ -54,14 +54,16 @@ def test_each_state_activates_the_fixtures_its_file_names(run_two: ScriptedScope
     assert len(run_two.fixtures_by_state) == len(run_two.visited) + 1
     for sct_name, state, kinds, built in run_two.fixtures_by_state:
         sct = benchmark.sct(sct_name)
-        assert kinds == tuple(sct.fixtures[name].kind for name in sct.states[state])
+        kept = ("attractive",) if (sct_name, state) == ("follow_path", "ring_grasped") else ()  # pick's ring attractor, handed over
+        assert kinds == kept + tuple(sct.fixtures[name].kind for name in sct.states[state])
         assert built == tuple(KIND_CLASS[k] for k in kinds)
     by_state = {state: built for _, state, _, built in run_two.fixtures_by_state}
     assert "PathParams" in by_state["transition_with_spline"]
     assert "AttractiveParams" in by_state["x_y_perfectly_over_ring"]
     pick_down = [built for sct, state, _, built in run_two.fixtures_by_state if (sct, state) == ("pick", "ring_grasped")]
     assert pick_down and "AttractiveParams" in pick_down[0]  # guided until the jaws hold the ring
-    assert "AttractiveParams" not in by_state["ring_grasped"]  # the transport's ring_grasped: the last one seen
+    assert by_state["ring_grasped"] == ("AttractiveParams", "RepulsiveParams")  # the transport's: pick's attractor kept on
+    assert "AttractiveParams" not in by_state["transition_with_spline"]
     assert by_state["placed"] == ("RepulsiveParams", "AttractiveParams")  # the pin attractor stays on after the release
 
 
@@ -105,12 +107,13 @@ def test_the_ring_attractor_guides_an_approach_with_closed_jaws_as_with_open_one
             state: str,
             specs: tuple[FixtureSpec, ...],
             context: ContextView,
+            kept: tuple[str, ...],
             twin: DigitalTwin = twin,
             pipeline: FixturePipeline = pipeline,
             factory: FixtureFactory = factory,
             guided: list[float] = guided,
         ) -> None:
-            pipeline.set_fixtures(factory.build(sct, specs, context, twin.state.T_world_tcp))
+            pipeline.set_fixtures(factory.build(sct, specs, context, twin.state.T_world_tcp, kept))
             if any(isinstance(p, AttractiveParams) for p in pipeline.fixtures):
                 guided.append(twin.time)
 
@@ -126,6 +129,22 @@ def test_the_ring_attractor_guides_an_approach_with_closed_jaws_as_with_open_one
         assert "close_to_ring" in visits and guided and guided[0] == pytest.approx(visits["close_to_ring"], abs=1e-9)
         entries[gripper] = visits["close_to_ring"]
     assert entries[0.03] == pytest.approx(entries[0.2], abs=0.01)
+
+
+def test_a_kept_fixture_is_the_one_built_before_and_the_others_are_built_anew(scene: Scene) -> None:
+    benchmark = load_benchmark(1)
+    pick, carry = benchmark.sct("pick"), benchmark.sct("carry")
+    ring = scene.ring("ring")
+    T_world_tcp = homogeneous(rpy_to_matrix((math.pi, 0.0, 0.0)), np.add(ring.center, (0.0, 0.0, 0.01)))
+    context = SimpleNamespace(T_world_ref=T_world_tcp, T_world_tar=homogeneous(np.eye(3), ring.center))
+    factory = FixtureFactory(scene, benchmark)
+    names = pick.states["ring_grasped"]
+    before = dict(zip(names, factory.build(pick, tuple(pick.fixtures[n] for n in names), context, T_world_tcp), strict=True))  # type: ignore[arg-type]
+    moved = SimpleNamespace(T_world_ref=T_world_tcp, T_world_tar=homogeneous(np.eye(3), np.add(ring.center, (0.05, 0.0, 0.0))))
+    specs = (pick.fixtures["ring_attractor"], *(carry.fixtures[n] for n in carry.states["ring_grasped"]))
+    after = factory.build(carry, specs, moved, T_world_tcp, ("ring_attractor",))  # type: ignore[arg-type]
+    assert after[0] is before["ring_attractor"]  # where it was built, not where the new context would put it
+    assert isinstance(after[1], type(before["pad_guard"])) and len(after) == 2
 
 
 def _ring_and_tcp(scene: Scene, tcp_yaw: float, tcp_tilt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from twinscope.fixtures import TableScale
-from twinscope.scope.sct import SctError, load_benchmark, load_sct, parse_condition, sct_folder
+from twinscope.scope.sct import SctError, load_benchmark, load_benchmarks, load_sct, parse_condition, sct_folder
 
 
 def test_shipped_benchmarks_load_with_the_log_state_names() -> None:
@@ -198,7 +198,7 @@ def test_target_tube_needs_a_ring_target(tmp_path: Path) -> None:
     folder = tmp_path / "sct"
     shutil.copytree(sct_folder(), folder)
     place = folder / "place.toml"
-    place.write_text(place.read_text().replace('anchor = "target_via_reference"', 'anchor = "target_tube"'))
+    place.write_text(place.read_text().replace('anchor = "target"', 'anchor = "target_tube"'))
     with pytest.raises(
         SctError,
         match=r"place.toml: \[fixtures.pin_attractor.anchor\] is 'target_tube', which needs \[sct.target\] = 'ring', not 'goal_pin'",
@@ -235,3 +235,14 @@ def test_the_path_fixture_s_axial_scale_is_read_and_checked_against_its_one_decl
         SctError, match=r"follow_path.toml: \[fixtures.path_guide.axial_scale\] must be a finite number in \[0.0, 1.0\], got 1.5"
     ):
         load_benchmark(2, folder)
+
+
+def test_a_kept_fixture_must_be_active_in_every_state_the_hand_over_fires_from(tmp_path: Path) -> None:
+    folder = tmp_path / "sct"
+    shutil.copytree(sct_folder(), folder)
+    pick = folder / "pick.toml"
+    text = pick.read_text()
+    assert 'keep = ["ring_attractor"]' in text
+    pick.write_text(text.replace('keep = ["ring_attractor"]', 'keep = ["grip_wall"]'))  # not on in x_y_perfectly_over_ring
+    with pytest.raises(SctError, match=r"\[exits\[0\].keep\] 'grip_wall' is not active in x_y_perfectly_over_ring"):
+        load_benchmarks(folder)

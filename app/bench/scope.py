@@ -44,8 +44,8 @@ def scripted_scope_run(scene: Scene, benchmark: int = 2, T_world_rings: dict[str
     factory = FixtureFactory(scene)
     fixtures_by_state: list[tuple[str, str, tuple[str, ...], tuple[str, ...]]] = []
 
-    def parametrize(sct: Sct, state: str, specs: tuple[FixtureSpec, ...], context: ContextView) -> None:
-        pipeline.set_fixtures(factory.build(sct, specs, context, twin.state.T_world_tcp))
+    def parametrize(sct: Sct, state: str, specs: tuple[FixtureSpec, ...], context: ContextView, kept: tuple[str, ...]) -> None:
+        pipeline.set_fixtures(factory.build(sct, specs, context, twin.state.T_world_tcp, kept))
         kinds = tuple(spec.kind for spec in specs)
         built = tuple(type(p).__name__ for p in pipeline.fixtures)
         fixtures_by_state.append((sct.name, state, kinds, built))

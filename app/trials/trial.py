@@ -224,8 +224,8 @@ class TrialLoop:
         T[:3, 3] = (ring.center[0] + offset[0], ring.center[1] + offset[1], ring.center[2])
         return T
 
-    def _parametrize(self, sct: Sct, state: str, specs: tuple[FixtureSpec, ...], context: ContextView) -> None:
-        self.pipeline.set_fixtures(self.factory.build(sct, specs, context, self.twin.state.T_world_tcp))
+    def _parametrize(self, sct: Sct, state: str, specs: tuple[FixtureSpec, ...], context: ContextView, kept: tuple[str, ...]) -> None:
+        self.pipeline.set_fixtures(self.factory.build(sct, specs, context, self.twin.state.T_world_tcp, kept))
         if self._recorder is not None:
             self._recorder.event(self.t, "state", {"sct": sct.name, "state": state, "fixtures": [s.name for s in specs]})
 
