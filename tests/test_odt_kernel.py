@@ -122,7 +122,8 @@ def test_a_carried_pose_keeps_the_ring_where_it_was_in_the_clevis() -> None:
     rng = np.random.default_rng(5)
     for _ in range(200):
         T_old, T_new, T_ring = _random_pose(rng), _random_pose(rng), _random_pose(rng)
-        position, xyzw = carried_pose(T_new, *_to_bullet(T_old), *_to_bullet(T_ring))
+        (p_old, q_old), (p_ring, q_ring) = _to_bullet(T_old), _to_bullet(T_ring)
+        position, xyzw = carried_pose(T_new, tuple(p_old), q_old, tuple(p_ring), q_ring)  # tuples, as PyBullet returns them
         expected = T_new @ np.linalg.inv(T_old) @ T_ring
         assert position == pytest.approx(expected[:3, 3], abs=1e-12)
         np.testing.assert_allclose(xyzw, _scipy_xyzw(expected[:3, :3]), atol=1e-12)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from twinscope.app.analysis.physical_events import JawClose, TrialEvents
-from twinscope.app.analysis.session_estimate import estimate_trial, height_correction
+from twinscope.app.analysis.session_estimate import estimate_trial, force_axis, height_correction, scope_model, session_path
+from twinscope.scope.parametrize import fixture_curve
 from twinscope.twin.scene import Scene, rpy_to_matrix
 
 N_BEFORE, N_CARRY, N_AFTER = 200, 800, 100  # records: at rest before the grasp, carried, after the release
@@ -80,13 +81,15 @@ def test_the_session_pin_leaves_the_trial_out_and_the_flags_name_the_outliers(sc
         release_tcp = pin + (dx, dy) - (major, 0.0)
         grasp_xy = (0.325 + 0.001 * k, -0.38)
         session.append(_events(scene, f"VP0_with_{k + 1}", grasp_xy, tuple(release_tcp - grasp_xy), z_grasp=z, z_release=z + 0.005))
-    good = estimate_trial(session[0], session, scene)
+    axes = {e.name: np.array([0.3259, -0.3810]) for e in session}  # where the real pick fixture pulled, the same in each trial
+    good = estimate_trial(session[0], session, scene, ring_axes=axes)
+    assert good.model.ring_xy == pytest.approx((0.3259, -0.3810)) and good.model.ring_trials == ("VP0_with_2", "VP0_with_3", "VP0_with_4")
     assert good.pin.source == "session" and good.pin.trials == ("VP0_with_2", "VP0_with_3", "VP0_with_4")
     assert good.pin.inliers == 2
     assert math.dist(good.pin.xy, pin) < 0.001
     np.testing.assert_allclose(good.shift_xy, np.asarray(scene.pin(scene.roles.goal_pin).base[:2]) - good.pin.xy)
     assert good.flags == ()
-    outlier = estimate_trial(session[3], session, scene)
+    outlier = estimate_trial(session[3], session, scene, ring_axes=axes)
     assert outlier.implied_pin_xy is not None
     off = math.dist(outlier.implied_pin_xy, outlier.pin.xy)
     assert off == pytest.approx(0.008, abs=6e-4)  # from the three others' pin, within 0.5 mm of this session's
@@ -96,6 +99,8 @@ def test_the_session_pin_leaves_the_trial_out_and_the_flags_name_the_outliers(sc
     alone = estimate_trial(session[0], session[:1], scene, fallback_pin_xy=(0.40, -0.38))
     assert alone.pin.source == "scene" and alone.pin.xy == (0.40, -0.38)
     assert "no other trial of the session has a release: the goal pin is the scene's" in alone.flags
+    assert alone.model.ring_xy is None
+    assert "no other trial of the session logged its pick fixture: SCOPE measures from the ring where the twin has it" in alone.flags
 
 
 def test_a_close_away_from_the_tube_is_flagged(scene: Scene) -> None:
@@ -108,3 +113,32 @@ def test_a_close_away_from_the_tube_is_flagged(scene: Scene) -> None:
     moved = estimate_trial(TrialEvents(**{**events.__dict__, "poses": poses}), [events], scene)
     assert moved.tube_distance == pytest.approx(0.006)
     assert moved.flags[0] == "the TCP at the close is 6.0 mm from the ring's tube (the open jaws reach 3.7 mm)"
+
+
+def test_a_force_field_s_axis_is_found_from_where_it_pulls() -> None:
+    rng = np.random.default_rng(3)
+    axis = np.array([0.3301, -0.3812])
+    p = axis + rng.uniform(-0.02, 0.02, (300, 2))
+    f = (axis - p) * 2400.0 + rng.normal(0.0, 0.05, (300, 2))  # a spring toward the axis, with noise on the reading
+    np.testing.assert_allclose(force_axis(p, f), axis, atol=2e-4)
+    assert force_axis(p[:10], f[:10]) is None  # too few samples
+    assert force_axis(p, np.tile([1.0, 0.0], (300, 1))) is None  # parallel lines meet nowhere
+
+
+def test_the_scope_model_s_ring_is_the_other_trials_pick_axis() -> None:
+    axes = {"a": np.array([0.330, -0.381]), "b": np.array([0.331, -0.380]), "c": np.array([0.340, -0.390]), "d": None}
+    model = scope_model("c", axes, (0.40, -0.38))
+    assert model.ring_xy == pytest.approx((0.3305, -0.3805)) and model.ring_trials == ("a", "b")  # c left out, d has none
+    assert model.pin_xy == (0.40, -0.38)
+    assert scope_model("a", {"a": axes["a"]}, (0.40, -0.38)).ring_xy is None  # no other trial: none
+
+
+def test_the_session_s_path_curve_is_the_scene_s_moved_onto_the_other_trials_points(scene: Scene) -> None:
+    curve = fixture_curve(scene)
+    rng = np.random.default_rng(8)
+    shift = np.array([0.0031, -0.0017, 0.0])
+    points = {name: curve.points(rng.uniform(0.0, 1.0, 400)) + shift for name in ("one", "two")}
+    path = session_path("one", points, curve)
+    assert path.source == "session" and path.trials == ("two",)
+    np.testing.assert_allclose(path.offset_xy, shift[:2], atol=3e-5)
+    assert session_path("one", {"one": points["one"]}, curve).source == "scene"  # the trial's own points are left out

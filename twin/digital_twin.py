@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -94,6 +94,14 @@ class Context(NamedTuple):
     squeeze: float  # [N] the weaker jaw's normal force on the target ring; 0 unless ref is the instrument
 
 
+class ObjectModel(Protocol):
+    """Where someone's model of the objects has them, apart from where the object twin simulates them."""
+
+    def offset(self, name: str, time_s: float) -> np.ndarray | None:
+        """(3,) [m, world] from the simulated position of object `name` at time_s [s]; None: where it is simulated."""
+        ...
+
+
 class DigitalTwin:
     """One robot twin and one object twin, synchronised tick by tick (the RDT is the master)."""
 
@@ -123,17 +131,27 @@ class DigitalTwin:
         self.state = self.robot.reset()
         self.objects.place_instrument(self.state.T_world_tcp, self.state.gripper_angle)
         self.blocked = False  # the pad or a pin keeps the ODT's jaws from the RDT's TCP
+        self._model: ObjectModel | None = None  # see reset()
+        self._grasped_once: set[str] = set()  # rings the jaws have held since the reset
 
     def reset(
         self,
         T_world_tcp: np.ndarray | None = None,
         gripper_angle: float | None = None,
         T_world_rings: dict[str, np.ndarray] | None = None,
+        model: ObjectModel | None = None,
     ) -> RdtState:
-        """Robot at a TCP pose (default: the scene's start), objects rebuilt (rings at T_world_rings)."""
+        """Robot at a TCP pose (default: the scene's start), objects rebuilt (rings at T_world_rings).
+
+        model: where the context reports objects other than where the object twin simulates them (a
+        ring's offset holds until the ring is first grasped). A replay gives SCOPE the real SCOPE's
+        model of the pad while the physics has the pad where it stood.
+        """
         self.state = self.robot.reset(T_world_tcp, gripper_angle)
         self.objects.reset(T_world_rings, self.state.T_world_tcp, self.state.gripper_angle)
         self.blocked = False
+        self._model = model
+        self._grasped_once = set()
         return self.state
 
     def step(self, T_world_tcp_command: np.ndarray, gripper_angle: float) -> RdtState:
@@ -226,6 +244,8 @@ class DigitalTwin:
             raise UnknownNameError("target object", target, list(self.objects.object_names))
         objects, state = self.objects, self.state
         T_world_tar = objects.pose(target)
+        if self._model is not None:
+            T_world_tar = self._modelled(target, T_world_tar)
         if robot:
             T_world_ref = self.robot.frame_pose(reference)
             wrench = self._instrument_wrench_about(target, T_world_ref)
@@ -243,6 +263,19 @@ class DigitalTwin:
             math.sqrt(dx * dx + dy * dy + dz * dz), math.hypot(dx, dy), dx, dy, dz,
             math.sqrt(fx * fx + fy * fy + fz * fz), math.sqrt(mx * mx + my * my + mz * mz), squeeze,
         )  # fmt: skip
+
+    def _modelled(self, name: str, T_world: np.ndarray) -> np.ndarray:
+        """The pose the context reports for an object: the simulated one moved by the model's offset (see :meth:`reset`)."""
+        assert self._model is not None
+        if name in self._rings and (name in self._grasped_once or self.objects.semantic("ring_grasped", name)):
+            self._grasped_once.add(name)  # in the jaws, the ring is where the instrument is
+            return T_world
+        offset = self._model.offset(name, self.objects.time)
+        if offset is None:
+            return T_world
+        T_model = T_world.copy()
+        T_model[:3, 3] += offset
+        return T_model
 
     def semantic(self, state: str, obj: str) -> bool | str | None:
         """A semantic state of an object (see :meth:`ObjectTwin.semantic`)."""

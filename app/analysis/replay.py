@@ -18,12 +18,14 @@ the TCP pose, the gripper opening, the real SCOPE's state and the fixture wrench
    :class:`~twinscope.app.trials.trial.TrialLoop` (no device, no operator): the RDT tracks the
    logged TCP pose (turned into our TCP frame by the scene's ``[logs] tcp_yaw``) through the trocar,
    the ODT simulates the ring from where this trial's lay, SCOPE runs the benchmark's SCT sequence
+   with the ring and the goal pin where the real SCOPE's model had them (:class:`ConfiguredLayout`)
    and the fixtures are computed as in any trial;
 4. stores the result as a trial of a ``human_log`` session (not synthetic) when a store is given;
 5. compares with the log: the state and skill sequences (collapsed, aligned with
    :class:`difflib.SequenceMatcher`, plus their edit distance), the first entry of the key states,
    whether the ring ended on the goal pin, the per-skill correlation of the fixture force we compute
-   with the logged one, and how closely the RDT followed the logged pose; the estimates with their
+   with the logged one (where the log gives the path fixture's file, our path fixture's force on the
+   session's curve: :func:`path_fixture_force`), and how closely the RDT followed the logged pose; the estimates with their
    flags are reported beside (``estimate``).
 
 Criteria of :func:`replay_all`: the skills in the logged order; the grasp (``ring_grasped``),
@@ -52,9 +54,19 @@ from twinscope.app.analysis.dlr_logs import LogFormatError, LoggedTrial, find_tr
 from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
 from twinscope.app.analysis.physical_events import EventsError, TrialEvents, trial_events
 from twinscope.app.analysis.scene_estimate import SceneEstimateError, estimate_scene
-from twinscope.app.analysis.session_estimate import TrialEstimate, estimate_trial
+from twinscope.app.analysis.session_estimate import (
+    SessionPath,
+    TrialEstimate,
+    curve_points,
+    estimate_trial,
+    fixture_axis,
+    session_path,
+)
 from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, skill_metrics
+from twinscope.fixtures import PathParams, PathTracker, path_force
+from twinscope.scope.parametrize import FixtureFactory, fixture_curve
+from twinscope.scope.sct import Benchmark, FixtureSpec, load_benchmark
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.odt import OdtEventKind
 from twinscope.twin.scene import load_scene
@@ -268,17 +280,27 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float | None:
     return float(np.corrcoef(a, b)[0, 1])
 
 
-def logged_force(motion: LoggedMotion) -> tuple[np.ndarray, np.ndarray, str] | None:
-    """Times [s], per-sample fixture force norm [N] as the published evaluation takes it, and the files.
+@dataclass(frozen=True, kw_only=True)
+class LoggedForce:
+    """The logged fixture force as the published evaluation takes it, per logged sample."""
 
-    ``fixture_forces_info1`` everywhere, except in benchmark two where states naming ``transition``
-    or ``grasped`` use the path fixture's file (``calculated_...`` for unassisted trials when present).
+    t: np.ndarray  # [s]
+    norm: np.ndarray  # |f| [N]
+    path: np.ndarray  # bool: the sample is the path fixture's file
+    files: str
+
+
+def logged_force(motion: LoggedMotion) -> LoggedForce | None:
+    """The logged fixture force: ``fixture_forces_info1`` everywhere, except in benchmark two where
+    states naming ``transition`` or ``grasped`` use the path fixture's file (``calculated_...`` for
+    unassisted trials when present); None without ``fixture_forces_info1``.
     """
     forces = motion.forces
     if "fixture_forces_info1" not in forces:
         return None
     t1, w1 = forces["fixture_forces_info1"]
     norm = np.linalg.norm(w1[:, :3], axis=1)
+    uses_path = np.zeros(norm.size, dtype=bool)
     used = "fixture_forces_info1"
     trial = motion.trial
     if trial.benchmark == 2:
@@ -291,7 +313,7 @@ def logged_force(motion: LoggedMotion) -> tuple[np.ndarray, np.ndarray, str] | N
             uses_path = np.array([("transition" in s or "grasped" in s) for s in state_now])
             norm = np.where(uses_path, path_norm, norm)
             used += " + " + path_file
-    return t1, norm, used
+    return LoggedForce(t=t1, norm=norm, path=uses_path, files=used)
 
 
 def _states_at(motion: LoggedMotion, t: np.ndarray) -> list[str]:
@@ -300,16 +322,24 @@ def _states_at(motion: LoggedMotion, t: np.ndarray) -> list[str]:
     return [motion.states[i] for i in index]
 
 
-def force_correlation(motion: LoggedMotion, t_ours: np.ndarray, force_ours: np.ndarray) -> dict[str, Any]:
-    """Per skill (of the logged state): Pearson r of our |f| and the logged |f| at the logged samples."""
+def force_correlation(
+    motion: LoggedMotion, t_ours: np.ndarray, force_ours: np.ndarray, path_force_ours: np.ndarray | None = None
+) -> dict[str, Any]:
+    """Per skill (of the logged state): Pearson r of our |f| and the logged |f| at the logged samples.
+
+    force_ours: the fixtures SCOPE had on (|f| [N] at times t_ours [s]); path_force_ours: our path
+    fixture's, compared where the log gives the path fixture's file (:func:`path_fixture_force`).
+    """
     logged = logged_force(motion)
     if logged is None:
         return {"files": None, "note": "no fixture_forces_info1.p: nothing to compare", "overall": None,
                 **{skill: None for skill in SKILLS}}  # fmt: skip
-    t_log, f_log, files = logged
-    inside = (t_log >= t_ours[0]) & (t_log <= t_ours[-1])
-    t_log, f_log = t_log[inside], f_log[inside]
+    inside = (logged.t >= t_ours[0]) & (logged.t <= t_ours[-1])
+    t_log, f_log, on_path = logged.t[inside], logged.norm[inside], logged.path[inside]
+    files = logged.files
     ours = np.interp(t_log, t_ours, force_ours)
+    if path_force_ours is not None:
+        ours = np.where(on_path, np.interp(t_log, t_ours, path_force_ours), ours)
     skill = skill_of_state()
     labels = np.array([skill.get(s, "") for s in _states_at(motion, t_log)])
     out: dict[str, Any] = {"files": files, "overall": _pearson(ours, f_log)}
@@ -381,16 +411,91 @@ def _run(loop: TrialLoop, recorder: Any, end_ticks: int) -> dict[str, Any]:
 def session_events(folder: Path, participant: str) -> list[TrialEvents]:
     """The physical events of the participant's trials in the folder's parent (its session); unusable ones left out."""
     out = []
+    for trial in _session_trials(folder, participant):
+        try:
+            out.append(trial_events(trial))
+        except EventsError:
+            continue
+    return out
+
+
+def path_fixture_spec(benchmark: Benchmark) -> FixtureSpec | None:
+    """The benchmark's path fixture (the first SCT's that has one), None without one."""
+    return next((spec for sct in benchmark.sequence for spec in sct.fixtures.values() if spec.kind == "path"), None)
+
+
+def curve_states(benchmark: Benchmark) -> tuple[str, ...]:
+    """The states in which the real path fixture's logged closest point lies on its curve: those of the
+    SCT with the path fixture and of the SCTs after it (before, the point is 2 mm off it: docs/calibration.md#fixtures)."""
+    first = next(
+        (i for i, sct in enumerate(benchmark.sequence) if any(f.kind == "path" for f in sct.fixtures.values())), len(benchmark.sequence)
+    )
+    return tuple(dict.fromkeys(state for sct in benchmark.sequence[first:] for state in sct.states))
+
+
+PICK_AXIS_STATES = ("close_to_ring", "x_y_perfectly_over_ring", "valid_grasp_position")  # the logs' pick states with its fixture on
+
+
+def _session_trials(folder: Path, participant: str) -> list[LoggedTrial]:
+    """The participant's readable trials in the folder's parent (its session)."""
+    out = []
     for other in find_trial_folders(folder.parent):
         if other.parent != folder.parent:
             continue
         try:
             trial = read_trial(other)
-            if trial.participant == participant:
-                out.append(trial_events(trial))
-        except (EventsError, LogFormatError):
+        except LogFormatError:
             continue
+        if trial.participant == participant:
+            out.append(trial)
     return out
+
+
+def session_curve_points(folder: Path, participant: str, states: Sequence[str]) -> dict[str, np.ndarray]:
+    """Per trial of the participant's session, the closest points the real path fixture logged on its curve."""
+    return {trial.folder.name: curve_points(trial, states) for trial in _session_trials(folder, participant)}
+
+
+def session_pick_axes(folder: Path, participant: str) -> dict[str, np.ndarray | None]:
+    """Per trial of the participant's session, the axis its logged pick fixture pulled toward."""
+    return {trial.folder.name: fixture_axis(trial, PICK_AXIS_STATES) for trial in _session_trials(folder, participant)}
+
+
+def path_fixture_force(params: PathParams, t: np.ndarray, tcp_pose: np.ndarray, offsets: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """|f| [N] of a path fixture on the twin's TCP (series rows: t [s], tcp_pose position and quaternion
+    w x y z), taken back into the log's world by minus offsets(t), whether or not SCOPE had it on."""
+    p = tcp_pose[:, :3] - offsets(t)
+    R = _matrices_from_wxyz(tcp_pose[:, 3:7])
+    v = np.gradient(p, t, axis=0) if len(t) > 1 else np.zeros_like(p)
+    tracker = PathTracker(params)
+    out = np.empty(len(t))
+    T = np.eye(4)
+    for i in range(len(t)):
+        s = tracker.update(p[i])
+        T[:3, :3], T[:3, 3] = R[i], p[i]
+        out[i] = np.linalg.norm(path_force(T, v[i], s, params))
+    return out
+
+
+@dataclass(frozen=True)
+class ConfiguredLayout:
+    """The real SCOPE's model of the pad in the twin (an :class:`~twinscope.twin.digital_twin.ObjectModel`).
+
+    The real SCOPE measured its gates from its own model of the pad, not from where that day's ring
+    and pin lay (:class:`~twinscope.app.analysis.session_estimate.ScopeModel`,
+    docs/calibration.md#replay); the context reports the ring and the goal pin there, the physics
+    simulates them where the session's estimate has them.
+    """
+
+    estimate: TrialEstimate
+    ring: str
+    goal_pin: str
+
+    def offset(self, name: str, time_s: float) -> np.ndarray | None:
+        if name not in (self.ring, self.goal_pin):
+            return None
+        ring, pin = self.estimate.model_offsets(time_s)
+        return ring if name == self.ring else pin
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -401,17 +506,31 @@ class Prepared:
     estimate: TrialEstimate
     command: ResampledCommand
     loop: TrialLoop
+    path: SessionPath | None  # where the session's path-fixture curve lay (None: the benchmark has no path fixture)
+    path_params: PathParams | None  # the benchmark's path fixture on that curve
 
 
 def prepare(
-    folder: Path, scene: str = "dlr", *, session: Sequence[TrialEvents] | None = None, fallback_pin_xy: tuple[float, float] | None = None
+    folder: Path,
+    scene: str = "dlr",
+    *,
+    session: Sequence[TrialEvents] | None = None,
+    fallback_pin_xy: tuple[float, float] | None = None,
+    model_pin_xy: tuple[float, float] | None = None,
+    session_curves: dict[str, np.ndarray] | None = None,
+    session_axes: dict[str, np.ndarray | None] | None = None,
 ) -> Prepared:
     """A logged trial set up for its replay in the scene (:class:`UnreplayableTrialError` when it cannot be).
 
     session: the physical events of the trial's session (default: its participant's trials in the
     folder's parent); fallback_pin_xy [m]: the goal pin when no other trial of the session has a
-    release (default: the scene's). The ring starts where this trial's grasp says it lay, and the
-    motion is moved into the scene by :meth:`~twinscope.app.analysis.session_estimate.TrialEstimate.offsets`.
+    release (default: the scene's); model_pin_xy [m]: the goal pin as the real SCOPE was configured
+    (default: the scene's); session_curves and session_axes: per trial of the session, the closest
+    points its path fixture logged and the axis its pick fixture pulled toward (default: read from
+    the session's folder). The ring starts where this trial's grasp says it lay, and the motion is
+    moved into the scene by :meth:`~twinscope.app.analysis.session_estimate.TrialEstimate.offsets`;
+    SCOPE's context sees the ring (until it is grasped) and the goal pin where the real SCOPE's
+    model had them (:class:`ConfiguredLayout`).
     """
     folder = Path(folder)
     trial = read_trial(folder)
@@ -424,7 +543,12 @@ def prepare(
         raise UnreplayableTrialError(folder, f"no grasp: {events.grasp_problem}")
     layout = load_scene(scene)
     estimate = estimate_trial(
-        events, session_events(folder, trial.participant) if session is None else session, layout, fallback_pin_xy=fallback_pin_xy
+        events,
+        session_events(folder, trial.participant) if session is None else session,
+        layout,
+        fallback_pin_xy=fallback_pin_xy,
+        ring_axes=session_pick_axes(folder, trial.participant) if session_axes is None else session_axes,
+        model_pin_xy=model_pin_xy,
     )
     command = ResampledCommand(motion, TICK_S, layout.logs.T_logtcp_tcp[:3, :3], offset=estimate.offsets)
     spec = TrialSpec(
@@ -438,9 +562,17 @@ def prepare(
     T_ring = np.eye(4)
     T_ring[:2, 3] = np.add(estimate.ring_xy, estimate.shift_xy)
     T_ring[2, 3] = layout.ring(layout.roles.ring).center[2]
-    loop.twin.reset(*command.command(0.0), T_world_rings={loop.ring: T_ring})
+    loop.twin.reset(*command.command(0.0), T_world_rings={loop.ring: T_ring}, model=ConfiguredLayout(estimate, loop.ring, loop.goal_pin))
     loop.ring_start = T_ring
-    return Prepared(motion=motion, estimate=estimate, command=command, loop=loop)
+    path_spec = path_fixture_spec(loop.benchmark)
+    path = path_params = None
+    if path_spec is not None:
+        curve = fixture_curve(layout)
+        if session_curves is None:
+            session_curves = session_curve_points(folder, trial.participant, curve_states(loop.benchmark))
+        path = session_path(folder.name, session_curves, curve)
+        path_params = FixtureFactory(layout).path(path_spec, fixture_curve(layout, path.offset_xy))
+    return Prepared(motion=motion, estimate=estimate, command=command, loop=loop, path=path, path_params=path_params)
 
 
 def replay_trial(
@@ -452,13 +584,24 @@ def replay_trial(
     subjects: dict[str, int] | None = None,
     session: Sequence[TrialEvents] | None = None,
     fallback_pin_xy: tuple[float, float] | None = None,
+    model_pin_xy: tuple[float, float] | None = None,
+    session_curves: dict[str, np.ndarray] | None = None,
+    session_axes: dict[str, np.ndarray | None] | None = None,
 ) -> dict[str, Any]:
     """Replay one logged trial folder; the comparison (a JSON-ready dict). Stores it when a store is given.
 
     session_id and subjects (participant -> subject id) let several replays share one store session;
-    session and fallback_pin_xy are :func:`prepare`'s.
+    session, fallback_pin_xy, model_pin_xy, session_curves and session_axes are :func:`prepare`'s.
     """
-    prepared = prepare(Path(folder), scene, session=session, fallback_pin_xy=fallback_pin_xy)
+    prepared = prepare(
+        Path(folder),
+        scene,
+        session=session,
+        fallback_pin_xy=fallback_pin_xy,
+        model_pin_xy=model_pin_xy,
+        session_curves=session_curves,
+        session_axes=session_axes,
+    )
     trial, loop = prepared.motion.trial, prepared.loop
     end_ticks = prepared.command.t.size - 1
     if store is None:
@@ -526,7 +669,11 @@ def compare(prepared: Prepared, summary: dict[str, Any], series: Any) -> dict[st
     pin = np.asarray(loop.scene.pin(loop.goal_pin).base)
     t_series = np.asarray(series.array("t"), dtype=float)
     computed = np.asarray(series.array("computed_wrench"), dtype=float)
-    tracking = tracking_errors(command, t_series, np.asarray(series.array("tcp_pose"), dtype=float))
+    tcp_pose = np.asarray(series.array("tcp_pose"), dtype=float)
+    tracking = tracking_errors(command, t_series, tcp_pose)
+    path_force = None
+    if prepared.path_params is not None:
+        path_force = path_fixture_force(prepared.path_params, t_series, tcp_pose, estimate.offsets)
     tracking["rcm_error_max_mm"] = summary["rcm_error_max_mm"]
     ends_placed = bool(logged_states) and logged_states[-1] == "placed"
     return {
@@ -539,7 +686,7 @@ def compare(prepared: Prepared, summary: dict[str, Any], series: Any) -> dict[st
         "duration_s": motion.duration_s,
         "ring_start": {"position": loop.ring_start[:3, 3].tolist()},  # in the twin: estimate.ring_xy moved by shift_xy
         "z_offset_mm": estimate.height.grasp_shift * 1e3,
-        "estimate": estimate.as_dict(),
+        "estimate": {**estimate.as_dict(), "session_path": None if prepared.path is None else prepared.path.as_dict()},
         "outcome": summary["outcome"],
         "invalid_reason": summary["invalid_reason"],
         "skills": skills,
@@ -561,7 +708,7 @@ def compare(prepared: Prepared, summary: dict[str, Any], series: Any) -> dict[st
             "transition_timing_physical_grasp": timing_physical_ok,
             "ring_on_pin": (on_pin == loop.goal_pin and grasped is False) if ends_placed else None,
         },
-        "force_correlation": force_correlation(motion, t_series, np.linalg.norm(computed[:, :3], axis=1)),
+        "force_correlation": force_correlation(motion, t_series, np.linalg.norm(computed[:, :3], axis=1), path_force),
         "tracking": tracking,
         "failures": summary["failures"],
         "wall_time_s": summary["wall_time_s"],
@@ -591,12 +738,13 @@ class _Fold:
     """What the trials of one participant are replayed with: the fallback goal pin and where it came from."""
 
     pin_xy: tuple[float, float] | None  # [m]; None: no estimate (then a session without releases cannot be replayed)
+    model_pin_xy: tuple[float, float] | None  # the goal pin the real SCOPE was configured with; None: the scene's
     scene: dict[str, Any]  # the estimate from the other participants (leave one participant out), or the shipped scene
 
 
 def _folds(root: Path, participants: Sequence[str], scene: str, leave_one_out: bool) -> dict[str, _Fold]:
     layout = load_scene(scene)
-    shipped = _Fold(pin_xy=tuple(layout.pin(layout.roles.goal_pin).base[:2]), scene={"source": f"scene {scene}"})  # type: ignore[arg-type]
+    shipped = _Fold(pin_xy=tuple(layout.pin(layout.roles.goal_pin).base[:2]), model_pin_xy=None, scene={"source": f"scene {scene}"})  # type: ignore[arg-type]
     if not leave_one_out:
         return dict.fromkeys(participants, shipped)
     folds = {}
@@ -605,10 +753,13 @@ def _folds(root: Path, participants: Sequence[str], scene: str, leave_one_out: b
         try:
             fold = estimate_scene(root, scene, participants=others, fit_tcp_yaw=False)
         except SceneEstimateError as exc:
-            folds[participant] = _Fold(pin_xy=None, scene={"source": f"estimated from {', '.join(others) or 'nobody'}", "error": str(exc)})
+            folds[participant] = _Fold(
+                pin_xy=None, model_pin_xy=None, scene={"source": f"estimated from {', '.join(others) or 'nobody'}", "error": str(exc)}
+            )
             continue
         folds[participant] = _Fold(
             pin_xy=fold.goal_pin[:2],
+            model_pin_xy=fold.goal_pin[:2],
             scene={
                 "source": f"estimated from {', '.join(others)} (template {scene}, its tcp_yaw kept)",
                 "trials": list(fold.trials), "placed_trials": list(fold.placed_trials),
@@ -650,8 +801,13 @@ def replay_all(
             skip(folder.name, str(exc))
     participants = sorted({t.participant for t in trials})
     sessions: dict[tuple[Path, str], list[TrialEvents]] = {}  # (folder, participant): one layout of the pad
+    curves: dict[tuple[Path, str], dict[str, np.ndarray]] = {}  # the same sessions' logged path-fixture points per trial
+    axes: dict[tuple[Path, str], dict[str, np.ndarray | None]] = {}  # and their pick fixtures' axes
+    states = {n: curve_states(load_benchmark(n)) for n in sorted({t.benchmark for t in trials})}
     for trial in trials:
         session = sessions.setdefault((trial.folder.parent, trial.participant), [])
+        curves.setdefault((trial.folder.parent, trial.participant), {})[trial.folder.name] = curve_points(trial, states[trial.benchmark])
+        axes.setdefault((trial.folder.parent, trial.participant), {})[trial.folder.name] = fixture_axis(trial, PICK_AXIS_STATES)
         try:
             session.append(trial_events(trial))
         except EventsError:
@@ -678,7 +834,16 @@ def replay_all(
             continue
         try:
             result = replay_trial(
-                folder, scene=scene, store=store, session_id=session_id, subjects=subjects, session=session, fallback_pin_xy=fold.pin_xy
+                folder,
+                scene=scene,
+                store=store,
+                session_id=session_id,
+                subjects=subjects,
+                session=session,
+                fallback_pin_xy=fold.pin_xy,
+                model_pin_xy=fold.model_pin_xy,
+                session_curves=curves[(folder.parent, trial.participant)],
+                session_axes=axes[(folder.parent, trial.participant)],
             )
         except UnreplayableTrialError as exc:
             skip(folder.name, exc.reason)
@@ -697,6 +862,7 @@ def replay_all(
         "skipped_trials": skipped,
         "tracking": _pooled_tracking(per_trial),
         "force_correlation_median": {skill: _median([r["force_correlation"][skill] for r in per_trial]) for skill in (*SKILLS, "overall")},
+        "force_ratio_median": {skill: _median([_force_ratio(r["force_correlation"], skill) for r in per_trial]) for skill in SKILLS},
         "per_trial": per_trial,
     }
     if leave_one_participant_out:
@@ -704,6 +870,14 @@ def replay_all(
             p: {**_figures([r for r in per_trial if r["participant"] == p]), "scene": folds[p].scene} for p in participants
         }
     return out
+
+
+def _force_ratio(correlation: dict[str, Any], skill: str) -> float | None:
+    """Our mean |f| over the logged one in a skill's samples (None without a logged force)."""
+    means = correlation.get(f"{skill}_mean_N")
+    if not means or means["logged"] is None or means["logged"] <= 0.0:
+        return None
+    return means["replayed"] / means["logged"]
 
 
 def _median(values: Sequence[float | None]) -> float | None:

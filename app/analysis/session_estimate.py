@@ -14,7 +14,9 @@ and those of the session's other trials, :func:`estimate_trial` gives a :class:`
   the carry's landing on the motion raised as far as the rigidly carried ring (and the jaws' tips)
   must be to stay out of the pad, blended between the lift and the landing;
 - sanity flags: the TCP at the close beyond the open jaws' reach of the ring's tube, the implied pin
-  beyond the pin's clearance from the session's pin.
+  beyond the pin's clearance from the session's pin;
+- the session's path-fixture curve (:func:`session_path`): the scene's moved onto the closest points
+  the real path fixture logged in the session's *other* trials.
 
 :meth:`TrialEstimate.offsets` is the map from the log into the twin: the session's pin onto the
 twin's goal pin (a horizontal shift) and the trial's height correction. The closing axis
@@ -23,12 +25,13 @@ twin's goal pin (a horizontal shift) and the trial's height correction. The clos
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
+from twinscope.app.analysis.dlr_logs import LoggedTrial
 from twinscope.app.analysis.physical_events import LIFT_MIN, TrialEvents
 from twinscope.app.analysis.scene_estimate import (
     GRASP_HEIGHT,
@@ -38,9 +41,25 @@ from twinscope.app.analysis.scene_estimate import (
     release_center,
     ring_start_xy,
 )
+from twinscope.fixtures import FixtureParameterError, pool_sessions
+from twinscope.fixtures.paths import Curve
 from twinscope.twin.scene import Scene
 
-__all__ = ["JAWS_HALF_GAP", "HeightCorrection", "SessionPin", "TrialEstimate", "estimate_trial", "height_correction"]
+__all__ = [
+    "JAWS_HALF_GAP",
+    "HeightCorrection",
+    "ScopeModel",
+    "SessionPath",
+    "SessionPin",
+    "TrialEstimate",
+    "curve_points",
+    "estimate_trial",
+    "fixture_axis",
+    "force_axis",
+    "height_correction",
+    "scope_model",
+    "session_path",
+]
 
 JAWS_HALF_GAP = 0.0022  # [m] half the gap of the fully open jaws at the TCP (mirosurge.urdf: 21 mm from the hinge, 0.105 rad a jaw)
 
@@ -131,6 +150,7 @@ class TrialEstimate:
     pin: SessionPin
     twin_pin_xy: tuple[float, float]  # the goal pin of the twin's scene, where the session's pin goes
     scene_ring_xy: tuple[float, float]  # the scene's ring start, for the reported offset
+    model: ScopeModel  # where the real SCOPE measured the ring and the goal pin from
     height: HeightCorrection
     tube_distance: float  # [m] the TCP at the close from the centre line of the ring's tube at its start
     clearance: float  # [m] the pin's clearance in the ring: major - tube - pin radius
@@ -148,6 +168,18 @@ class TrialEstimate:
         out[:, 2] = self.height.at(np.asarray(t, dtype=float))
         return out
 
+    def model_offsets(self, t: float) -> tuple[np.ndarray | None, np.ndarray]:
+        """Where the real SCOPE's model had the ring (None: no estimate) and the goal pin at time t [s],
+        in the twin, from where the twin simulates them ((3,) [m]): the model in the log's world,
+        moved into the twin as the log is (:meth:`offsets`); heights as configured in the scene."""
+        dz = float(self.height.at(np.array([t]))[0])
+        model = self.model
+        ring = None
+        if model.ring_xy is not None:
+            ring = np.array([model.ring_xy[0] - self.ring_xy[0], model.ring_xy[1] - self.ring_xy[1], dz])
+        pin = np.array([model.pin_xy[0] - self.pin.xy[0], model.pin_xy[1] - self.pin.xy[1], dz])
+        return ring, pin
+
     def as_dict(self) -> dict[str, Any]:
         def mm(v: np.ndarray | None) -> list[float] | None:
             return None if v is None else (np.asarray(v) * 1e3).tolist()
@@ -163,6 +195,7 @@ class TrialEstimate:
             "session_pin_offset_mm": mm(-self.shift_xy),  # from the twin's goal pin
             "shift_xy_mm": mm(self.shift_xy),
             "height": self.height.as_dict(),
+            "scope_model": self.model.as_dict(),
             "tube_distance_mm": self.tube_distance * 1e3,
             "flags": list(self.flags),
         }
@@ -179,12 +212,21 @@ def _session_pin(
 
 
 def estimate_trial(
-    events: TrialEvents, session: Sequence[TrialEvents], scene: Scene, *, fallback_pin_xy: tuple[float, float] | None = None
+    events: TrialEvents,
+    session: Sequence[TrialEvents],
+    scene: Scene,
+    *,
+    fallback_pin_xy: tuple[float, float] | None = None,
+    ring_axes: Mapping[str, np.ndarray | None] | None = None,
+    model_pin_xy: tuple[float, float] | None = None,
 ) -> TrialEstimate:
     """The estimate of a trial with a grasp; session: the events of its session's trials (it may be among them).
 
     scene is the twin's (its ``[logs] tcp_yaw``, ring, pin and pad); fallback_pin_xy [m] is the pin
-    when no other trial of the session has a release (default: the scene's goal pin).
+    when no other trial of the session has a release (default: the scene's goal pin); ring_axes: per
+    trial of the session, the axis its logged pick fixture pulled toward (:func:`fixture_axis`; the
+    ring's point in the real SCOPE's model, from the other trials); model_pin_xy [m]: the goal pin
+    the real SCOPE was configured with (default: the scene's).
     """
     assert events.i_grasp is not None and events.T_grasp is not None
     tcp_yaw = scene.logs.tcp_yaw
@@ -210,6 +252,9 @@ def estimate_trial(
             flags.append(f"the implied pin is {off * 1e3:.1f} mm from the session's pin (beyond the clearance {clearance * 1e3:.1f} mm)")
     if pin.source == "scene":
         flags.append("no other trial of the session has a release: the goal pin is the scene's")
+    model = scope_model(events.name, ring_axes or {}, twin_pin if model_pin_xy is None else model_pin_xy)
+    if model.ring_xy is None:
+        flags.append("no other trial of the session logged its pick fixture: SCOPE measures from the ring where the twin has it")
     return TrialEstimate(
         events=events,
         ring_xy=(float(ring_xy[0]), float(ring_xy[1])),
@@ -217,8 +262,114 @@ def estimate_trial(
         pin=pin,
         twin_pin_xy=twin_pin,
         scene_ring_xy=(float(ring.center[0]), float(ring.center[1])),
+        model=model,
         height=height_correction(events, scene, tcp_yaw),
         tube_distance=tube_distance,
         clearance=clearance,
         flags=tuple(flags),
     )
+
+
+# ---------------------------------------------------------------------------------------- the path fixture's curve
+MIN_CURVE_POINTS = 50  # logged closest points a session needs to place its curve
+
+
+@dataclass(frozen=True, kw_only=True)
+class SessionPath:
+    """Where a session's path-fixture curve lay: the scene's moved by offset_xy [m] in world x, y."""
+
+    offset_xy: tuple[float, float]
+    source: Literal["session", "scene"]  # the session's other trials' logged closest points, or the scene's curve (none logged)
+    trials: tuple[str, ...]  # the trials whose points placed it
+    residual_rms: float | None  # [m] of those points from the moved curve
+
+    def as_dict(self) -> dict[str, Any]:
+        rms = None if self.residual_rms is None else self.residual_rms * 1e3
+        return {"offset_mm": [v * 1e3 for v in self.offset_xy], "source": self.source, "trials": list(self.trials), "residual_rms_mm": rms}
+
+
+def curve_points(trial: LoggedTrial, states: Collection[str]) -> np.ndarray:
+    """(K, 3) [m]: the closest points the real path fixture logged on its curve, in the given logged states (records paired by index)."""
+    if not trial.has("sct_data", "point_on_spline_data2"):
+        return np.empty((0, 3))
+    names = np.asarray(trial.states()[1], dtype=object)
+    points = trial.streams["point_on_spline_data2"].matrix(3)
+    n = min(len(names), len(points))  # a file cut short ends early
+    keep = np.isin(names[:n], list(states)) & (points[:n, 2] > 0.1)  # z 0: the logger's value before start_state
+    return points[:n][keep]
+
+
+def session_path(name: str, session_points: Mapping[str, np.ndarray], curve: Curve) -> SessionPath:
+    """The session's curve for trial `name`: `curve` (the scene's) moved onto the other trials' logged points (leave the trial out)."""
+    others = {trial: p for trial, p in session_points.items() if trial != name and len(p) >= MIN_CURVE_POINTS}
+    if not others:
+        return SessionPath(offset_xy=(0.0, 0.0), source="scene", trials=(), residual_rms=None)
+    dense = curve.points(np.linspace(0.0, 1.0, 4001))
+    try:
+        pooled = pool_sessions([dense, np.concatenate(list(others.values()))], z=float(dense[0, 2]))
+    except FixtureParameterError:  # the points do not overlap the scene's curve enough to place it
+        return SessionPath(offset_xy=(0.0, 0.0), source="scene", trials=(), residual_rms=None)
+    (ax, ay), (bx, by) = pooled.offsets
+    return SessionPath(offset_xy=(bx - ax, by - ay), source="session", trials=tuple(others), residual_rms=pooled.residual_rms)
+
+
+# ---------------------------------------------------------------------------------------- the real SCOPE's model of the pad
+@dataclass(frozen=True, kw_only=True)
+class ScopeModel:
+    """Where the real SCOPE measured the ring and the goal pin from [m, x y in the log's world].
+
+    Its gates and attractive fixtures followed its own model of the pad, not where that day's ring
+    and pin lay (docs/calibration.md#replay): the ring's point is where its pick fixture pulled
+    (the same axis in every trial of a session, within 0.5 mm), the goal pin the configured one.
+    """
+
+    ring_xy: tuple[float, float] | None  # None: no other trial of the session logged its pick fixture
+    ring_trials: tuple[str, ...]  # the trials it was found from
+    pin_xy: tuple[float, float]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "ring_xy": None if self.ring_xy is None else list(self.ring_xy),
+            "ring_trials": list(self.ring_trials),
+            "pin_xy": list(self.pin_xy),
+        }
+
+
+def scope_model(name: str, ring_axes: Mapping[str, np.ndarray | None], pin_xy: tuple[float, float]) -> ScopeModel:
+    """Trial `name`'s :class:`ScopeModel`: the median of the *other* trials' pick-fixture axes, and the configured pin."""
+    others = {trial: axis for trial, axis in ring_axes.items() if trial != name and axis is not None}
+    ring = None
+    if others:
+        x, y = np.median(np.array(list(others.values())), axis=0)
+        ring = (float(x), float(y))
+    return ScopeModel(ring_xy=ring, ring_trials=tuple(others), pin_xy=(float(pin_xy[0]), float(pin_xy[1])))
+
+
+MIN_AXIS_SAMPLES = 20  # logged samples an attractive fixture's axis is found from
+AXIS_FORCE_MIN = 0.5  # [N] below this a logged force's direction is not used
+
+
+def force_axis(p_xy: np.ndarray, f_xy: np.ndarray) -> np.ndarray | None:
+    """The vertical axis a horizontal force field pulls toward: the point nearest, in least squares, to
+    the lines through the positions p_xy (N, 2) [m] along their forces f_xy (N, 2) [N]; None from too few samples."""
+    strong = np.linalg.norm(f_xy, axis=1) > AXIS_FORCE_MIN
+    if strong.sum() < MIN_AXIS_SAMPLES:
+        return None
+    u = f_xy[strong] / np.linalg.norm(f_xy[strong], axis=1, keepdims=True)
+    across = np.eye(2)[None] - u[:, :, None] * u[:, None, :]  # the projection across each line
+    A = across.sum(axis=0)
+    if np.linalg.cond(A) > 1e6:  # the lines are all parallel
+        return None
+    return np.linalg.solve(A, np.einsum("nij,nj->i", across, p_xy[strong]))
+
+
+def fixture_axis(trial: LoggedTrial, states: Collection[str]) -> np.ndarray | None:
+    """The axis [m, x y] the trial's logged attractive fixture (``fixture_forces_info1``) pulled toward in the given logged states."""
+    if not trial.has("fixture_forces_info1", "gripper_pos", "sct_data"):
+        return None
+    _, poses = trial.tcp_poses()
+    names = np.asarray(trial.states()[1], dtype=object)
+    wrench = trial.wrenches("fixture_forces_info1")[1]
+    n = min(len(poses), len(names), len(wrench))
+    inside = np.isin(names[:n], list(states))
+    return force_axis(poses[:n, :2, 3][inside], wrench[:n, :2][inside])
