@@ -147,27 +147,29 @@ def test_blow_up_marks_the_twin_invalid(twin: DigitalTwin) -> None:
 
 
 class _Shifted:
-    """SCOPE's model of the scene: the ring 6 mm off in x, the goal pin 2 mm up a second after the start."""
+    """A model of the scene: the ring lying 6 mm off in x and, once held, 8 mm beside the TCP; the goal pin 2 mm up after a second."""
 
-    def offset(self, name: str, time_s: float) -> np.ndarray | None:
+    def position(self, name: str, time_s: float, p_world: np.ndarray, held: bool, p_world_tcp: np.ndarray) -> np.ndarray | None:
         if name == "ring":
-            return np.array([0.006, 0.0, 0.0])
+            return p_world_tcp + (0.008, 0.0, 0.0) if held else p_world + (0.006, 0.0, 0.0)
         if name == "goal" and time_s >= 1.0:
-            return np.array([0.0, 0.0, 0.002])
+            return p_world + (0.0, 0.0, 0.002)
         return None
 
 
-def test_the_context_reports_objects_where_a_model_has_them_and_a_ring_in_the_jaws_where_it_is(twin: DigitalTwin, scene: Scene) -> None:
+def test_the_context_reports_objects_where_a_model_has_them(twin: DigitalTwin, scene: Scene) -> None:
     twin.reset(model=_Shifted())
-    ring = twin.objects.pose("ring")
+    ring = twin.objects.pose("ring").copy()
     context = twin.context("tcp", "ring")
     np.testing.assert_allclose(context.T_world_tar[:3, 3], ring[:3, 3] + (0.006, 0.0, 0.0), atol=1e-12)
     assert twin.objects.pose("ring")[0, 3] == ring[0, 3]  # the physics is not moved
-    assert twin.context("tcp", "goal").T_world_tar == pytest.approx(twin.objects.pose("goal"))  # before t = 1 s
-    assert twin.context("ring", "goal").dz == pytest.approx(twin.objects.pose("goal")[2, 3] - twin.objects.pose("ring")[2, 3])
-    # a ring once held is where the physics has it, from then on
+    goal = twin.objects.pose("goal")
+    assert twin.context("tcp", "goal").T_world_tar == pytest.approx(goal)  # before t = 1 s
+    # the ring as a reference too, and a held one where the model says
     ScriptedOperator(twin).grasp("ring", PickPlaceScript())
-    assert twin.objects.semantic("ring_grasped", "ring")
-    assert twin.context("tcp", "ring").T_world_tar == pytest.approx(twin.objects.pose("ring"))
+    assert twin.objects.semantic("ring_grasped", "ring") and twin.time >= 1.0
+    context = twin.context("ring", "goal")
+    np.testing.assert_allclose(context.T_world_ref[:3, 3], twin.state.T_world_tcp[:3, 3] + (0.008, 0.0, 0.0), atol=1e-12)
+    np.testing.assert_allclose(context.T_world_tar[:3, 3], goal[:3, 3] + (0.0, 0.0, 0.002), atol=1e-12)
     twin.reset()
     assert twin.context("tcp", "ring").T_world_tar == pytest.approx(twin.objects.pose("ring"))  # no model after a plain reset

@@ -81,15 +81,18 @@ def test_the_session_pin_leaves_the_trial_out_and_the_flags_name_the_outliers(sc
         release_tcp = pin + (dx, dy) - (major, 0.0)
         grasp_xy = (0.325 + 0.001 * k, -0.38)
         session.append(_events(scene, f"VP0_with_{k + 1}", grasp_xy, tuple(release_tcp - grasp_xy), z_grasp=z, z_release=z + 0.005))
-    axes = {e.name: np.array([0.3259, -0.3810]) for e in session}  # where the real pick fixture pulled, the same in each trial
-    good = estimate_trial(session[0], session, scene, ring_axes=axes)
-    assert good.model.ring_xy == pytest.approx((0.3259, -0.3810)) and good.model.ring_trials == ("VP0_with_2", "VP0_with_3", "VP0_with_4")
+    # where the real pick and place fixtures pulled, the same in each trial
+    axes = {e.name: (np.array([0.3259, -0.3810]), np.array([0.4011, -0.3830])) for e in session}
+    good = estimate_trial(session[0], session, scene, fixture_axes=axes)
+    assert good.model.ring_xy == pytest.approx((0.3259, -0.3810)) and good.model.trials == ("VP0_with_2", "VP0_with_3", "VP0_with_4")
+    goal = scene.pin(scene.roles.goal_pin).base
+    assert good.model.tcp_to_held_ring == pytest.approx((goal[0] - 0.4011, goal[1] + 0.3830))  # the place axis is the pin plus minus that
     assert good.pin.source == "session" and good.pin.trials == ("VP0_with_2", "VP0_with_3", "VP0_with_4")
     assert good.pin.inliers == 2
     assert math.dist(good.pin.xy, pin) < 0.001
     np.testing.assert_allclose(good.shift_xy, np.asarray(scene.pin(scene.roles.goal_pin).base[:2]) - good.pin.xy)
     assert good.flags == ()
-    outlier = estimate_trial(session[3], session, scene, ring_axes=axes)
+    outlier = estimate_trial(session[3], session, scene, fixture_axes=axes)
     assert outlier.implied_pin_xy is not None
     off = math.dist(outlier.implied_pin_xy, outlier.pin.xy)
     assert off == pytest.approx(0.008, abs=6e-4)  # from the three others' pin, within 0.5 mm of this session's
@@ -99,8 +102,9 @@ def test_the_session_pin_leaves_the_trial_out_and_the_flags_name_the_outliers(sc
     alone = estimate_trial(session[0], session[:1], scene, fallback_pin_xy=(0.40, -0.38))
     assert alone.pin.source == "scene" and alone.pin.xy == (0.40, -0.38)
     assert "no other trial of the session has a release: the goal pin is the scene's" in alone.flags
-    assert alone.model.ring_xy is None
+    assert alone.model.ring_xy is None and alone.model.tcp_to_held_ring is None
     assert "no other trial of the session logged its pick fixture: SCOPE measures from the ring where the twin has it" in alone.flags
+    assert "no other trial of the session logged its place fixture: SCOPE measures from the held ring where the twin has it" in alone.flags
 
 
 def test_a_close_away_from_the_tube_is_flagged(scene: Scene) -> None:
@@ -125,12 +129,16 @@ def test_a_force_field_s_axis_is_found_from_where_it_pulls() -> None:
     assert force_axis(p, np.tile([1.0, 0.0], (300, 1))) is None  # parallel lines meet nowhere
 
 
-def test_the_scope_model_s_ring_is_the_other_trials_pick_axis() -> None:
-    axes = {"a": np.array([0.330, -0.381]), "b": np.array([0.331, -0.380]), "c": np.array([0.340, -0.390]), "d": None}
+def test_the_scope_model_is_the_other_trials_fixture_axes() -> None:
+    pick = {"a": np.array([0.330, -0.381]), "b": np.array([0.331, -0.380]), "c": np.array([0.340, -0.390])}
+    place = {"a": np.array([0.401, -0.381]), "b": None, "c": np.array([0.420, -0.380])}
+    axes = {name: (pick[name], place[name]) for name in pick} | {"d": (None, None)}
     model = scope_model("c", axes, (0.40, -0.38))
-    assert model.ring_xy == pytest.approx((0.3305, -0.3805)) and model.ring_trials == ("a", "b")  # c left out, d has none
+    assert model.ring_xy == pytest.approx((0.3305, -0.3805)) and model.trials == ("a", "b")  # c left out, d has none
+    assert model.tcp_to_held_ring == pytest.approx((-0.001, 0.001))  # pin minus a's place axis
     assert model.pin_xy == (0.40, -0.38)
-    assert scope_model("a", {"a": axes["a"]}, (0.40, -0.38)).ring_xy is None  # no other trial: none
+    lone = scope_model("a", {"a": axes["a"]}, (0.40, -0.38))
+    assert lone.ring_xy is None and lone.tcp_to_held_ring is None and lone.trials == ()
 
 
 def test_the_session_s_path_curve_is_the_scene_s_moved_onto_the_other_trials_points(scene: Scene) -> None:

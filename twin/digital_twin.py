@@ -97,8 +97,9 @@ class Context(NamedTuple):
 class ObjectModel(Protocol):
     """Where someone's model of the objects has them, apart from where the object twin simulates them."""
 
-    def offset(self, name: str, time_s: float) -> np.ndarray | None:
-        """(3,) [m, world] from the simulated position of object `name` at time_s [s]; None: where it is simulated."""
+    def position(self, name: str, time_s: float, p_world: np.ndarray, held: bool, p_world_tcp: np.ndarray) -> np.ndarray | None:
+        """Object `name`'s position (3,) [m, world] in the model at time_s [s]; p_world: where the object
+        twin has it, held: in the jaws, p_world_tcp: the TCP's position. None: where it is simulated."""
         ...
 
 
@@ -132,7 +133,6 @@ class DigitalTwin:
         self.objects.place_instrument(self.state.T_world_tcp, self.state.gripper_angle)
         self.blocked = False  # the pad or a pin keeps the ODT's jaws from the RDT's TCP
         self._model: ObjectModel | None = None  # see reset()
-        self._grasped_once: set[str] = set()  # rings the jaws have held since the reset
 
     def reset(
         self,
@@ -143,15 +143,14 @@ class DigitalTwin:
     ) -> RdtState:
         """Robot at a TCP pose (default: the scene's start), objects rebuilt (rings at T_world_rings).
 
-        model: where the context reports objects other than where the object twin simulates them (a
-        ring's offset holds until the ring is first grasped). A replay gives SCOPE the real SCOPE's
-        model of the pad while the physics has the pad where it stood.
+        model: where the context reports objects (targets, and references that are objects) other
+        than where the object twin simulates them. A replay gives SCOPE the real SCOPE's model of
+        the pad while the physics has the pad where it stood.
         """
         self.state = self.robot.reset(T_world_tcp, gripper_angle)
         self.objects.reset(T_world_rings, self.state.T_world_tcp, self.state.gripper_angle)
         self.blocked = False
         self._model = model
-        self._grasped_once = set()
         return self.state
 
     def step(self, T_world_tcp_command: np.ndarray, gripper_angle: float) -> RdtState:
@@ -252,6 +251,8 @@ class DigitalTwin:
             squeeze = min(objects.jaw_forces(target)) if target in self._rings else 0.0
         else:
             T_world_ref = objects.pose(reference)
+            if self._model is not None:
+                T_world_ref = self._modelled(reference, T_world_ref)
             wrench = objects.wrench(reference, target)
             squeeze = 0.0
         fx, fy, fz, mx, my, mz = wrench.tolist()
@@ -265,16 +266,14 @@ class DigitalTwin:
         )  # fmt: skip
 
     def _modelled(self, name: str, T_world: np.ndarray) -> np.ndarray:
-        """The pose the context reports for an object: the simulated one moved by the model's offset (see :meth:`reset`)."""
+        """The pose the context reports for an object: the simulated one, moved to where the model has it (see :meth:`reset`)."""
         assert self._model is not None
-        if name in self._rings and (name in self._grasped_once or self.objects.semantic("ring_grasped", name)):
-            self._grasped_once.add(name)  # in the jaws, the ring is where the instrument is
-            return T_world
-        offset = self._model.offset(name, self.objects.time)
-        if offset is None:
+        held = name in self._rings and bool(self.objects.semantic("ring_grasped", name))
+        position = self._model.position(name, self.objects.time, T_world[:3, 3], held, self.state.T_world_tcp[:3, 3])
+        if position is None:
             return T_world
         T_model = T_world.copy()
-        T_model[:3, 3] += offset
+        T_model[:3, 3] = position
         return T_model
 
     def semantic(self, state: str, obj: str) -> bool | str | None:

@@ -434,6 +434,7 @@ def curve_states(benchmark: Benchmark) -> tuple[str, ...]:
 
 
 PICK_AXIS_STATES = ("close_to_ring", "x_y_perfectly_over_ring", "valid_grasp_position")  # the logs' pick states with its fixture on
+PLACE_AXIS_STATES = ("start_place", "close_to_pin_place", "over_pin", "valid_release_position", "placed")  # and place's
 
 
 def _session_trials(folder: Path, participant: str) -> list[LoggedTrial]:
@@ -456,9 +457,14 @@ def session_curve_points(folder: Path, participant: str, states: Sequence[str]) 
     return {trial.folder.name: curve_points(trial, states) for trial in _session_trials(folder, participant)}
 
 
-def session_pick_axes(folder: Path, participant: str) -> dict[str, np.ndarray | None]:
-    """Per trial of the participant's session, the axis its logged pick fixture pulled toward."""
-    return {trial.folder.name: fixture_axis(trial, PICK_AXIS_STATES) for trial in _session_trials(folder, participant)}
+def trial_fixture_axes(trial: LoggedTrial) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The axes [m, x y] the trial's logged pick and place fixtures pulled toward (None where it has none)."""
+    return fixture_axis(trial, PICK_AXIS_STATES), fixture_axis(trial, PLACE_AXIS_STATES)
+
+
+def session_fixture_axes(folder: Path, participant: str) -> dict[str, tuple[np.ndarray | None, np.ndarray | None]]:
+    """Per trial of the participant's session, :func:`trial_fixture_axes`."""
+    return {trial.folder.name: trial_fixture_axes(trial) for trial in _session_trials(folder, participant)}
 
 
 def path_fixture_force(params: PathParams, t: np.ndarray, tcp_pose: np.ndarray, offsets: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
@@ -477,25 +483,44 @@ def path_fixture_force(params: PathParams, t: np.ndarray, tcp_pose: np.ndarray, 
     return out
 
 
-@dataclass(frozen=True)
 class ConfiguredLayout:
     """The real SCOPE's model of the pad in the twin (an :class:`~twinscope.twin.digital_twin.ObjectModel`).
 
-    The real SCOPE measured its gates from its own model of the pad, not from where that day's ring
-    and pin lay (:class:`~twinscope.app.analysis.session_estimate.ScopeModel`,
-    docs/calibration.md#replay); the context reports the ring and the goal pin there, the physics
-    simulates them where the session's estimate has them.
+    The real SCOPE measured its gates and placed its fixtures from its own model of the pad, not
+    from where that day's ring and pin lay (:class:`~twinscope.app.analysis.session_estimate.ScopeModel`,
+    docs/calibration.md#replay). The context reports the goal pin where that model had it, the ring
+    where it had it lying until the jaws first hold it, then at the model's offset from the TCP
+    while held, and where it was let go after; the physics simulates them where the session's
+    estimate has them.
     """
 
-    estimate: TrialEstimate
-    ring: str
-    goal_pin: str
+    def __init__(self, estimate: TrialEstimate, ring: str, goal_pin: str) -> None:
+        self.estimate, self.ring, self.goal_pin = estimate, ring, goal_pin
+        self._lying = estimate.model_ring_lying()
+        self._pin = estimate.model_pin()
+        held = estimate.model.tcp_to_held_ring
+        self._held = None if held is None else np.asarray(held)
+        self._let_go: np.ndarray | None = None  # where the model's ring was when the jaws last let it go
+        self._was_held = False
 
-    def offset(self, name: str, time_s: float) -> np.ndarray | None:
-        if name not in (self.ring, self.goal_pin):
+    def position(self, name: str, time_s: float, p_world: np.ndarray, held: bool, p_world_tcp: np.ndarray) -> np.ndarray | None:
+        if name == self.goal_pin:
+            return np.array([*self._pin, p_world[2] + self.estimate.model_dz(time_s)])
+        if name != self.ring:
             return None
-        ring, pin = self.estimate.model_offsets(time_s)
-        return ring if name == self.ring else pin
+        z = p_world[2] + self.estimate.model_dz(time_s)
+        if held:
+            self._was_held = True
+            if self._held is None:
+                self._let_go = None
+                return None
+            self._let_go = np.array(
+                [*(p_world_tcp[:2] + self._held), p_world_tcp[2]]
+            )  # at the TCP's height, as the place fixture's height says
+            return self._let_go
+        if self._was_held:
+            return self._let_go
+        return None if self._lying is None else np.array([*self._lying, z])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -518,7 +543,7 @@ def prepare(
     fallback_pin_xy: tuple[float, float] | None = None,
     model_pin_xy: tuple[float, float] | None = None,
     session_curves: dict[str, np.ndarray] | None = None,
-    session_axes: dict[str, np.ndarray | None] | None = None,
+    session_axes: dict[str, tuple[np.ndarray | None, np.ndarray | None]] | None = None,
 ) -> Prepared:
     """A logged trial set up for its replay in the scene (:class:`UnreplayableTrialError` when it cannot be).
 
@@ -526,7 +551,7 @@ def prepare(
     folder's parent); fallback_pin_xy [m]: the goal pin when no other trial of the session has a
     release (default: the scene's); model_pin_xy [m]: the goal pin as the real SCOPE was configured
     (default: the scene's); session_curves and session_axes: per trial of the session, the closest
-    points its path fixture logged and the axis its pick fixture pulled toward (default: read from
+    points its path fixture logged and the axes its pick and place fixtures pulled toward (default: read from
     the session's folder). The ring starts where this trial's grasp says it lay, and the motion is
     moved into the scene by :meth:`~twinscope.app.analysis.session_estimate.TrialEstimate.offsets`;
     SCOPE's context sees the ring (until it is grasped) and the goal pin where the real SCOPE's
@@ -547,7 +572,7 @@ def prepare(
         session_events(folder, trial.participant) if session is None else session,
         layout,
         fallback_pin_xy=fallback_pin_xy,
-        ring_axes=session_pick_axes(folder, trial.participant) if session_axes is None else session_axes,
+        fixture_axes=session_fixture_axes(folder, trial.participant) if session_axes is None else session_axes,
         model_pin_xy=model_pin_xy,
     )
     command = ResampledCommand(motion, TICK_S, layout.logs.T_logtcp_tcp[:3, :3], offset=estimate.offsets)
@@ -586,7 +611,7 @@ def replay_trial(
     fallback_pin_xy: tuple[float, float] | None = None,
     model_pin_xy: tuple[float, float] | None = None,
     session_curves: dict[str, np.ndarray] | None = None,
-    session_axes: dict[str, np.ndarray | None] | None = None,
+    session_axes: dict[str, tuple[np.ndarray | None, np.ndarray | None]] | None = None,
 ) -> dict[str, Any]:
     """Replay one logged trial folder; the comparison (a JSON-ready dict). Stores it when a store is given.
 
@@ -802,12 +827,12 @@ def replay_all(
     participants = sorted({t.participant for t in trials})
     sessions: dict[tuple[Path, str], list[TrialEvents]] = {}  # (folder, participant): one layout of the pad
     curves: dict[tuple[Path, str], dict[str, np.ndarray]] = {}  # the same sessions' logged path-fixture points per trial
-    axes: dict[tuple[Path, str], dict[str, np.ndarray | None]] = {}  # and their pick fixtures' axes
+    axes: dict[tuple[Path, str], dict[str, tuple[np.ndarray | None, np.ndarray | None]]] = {}  # and their fixtures' axes
     states = {n: curve_states(load_benchmark(n)) for n in sorted({t.benchmark for t in trials})}
     for trial in trials:
         session = sessions.setdefault((trial.folder.parent, trial.participant), [])
         curves.setdefault((trial.folder.parent, trial.participant), {})[trial.folder.name] = curve_points(trial, states[trial.benchmark])
-        axes.setdefault((trial.folder.parent, trial.participant), {})[trial.folder.name] = fixture_axis(trial, PICK_AXIS_STATES)
+        axes.setdefault((trial.folder.parent, trial.participant), {})[trial.folder.name] = trial_fixture_axes(trial)
         try:
             session.append(trial_events(trial))
         except EventsError:

@@ -168,17 +168,17 @@ class TrialEstimate:
         out[:, 2] = self.height.at(np.asarray(t, dtype=float))
         return out
 
-    def model_offsets(self, t: float) -> tuple[np.ndarray | None, np.ndarray]:
-        """Where the real SCOPE's model had the ring (None: no estimate) and the goal pin at time t [s],
-        in the twin, from where the twin simulates them ((3,) [m]): the model in the log's world,
-        moved into the twin as the log is (:meth:`offsets`); heights as configured in the scene."""
-        dz = float(self.height.at(np.array([t]))[0])
-        model = self.model
-        ring = None
-        if model.ring_xy is not None:
-            ring = np.array([model.ring_xy[0] - self.ring_xy[0], model.ring_xy[1] - self.ring_xy[1], dz])
-        pin = np.array([model.pin_xy[0] - self.pin.xy[0], model.pin_xy[1] - self.pin.xy[1], dz])
-        return ring, pin
+    def model_dz(self, t: float) -> float:
+        """The model's heights move into the twin with the log: the height correction at t [s]."""
+        return float(self.height.at(np.array([t]))[0])
+
+    def model_ring_lying(self) -> np.ndarray | None:
+        """Where the real SCOPE's model had the ring before the grasp, in the twin (x, y [m]); None: no estimate."""
+        return None if self.model.ring_xy is None else np.add(self.model.ring_xy, self.shift_xy)
+
+    def model_pin(self) -> np.ndarray:
+        """Where the real SCOPE's model had the goal pin, in the twin (x, y [m])."""
+        return np.add(self.model.pin_xy, self.shift_xy)
 
     def as_dict(self) -> dict[str, Any]:
         def mm(v: np.ndarray | None) -> list[float] | None:
@@ -217,16 +217,16 @@ def estimate_trial(
     scene: Scene,
     *,
     fallback_pin_xy: tuple[float, float] | None = None,
-    ring_axes: Mapping[str, np.ndarray | None] | None = None,
+    fixture_axes: Mapping[str, tuple[np.ndarray | None, np.ndarray | None]] | None = None,
     model_pin_xy: tuple[float, float] | None = None,
 ) -> TrialEstimate:
     """The estimate of a trial with a grasp; session: the events of its session's trials (it may be among them).
 
     scene is the twin's (its ``[logs] tcp_yaw``, ring, pin and pad); fallback_pin_xy [m] is the pin
-    when no other trial of the session has a release (default: the scene's goal pin); ring_axes: per
-    trial of the session, the axis its logged pick fixture pulled toward (:func:`fixture_axis`; the
-    ring's point in the real SCOPE's model, from the other trials); model_pin_xy [m]: the goal pin
-    the real SCOPE was configured with (default: the scene's).
+    when no other trial of the session has a release (default: the scene's goal pin); fixture_axes:
+    per trial of the session, the axes its logged pick and place fixtures pulled toward
+    (:func:`fixture_axis`; for :func:`scope_model`); model_pin_xy [m]: the goal pin the real SCOPE
+    was configured with (default: the scene's).
     """
     assert events.i_grasp is not None and events.T_grasp is not None
     tcp_yaw = scene.logs.tcp_yaw
@@ -252,9 +252,11 @@ def estimate_trial(
             flags.append(f"the implied pin is {off * 1e3:.1f} mm from the session's pin (beyond the clearance {clearance * 1e3:.1f} mm)")
     if pin.source == "scene":
         flags.append("no other trial of the session has a release: the goal pin is the scene's")
-    model = scope_model(events.name, ring_axes or {}, twin_pin if model_pin_xy is None else model_pin_xy)
+    model = scope_model(events.name, fixture_axes or {}, twin_pin if model_pin_xy is None else model_pin_xy)
     if model.ring_xy is None:
         flags.append("no other trial of the session logged its pick fixture: SCOPE measures from the ring where the twin has it")
+    if model.tcp_to_held_ring is None:
+        flags.append("no other trial of the session logged its place fixture: SCOPE measures from the held ring where the twin has it")
     return TrialEstimate(
         events=events,
         ring_xy=(float(ring_xy[0]), float(ring_xy[1])),
@@ -319,30 +321,48 @@ class ScopeModel:
     """Where the real SCOPE measured the ring and the goal pin from [m, x y in the log's world].
 
     Its gates and attractive fixtures followed its own model of the pad, not where that day's ring
-    and pin lay (docs/calibration.md#replay): the ring's point is where its pick fixture pulled
-    (the same axis in every trial of a session, within 0.5 mm), the goal pin the configured one.
+    and pin lay (docs/calibration.md#replay): the ring lying is where its pick fixture pulled (the
+    same axis in every trial of a session, within 0.5 mm), the ring in the jaws a fixed offset from
+    the TCP (its place fixture pulled toward one axis per session, whatever the grasp), the goal
+    pin the configured one.
     """
 
-    ring_xy: tuple[float, float] | None  # None: no other trial of the session logged its pick fixture
-    ring_trials: tuple[str, ...]  # the trials it was found from
+    ring_xy: tuple[float, float] | None  # the ring lying; None: no other trial of the session logged its pick fixture
+    tcp_to_held_ring: tuple[float, float] | None  # the ring in the jaws from the TCP; None: no place fixture logged
+    trials: tuple[str, ...]  # the other trials they were found from
     pin_xy: tuple[float, float]
 
     def as_dict(self) -> dict[str, Any]:
+        def listed(v: tuple[float, float] | None) -> list[float] | None:
+            return None if v is None else list(v)
+
         return {
-            "ring_xy": None if self.ring_xy is None else list(self.ring_xy),
-            "ring_trials": list(self.ring_trials),
+            "ring_xy": listed(self.ring_xy),
+            "tcp_to_held_ring_mm": None if self.tcp_to_held_ring is None else [v * 1e3 for v in self.tcp_to_held_ring],
+            "trials": list(self.trials),
             "pin_xy": list(self.pin_xy),
         }
 
 
-def scope_model(name: str, ring_axes: Mapping[str, np.ndarray | None], pin_xy: tuple[float, float]) -> ScopeModel:
-    """Trial `name`'s :class:`ScopeModel`: the median of the *other* trials' pick-fixture axes, and the configured pin."""
-    others = {trial: axis for trial, axis in ring_axes.items() if trial != name and axis is not None}
-    ring = None
-    if others:
-        x, y = np.median(np.array(list(others.values())), axis=0)
+def scope_model(name: str, axes: Mapping[str, tuple[np.ndarray | None, np.ndarray | None]], pin_xy: tuple[float, float]) -> ScopeModel:
+    """Trial `name`'s :class:`ScopeModel` from the *other* trials' fixture axes (per trial: pick's, place's) and the configured pin.
+
+    The ring lying is the median pick axis; the place fixture stands where the TCP puts the
+    model's held ring on the pin, so the median place axis minus the pin is the TCP's offset from
+    that ring.
+    """
+    others = {trial: pair for trial, pair in axes.items() if trial != name}
+    pick = [a for a, _ in others.values() if a is not None]
+    place = [b for _, b in others.values() if b is not None]
+    ring = held = None
+    if pick:
+        x, y = np.median(np.array(pick), axis=0)
         ring = (float(x), float(y))
-    return ScopeModel(ring_xy=ring, ring_trials=tuple(others), pin_xy=(float(pin_xy[0]), float(pin_xy[1])))
+    if place:
+        x, y = np.median(np.array(place), axis=0)
+        held = (float(pin_xy[0] - x), float(pin_xy[1] - y))
+    used = tuple(t for t, (a, b) in others.items() if a is not None or b is not None)
+    return ScopeModel(ring_xy=ring, tcp_to_held_ring=held, trials=used, pin_xy=(float(pin_xy[0]), float(pin_xy[1])))
 
 
 MIN_AXIS_SAMPLES = 20  # logged samples an attractive fixture's axis is found from
