@@ -198,7 +198,7 @@ def test_target_tube_needs_a_ring_target(tmp_path: Path) -> None:
     folder = tmp_path / "sct"
     shutil.copytree(sct_folder(), folder)
     place = folder / "place.toml"
-    place.write_text(place.read_text().replace('anchor = "target"', 'anchor = "target_tube"'))
+    place.write_text(place.read_text().replace('anchor = "target_via_reference"', 'anchor = "target_tube"'))
     with pytest.raises(
         SctError,
         match=r"place.toml: \[fixtures.pin_attractor.anchor\] is 'target_tube', which needs \[sct.target\] = 'ring', not 'goal_pin'",

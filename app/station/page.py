@@ -58,7 +58,7 @@ from twinscope.fixtures import FixtureParams
 from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
 from twinscope.fixtures.paths import PathParams
 from twinscope.scope.parametrize import FixtureFactory, workspace_limit
-from twinscope.scope.sct import load_benchmark
+from twinscope.scope.sct import FixtureSpec, Sct, load_benchmark
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.rdt import RobotTwin
 from twinscope.twin.scene import Scene, homogeneous, load_scene
@@ -243,14 +243,16 @@ class _Replay:
         scene = load_scene(self.record.scene)
         factory = FixtureFactory(scene)
         first = benchmark.sequence[0]
-        changes = [(0.0, first, first.start, first.states[first.start])]
+        changes: list[tuple[float, Sct, str, tuple[str, ...], tuple[str, ...]]] = [(0.0, first, first.start, first.states[first.start], ())]
         for event in events:
             if event.kind == "state":
                 data = event.data
-                changes.append((event.t_s, benchmark.sct(data["sct"]), data["state"], tuple(data["fixtures"])))
+                kept = tuple(data.get("kept", ()))  # fixtures a hand-over kept on from the SCT before, as built there
+                changes.append((event.t_s, benchmark.sct(data["sct"]), data["state"], tuple(data["fixtures"]), kept))
         sets = []
-        for t, sct, state, names in changes:
-            unknown = [name for name in names if name not in sct.fixtures]
+        previous: dict[str, FixtureSpec] = {}  # the last change's fixture specs by name
+        for t, sct, state, names, kept in changes:
+            unknown = [name for name in names if name not in sct.fixtures and not (name in kept and name in previous)]
             if unknown:
                 raise StationError(
                     f"trial {self.trial_id} names fixtures {', '.join(unknown)} in {sct.name}.toml, which has "
@@ -258,8 +260,9 @@ class _Replay:
                 )
             row = min(len(self.t) - 1, int(np.searchsorted(self.t, t - 1e-9)))
             poses = _RecordedPoses(self._object_pose(sct.reference, row, scene), self._object_pose(sct.target, row, scene))
-            specs = tuple(sct.fixtures[name] for name in names)
-            built = factory.build(sct, specs, poses, self._pose(self.series["tcp_pose"][row]))  # type: ignore[arg-type]
+            specs = tuple(previous[name] if name in kept else sct.fixtures[name] for name in names)
+            built = factory.build(sct, specs, poses, self._pose(self.series["tcp_pose"][row]), kept)  # type: ignore[arg-type]
+            previous = {spec.name: spec for spec in specs}
             enabled = tuple(params for params in built if params.enabled)  # as the fixture pipeline takes them
             sets.append(_FixtureSet(t=t, sct=sct.name, state=state, names=names, fixtures=enabled))
         return sets

@@ -227,7 +227,8 @@ class TrialLoop:
     def _parametrize(self, sct: Sct, state: str, specs: tuple[FixtureSpec, ...], context: ContextView, kept: tuple[str, ...]) -> None:
         self.pipeline.set_fixtures(self.factory.build(sct, specs, context, self.twin.state.T_world_tcp, kept))
         if self._recorder is not None:
-            self._recorder.event(self.t, "state", {"sct": sct.name, "state": state, "fixtures": [s.name for s in specs]})
+            data = {"sct": sct.name, "state": state, "fixtures": [s.name for s in specs], "kept": list(kept)}
+            self._recorder.event(self.t, "state", data)
 
     def _observation(self) -> Observation:
         state = self.twin.state
