@@ -48,7 +48,7 @@ from twinscope.app.analysis.dlr_logs import LogFormatError, LoggedTrial, find_tr
 from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
 from twinscope.app.analysis.scene_estimate import TrialEvents, grasp_height_offset, ring_start_xy, trial_events
 from twinscope.app.trials.store import TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, skill_metrics
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, begin_stored_trial, skill_metrics
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.odt import OdtEventKind
 from twinscope.twin.scene import Scene, load_scene
@@ -454,11 +454,9 @@ def replay_trial(
         subjects[trial.participant] = store.add_subject(
             session_id, trial.participant, trial.group, {"log_root": str(trial.folder.parent.parent)}
         )
-    with store.begin_trial(
-        session_id, subjects[trial.participant], benchmark=trial.benchmark, assist=trial.assist,
-        trainee=trial.participant, seed=REPLAY_SEED, scene=scene, trial_index=trial.trial_index,
-        synthetic=False, columns=SERIES_COLUMNS,
-    ) as handle:  # fmt: skip
+    with begin_stored_trial(
+        store, session_id, subjects[trial.participant], loop.spec, trial_index=trial.trial_index, synthetic=False
+    ) as handle:
         summary = _run(loop, handle, end_ticks)
         comparison = compare(motion, command, loop, summary, handle.series)
         metrics = skill_metrics(summary)

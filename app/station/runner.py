@@ -62,7 +62,7 @@ from twinscope.app.operator.hand import HandImpedance
 from twinscope.app.operator.teleop import TeleopParameters, load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
 from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, skill_metrics, warm_up
+from twinscope.app.trials.trial import TrialLoop, TrialSpec, begin_stored_trial, skill_metrics, warm_up
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.odt import INSTRUMENT
 from twinscope.twin.scene import load_scene
@@ -684,17 +684,8 @@ class _Simulation:
             assert loop is not None
             spec = loop.spec
             done = self.store.trials(session_id=self.session_id, subject_id=subject_id, benchmark=spec.benchmark)
-            handle = self.store.begin_trial(  # as `twinscope trial` does, with the subject and its trial index
-                self.session_id,
-                subject_id,
-                benchmark=spec.benchmark,
-                assist=spec.assist,
-                trainee=spec.trainee,
-                seed=spec.seed,
-                scene=spec.scene,
-                trial_index=len(done) + 1,
-                synthetic=settings.operator == "scripted",
-                columns=SERIES_COLUMNS,
+            handle = begin_stored_trial(  # as `twinscope trial` does, with the subject and its trial index
+                self.store, self.session_id, subject_id, spec, trial_index=len(done) + 1, synthetic=settings.operator == "scripted"
             )
         except StoreError as exc:
             self._send("refused", client=client, message=f"the trial was not started: {exc}")

@@ -498,6 +498,24 @@ def skill_metrics(summary: Mapping[str, Any]) -> dict[str, float]:
     return {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
 
 
+def begin_stored_trial(
+    store: TrialStore, session_id: int, subject_id: int | None, spec: TrialSpec, *, trial_index: int | None, synthetic: bool
+) -> TrialHandle:
+    """The store's row for a trial of this spec (:meth:`TrialStore.begin_trial`), its series the trial loop's columns."""
+    return store.begin_trial(
+        session_id,
+        subject_id,
+        benchmark=spec.benchmark,
+        assist=spec.assist,
+        trainee=spec.trainee,
+        seed=spec.seed,
+        scene=spec.scene,
+        trial_index=trial_index,
+        synthetic=synthetic,
+        columns=SERIES_COLUMNS,
+    )
+
+
 def run_and_store(
     store: TrialStore,
     session_id: int,
@@ -512,18 +530,7 @@ def run_and_store(
     `extra` fields are added to the stored summary.
     """
     loop = TrialLoop(spec)
-    with store.begin_trial(
-        session_id,
-        subject_id,
-        benchmark=spec.benchmark,
-        assist=spec.assist,
-        trainee=spec.trainee,
-        seed=spec.seed,
-        scene=spec.scene,
-        trial_index=trial_index,
-        synthetic=True,
-        columns=SERIES_COLUMNS,
-    ) as handle:
+    with begin_stored_trial(store, session_id, subject_id, spec, trial_index=trial_index, synthetic=True) as handle:
         summary = {**loop.run(handle), **(extra or {})}
         handle.finish(summary["outcome"], summary, skill_metrics(summary))
     return {"trial_id": handle.trial_id, **summary}
