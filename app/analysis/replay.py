@@ -63,7 +63,7 @@ from twinscope.app.analysis.session_estimate import (
     session_path,
 )
 from twinscope.app.trials.store import TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, skill_metrics
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, begin_stored_trial, skill_metrics
 from twinscope.fixtures import PathParams, PathTracker, path_force
 from twinscope.scope.parametrize import FixtureFactory, fixture_curve
 from twinscope.scope.sct import Benchmark, FixtureSpec, load_benchmark
@@ -640,11 +640,9 @@ def replay_trial(
         subjects[trial.participant] = store.add_subject(
             session_id, trial.participant, trial.group, {"log_root": str(trial.folder.parent.parent)}
         )
-    with store.begin_trial(
-        session_id, subjects[trial.participant], benchmark=trial.benchmark, assist=trial.assist,
-        trainee=trial.participant, seed=REPLAY_SEED, scene=scene, trial_index=trial.trial_index,
-        synthetic=False, columns=SERIES_COLUMNS,
-    ) as handle:  # fmt: skip
+    with begin_stored_trial(
+        store, session_id, subjects[trial.participant], loop.spec, trial_index=trial.trial_index, synthetic=False
+    ) as handle:
         summary = _run(loop, handle, end_ticks)
         comparison = compare(prepared, summary, handle.series)
         metrics = skill_metrics(summary)
