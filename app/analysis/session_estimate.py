@@ -283,7 +283,7 @@ class SessionPath:
     offset_xy: tuple[float, float]
     source: Literal["session", "scene"]  # the session's other trials' logged closest points, or the scene's curve (none logged)
     trials: tuple[str, ...]  # the trials whose points placed it
-    residual_rms: float | None  # [m] of those points from the moved curve
+    residual_rms: float | None  # [m] of the pooled points (the scene's curve sampled, and those) from the pooled curve
 
     def as_dict(self) -> dict[str, Any]:
         rms = None if self.residual_rms is None else self.residual_rms * 1e3
