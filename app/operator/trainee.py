@@ -78,7 +78,10 @@ law as a person's hand in the browser station; device frame, at the handle origi
 and the TCP by s F / K before the visual servo reacts. The set point lets a steady push lead instead
 of holding against it: the offset also follows the handle, d offset / dt = ``guidance_yield``
 (p_handle - p_intent), so at frequencies below the yield rate the hand gives way to a fixture
-instead of fighting it; without a rendered force the term does almost nothing. Tremor is
+instead of fighting it; without a rendered force the term does almost nothing. It gives way
+sideways and ahead, never back against the planned motion: a person guided along a path keeps
+pressing on along it (the logged follow_path forces of 11-25 N did not stop the participants at
+their path speed), where a set point yielding in every direction stalls the tool behind the plan. Tremor is
 band-limited noise (a resonator at ``tremor_frequency``, ``tremor_bandwidth`` wide, RMS
 ``tremor_amplitude`` per axis of the intent). Drift is a smoothed Ornstein-Uhlenbeck offset (time
 constant ``drift_time_constant``, stationary std per axis ``drift_amplitude`` on gross moves and

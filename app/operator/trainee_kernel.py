@@ -219,7 +219,12 @@ def hand_intent(trainee: np.ndarray, T_device_handle: np.ndarray, row: int, t: f
     h.v_intent[0], h.v_intent[1], h.v_intent[2] = c0 + (t0 - p0) / dt, c1 + (t1 - p1) / dt, c2 + (t2 - p2) / dt
     if not clutch.pressed:  # a steady push on the handle moves the hand's set point with it
         k, T = h.yield_per_tick, T_device_handle
-        offset[0], offset[1], offset[2] = o0 + k * (T[0, 3] - i0), o1 + k * (T[1, 3] - i1), o2 + k * (T[2, 3] - i2)
+        y0, y1, y2 = k * (T[0, 3] - i0), k * (T[1, 3] - i1), k * (T[2, 3] - i2)
+        # but not back against the planned motion: the hand keeps pressing on along its way
+        back, speed2 = y0 * c0 + y1 * c1 + y2 * c2, c0 * c0 + c1 * c1 + c2 * c2
+        if back < 0.0 and speed2 > 0.0:
+            y0, y1, y2 = y0 - back / speed2 * c0, y1 - back / speed2 * c1, y2 - back / speed2 * c2
+        offset[0], offset[1], offset[2] = o0 + y0, o1 + y1, o2 + y2
     return _grip_at(h.grip, t)
 
 
