@@ -367,6 +367,32 @@ def test_a_yielding_hand_lets_a_steady_push_lead_the_tcp(scene: Scene, device: D
     assert deflections[2.0] > 0.5  # the yielding hand lets it lead, the servo holds it within a spring's give
 
 
+def test_the_set_point_gives_way_sideways_but_not_back_against_the_planned_motion() -> None:
+    rng = np.random.default_rng(11)
+    trainee = _random_record(kernel.TRAINEE, rng)
+    trainee[0]["clutch"]["pressed"] = False
+    trainee[0]["dt"], trainee[0]["yield_per_tick"] = 0.001, 0.002
+    plan = _Submovements(trainee["plan"], [0.3, -0.4, 0.2])
+    plan.add(0.5, 2.0, [0.02, 0.0, 0.0])  # moving along world x at plan time 1 s
+    probe = trainee.copy()
+    kernel.hand_intent(probe, np.eye(4), 0, 1.25, 1.0)
+    intent, ahead = probe[0]["p_intent"].copy(), probe[0]["R_device_world_scaled"] @ probe[0]["v_plan"]
+    ahead /= np.linalg.norm(ahead)
+    side = np.cross(ahead, [0.0, 0.0, 1.0] if abs(ahead[2]) < 0.9 else [1.0, 0.0, 0.0])
+    side /= np.linalg.norm(side)
+    moved = {}
+    for name, lead in {"behind": -ahead, "beside": side, "ahead": ahead}.items():
+        run = trainee.copy()
+        kernel.hand_intent(run, homogeneous(np.eye(3), intent + 0.01 * lead), 0, 1.25, 1.0)
+        still = trainee.copy()  # the handle at the intent: no push
+        kernel.hand_intent(still, homogeneous(np.eye(3), intent), 0, 1.25, 1.0)
+        moved[name] = run[0]["offset"] - still[0]["offset"]
+    k = 0.002
+    np.testing.assert_allclose(moved["behind"], 0.0, atol=1e-15)  # a push against the motion does not move the set point back
+    np.testing.assert_allclose(moved["beside"], 0.01 * k * side, rtol=1e-9)
+    np.testing.assert_allclose(moved["ahead"], 0.01 * k * ahead, rtol=1e-9)
+
+
 def _run_until_carrying(loop: ClosedLoop) -> None:
     """Run until the trainee carries the ring (its transport phase), at most 40 s."""
     while loop.trainee.phase is not Phase.TRANSPORT and loop.t < 40.0:
@@ -452,6 +478,25 @@ def test_a_gross_move_starts_from_where_the_tcp_is_seen(scene: Scene, device: De
     grasped = round(next(t for t, phase in loop.phases if phase is Phase.LIFT) / DT)
     assert min(p[0] for p in loop.tcp[grasped:lifted]) - loop.tcp[grasped][0] < -0.004  # [m] the hand gave way in the lift
     assert abs(loop.tcp[-1][0] - start[0]) < 0.002  # [m] perception noise; planned from the plan: the error above
+
+
+def test_on_the_path_the_eye_waits_for_a_tool_held_back(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
+    """A steady push back along the path (world -x, 4 N) holds the tool: the plan waits while the tool
+    lags more than a path step behind it beyond the deadband, instead of running on, and the tool still
+    gets along the path (the hand does not give way back against its motion)."""
+    params = TraineeParameters.from_preset("intermediate", overrides={"misjudged_grasp_probability": 0.0})
+    hold = np.zeros(6)
+    hold[:3] = station.R_world_device.T @ np.array([-4.0, 0.0, 0.0])
+    loop = ClosedLoop.start(scene, params, 2, 0, with_robot=False, device=device, station=station)
+    while loop.trainee.phase is not Phase.FOLLOW_PATH and loop.t < 60.0:
+        loop.run(0.01)
+    x_start, leads = loop.tcp[-1][0], []
+    for _ in range(400):  # 4 s
+        loop.run(0.01, rendered=lambda t: hold)
+        leads.append(loop.trainee.p_world_plan[0] - loop.tcp[-1][0])
+    assert loop.trainee.phase is Phase.FOLLOW_PATH
+    assert max(leads[200:]) < max(leads[:100])  # the plan's lead does not grow while the tool is held
+    assert loop.tcp[-1][0] - x_start > 0.005  # [m] held back, it still gets along the path
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -636,7 +681,12 @@ def test_the_compiled_hand_intent_is_the_models_arithmetic(clutching: bool) -> N
         base, v_base = R @ p_plan + offset, R @ v_plan
     intent = base + drift + tremor
     if not clutching:
-        offset = offset + before["yield_per_tick"] * (T_device_handle[:3, 3] - intent)
+        give = before["yield_per_tick"] * (T_device_handle[:3, 3] - intent)
+        heading = v_base if v_base.any() else before["press_on"]  # the planned motion, else the way it presses on
+        back = give @ heading
+        if back < 0.0:  # never back against where the hand is heading
+            give = give - back / (heading @ heading) * heading
+        offset = offset + give
     sg, dsg = _min_jerk_reference(np.array([(t - 1.0) / 0.5]))
     span = grip["end_angle"] - grip["start_angle"]
 
