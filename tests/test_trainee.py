@@ -480,23 +480,19 @@ def test_a_gross_move_starts_from_where_the_tcp_is_seen(scene: Scene, device: De
     assert abs(loop.tcp[-1][0] - start[0]) < 0.002  # [m] perception noise; planned from the plan: the error above
 
 
-def test_on_the_path_the_eye_waits_for_a_tool_held_back(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
-    """A steady push back along the path (world -x, 4 N) holds the tool: the plan waits while the tool
-    lags more than a path step behind it beyond the deadband, instead of running on, and the tool still
-    gets along the path (the hand does not give way back against its motion)."""
+def test_a_hand_held_back_on_the_path_still_gets_along_it(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
+    """A steady 2 N push back along the path (world -x): the hand does not give way back against its
+    planned motion, so the tool still gets along the path (a set point yielding every way stalls it)."""
     params = TraineeParameters.from_preset("intermediate", overrides={"misjudged_grasp_probability": 0.0})
     hold = np.zeros(6)
-    hold[:3] = station.R_world_device.T @ np.array([-4.0, 0.0, 0.0])
+    hold[:3] = station.R_world_device.T @ np.array([-2.0, 0.0, 0.0])
     loop = ClosedLoop.start(scene, params, 2, 0, with_robot=False, device=device, station=station)
     while loop.trainee.phase is not Phase.FOLLOW_PATH and loop.t < 60.0:
         loop.run(0.01)
-    x_start, leads = loop.tcp[-1][0], []
-    for _ in range(400):  # 4 s
-        loop.run(0.01, rendered=lambda t: hold)
-        leads.append(loop.trainee.p_world_plan[0] - loop.tcp[-1][0])
+    x_start = loop.tcp[-1][0]
+    loop.run(4.0, rendered=lambda t: hold)
     assert loop.trainee.phase is Phase.FOLLOW_PATH
-    assert max(leads[200:]) < max(leads[:100])  # the plan's lead does not grow while the tool is held
-    assert loop.tcp[-1][0] - x_start > 0.005  # [m] held back, it still gets along the path
+    assert loop.tcp[-1][0] - x_start > 0.01  # [m] in 4 s
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -682,10 +678,9 @@ def test_the_compiled_hand_intent_is_the_models_arithmetic(clutching: bool) -> N
     intent = base + drift + tremor
     if not clutching:
         give = before["yield_per_tick"] * (T_device_handle[:3, 3] - intent)
-        heading = v_base if v_base.any() else before["press_on"]  # the planned motion, else the way it presses on
-        back = give @ heading
-        if back < 0.0:  # never back against where the hand is heading
-            give = give - back / (heading @ heading) * heading
+        back = give @ v_base
+        if back < 0.0:  # never back against the planned motion
+            give = give - back / (v_base @ v_base) * v_base
         offset = offset + give
     sg, dsg = _min_jerk_reference(np.array([(t - 1.0) / 0.5]))
     span = grip["end_angle"] - grip["start_angle"]

@@ -77,6 +77,11 @@ PAD = "pad"
 TABLE = "table"  # under the pad; not an object of SCOPE's (it is in no SCT)
 JAW_JOINTS = ("jaw_upper", "jaw_lower")  # the gripper opening is q_upper - q_lower, as in the RDT
 _MAX_COMPOUND_CHILDREN = 16  # PyBullet silently drops the children of a compound shape beyond this
+# A held ring is carried by hand only when the clevis ended its step farther than this from its
+# command [m] (or turned by more than CARRY_SLACK / 10 mm, quaternion test): free in the air it ends
+# within about 0.4 um, and the constraint alone keeps the ring with it.
+CARRY_SLACK = 1e-6
+_CARRY_DOT = math.cos(0.5 * CARRY_SLACK / 0.01)
 
 SEMANTIC_STATES: dict[str, Literal["ring", "instrument"]] = {
     "ring_on_pad": "ring",
@@ -803,9 +808,15 @@ class ObjectTwin:
 
         Each step starts the clevis at its commanded pose; pressed onto the pad or a pin it ended the
         last one short of it, and a held ring moved by the constraint alone would lag that reset, the
-        lag read as a slip in the grasp.
+        lag read as a slip in the grasp. A clevis that ended within CARRY_SLACK of its command needs none.
         """
-        self._api.reset_base(state.body, *carried_pose(self._start, *self._base_pose(self._instrument), *self._base_pose(state.body)))
+        position, xyzw = clevis = self._base_pose(self._instrument)
+        (x, y, z), q = self._start_bullet
+        dx, dy, dz = position[0] - x, position[1] - y, position[2] - z
+        dot = abs(xyzw[0] * q[0] + xyzw[1] * q[1] + xyzw[2] * q[2] + xyzw[3] * q[3])
+        if dx * dx + dy * dy + dz * dz <= CARRY_SLACK * CARRY_SLACK and dot >= _CARRY_DOT:
+            return
+        self._api.reset_base(state.body, *carried_pose(self._start, *clevis, *self._base_pose(state.body)))
 
     def _forget(self) -> None:
         """Drop what was read from the physics since it last changed."""

@@ -421,7 +421,6 @@ class ScriptedTrainee:
         # Views of the record's parts that the decisions below set.
         self._tremor, self._drift, self._grip_move, self._clutch = record["tremor"], record["drift"], record["grip"], record["clutch"]
         self._offset, self._offset_rate, self._noise = record["offset"], record["offset_rate"], record["noise"]
-        self._press_on = record["press_on"]
         self._p_plan, self._p_intent, self._v_intent = record["p_plan"], record["p_intent"], record["v_intent"]
         self._hand = HandImpedance.of(params)
         self._workspace_radius = device.translation.workspace_radius
@@ -480,7 +479,7 @@ class ScriptedTrainee:
         self._tick = 0
         self._plan = _Submovements(self._record["plan"], p_tcp)
         record = self._record
-        record["offset_rate"] = record["v_plan"] = record["v_intent"] = record["press_on"] = 0.0
+        record["offset_rate"] = record["v_plan"] = record["v_intent"] = 0.0
         self._tremor["previous"] = self._tremor["older"] = 0.0
         self._drift["value"] = self._drift["source"] = self._drift["gain"] = 0.0
         self._clutch["pressed"], self._clutch["delta"] = False, 0.0
@@ -743,7 +742,6 @@ class ScriptedTrainee:
         if fine and not self._fine:
             self._settle()
         self._phase, self._fine, self._carrying = phase, fine, phase in _CARRYING_PHASES
-        self._press_on[:] = 0.0  # a phase starts at rest; following the path, the hand heads along it
         self._drift["gain"] = self._drift_gain * (prm.fine_drift_amplitude if fine else prm.drift_amplitude)
         self._idle_since = self._plan_t
         match phase:
@@ -884,10 +882,9 @@ class ScriptedTrainee:
             return
         here = self._path_index * prm.path_step
         tangent = _sub(self._path_point(here + prm.path_step), self._path_point(here))
-        self._press_on[:] = self._to_device(tangent, offset=False)
         lag = sum(e * d for e, d in zip(self._servo_error(frame), tangent, strict=True)) / max(_norm(tangent), 1e-9)
         if lag > prm.path_step:
-            return  # the tool lags behind along the path: the eye waits for it, the hand pressing on
+            return  # the tool lags behind along the path: the eye waits for it before drawing on
         self._path_index += 1
         target = self._over_pins(self._seen_target(self._path_point(self._path_index * prm.path_step), frame))
         self._plan.add(self._plan_t, 2.0 * period, _sub(target, self._plan.end()))

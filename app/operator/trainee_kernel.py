@@ -80,7 +80,6 @@ TRAINEE = np.dtype(
         ("yield_per_tick", _F8),  # guidance_yield dt: the share of the handle's lead the set point takes per tick
         ("offset", _F8, (3,)),  # device position of the internal model's origin [m]
         ("offset_rate", _F8, (3,)),  # d offset / dt of the visual servo, device [m/s]
-        ("press_on", _F8, (3,)),  # device direction the hand presses on toward while its plan waits (0: at rest)
         ("tremor", TREMOR),
         ("drift", DRIFT),
         ("grip", GRIP_MOVE),  # the grip's current minimum-jerk move
@@ -221,15 +220,10 @@ def hand_intent(trainee: np.ndarray, T_device_handle: np.ndarray, row: int, t: f
     if not clutch.pressed:  # a steady push on the handle moves the hand's set point with it
         k, T = h.yield_per_tick, T_device_handle
         y0, y1, y2 = k * (T[0, 3] - i0), k * (T[1, 3] - i1), k * (T[2, 3] - i2)
-        # but not back against where the hand is heading (its planned motion, else the way it presses on
-        # while the plan waits): it keeps pressing on along its way
-        u0, u1, u2 = c0, c1, c2
-        if u0 == 0.0 and u1 == 0.0 and u2 == 0.0:
-            press = h.press_on
-            u0, u1, u2 = press[0], press[1], press[2]
-        back, speed2 = y0 * u0 + y1 * u1 + y2 * u2, u0 * u0 + u1 * u1 + u2 * u2
+        # but not back against the planned motion: the hand keeps pressing on along its way
+        back, speed2 = y0 * c0 + y1 * c1 + y2 * c2, c0 * c0 + c1 * c1 + c2 * c2
         if back < 0.0 and speed2 > 0.0:
-            y0, y1, y2 = y0 - back / speed2 * u0, y1 - back / speed2 * u1, y2 - back / speed2 * u2
+            y0, y1, y2 = y0 - back / speed2 * c0, y1 - back / speed2 * c1, y2 - back / speed2 * c2
         offset[0], offset[1], offset[2] = o0 + y0, o1 + y1, o2 + y2
     return _grip_at(h.grip, t)
 
