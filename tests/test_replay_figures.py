@@ -32,10 +32,9 @@ def test_the_replayed_fixture_forces_follow_the_logged_ones(pooled: dict[str, An
     assert benchmark_two and min(benchmark_two) >= 0.75
 
 
-def test_leaving_each_participant_out_keeps_skills_and_rings_and_most_timings(dlr_dataset: Path) -> None:
+def test_leaving_each_participant_out_keeps_skills_rings_and_timings(dlr_dataset: Path) -> None:
     folds = replay_all(dlr_dataset, leave_one_participant_out=True)
     assert set(folds["per_participant"]) == {"VP3", "VP9"}
     assert folds["skill_order_fraction"] >= 0.9
     assert folds["ring_on_pin_fraction"] >= 0.9
-    # issue 19 asks for 0.80: the fold's configured goal pin is the one other participant's (docs/calibration.md#replay)
-    assert folds["transition_timing_fraction"] >= 0.75
+    assert folds["transition_timing_fraction"] >= 0.8
