@@ -171,19 +171,25 @@ def test_grasp_comes_from_contact_of_both_jaws_and_the_held_ring_weighs_on_the_t
     assert context.force == pytest.approx(ring.mass * G, rel=0.01)
 
 
-def test_a_ring_pushed_onto_a_pin_top_turns_in_the_jaws_stays_grasped_and_falls_beside_it_when_let_go(scene: Scene) -> None:
-    twin = DigitalTwin(scene)
+def _press_the_held_ring_onto_the_pin_top(twin: DigitalTwin, scene: Scene) -> ScriptedOperator:
+    """Grasp and lift the ring, carry it with its tube over the goal pin and press it 4 mm past touching the pin's top."""
     operator = _grasp_and_lift(twin, lift=0.025)
     ring, pin = scene.rings[0], scene.pin("goal")
-    odt = twin.objects
-    offset = operator.T[:3, 3] - odt.pose(ring.name)[:3, 3]
+    offset = operator.T[:3, 3] - twin.objects.pose(ring.name)[:3, 3]
     along_tube = np.cross([0.0, 0.0, 1.0], opening_direction(scene))
     over = np.array(pin.base) - ring.major_radius * along_tube + offset  # the pin under the tube
     over[2] = operator.T[2, 3]
     operator.move(over, 0.04)
     push = over.copy()
-    push[2] = pin.base[2] + pin.height + ring.tube_radius + offset[2] - 0.004  # 4 mm past touching the pin top
+    push[2] = pin.base[2] + pin.height + ring.tube_radius + offset[2] - 0.004
     operator.move(push, 0.02)
+    return operator
+
+
+def test_a_ring_pushed_onto_a_pin_top_turns_in_the_jaws_stays_grasped_and_falls_beside_it_when_let_go(scene: Scene) -> None:
+    twin = DigitalTwin(scene)
+    operator = _press_the_held_ring_onto_the_pin_top(twin, scene)
+    ring, odt = scene.rings[0], twin.objects
     assert odt.semantic("ring_grasped", ring.name) is True
     assert not any(e.kind is OdtEventKind.HOLD_BROKEN for e in twin.events)
     tilt = math.degrees(math.acos(odt.pose(ring.name)[2, 2]))
@@ -223,17 +229,8 @@ def test_a_held_ring_pressed_onto_a_pin_top_stays_held_while_pressed(scene: Scen
     """The tube on the pin's top, pressed 4 mm past touching and held there 1.5 s (VP3 held the ring 2.2-4.9 s at
     the pin before letting go)."""
     twin = DigitalTwin(scene)
-    operator = _grasp_and_lift(twin, lift=0.025)
-    ring, pin = scene.rings[0], scene.pin("goal")
-    odt = twin.objects
-    offset = operator.T[:3, 3] - odt.pose(ring.name)[:3, 3]
-    along_tube = np.cross([0.0, 0.0, 1.0], opening_direction(scene))
-    over = np.array(pin.base) - ring.major_radius * along_tube + offset  # the pin under the tube
-    over[2] = operator.T[2, 3]
-    operator.move(over, 0.04)
-    push = over.copy()
-    push[2] = pin.base[2] + pin.height + ring.tube_radius + offset[2] - 0.004
-    operator.move(push, 0.02)
+    operator = _press_the_held_ring_onto_the_pin_top(twin, scene)
+    ring, pin, odt = scene.rings[0], scene.pin("goal"), twin.objects
     operator.wait(1.5)
     assert odt.semantic("ring_grasped", ring.name) is True
     assert not any(e.kind is OdtEventKind.HOLD_BROKEN for e in twin.events)

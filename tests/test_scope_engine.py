@@ -78,11 +78,7 @@ def _walk_to_the_path(engine: ScopeEngine, twin: ScriptedTwin) -> float:
 
 
 def _walk_benchmark_two(engine: ScopeEngine, twin: ScriptedTwin) -> float:
-    t = _walk_to_the_path(engine, twin)
-    t = _run(engine, twin, t, 0.6, dx=0.004)
-    t = _run(engine, twin, t, 0.2, dxy=0.015)
-    t = _run(engine, twin, t, 0.2, dxy=0.002, dz=-0.02)
-    t = _run(engine, twin, t, 0.2, dz=-0.008)
+    t = _walk_to_the_release(engine, twin)
     twin.semantics.update(ring_grasped=False, ring_on_pin="goal")
     return _run(engine, twin, t, 0.5, gripper=0.2, squeeze=0.0)
 
