@@ -20,12 +20,13 @@ def run_demo(seconds: float = 5.0, scene_name: str = "dlr") -> int:
     print(f"twinscope demo: scene {scene.name!r}, {ticks} ticks of {dt * 1e3:.0f} ms")
     print(f"{'t [s]':>6} {'tcp x [m]':>10} {'tcp y [m]':>10} {'tcp z [m]':>10} {'rcm [um]':>9} {'track [um]':>10}")
     worst_rcm = worst_track = 0.0
-    start = scene.path.point(0.0)
+    path = scene.drawn_path("the demo (there and back along it)")
+    start = path.point(0.0)
     for k in range(1, ticks + 1):
         # There and back along the path, starting from the start pose with a smooth blend onto it.
         s = 0.5 - 0.5 * math.cos(2.0 * math.pi * k * dt / seconds)
         blend = min(1.0, k * dt / 0.5)
-        target = (1.0 - blend) * scene.start.T_world_tcp[:3, 3] + blend * scene.path.point(s)
+        target = (1.0 - blend) * scene.start.T_world_tcp[:3, 3] + blend * path.point(s)
         state = robot.step(homogeneous(R_start, np.asarray(target)), scene.start.gripper_angle)
         worst_rcm = max(worst_rcm, state.rcm_error)
         worst_track = max(worst_track, state.tcp_position_error)

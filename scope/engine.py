@@ -142,6 +142,12 @@ class ScopeEngine:
         self.log.clear()
         self._enter(first, first.start, time_s, None)
 
+    def begin_step(self, objects: dict[str, str], time_s: float) -> StateChange | None:
+        """The task's next step: its objects play the roles, and the SCT sequence starts again (logged as a change)."""
+        self.objects = {**self.objects, **objects}
+        first = self.benchmark.sequence[0]
+        return self._enter(first, first.start, time_s, {"task_step": self.objects["ring"]})
+
     # ------------------------------------------------------------------ queries
     @property
     def sct(self) -> Sct:

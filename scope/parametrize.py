@@ -60,7 +60,7 @@ def workspace_limit(scene: Scene) -> WorkspaceLimitParams:
 def fixture_curve(scene: Scene, offset_xy: tuple[float, float] = (0.0, 0.0)) -> Curve:
     """The curve the scene's path fixture pulls toward: its ``[path_fixture]``, else the drawn ``[path]``;
     moved by offset_xy in world x, y [m] (where a session's pad stood)."""
-    path: SinePath | SplinePath = scene.path_fixture or scene.path
+    path: SinePath | SplinePath = scene.path_fixture or scene.drawn_path("a path fixture")
     dx, dy = offset_xy
     if isinstance(path, SinePath):
         path = replace(path, x_start=path.x_start + dx, x_end=path.x_end + dx, y_center=path.y_center + dy)
@@ -113,10 +113,10 @@ class FixtureFactory:
         """With a benchmark, every fixture whose pose does not depend on the context is built now (and checked against the scene)."""
         self.scene = scene
         self._tcp = scene.roles.tcp
-        self._major_radius = scene.ring(scene.roles.ring).major_radius  # [m] of the ring the SCTs' `ring` target is
+        self.ring = scene.roles.steps[0].ring  # the ring playing the SCTs' `ring` role (the task's step sets it)
         self._static: dict[tuple[object, ...], FixtureParams] = {}
         self._built: dict[str, FixtureParams] = {}  # the last state's fixtures by name
-        self._curve = fixture_curve(scene)  # built now, so a curve the kernel cannot hold fails at set-up
+        self._curve = fixture_curve(scene) if scene.path is not None else None  # now: a curve the kernel cannot hold fails at set-up
         for sct in benchmark.sequence if benchmark is not None else ():
             for spec in sct.fixtures.values():
                 if spec.kind != "attractive":
@@ -142,7 +142,7 @@ class FixtureFactory:
             T_world_tar = np.asarray(context.T_world_tar)
             target = T_world_tar[:3, 3]
             if spec.anchor == "target_tube":
-                target = tube_point(T_world_tar, self._major_radius, T_world_tcp)
+                target = tube_point(T_world_tar, self.scene.ring(self.ring).major_radius, T_world_tcp)
             elif spec.anchor == "target_via_reference":
                 reference = np.asarray(context.T_world_ref)[:3, 3]
                 target = target + (T_world_tcp[:3, 3] - reference)
@@ -160,7 +160,7 @@ class FixtureFactory:
     def path(self, spec: FixtureSpec, curve: Curve | None = None) -> PathParams:
         """A path fixture's parameters, on the scene's fixture curve or on `curve`."""
         return PathParams(
-            curve=self._curve if curve is None else curve,
+            curve=curve or self._curve or fixture_curve(self.scene),
             td_af=spec.parameters["td_af"],
             poi=self._tcp,
             **_given(spec, "stiffness", "damping", "axial_scale", "s_f"),

@@ -153,7 +153,8 @@ class Sct:
 class Benchmark:
     number: int
     description: str
-    sequence: tuple[Sct, ...]
+    sequence: tuple[Sct, ...]  # run once per step of the scene's task ([[roles.steps]])
+    along_path: bool = False  # the task, as the trainee is told it: carry the ring along the path drawn on the pad
 
     def sct(self, name: str) -> Sct:
         for sct in self.sequence:
@@ -331,7 +332,9 @@ class _SctFile:
 @dataclass(frozen=True, kw_only=True)
 class _BenchmarkEntry:
     description: str
-    sequence: tuple[str, ...] = parameter(min_items=1)  # SCT names, each a file NAME.toml beside benchmarks.toml
+    sequence: tuple[str, ...] = parameter(min_items=1)  # SCT names, each a file NAME.toml in the `scts` folder
+    scts: Path | None = parameter(asset="sct_set", default=None)  # where the SCT files are (None: beside benchmarks.toml)
+    along_path: bool = False
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -472,13 +475,14 @@ def load_benchmarks(name_or_path: str | Path = "dlr") -> dict[int, Benchmark]:
             raise SctError(
                 f"{where(path, ('benchmark', key))} is not a benchmark number; benchmarks are numbered [benchmark.1], [benchmark.2], ..."
             )
+        files = entry.scts or folder
         scts = tuple(
-            load_sct(folder / f"{name}.toml", known_scts=entry.sequence) for name in entry.sequence
+            load_sct(files / f"{name}.toml", known_scts=entry.sequence) for name in entry.sequence
         )  # hand-overs stay in the benchmark
         for name, sct in zip(entry.sequence, scts, strict=True):
             if sct.name != name:
                 raise SctError(f"{sct.source.name}: [sct.name] is {sct.name!r} but the file is listed as {name!r} in benchmarks.toml")
-        benchmarks[int(key)] = Benchmark(number=int(key), description=entry.description, sequence=scts)
+        benchmarks[int(key)] = Benchmark(number=int(key), description=entry.description, sequence=scts, along_path=entry.along_path)
     return benchmarks
 
 

@@ -75,7 +75,7 @@ BAD_FILES = [
     ("scene", "wrong type", "radius = 0.003", 'radius = "3 mm"', "FILE: [pins[0].radius] must be a finite number > 0.0 m, got '3 mm'"),
     ("scene", "out of range", "contact_stiffness = 3000.0", "contact_stiffness = -3000.0",
      "FILE: [pad.contact_stiffness] must be a finite number > 0.0 N/m, got -3000.0"),
-    ("scene", "unknown role", 'goal_pin = "goal"', 'goal_pin = "gaol"', "FILE: [roles.goal_pin] is 'gaol'; valid choices are: goal, left, right"),
+    ("scene", "unknown role", 'goal_pin = "goal"', 'goal_pin = "gaol"', "FILE: [roles.steps[0].goal_pin] is 'gaol'; valid choices are: goal, left, right"),
     ("scene", "unknown robot", 'urdf = "mirosurge"', 'urdf = "mirosurg"',
      "FILE: [robot.urdf] is 'mirosurg', which is no shipped robot (mirosurge); a path relative to FILE works too"),
     # an SCT file
@@ -192,23 +192,23 @@ def test_the_shipped_names_are_the_files_in_the_asset_folders() -> None:
     def stems(folder: str, suffix: str) -> list[str]:
         return sorted(name.removesuffix(suffix) for name in os.listdir(ASSETS / folder) if name.endswith(suffix))
 
-    assert scene_names() == stems("scenes", ".toml") == ["dlr"]
+    assert scene_names() == stems("scenes", ".toml") == ["dlr", "peg_transfer"]
     assert assets.names("robot") == stems("robots", ".urdf") == ["mirosurge"]
     assert assets.names("device") == ["sigma7"] and assets.names("teleop") == ["dlr"] and assets.names("trainees") == ["dlr"]
     assert assets.names("cohort") == assets.names("workload") == assets.names("study") == ["dlr"]
-    assert sct_set_names() == ["dlr"] and (sct_folder() / "benchmarks.toml").is_file()
+    assert sct_set_names() == ["dlr", "peg_transfer"] and (sct_folder() / "benchmarks.toml").is_file()
 
 
 @pytest.mark.parametrize(
     ("load", "label", "shipped"),
     [
-        (load_scene, "scene", "dlr"),
+        (load_scene, "scene", "dlr, peg_transfer"),
         (load_device, "device", "sigma7"),
         (load_teleop, "teleoperation preset", "dlr"),
         (load_cohort, "cohort model", "dlr"),
         (workload_model, "workload model", "dlr"),
         (study_file, "study facts file", "dlr"),
-        (lambda name: load_benchmark(1, name), "SCT set", "dlr"),
+        (lambda name: load_benchmark(1, name), "SCT set", "dlr, peg_transfer"),
         (trainee_presets, "trainee preset file", "dlr"),
     ],
 )

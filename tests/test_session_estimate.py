@@ -43,7 +43,7 @@ def _events(
 
 
 def _grasp_height(scene: Scene) -> float:
-    return scene.pad.top_z + scene.ring(scene.roles.ring).tube_radius + 0.0005  # the TCP 0.5 mm above the tube's centre
+    return scene.pad.top_z + scene.ring(scene.roles.steps[0].ring).tube_radius + 0.0005  # the TCP 0.5 mm above the tube's centre
 
 
 def test_a_release_below_the_grasp_is_raised_by_what_the_ring_would_sink(scene: Scene) -> None:
@@ -70,7 +70,7 @@ def test_a_release_from_above_keeps_the_grasp_shift(scene: Scene) -> None:
 
 
 def test_the_session_pin_leaves_the_trial_out_and_the_flags_name_the_outliers(scene: Scene) -> None:
-    major = scene.ring(scene.roles.ring).major_radius
+    major = scene.ring(scene.roles.steps[0].ring).major_radius
     z = _grasp_height(scene)
     pin = np.array([0.402, -0.383])  # where this session's pin stood, 2 mm from the scene's
     # each implied pin = the ring's centre at the release = the TCP there + one major radius in +x
@@ -85,12 +85,12 @@ def test_the_session_pin_leaves_the_trial_out_and_the_flags_name_the_outliers(sc
     axes = {e.name: (np.array([0.3259, -0.3810]), np.array([0.4011, -0.3830])) for e in session}
     good = estimate_trial(session[0], session, scene, fixture_axes=axes)
     assert good.model.ring_xy == pytest.approx((0.3259, -0.3810)) and good.model.trials == ("VP0_with_2", "VP0_with_3", "VP0_with_4")
-    goal = scene.pin(scene.roles.goal_pin).base
+    goal = scene.pin(scene.roles.steps[0].goal_pin).base
     assert good.model.tcp_to_held_ring == pytest.approx((goal[0] - 0.4011, goal[1] + 0.3830))  # the place axis is the pin plus minus that
     assert good.pin.source == "session" and good.pin.trials == ("VP0_with_2", "VP0_with_3", "VP0_with_4")
     assert good.pin.inliers == 2
     assert math.dist(good.pin.xy, pin) < 0.001
-    np.testing.assert_allclose(good.shift_xy, np.asarray(scene.pin(scene.roles.goal_pin).base[:2]) - good.pin.xy)
+    np.testing.assert_allclose(good.shift_xy, np.asarray(scene.pin(scene.roles.steps[0].goal_pin).base[:2]) - good.pin.xy)
     assert good.flags == ()
     outlier = estimate_trial(session[3], session, scene, fixture_axes=axes)
     assert outlier.implied_pin_xy is not None

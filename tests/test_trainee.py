@@ -121,7 +121,8 @@ class ClosedLoop:
         device: DeviceParameters,
         station: TeleopParameters,
     ) -> ClosedLoop:
-        trainee = ScriptedTrainee(params, scene, benchmark, np.random.default_rng(seed), mapping=station, device=device)
+        along_path = benchmark == 2  # benchmark two: carry the ring along the drawn path
+        trainee = ScriptedTrainee(params, scene, along_path, np.random.default_rng(seed), mapping=station, device=device)
         loop = cls(
             trainee,
             VirtualDevice(device, DT),
@@ -141,7 +142,7 @@ class ClosedLoop:
         return loop
 
     def observation(self) -> Observation:
-        return Observation(self.t, self.T_world_tcp, self.gripper_angle, self.ring.T_world_ring)
+        return Observation(self.t, self.T_world_tcp, self.gripper_angle, {self.ring.ring.name: self.ring.T_world_ring})
 
     def run(self, seconds: float, rendered: Callable[[float], np.ndarray | None] = lambda t: None) -> None:
         """Up to `seconds` of ticks; stops early once the trainee is done. `rendered(t)`: wrench on the handle."""
@@ -215,12 +216,6 @@ def test_an_out_of_range_override_names_the_parameter_and_unit() -> None:
         TraineeParameters.from_preset("expert", overrides={"tremor_frequency": 45.0})
     with pytest.raises(ParameterError, match=r"TraineeParameters.peak_speed must be a finite number in \(0.0, 1.0\] m/s, got nan"):
         TraineeParameters.from_preset("expert", overrides={"peak_speed": math.nan})
-
-
-def test_a_broken_benchmark_is_rejected(scene: Scene, device: DeviceParameters, station: TeleopParameters) -> None:
-    with pytest.raises(UnknownNameError, match="unknown benchmark '3'; valid benchmarks are: 1, 2"):
-        params = TraineeParameters.from_preset("expert")
-        ScriptedTrainee(params, scene, 3, np.random.default_rng(0), mapping=station, device=device)  # type: ignore[arg-type]
 
 
 # ------------------------------------------------------------------------------ randomness

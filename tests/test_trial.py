@@ -86,8 +86,12 @@ def test_the_same_spec_gives_the_same_trial() -> None:
 def test_unknown_names_list_the_valid_choices() -> None:
     with pytest.raises(UnknownNameError, match=r"unknown trainee 'surgeon'; valid trainees are: .*novice"):
         TrialSpec(benchmark=1, assist=True, trainee="surgeon", seed=0)
-    with pytest.raises(UnknownNameError, match="unknown scene 'or'; valid scenes are: dlr"):
+    with pytest.raises(UnknownNameError, match="unknown scene 'or'; valid scenes are: dlr, peg_transfer"):
         TrialSpec(benchmark=1, assist=True, trainee="novice", seed=0, scene="or")
+    with pytest.raises(UnknownNameError, match=r"unknown benchmark '3'; valid benchmarks are: 1, 2 \(of SCT set dlr\)"):
+        TrialSpec(benchmark=3, assist=True, trainee="novice", seed=0)
+    with pytest.raises(UnknownNameError, match=r"unknown benchmark '2'; valid benchmarks are: 1 \(of SCT set peg_transfer\)"):
+        TrialSpec(benchmark=2, assist=True, trainee="novice", seed=0, scene="peg_transfer")
 
 
 def test_trial_command_prints_the_contract_fields(tmp_path: Path) -> None:

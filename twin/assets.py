@@ -78,4 +78,15 @@ def locate(kind: str, name_or_path: str | Path) -> Path:
     return path
 
 
-__all__ = ["KINDS", "AssetKind", "is_name", "locate", "names"]
+def shown(kind: str, name_or_path: str | Path) -> str:
+    """How messages and records name an asset: a shipped one by its name, anything else by its path."""
+    if isinstance(name_or_path, str) and is_name(name_or_path):
+        return name_or_path
+    path = Path(name_or_path).resolve()
+    shipped = _folder(kind).resolve()
+    if path.parent == shipped and path.name.removesuffix(KINDS[kind].suffix) in names(kind):
+        return path.name.removesuffix(KINDS[kind].suffix)
+    return str(path)
+
+
+__all__ = ["KINDS", "AssetKind", "is_name", "locate", "names", "shown"]

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -20,7 +20,7 @@ import numpy as np
 
 from twinscope.twin import assets
 from twinscope.twin.config import Declaration, check_ranges, check_value, parameter, read_asset
-from twinscope.twin.errors import ParameterError, UnknownNameError
+from twinscope.twin.errors import AssetError, ParameterError, UnknownNameError
 
 Vector3 = tuple[float, float, float]
 _POSITION = Declaration(unit="m")
@@ -32,6 +32,7 @@ class SceneInfo:
 
     name: str
     description: str
+    sct: Path = parameter(asset="sct_set", default=Path("dlr"))  # the SCT set: a shipped one's name, or a folder beside this file
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -234,16 +235,27 @@ class LogFrames:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Roles:
-    """Which robot frame and which scene objects play the SCT roles (paper 001, Table 2)."""
+class TaskStep:
+    """One step of the task (``[[roles.steps]]``): the objects playing the SCT roles while it lasts."""
 
-    tcp: str  # the robot frame SCOPE measures from
     ring: str  # the ring to move
     goal_pin: str  # the pin it goes on
 
-    def objects(self) -> dict[str, str]:
-        """Role -> name in the twin, as the SCOPE engine takes it."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+@dataclass(frozen=True, kw_only=True)
+class Roles:
+    """Which robot frame and which scene objects play the SCT roles (paper 001, Table 2), step by step.
+
+    A task moves the rings one after another: step k's ring onto step k's goal pin, each step through
+    the whole SCT sequence of the benchmark.
+    """
+
+    tcp: str  # the robot frame SCOPE measures from
+    steps: tuple[TaskStep, ...] = parameter(min_items=1)
+
+    def objects(self, step: int = 0) -> dict[str, str]:
+        """Role -> name in the twin during a step, as the SCOPE engine takes it."""
+        return {"tcp": self.tcp, "ring": self.steps[step].ring, "goal_pin": self.steps[step].goal_pin}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -260,7 +272,7 @@ class Scene:
     table: Table | None = None  # without one, what falls off the pad falls forever
     pins: tuple[Pin, ...] = parameter(min_items=1)
     rings: tuple[Ring, ...] = parameter(min_items=1)
-    path: SinePath
+    path: SinePath | None = None  # the path drawn on the pad for tasks along it (benchmark two); None: the scene has none
     path_fixture: SinePath | SplinePath | None = None  # the curve the path fixture pulls toward (None: `path`)
     roles: Roles
     logs: LogFrames = LogFrames()  # identity when absent
@@ -274,21 +286,34 @@ class Scene:
             raise ParameterError(
                 f"{list(self.table.size)} is smaller than the pad {list(self.pad.size)} it carries", owner="Scene", field="table.size"
             )
+        if self.path is None and self.path_fixture is not None:
+            raise ParameterError(
+                "is given, but [path] is not: the path fixture pulls toward a drawn path's curve", owner="Scene", field="path_fixture"
+            )
         roles = self.roles
         if roles.tcp != self.robot.tcp_frame:
             raise ParameterError(
                 f"is {roles.tcp!r}; it must be the robot's tcp_frame {self.robot.tcp_frame!r}", owner="Scene", field="roles.tcp"
             )
-        for role, value, valid in (
-            ("ring", roles.ring, [r.name for r in self.rings]),
-            ("goal_pin", roles.goal_pin, [p.name for p in self.pins]),
-        ):
-            if value not in valid:
-                raise ParameterError(f"is {value!r}; valid choices are: {', '.join(valid)}", owner="Scene", field=f"roles.{role}")
+        for index, step in enumerate(roles.steps):
+            for role, value, valid in (
+                ("ring", step.ring, [r.name for r in self.rings]),
+                ("goal_pin", step.goal_pin, [p.name for p in self.pins]),
+            ):
+                if value not in valid:
+                    raise ParameterError(
+                        f"is {value!r}; valid choices are: {', '.join(valid)}", owner="Scene", field=f"roles.steps[{index}].{role}"
+                    )
 
     @property
     def name(self) -> str:
         return self.info.name
+
+    def drawn_path(self, purpose: str) -> SinePath:
+        """The path drawn on the pad; a scene without one raises :class:`AssetError` saying what needed it."""
+        if self.path is None:
+            raise AssetError(f"{self.source.name}: has no [path] table; {purpose} needs the path drawn on the pad")
+        return self.path
 
     def pin(self, name: str) -> Pin:
         for pin in self.pins:

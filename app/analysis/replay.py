@@ -586,9 +586,9 @@ def prepare(
     # TrialLoop places the ring at the scene's start with a seeded jitter; a replay puts it where this trial's was.
     T_ring = np.eye(4)
     T_ring[:2, 3] = np.add(estimate.ring_xy, estimate.shift_xy)
-    T_ring[2, 3] = layout.ring(layout.roles.ring).center[2]
+    T_ring[2, 3] = layout.ring(layout.roles.steps[0].ring).center[2]
     loop.twin.reset(*command.command(0.0), T_world_rings={loop.ring: T_ring}, model=ConfiguredLayout(estimate, loop.ring, loop.goal_pin))
-    loop.ring_start = T_ring
+    loop.ring_starts = {loop.ring: T_ring}
     path_spec = path_fixture_spec(loop.benchmark)
     path = path_params = None
     if path_spec is not None:
@@ -707,7 +707,7 @@ def compare(prepared: Prepared, summary: dict[str, Any], series: Any) -> dict[st
         "assist": trial.assist,
         "trial_index": trial.trial_index,
         "duration_s": motion.duration_s,
-        "ring_start": {"position": loop.ring_start[:3, 3].tolist()},  # in the twin: estimate.ring_xy moved by shift_xy
+        "ring_start": {"position": loop.ring_starts[loop.ring][:3, 3].tolist()},  # in the twin: estimate.ring_xy moved by shift_xy
         "z_offset_mm": estimate.height.grasp_shift * 1e3,
         "estimate": {**estimate.as_dict(), "session_path": None if prepared.path is None else prepared.path.as_dict()},
         "outcome": summary["outcome"],
@@ -767,7 +767,9 @@ class _Fold:
 
 def _folds(root: Path, participants: Sequence[str], scene: str, leave_one_out: bool) -> dict[str, _Fold]:
     layout = load_scene(scene)
-    shipped = _Fold(pin_xy=tuple(layout.pin(layout.roles.goal_pin).base[:2]), model_pin_xy=None, scene={"source": f"scene {scene}"})  # type: ignore[arg-type]
+    shipped = _Fold(
+        pin_xy=tuple(layout.pin(layout.roles.steps[0].goal_pin).base[:2]), model_pin_xy=None, scene={"source": f"scene {scene}"}
+    )  # type: ignore[arg-type]
     if not leave_one_out:
         return dict.fromkeys(participants, shipped)
     folds = {}

@@ -289,7 +289,7 @@ def estimate_scene(
     participants: only their trials (default: all); fit_tcp_yaw False keeps the template's ``[logs] tcp_yaw``.
     """
     scene = load_scene(template)
-    ring = scene.ring(scene.roles.ring)
+    ring = scene.ring(scene.roles.steps[0].ring)
     events: list[TrialEvents] = []
     paths: list[PathSamples] = []
     skipped: list[tuple[str, str]] = []
@@ -332,7 +332,7 @@ def estimate_scene(
     centers = {e.name: ring_start_xy(e, tcp_yaw, ring.major_radius, ring.tube_radius) for e in grasped}
     center_xy = np.median(np.array(list(centers.values())), axis=0)
     pins = {e.name: release_center(e, tcp_yaw, ring.major_radius) for e in placed}
-    clearance = ring.major_radius - ring.tube_radius - scene.pin(scene.roles.goal_pin).radius
+    clearance = ring.major_radius - ring.tube_radius - scene.pin(scene.roles.steps[0].goal_pin).radius
     pin_xy, inliers = consensus_point(np.array(list(pins.values())), clearance)
 
     starts = np.array([e.T_start[:3, 3] for e in events])
@@ -444,9 +444,9 @@ def scene_toml(estimate: SceneEstimate, template: Scene, data_label: str) -> str
          f"top = median TCP height at the {n} grasps - {GRASP_HEIGHT * 1e3:.1f} mm - tube radius")  # fmt: skip
     _set(lines, "[[pins]]", "base", _vector([pin[0], pin[1], pin[2]]),
          f"within the ring's clearance ({estimate.pin_clearance_m * 1e3:.1f} mm) of the ring centre at the release in "
-         f"{estimate.goal_pin_inliers} of {n_placed} placed trials ({per}); z on the pad top", name=template.roles.goal_pin)  # fmt: skip
+         f"{estimate.goal_pin_inliers} of {n_placed} placed trials ({per}); z on the pad top", name=template.roles.steps[0].goal_pin)  # fmt: skip
     for other in template.pins:
-        if other.name != template.roles.goal_pin:
+        if other.name != template.roles.steps[0].goal_pin:
             xy = other.base[:2]
             _set(
                 lines,
@@ -457,7 +457,7 @@ def scene_toml(estimate: SceneEstimate, template: Scene, data_label: str) -> str
                 name=other.name,
             )
     _set(lines, "[[rings]]", "center", _vector(ring),
-         f"median ring centre at the {n} grasps ({per}); a replay puts each trial's ring at its own", name=template.roles.ring)  # fmt: skip
+         f"median ring centre at the {n} grasps ({per}); a replay puts each trial's ring at its own", name=template.roles.steps[0].ring)  # fmt: skip
     if path is not None:
         _set(
             lines,
@@ -500,16 +500,22 @@ def describe(estimate: SceneEstimate, old: Scene) -> list[str]:
         f"tcp_yaw {math.degrees(estimate.tcp_yaw):.0f} deg{'' if estimate.tcp_yaw_fitted else ' (the template)'}: implied goal pins agree within {estimate.pin_spread_m * 1e3:.1f} mm "
         f"(median; {estimate.pin_spread_untuned_m * 1e3:.1f} mm with the logged frame as ours)",
         f"pad top {estimate.pad_top:.4f} (was {old.pad.top_z:.4f})",
-        f"ring centre {_vector(estimate.ring_center)} (was {_vector(old.ring(old.roles.ring).center)})",
-        f"goal pin {_vector(estimate.goal_pin)} (was {_vector(old.pin(old.roles.goal_pin).base)}), within the clearance "
+        f"ring centre {_vector(estimate.ring_center)} (was {_vector(old.ring(old.roles.steps[0].ring).center)})",
+        f"goal pin {_vector(estimate.goal_pin)} (was {_vector(old.pin(old.roles.steps[0].goal_pin).base)}), within the clearance "
         f"{estimate.pin_clearance_m * 1e3:.1f} mm of {estimate.goal_pin_inliers} of {len(estimate.placed_trials)} release positions",
         f"start {_vector(estimate.start_position)} (was {_vector(old.start.tcp_position)}); logged mean start rpy {_vector(estimate.start_rpy, 3)} "
         f"(not written, kept {_vector(old.start.tcp_rpy, 3)})",
     ]
     if path is not None:
+        was = old.path
+        before = (
+            f"was x {was.x_start}..{was.x_end} y {was.y_center} {was.amplitude:+} sin z {was.z}"
+            if was is not None
+            else "the template had none"
+        )
         rows.append(
             f"path x {path.x_start:.4f}..{path.x_end:.4f} y {path.y_center:.4f} {path.amplitude:+.4f} sin z {path.z:.4f}, rms {path.rms_m * 1e3:.1f} mm "
-            f"from {path.samples} {path.source} (was x {old.path.x_start}..{old.path.x_end} y {old.path.y_center} {old.path.amplitude:+} sin z {old.path.z})"
+            f"from {path.samples} {path.source} ({before})"
         )
     if estimate.path_other is not None:
         fit = estimate.path_other

@@ -98,7 +98,7 @@ def height_correction(events: TrialEvents, scene: Scene, tcp_yaw: float) -> Heig
     with the ring within reach of the pin it is released at: major + tube + pin radius) to the release.
     """
     assert events.i_grasp is not None
-    ring = scene.ring(scene.roles.ring)
+    ring = scene.ring(scene.roles.steps[0].ring)
     lying = scene.pad.top_z + ring.tube_radius  # [m] a ring's centre lying on the pad
     z = events.poses[:, 2, 3]
     shift = lying + GRASP_HEIGHT - float(z[events.i_grasp])
@@ -107,7 +107,7 @@ def height_correction(events: TrialEvents, scene: Scene, tcp_yaw: float) -> Heig
     carry = np.arange(events.i_grasp, events.i_release + 1)
     centers = carried_ring_centers(events, tcp_yaw, ring.major_radius)
     lifted = carry[z[carry] >= z[events.i_grasp] + LIFT_MIN]
-    reach = ring.major_radius + ring.tube_radius + scene.pin(scene.roles.goal_pin).radius
+    reach = ring.major_radius + ring.tube_radius + scene.pin(scene.roles.steps[0].goal_pin).radius
     near = carry[np.linalg.norm(centers[:, :2] - centers[-1, :2], axis=1) <= reach]
     i_lift = int(lifted[0])
     after = near[near > i_lift]
@@ -230,8 +230,8 @@ def estimate_trial(
     """
     assert events.i_grasp is not None and events.T_grasp is not None
     tcp_yaw = scene.logs.tcp_yaw
-    ring = scene.ring(scene.roles.ring)
-    goal = scene.pin(scene.roles.goal_pin)
+    ring = scene.ring(scene.roles.steps[0].ring)
+    goal = scene.pin(scene.roles.steps[0].goal_pin)
     clearance = ring.major_radius - ring.tube_radius - goal.radius
     twin_pin = (float(goal.base[0]), float(goal.base[1]))
     pin = _session_pin(

@@ -119,7 +119,7 @@ class ScriptedOperator:
 
 def _path_samples(scene: Scene, speed: float, acceleration: float, dt: float) -> np.ndarray:
     """TCP positions along the benchmark path at constant speed with ramps at both ends, one per tick."""
-    dense = scene.path.point(np.linspace(0.0, 1.0, 4001))
+    dense = scene.drawn_path("the ODT benchmark's carry along the path").point(np.linspace(0.0, 1.0, 4001))
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
     length = arc[-1]
     ramp = speed / acceleration

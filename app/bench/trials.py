@@ -108,7 +108,7 @@ def one_trial(job: tuple[str, int, bool, int]) -> dict[str, Any]:
     from twinscope.app.trials.trial import TrialLoop, TrialSpec
 
     trainee, benchmark, assist, seed = job
-    summary = TrialLoop(TrialSpec(benchmark=benchmark, assist=assist, trainee=trainee, seed=seed)).run()  # type: ignore[arg-type]
+    summary = TrialLoop(TrialSpec(benchmark=benchmark, assist=assist, trainee=trainee, seed=seed)).run()
     keep = ("trainee", "benchmark", "assist", "seed", "outcome", "invalid_reason", "duration_s", "failures",
             "rcm_error_max_mm", "max_rendered_force_N", "tcp_box_m", "wall_time_s", "clutch_count", "workload")  # fmt: skip
     return {key: summary[key] for key in keep} | {"follow_path_force_integral_Ns": summary["skills"]["follow_path"]["force_integral_Ns"]}

@@ -1,7 +1,7 @@
 """A scripted trainee: a stand-in for a person holding the haptic device.
 
 Use: ``params = TraineeParameters.from_preset("novice")`` (presets in ``assets/trainees/dlr.toml``),
-``trainee = ScriptedTrainee(params, scene, benchmark, rng, mapping=..., device=...)``, then
+``trainee = ScriptedTrainee(params, scene, along_path, rng, mapping=..., device=...)``, then
 :meth:`ScriptedTrainee.reset` at the start of a trial and :meth:`ScriptedTrainee.step` every tick;
 each returns the :class:`OperatorAction` on the handle. Where each preset's numbers come from:
 docs/calibration.md#trainee.
@@ -9,10 +9,12 @@ docs/calibration.md#trainee.
 What it sees
 ------------
 Each tick the caller passes an :class:`Observation` -- what the endoscope image shows: the
-instrument's TCP pose and jaw opening, and the ring's pose -- together with the device's state (the
+instrument's TCP pose and jaw opening, and the rings' poses -- together with the device's state (the
 trainee feels its own hand on the handle). The static layout (pad, pins, the path drawn on the pad,
-the ring's size) it knows from the scene. It never sees the SCOPE state or any fixture: assistance
-reaches it only as force on the handle, which moves its hand.
+the rings' sizes) it knows from the scene, and the task as a person is told it: which ring goes onto
+which pin, one after another (the scene's ``[[roles.steps]]``), and whether to carry it along the
+drawn path (``along_path``). It never sees the SCOPE state or any fixture: assistance reaches it
+only as force on the handle, which moves its hand.
 
 Vision runs at ``vision_rate`` (video frames). The trainee acts on the frame ``visual_delay`` old;
 every position it reads carries a perception error, redrawn each ``fixation_interval``, of standard
@@ -45,7 +47,9 @@ lags more than ``path_step`` behind the plan along the path, beyond the servo's 
 ring's centre over the pin within ``place_tolerance``) -> lower (ring centre to ``release_height``
 above the pad, corrected until within ``place_tolerance`` times ``depth_perception_factor``) ->
 release (``release_dwell``, then the grip opens over ``grip_open_duration``) -> retreat
-(``retreat_height``; a last look: if the ring is not on the pin, regrasp) -> done.
+(``retreat_height``; a last look: if the ring is not on the pin, regrasp) -> the next step's ring:
+wait (finding it in the image, ``reaction_time`` after the last look's frame has passed) -> reach
+...; after the last step: done.
 
 With probability ``misjudged_grasp_probability`` a descent aims ``misjudged_grasp_error`` beside
 the tube (toward or away from the ring's centre). A ring seen ``drop_detect_distance`` from where it
@@ -121,7 +125,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from enum import Enum
 from pathlib import Path
-from typing import Literal, NamedTuple, assert_never
+from typing import NamedTuple, assert_never
 
 import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
@@ -134,8 +138,6 @@ from twinscope.twin.config import check_ranges, field_names, parameter, read_ass
 from twinscope.twin.errors import InvalidCommandError, ParameterError, UnknownNameError
 from twinscope.twin.scene import Scene
 from twinscope.twin.spatial import log3, rotation_from_vector
-
-Benchmark = Literal[1, 2]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -241,7 +243,7 @@ class Observation(NamedTuple):
     t: float  # simulation time [s]
     T_world_tcp: np.ndarray  # 4x4 pose of the instrument's TCP (x: the jaws close along it; z: along the jaws)
     gripper_angle: float  # jaw opening [rad]
-    T_world_ring: np.ndarray  # 4x4 pose of the ring (origin at its centre, z along its axis)
+    T_world_rings: Mapping[str, np.ndarray]  # ring name -> 4x4 pose (origin at the ring's centre, z along its axis)
 
 
 class OperatorAction(NamedTuple):
@@ -377,35 +379,27 @@ class ScriptedTrainee:
         self,
         params: TraineeParameters,
         scene: Scene,
-        benchmark: Benchmark,
+        along_path: bool,
         rng: np.random.Generator,
         *,
         mapping: TeleopParameters,
         device: DeviceParameters,
         dt: float = 0.001,
     ) -> None:
-        if benchmark not in (1, 2):
-            raise UnknownNameError("benchmark", str(benchmark), ["1", "2"])
         if not (math.isfinite(dt) and dt > 0.0):
             raise ParameterError(f"trainee dt [s] must be a positive finite number, got {dt!r}")
         self.params = params
-        self.benchmark = benchmark
+        self.along_path = along_path
         self.dt = dt
         self._rng = rng
-        # What the trainee knows of the layout.
-        self._ring = scene.ring(scene.roles.ring)  # the ring and the pin the task is about: the scene's roles
-        pin_ = scene.pin(scene.roles.goal_pin)
+        # What the trainee knows of the layout and the task.
+        self._scene = scene
         self._pad_top = scene.pad.top_z
         self._pad_center, self._pad_size = scene.pad.center, scene.pad.size
-        self._pin_xy = (pin_.base[0], pin_.base[1])
-        self._pin_radius = pin_.radius
-        self._pin_top = pin_.base[2] + pin_.height
         self._pins = [(p.base[0], p.base[1], p.radius, p.base[2] + p.height) for p in scene.pins]
-        highest_pin = max(top for _, _, _, top in self._pins)
-        self._carry_tcp_z = highest_pin + self._ring.tube_radius + params.carry_clearance + params.grasp_height
         self._release_ring_z = self._pad_top + params.release_height
-        s = np.linspace(0.0, 1.0, 2001)
-        points = scene.path.point(s)
+        drawn = scene.drawn_path("a task along the drawn path") if along_path else None
+        points = drawn.point(np.linspace(0.0, 1.0, 2001)) if drawn is not None else np.zeros((1, 3))
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
         self._path_points, self._path_arc = points, arc
         # Internal model of the mapping and of the device.
@@ -445,6 +439,20 @@ class ScriptedTrainee:
         tilt, heading = params.rotation_drift_amplitude, params.heading_drift_amplitude
         self._rot_drift_gains = (gain * tilt, gain * tilt, gain * heading)
 
+    def _take_step(self, index: int) -> None:
+        """Turn to step `index` of the task: its ring and the pin it goes on (the scene's [[roles.steps]])."""
+        step = self._scene.roles.steps[index]
+        self._step = index
+        self._ring_name = step.ring
+        self._ring = self._scene.ring(step.ring)
+        pin_ = self._scene.pin(step.goal_pin)
+        self._pin_xy = (pin_.base[0], pin_.base[1])
+        self._pin_radius = pin_.radius
+        self._pin_top = pin_.base[2] + pin_.height
+        highest_pin = max(top for _, _, _, top in self._pins)
+        self._carry_tcp_z = highest_pin + self._ring.tube_radius + self.params.carry_clearance + self.params.grasp_height
+        self._path_index = 0
+
     # ------------------------------------------------------------------ public state
     @property
     def phase(self) -> Phase:
@@ -472,6 +480,8 @@ class ScriptedTrainee:
     # ------------------------------------------------------------------ trial
     def reset(self, observation: Observation, device_state: DeviceState) -> OperatorAction:
         """Start a trial: the hand rests on the handle where it is; the plan starts at the seen TCP."""
+        self._take_step(0)
+        self._wait_until = self.params.start_delay
         frame = self._frame_of(observation, self._p_of(observation.T_world_tcp))
         p_tcp = frame.p_tcp
         self._t = observation.t
@@ -511,7 +521,6 @@ class ScriptedTrainee:
         self._grasp_target: list[float] = list(p_tcp)
         self._ring_rest_z = frame.p_ring[2]
         self._jaws_open = frame.gripper_angle  # the jaw opening seen at the start: "open"
-        self._path_index = 0
         self._goal, self._goal_reached = list(p_tcp), True
         self._phase = Phase.WAIT
         self._fine = True  # the phase is one near objects (_FINE_PHASES)
@@ -535,7 +544,7 @@ class ScriptedTrainee:
 
     def _frame_of(self, obs: Observation, p_plan: list[float]) -> _Frame:
         """The frame shown now, stored with p_plan (a list the frame keeps)."""
-        T_tcp, T_ring = obs.T_world_tcp, obs.T_world_ring
+        T_tcp, T_ring = obs.T_world_tcp, obs.T_world_rings[self._ring_name]
         finite = T_tcp.shape == (4, 4) and T_ring.shape == (4, 4) and math.isfinite(obs.gripper_angle)
         if finite:
             finite, p_tcp, x_tcp, p_ring, z_ring = kernel.seen_poses(T_tcp, T_ring)
@@ -647,7 +656,7 @@ class ScriptedTrainee:
                 return
         match phase:
             case Phase.WAIT:
-                if self._t >= prm.start_delay:
+                if self._t >= self._wait_until:
                     self._enter(Phase.REACH)
             case Phase.REACH:
                 self._gross_move(frame, idle_for, Phase.ALIGN)
@@ -692,7 +701,7 @@ class ScriptedTrainee:
                             self._react(Phase.REGRASP)
                             return
                         self._ring_offset = _sub(frame.p_ring, frame.p_tcp)
-                        path_left = self.benchmark == 2 and self._path_index * prm.path_step < self._path_arc[-1]
+                        path_left = self.along_path and self._path_index * prm.path_step < self._path_arc[-1]
                         self._enter(Phase.TO_PATH if path_left else Phase.TRANSPORT)
                         return
                 if not self._goal_reached and idle_for >= prm.reaction_time:
@@ -728,7 +737,15 @@ class ScriptedTrainee:
                     self._enter(Phase.RETREAT)
             case Phase.RETREAT:
                 if idle_for >= prm.visual_delay:  # a last look: is the ring on the pin?
-                    self._enter(Phase.DONE if self._ring_seen_on_pin(frame) else Phase.REGRASP)
+                    if not self._ring_seen_on_pin(frame):
+                        self._enter(Phase.REGRASP)
+                    elif self._step + 1 < len(self._scene.roles.steps):
+                        # On to the next ring: it is found in the image once the frames since the turn have been seen.
+                        self._take_step(self._step + 1)
+                        self._wait_until = self._t + (self._delay_frames + 1) * self._frame_dt + prm.reaction_time
+                        self._enter(Phase.WAIT)
+                    else:
+                        self._enter(Phase.DONE)
             case Phase.DONE:
                 pass
             case _:
@@ -769,7 +786,7 @@ class ScriptedTrainee:
                 self._grip(self._grip_closed, prm.grip_close_duration)
             case Phase.LIFT:
                 end = self._plan.end()
-                height = self._path_points[0][2] if self.benchmark == 2 else self._carry_tcp_z
+                height = self._path_points[0][2] if self.along_path else self._carry_tcp_z
                 self._start_gross_move([end[0], end[1], max(height, self._grasp_target[2] + prm.hover_height)], frame)
             case Phase.REGRASP:
                 self._regrasps += 1
@@ -990,7 +1007,6 @@ class ScriptedTrainee:
 
 
 __all__ = [
-    "Benchmark",
     "Observation",
     "OperatorAction",
     "Phase",

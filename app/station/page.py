@@ -387,7 +387,7 @@ class StationUi:
         )
         for pin_ in scene.pins:
             mesh = trimesh.creation.cylinder(radius=pin_.radius, height=pin_.height, sections=24)
-            color = (200, 60, 60) if pin_.name == scene.roles.goal_pin else (150, 150, 150)
+            color = (200, 60, 60) if pin_.name == scene.roles.steps[0].goal_pin else (150, 150, 150)
             sc.add_mesh_simple(
                 f"/pins/{pin_.name}",
                 mesh.vertices.astype(np.float32),
@@ -395,12 +395,12 @@ class StationUi:
                 color=color,
                 position=tuple(np.array(pin_.base) + (0.0, 0.0, 0.5 * pin_.height)),
             )
-        top = scene.pad.top_z + 2e-4
-        s = np.linspace(0.0, 1.0, 200)
-        drawn = scene.path.point(s)
-        drawn[:, 2] = top
-        sc.add_line_segments("/path_drawn", np.stack((drawn[:-1], drawn[1:]), axis=1).astype(np.float32), colors=GREEN, thickness=0.0012)
-        ring = scene.ring(scene.roles.ring)
+        if scene.path is not None:
+            drawn = scene.path.point(np.linspace(0.0, 1.0, 200))
+            drawn[:, 2] = scene.pad.top_z + 2e-4
+            segments = np.stack((drawn[:-1], drawn[1:]), axis=1).astype(np.float32)
+            sc.add_line_segments("/path_drawn", segments, colors=GREEN, thickness=0.0012)
+        ring = scene.ring(scene.roles.steps[0].ring)
         torus = trimesh.creation.torus(major_radius=ring.major_radius, minor_radius=ring.tube_radius, major_sections=48, minor_sections=12)
         self.ring = sc.add_mesh_simple("/ring", torus.vertices.astype(np.float32), torus.faces.astype(np.uint32), color=(255, 120, 30))
         trocar = scene.trocar

@@ -254,7 +254,7 @@ def plan_study(protocol: str, *, subjects: int, seed: int, time_limit_s: float, 
                 }
                 TraineeParameters.from_preset(subject.preset, overrides)  # every value valid before anything runs
                 spec = TrialSpec(
-                    benchmark=benchmark,  # type: ignore[arg-type]
+                    benchmark=benchmark,
                     assist=assist,
                     trainee=subject.preset,
                     seed=trial_seed(seed, subject.index, benchmark, trial_index),

@@ -25,7 +25,7 @@ import math
 import tempfile
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, Protocol, get_args
 
@@ -40,11 +40,12 @@ from twinscope.app.trials.workload import workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
 from twinscope.scope.engine import ContextView, ScopeEngine
 from twinscope.scope.parametrize import FixtureFactory, workspace_limit
-from twinscope.scope.sct import FixtureSpec, Sct, load_benchmark
+from twinscope.scope.sct import FixtureSpec, Sct, load_benchmarks
+from twinscope.twin import assets
 from twinscope.twin.digital_twin import DigitalTwin
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.odt import INSTRUMENT
-from twinscope.twin.scene import load_scene, scene_names
+from twinscope.twin.scene import load_scene
 from twinscope.twin.spatial import quat_wxyz_from_matrix
 
 Outcome = Literal["placed", "timeout", "invalid"]
@@ -78,32 +79,51 @@ class TrialSpecError(TwinscopeError):
 
 @dataclass(frozen=True, kw_only=True)
 class TrialSpec:
-    """What to run; names are checked against what exists."""
+    """What to run; names and paths are checked against what exists when the spec is made.
 
-    benchmark: Literal[1, 2]
+    ``scene`` is a shipped scene's name or a scene file's path, ``sct`` an SCT set's name or folder
+    (None: the one the scene names in ``[scene] sct``); a path is kept absolute, so the spec means the
+    same in any working folder and worker process. ``benchmark`` is a benchmark of that SCT set.
+    """
+
+    benchmark: int
     assist: bool
     trainee: str  # a preset for the scripted trainee; else the person's or the log's name
     seed: int
     operator: OperatorKind = "scripted"
     scene: str = "dlr"
+    sct: str | None = None
     time_limit_s: float = 180.0
     trainee_overrides: Mapping[str, float] = field(default_factory=dict)
     device: str = "sigma7"
     teleop: str = "dlr"
 
     def __post_init__(self) -> None:
-        if self.benchmark not in (1, 2):
-            raise UnknownNameError("benchmark", str(self.benchmark), ["1", "2"])
+        for key in ("scene", "sct"):
+            value = getattr(self, key)
+            if value is not None and not assets.is_name(str(value)):
+                object.__setattr__(self, key, str(Path(value).resolve()))
         if self.operator not in get_args(OperatorKind):
             raise UnknownNameError("operator", str(self.operator), list(get_args(OperatorKind)))
         if self.operator == "scripted" and self.trainee not in trainee_presets():
             raise UnknownNameError("trainee", self.trainee, trainee_presets())
-        if self.scene not in scene_names():
-            raise UnknownNameError("scene", self.scene, scene_names())
+        benchmarks = load_benchmarks(self.sct_set)  # the scene is loaded and checked whole on the way
+        if isinstance(self.benchmark, bool) or self.benchmark not in benchmarks:
+            raise UnknownNameError(
+                "benchmark",
+                str(self.benchmark),
+                [str(n) for n in benchmarks],
+                hint=f" (of SCT set {assets.shown('sct_set', self.sct_set)})",
+            )
         if not (math.isfinite(self.time_limit_s) and 0.0 < self.time_limit_s <= 3600.0):
             raise TrialSpecError(f"time limit must be in (0, 3600] s, got {self.time_limit_s!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise TrialSpecError(f"seed must be a non-negative integer, got {self.seed!r}")
+
+    @property
+    def sct_set(self) -> str | Path:
+        """The SCT set the trial runs: the spec's, else the scene's."""
+        return self.sct if self.sct is not None else load_scene(self.scene).info.sct
 
 
 class Operator(Protocol):
@@ -146,6 +166,18 @@ class _Failures:
         return self.grasp_failure + self.drop_en_route + self.dropoff_failure
 
 
+@dataclass
+class _StepRecord:
+    """One step of the task as it went: its ring and pin, when it began and ended, its skills and failures."""
+
+    ring: str
+    goal_pin: str
+    start_s: float
+    skills: dict[str, _SkillAccumulator] = field(default_factory=lambda: {skill: _SkillAccumulator() for skill in SKILLS})
+    failures: _Failures = field(default_factory=_Failures)
+    placed_s: float | None = None  # when its ring had rested on its pin for PLACED_HOLD_S
+
+
 class TrialLoop:
     """The loop of one trial. ``tick()`` advances 1 ms; ``run()`` to the end; ``summary()`` the result."""
 
@@ -153,25 +185,26 @@ class TrialLoop:
         """The operator defaults to the spec's scripted trainee; a tcp_source replaces device and operator."""
         self.spec = spec
         scene = self.scene = load_scene(spec.scene)
-        self.ring, self.goal_pin = scene.roles.ring, scene.roles.goal_pin  # the objects the task moves and aims at
+        self.benchmark = load_benchmarks(spec.sct if spec.sct is not None else scene.info.sct)[spec.benchmark]
+        self.step_index = 0  # the task's step under way (scene.roles.steps)
+        self.ring, self.goal_pin = scene.roles.steps[0].ring, scene.roles.steps[0].goal_pin  # the objects it moves and aims at
         self.twin = DigitalTwin(scene)
         self.dt = self.twin.robot.settings.dt
         self.device = VirtualDevice(load_device(spec.device), self.dt)
         self.teleop = Teleoperation(load_teleop(spec.teleop), scene.trocar)
         rng = np.random.default_rng(spec.seed)
-        self.ring_start = self._ring_start(rng)
+        self.ring_starts = {ring.name: self._ring_start(ring.name, rng) for ring in scene.rings}
         self.tcp_source = tcp_source
         if tcp_source is None:
-            self.twin.reset(T_world_rings={self.ring: self.ring_start})
+            self.twin.reset(T_world_rings=self.ring_starts)
         else:
-            self.twin.reset(*tcp_source.command(0.0), T_world_rings={self.ring: self.ring_start})
+            self.twin.reset(*tcp_source.command(0.0), T_world_rings=self.ring_starts)
         if operator is None and tcp_source is None:
             params = TraineeParameters.from_preset(spec.trainee, dict(spec.trainee_overrides))
             operator = ScriptedTrainee(
-                params, scene, spec.benchmark, rng, mapping=self.teleop.params, device=self.device.params, dt=self.dt
+                params, scene, self.benchmark.along_path, rng, mapping=self.teleop.params, device=self.device.params, dt=self.dt
             )
         self.operator = operator
-        self.benchmark = load_benchmark(spec.benchmark)
         R_world_device = self.teleop.params.R_world_device
         self.pipeline = FixturePipeline(
             self.twin.robot,
@@ -181,16 +214,15 @@ class TrialLoop:
         self.pipeline.assistance = spec.assist
         self.factory = FixtureFactory(scene, self.benchmark)
         self._recorder: TrialHandle | None = None
-        self.engine = ScopeEngine(self.benchmark, self.twin, objects=scene.roles.objects(), parametrize=self._parametrize)
+        self.engine = ScopeEngine(self.benchmark, self.twin, objects=scene.roles.objects(0), parametrize=self._parametrize)
 
         self.t = 0.0
         self.ticks = 0
         self._limit_ticks = round(spec.time_limit_s / self.dt)
         self.outcome: Outcome | None = None
         self.invalid_reason = ""
-        self.skills = {skill: _SkillAccumulator() for skill in SKILLS}
-        self.failures = _Failures()
-        self._skill_accumulators = {state: self.skills[skill] for state, skill in skill_of_state().items()}
+        self.steps: list[_StepRecord] = []  # one per step begun
+        self._begin_step()
         self._next_log_sample = 0.0
         self._tick_ns: list[int] = []
         self._rcm_max = self._tcp_error_max = self._rendered_max = 0.0
@@ -213,9 +245,9 @@ class TrialLoop:
         self._action = _HANDS_OFF if self.operator is None else self.operator.reset(self._observation(), device_state)
 
     # ------------------------------------------------------------------ set-up helpers
-    def _ring_start(self, rng: np.random.Generator) -> np.ndarray:
-        """The ring's start pose: the scene's, offset by up to 1 mm and 3 deg (seeded), as a person sets it down."""
-        ring = self.scene.ring(self.ring)
+    def _ring_start(self, name: str, rng: np.random.Generator) -> np.ndarray:
+        """A ring's start pose: the scene's, offset by up to 1 mm and 3 deg (seeded), as a person sets it down."""
+        ring = self.scene.ring(name)
         offset = rng.uniform(-1e-3, 1e-3, 2)
         yaw = rng.uniform(-math.radians(3.0), math.radians(3.0))
         T = np.eye(4)
@@ -223,6 +255,29 @@ class TrialLoop:
         T[:2, :2] = [[c, -s], [s, c]]
         T[:3, 3] = (ring.center[0] + offset[0], ring.center[1] + offset[1], ring.center[2])
         return T
+
+    def _begin_step(self) -> None:
+        """Start recording the task's current step (self.step_index)."""
+        record = _StepRecord(ring=self.ring, goal_pin=self.goal_pin, start_s=self.t)
+        self.steps.append(record)
+        self.failures = record.failures
+        self._skill_accumulators = {state: record.skills[skill] for state, skill in skill_of_state().items()}
+
+    def _step_placed(self) -> None:
+        """The current step's ring rests on its pin: on to the next step, or the trial is done."""
+        self.steps[-1].placed_s = self.t
+        if self.step_index + 1 == len(self.scene.roles.steps):
+            self.outcome = "placed"
+            return
+        self.step_index += 1
+        step = self.scene.roles.steps[self.step_index]
+        self.ring, self.goal_pin = step.ring, step.goal_pin
+        self._grasped, self._close_started, self._release_check, self._placed_since = False, None, None, None
+        self._begin_step()
+        self.factory.ring = step.ring
+        if self._recorder is not None:
+            self._recorder.event(self.t, "task_step", {"step": self.step_index, "ring": step.ring, "goal_pin": step.goal_pin})
+        self.engine.begin_step(self.scene.roles.objects(self.step_index), self.t)
 
     def _parametrize(self, sct: Sct, state: str, specs: tuple[FixtureSpec, ...], context: ContextView, kept: tuple[str, ...]) -> None:
         self.pipeline.set_fixtures(self.factory.build(sct, specs, context, self.twin.state.T_world_tcp, kept))
@@ -232,9 +287,9 @@ class TrialLoop:
 
     def _observation(self) -> Observation:
         state = self.twin.state
-        return Observation(
-            t=self.t, T_world_tcp=state.T_world_tcp, gripper_angle=state.gripper_angle, T_world_ring=self.twin.objects.pose(self.ring)
-        )
+        objects = self.twin.objects
+        rings = {name: objects.pose(name) for name in self.ring_starts}
+        return Observation(t=self.t, T_world_tcp=state.T_world_tcp, gripper_angle=state.gripper_angle, T_world_rings=rings)
 
     # ------------------------------------------------------------------ the tick
     def tick(self) -> None:
@@ -367,7 +422,7 @@ class TrialLoop:
             if self._placed_since is None:
                 self._placed_since = self.t
             elif self.t - self._placed_since >= PLACED_HOLD_S:
-                self.outcome = "placed"
+                self._step_placed()
         else:
             self._placed_since = None
 
@@ -426,15 +481,30 @@ class TrialLoop:
         return self.summary()
 
     def summary(self) -> dict[str, Any]:
-        """The trial's result; the field names are a contract (README)."""
+        """The trial's result; the field names are a contract (README).
+
+        ``skills`` and ``failures`` are the whole trial's; ``steps`` has them per step of the task
+        (per ring moved), with each step's ring, goal pin, start and the time its ring was placed.
+        """
         spec = self.spec
         duration = self.t
         direct = self._direct_length()
         ticks = np.asarray(self._tick_ns, dtype=float) / 1e3 if self._tick_ns else np.zeros(1)
-        failures = self.failures
+        steps = [
+            {
+                "ring": step.ring,
+                "goal_pin": step.goal_pin,
+                "start_s": step.start_s,
+                "placed_s": step.placed_s,
+                "skills": {skill: _skill_figures([acc]) for skill, acc in step.skills.items()},
+                "failures": _failure_counts([step.failures]),
+            }
+            for step in self.steps
+        ]
+        failures = _failure_counts([step.failures for step in self.steps])
         workload = workload_model().rating(
             duration_s=duration,
-            failures=failures.total,
+            failures=sum(step.failures.total for step in self.steps),
             clutches=self.teleop.clutch_count,
             mean_hand_force_N=self._hand_force_sum / max(duration, self.dt),
             path_ratio=self._path_length / direct if direct > 0 else 1.0,
@@ -445,27 +515,17 @@ class TrialLoop:
             "trainee": spec.trainee,
             "seed": spec.seed,
             "scene": spec.scene,
+            "sct": assets.shown("sct_set", spec.sct_set),
             "outcome": self.outcome,
             "success": self.outcome == "placed",
             "invalid_reason": self.invalid_reason,
             "duration_s": duration,
             "states": [[state, t] for state, t in self.engine.visited()],
-            "skills": {
-                skill: {
-                    "duration_s": acc.duration_s,
-                    "force_sum": acc.force_sum,
-                    "torque_sum": acc.torque_sum,
-                    "force_integral_Ns": acc.force_integral_Ns,
-                    "torque_integral_Nms": acc.torque_integral_Nms,
-                }
-                for skill, acc in self.skills.items()
-            },
-            "failures": {
-                "grasp_failure": failures.grasp_failure,
-                "drop_en_route": failures.drop_en_route,
-                "dropoff_failure": failures.dropoff_failure,
-                "pad_collisions": failures.pad_collisions,
-            },
+            "skills": {skill: _skill_figures([step.skills[skill] for step in self.steps]) for skill in SKILLS},
+            "failures": failures,
+            "steps": steps,
+            "steps_placed": sum(step.placed_s is not None for step in self.steps),
+            "steps_total": len(self.scene.roles.steps),
             "clutch_count": self.teleop.clutch_count,
             "rcm_error_max_mm": self._rcm_max * 1e3,
             "tcp_error_max_mm": self._tcp_error_max * 1e3,
@@ -483,15 +543,31 @@ class TrialLoop:
         }
 
     def _direct_length(self) -> float:
-        """Reach, carry and place as straight lines (benchmark two: along the path) [m]."""
-        start = self.scene.start.T_world_tcp[:3, 3]
-        ring = self.ring_start[:3, 3]
-        pin = np.asarray(self.scene.pin(self.goal_pin).base)
-        if self.spec.benchmark == 1:
-            return float(np.linalg.norm(ring - start) + np.linalg.norm(pin - ring))
-        points = self.scene.path.point(np.linspace(0.0, 1.0, 400))
-        along = float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
-        return float(np.linalg.norm(ring - start) + np.linalg.norm(points[0] - ring) + along + np.linalg.norm(pin - points[-1]))
+        """Reach, carry and place of each step as straight lines (along the drawn path on a path task) [m]."""
+        here = np.asarray(self.scene.start.T_world_tcp[:3, 3])
+        length = 0.0
+        for step in self.scene.roles.steps:
+            ring = self.ring_starts[step.ring][:3, 3]
+            pin = np.asarray(self.scene.pin(step.goal_pin).base)
+            length += float(np.linalg.norm(ring - here))
+            if self.benchmark.along_path:
+                points = self.scene.drawn_path("a task along the drawn path").point(np.linspace(0.0, 1.0, 400))
+                along = float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
+                length += float(np.linalg.norm(points[0] - ring) + along + np.linalg.norm(pin - points[-1]))
+            else:
+                length += float(np.linalg.norm(pin - ring))
+            here = pin
+        return length
+
+
+def _skill_figures(accumulators: list[_SkillAccumulator]) -> dict[str, float]:
+    """A skill's figures summed over the given accumulators (steps)."""
+    return {f.name: sum(getattr(acc, f.name) for acc in accumulators) for f in fields(_SkillAccumulator)}
+
+
+def _failure_counts(records: list[_Failures]) -> dict[str, int]:
+    """Failure counts summed over the given steps' records (paper 004's taxonomy, plus pad collisions)."""
+    return {f.name: sum(getattr(r, f.name) for r in records) for f in fields(_Failures)}
 
 
 def skill_metrics(summary: Mapping[str, Any]) -> dict[str, float]:
