@@ -26,6 +26,12 @@ BENCHMARKS = {
 }
 
 
+def _scene_options(parser: argparse.ArgumentParser) -> None:
+    """--scene and --sct: a shipped name or a path, as everywhere a scene or an SCT set is used."""
+    parser.add_argument("--scene", default="dlr", help="a shipped scene's name (dlr, peg_transfer) or a scene file's path (default dlr)")
+    parser.add_argument("--sct", default=None, help="an SCT set's name or folder (default: the one the scene names in [scene] sct)")
+
+
 def _seed_range(text: str) -> range:
     first, _, last = text.partition("-")
     try:
@@ -68,6 +74,7 @@ def _trial(args: argparse.Namespace) -> int:
         trainee=args.trainee,
         seed=args.seed,
         scene=args.scene,
+        sct=args.sct,
         time_limit_s=args.time_limit,
     )
     with TrialStore.open(Path(args.store)) as store:
@@ -87,7 +94,7 @@ def _study(args: argparse.Namespace) -> int:
 
     from twinscope.app.trials.study import plan_study, run_study
 
-    plan = plan_study(args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit)
+    plan = plan_study(args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit, scene=args.scene, sct=args.sct)
     result = run_study(plan, Path(args.store), workers=args.workers, progress=sys.stderr)
     outcomes = ", ".join(f"{count} {outcome}" for outcome, count in sorted(result.outcomes.items())) or "none stored"
     print(
@@ -174,13 +181,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(handler=_demo)
 
     trial = commands.add_parser("trial", help="run one scripted benchmark trial headless and store it")
-    trial.add_argument("--benchmark", type=int, choices=(1, 2), required=True)
+    trial.add_argument("--benchmark", type=int, required=True, help="a benchmark (task) of the SCT set: dlr has 1 and 2")
     trial.add_argument("--assist", choices=("on", "off"), required=True)
     trial.add_argument("--trainee", required=True, help="trainee preset (novice, intermediate, expert)")
     trial.add_argument("--seed", type=int, required=True)
-    trial.add_argument("--scene", default="dlr")
+    _scene_options(trial)
     trial.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
-    trial.add_argument("--time-limit", type=float, default=180.0, help="[s] (default 180)")
+    trial.add_argument("--time-limit", type=float, default=None, help="[s] (default 180 per ring the task moves)")
     trial.add_argument("--json", action="store_true", help="print the result as one JSON object")
     trial.set_defaults(handler=_trial)
 
@@ -190,7 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
     study.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
     study.add_argument("--workers", type=int, default=None, help="worker processes (default: the number of cores)")
-    study.add_argument("--time-limit", type=float, default=180.0, help="per trial [s] (default 180)")
+    study.add_argument("--time-limit", type=float, default=None, help="per trial [s] (default 180 per ring the task moves)")
+    _scene_options(study)
     study.set_defaults(handler=_study)
 
     report = commands.add_parser("report", help="figures, CSV tables and t-tests of a study (trial store or human logs)")

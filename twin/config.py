@@ -13,7 +13,8 @@ Field types the reader knows:
 
 - ``float`` (an int is taken too), ``int``, ``bool``, ``str`` (non-empty);
 - ``Path``: a file named relative to the file being read, or, with ``parameter(asset=KIND)``, a
-  shipped asset's name (:mod:`twinscope.twin.assets`);
+  shipped asset's name (:mod:`twinscope.twin.assets`), unless no asset has that name and a file
+  or folder of that name lies beside the file being read;
 - ``Literal[...]``: one of the choices;
 - ``tuple[X, Y, Z]`` (that many entries) and ``tuple[X, ...]`` (``parameter(min_items=N)`` for at
   least N): a TOML list;
@@ -391,17 +392,17 @@ class _Reader:
         return self.table(kinds[value["kind"]], value, keys, {})
 
     def path(self, value: str, keys: tuple[str | int, ...], spec: Declaration) -> Path:
-        if spec.asset and assets.is_name(value):
+        beside = (self.source.parent / value).resolve()
+        if spec.asset and assets.is_name(value) and not (value not in assets.names(spec.asset) and beside.exists()):
             if value not in assets.names(spec.asset):
                 shipped = ", ".join(assets.names(spec.asset))
                 raise self.fail(
                     keys, f"is {value!r}, which is no shipped {spec.asset} ({shipped}); a path relative to {self.source.name} works too"
                 )
             return assets.locate(spec.asset, value)
-        path = (self.source.parent / value).resolve()
-        if not path.exists():
-            raise self.fail(keys, f"names {value!r}, but {path} does not exist")
-        return path
+        if not beside.exists():
+            raise self.fail(keys, f"names {value!r}, but {beside} does not exist")
+        return beside
 
 
 __all__ = [

@@ -767,9 +767,8 @@ class _Fold:
 
 def _folds(root: Path, participants: Sequence[str], scene: str, leave_one_out: bool) -> dict[str, _Fold]:
     layout = load_scene(scene)
-    shipped = _Fold(
-        pin_xy=tuple(layout.pin(layout.roles.steps[0].goal_pin).base[:2]), model_pin_xy=None, scene={"source": f"scene {scene}"}
-    )  # type: ignore[arg-type]
+    x, y, _ = layout.pin(layout.roles.steps[0].goal_pin).base
+    shipped = _Fold(pin_xy=(x, y), model_pin_xy=None, scene={"source": f"scene {scene}"})
     if not leave_one_out:
         return dict.fromkeys(participants, shipped)
     folds = {}

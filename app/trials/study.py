@@ -41,8 +41,10 @@ import numpy as np
 from twinscope.app.operator.trainee import TraineeParameters, trainee_presets
 from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.trial import TrialSpec, run_and_store
+from twinscope.scope.sct import load_benchmarks
 from twinscope.twin.config import check_ranges, declaration, field_names, parameter, read_asset
 from twinscope.twin.errors import ParameterError, TwinscopeError, UnknownNameError
+from twinscope.twin.scene import load_scene
 
 __all__ = [
     "PROTOCOLS",
@@ -62,7 +64,6 @@ __all__ = [
 ]
 
 PROTOCOLS = ("paper",)
-BENCHMARK_ORDER = (1, 2)  # the paper's order: benchmark one's five trials, then benchmark two's
 TRIALS_PER_BENCHMARK = 5
 ASSISTED_TRIALS = (2, 3, 4)  # test group only
 LEARNING_MODEL = (
@@ -230,8 +231,21 @@ def trial_seed(seed: int, subject_index: int, benchmark: int, trial_index: int) 
     return int(np.random.SeedSequence([seed, 1, subject_index, benchmark, trial_index]).generate_state(1)[0])
 
 
-def plan_study(protocol: str, *, subjects: int, seed: int, time_limit_s: float, cohort: CohortModel | None = None) -> StudyPlan:
-    """Every trial of a study, with its trainee parameters and seed; nothing runs yet."""
+def plan_study(
+    protocol: str,
+    *,
+    subjects: int,
+    seed: int,
+    time_limit_s: float | None = None,
+    scene: str = "dlr",
+    sct: str | None = None,
+    cohort: CohortModel | None = None,
+) -> StudyPlan:
+    """Every trial of a study, with its trainee parameters and seed; nothing runs yet.
+
+    The trials run on `scene` (a name or a path) with its SCT set (or `sct`), every benchmark of the
+    set in its order (the paper's: benchmark one's five trials, then benchmark two's).
+    """
     if protocol not in PROTOCOLS:
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
     if isinstance(subjects, bool) or not isinstance(subjects, int) or subjects < 2 or subjects % 2:
@@ -241,12 +255,13 @@ def plan_study(protocol: str, *, subjects: int, seed: int, time_limit_s: float, 
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise StudyError(f"seed must be a non-negative integer, got {seed!r}")
     cohort = cohort or load_cohort()
+    benchmarks = sorted(load_benchmarks(sct if sct is not None else load_scene(scene).info.sct))
     ranges = _parameter_ranges()
     people = tuple(_draw_subject(i, seed, cohort) for i in range(subjects))
     trials = []
     for subject in people:
         practice = 0.0
-        for benchmark in BENCHMARK_ORDER:
+        for benchmark in benchmarks:
             for trial_index in range(1, TRIALS_PER_BENCHMARK + 1):
                 assist = subject.group == "test" and trial_index in ASSISTED_TRIALS
                 overrides = {
@@ -260,6 +275,8 @@ def plan_study(protocol: str, *, subjects: int, seed: int, time_limit_s: float, 
                     seed=trial_seed(seed, subject.index, benchmark, trial_index),
                     time_limit_s=time_limit_s,
                     trainee_overrides=overrides,
+                    scene=scene,
+                    sct=sct,
                 )
                 trials.append(PlannedTrial(subject=subject, trial_index=trial_index, practice=practice, spec=spec))
                 practice += 1.0 + (cohort.learning.assisted_bonus if assist else 0.0)

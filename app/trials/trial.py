@@ -56,6 +56,7 @@ SCOPE_EVERY = 4  # ticks per SCOPE pass (250 Hz, twice the logged SCOPE's rate; 
 SEMANTIC_EVERY = 10  # ticks between semantic-state checks (100 Hz)
 PLACED_HOLD_S = 0.5  # the ring must rest on the goal pin, released, this long
 GRIPPER_CLOSING = 0.1  # [rad] below: the jaws are closing on something
+TIME_LIMIT_PER_STEP_S = 180.0  # a trial's default time limit per ring moved (the study's 180 s for one)
 GRASP_WINDOW_S = 1.0  # a close at the ring not followed by a grasp within this is a grasp failure
 NEAR_RING = 0.02  # [m] TCP to the ring's tube: a close there is a grasp attempt
 
@@ -93,7 +94,7 @@ class TrialSpec:
     operator: OperatorKind = "scripted"
     scene: str = "dlr"
     sct: str | None = None
-    time_limit_s: float = 180.0
+    time_limit_s: float | None = None  # None: TIME_LIMIT_PER_STEP_S per step of the scene's task
     trainee_overrides: Mapping[str, float] = field(default_factory=dict)
     device: str = "sigma7"
     teleop: str = "dlr"
@@ -115,10 +116,18 @@ class TrialSpec:
                 [str(n) for n in benchmarks],
                 hint=f" (of SCT set {assets.shown('sct_set', self.sct_set)})",
             )
-        if not (math.isfinite(self.time_limit_s) and 0.0 < self.time_limit_s <= 3600.0):
+        if self.time_limit_s is None:
+            object.__setattr__(self, "time_limit_s", TIME_LIMIT_PER_STEP_S * len(load_scene(self.scene).roles.steps))
+        elif not (math.isfinite(self.time_limit_s) and 0.0 < self.time_limit_s <= 3600.0):
             raise TrialSpecError(f"time limit must be in (0, 3600] s, got {self.time_limit_s!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise TrialSpecError(f"seed must be a non-negative integer, got {self.seed!r}")
+
+    @property
+    def limit_s(self) -> float:
+        """The time limit [s]: the given one, else the default for the scene's task."""
+        assert self.time_limit_s is not None  # set by __post_init__
+        return self.time_limit_s
 
     @property
     def sct_set(self) -> str | Path:
@@ -218,7 +227,7 @@ class TrialLoop:
 
         self.t = 0.0
         self.ticks = 0
-        self._limit_ticks = round(spec.time_limit_s / self.dt)
+        self._limit_ticks = round(spec.limit_s / self.dt)
         self.outcome: Outcome | None = None
         self.invalid_reason = ""
         self.steps: list[_StepRecord] = []  # one per step begun
