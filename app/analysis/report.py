@@ -8,7 +8,9 @@ into DIR:
 - every figure as ``<name>.png`` and ``<name>.svg``;
 - ``trials.csv``: one row per trial and skill (:class:`~twinscope.app.analysis.report_data.SkillRow` fields);
 - ``ttests.csv``: the first-vs-last related t-tests, one row per cell of the paper's table;
-- ``group_stats.csv``: group mean and sd per benchmark, trial, skill and quantity.
+- ``group_stats.csv``: group mean and sd per benchmark, trial, skill and quantity;
+- ``steps.csv``: simulated trials, one row per ring moved (step of the task) and skill, with the
+  step's failures (:class:`~twinscope.app.analysis.report_data.StepRow` fields).
 
 Empty numbers (NaN) are written as empty CSV fields. Problems with the input (missing, truncated or
 empty log files, incomplete trials) are listed in the report; everything whole is still reported.
@@ -32,6 +34,7 @@ from twinscope.app.analysis.report_data import (
     ReportData,
     ReportError,
     SkillRow,
+    StepRow,
     TTest,
     group_statistics,
     load_source,
@@ -44,6 +47,8 @@ __all__ = ["TRIAL_COLUMNS", "TTEST_COLUMNS", "ReportFiles", "build_report"]
 TRIAL_COLUMNS = tuple(f.name for f in dataclasses.fields(SkillRow))
 TTEST_COLUMNS = ("benchmark", "group", "skill", "quantity", "t", "p", "n", "p_paper", "note")
 STAT_COLUMNS = tuple(f.name for f in dataclasses.fields(GroupStatistic))
+STEP_COLUMNS = tuple(f.name for f in dataclasses.fields(StepRow))
+FAILURES = ("grasp_failure", "drop_en_route", "dropoff_failure", "pad_collisions")  # paper 004's taxonomy, plus pad touches
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -52,6 +57,7 @@ class ReportFiles:
     trials_csv: Path
     ttests_csv: Path
     group_stats_csv: Path
+    steps_csv: Path
     figures: tuple[FigureFile, ...]
     trial_rows: int
     problems: tuple[str, ...]
@@ -86,6 +92,8 @@ def build_report(source: Path, out: Path, *, session_id: int | None = None) -> R
     _write_csv(trials_csv, TRIAL_COLUMNS, data.rows)
     _write_csv(ttests_csv, TTEST_COLUMNS, tests)
     _write_csv(stats_csv, STAT_COLUMNS, statistics)
+    steps_csv = out / "steps.csv"
+    _write_csv(steps_csv, STEP_COLUMNS, data.steps)
     figures = tuple(save_figure(stem, caption, figure, out) for stem, caption, figure in make_figures(data))
     page = out / "report.html"
     page.write_text(_html(data, tests, statistics, figures))
@@ -94,6 +102,7 @@ def build_report(source: Path, out: Path, *, session_id: int | None = None) -> R
         trials_csv=trials_csv,
         ttests_csv=ttests_csv,
         group_stats_csv=stats_csv,
+        steps_csv=steps_csv,
         figures=figures,
         trial_rows=len(data.rows),
         problems=data.problems,
@@ -269,9 +278,35 @@ def _statistics(statistics: Sequence[GroupStatistic]) -> str:
     )
 
 
+def _per_ring(data: ReportData) -> str:
+    """Per ring moved (step of the task): trials, how many placed it, mean skill durations and force sums, failures."""
+    if not data.steps:
+        return "<p>No per-ring records (human logs move one ring; their figures are above).</p>"
+    keys = sorted({(r.benchmark, r.step, r.ring, r.goal_pin, r.assist) for r in data.steps})
+    skills = sorted({r.skill for r in data.steps}, key=("pick", "follow_path", "place").index)
+    rows = []
+    for benchmark, step, ring, goal_pin, assist in keys:
+        chosen = [r for r in data.steps if (r.benchmark, r.step, r.ring, r.goal_pin, r.assist) == (benchmark, step, ring, goal_pin, assist)]
+        once = {(r.subject, r.trial_index): r for r in chosen}.values()  # failures and outcome: once per trial, not per skill
+        cells = [str(benchmark), str(step), ring, goal_pin, "on" if assist else "off", str(len(once)), str(sum(r.placed for r in once))]
+        for skill in skills:
+            durations = [r.duration_s for r in chosen if r.skill == skill and math.isfinite(r.duration_s)]
+            forces = [r.force_sum for r in chosen if r.skill == skill and math.isfinite(r.force_sum)]
+            cells += [_number(sum(durations) / len(durations)) if durations else "-", _number(sum(forces) / len(forces)) if forces else "-"]
+        cells += [str(sum(getattr(r, kind) for r in once)) for kind in FAILURES]
+        rows.append(cells)
+    header = ["benchmark", "step", "ring", "goal pin", "assistance", "trials", "placed"]
+    header += [f"{skill} {what}" for skill in skills for what in ("mean duration [s]", "mean force sum [N]")]
+    header += list(FAILURES)
+    numeric = [False] * 5 + [True] * (len(header) - 5)
+    return "<p>One row per ring moved (step of the task) and assistance; failures summed over the trials (also in steps.csv).</p>" + _table(
+        header, rows, numeric
+    )
+
+
 def _html(data: ReportData, tests: Sequence[TTest], statistics: Sequence[GroupStatistic], figures: Sequence[FigureFile]) -> str:
     title = "twinscope report" + (" (SYNTHETIC)" if data.synthetic else " (human logs)" if data.kind == "human_log" else "")
-    files = ", ".join(f'<a href="{name}">{name}</a>' for name in ("trials.csv", "ttests.csv", "group_stats.csv"))
+    files = ", ".join(f'<a href="{name}">{name}</a>' for name in ("trials.csv", "steps.csv", "ttests.csv", "group_stats.csv"))
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{_e(title)}</title><style>{_STYLE}</style></head>
 <body>
@@ -288,6 +323,8 @@ def _html(data: ReportData, tests: Sequence[TTest], statistics: Sequence[GroupSt
 {_ttests(tests)}
 <h2>Group statistics</h2>
 {_statistics(statistics)}
+<h2>Per ring moved</h2>
+{_per_ring(data)}
 <h2>Files</h2>
 <p>{files}; every figure as PNG and SVG.</p>
 </body></html>

@@ -44,6 +44,7 @@ __all__ = [
     "ReportData",
     "ReportError",
     "SkillRow",
+    "StepRow",
     "TTest",
     "WorkloadRating",
     "group_statistics",
@@ -88,6 +89,29 @@ class SkillRow:
 
 
 @dataclass(frozen=True, kw_only=True)
+class StepRow:
+    """One step of a simulated trial (one ring moved) for one skill; the step's failures repeat on each of its skill rows."""
+
+    subject: str
+    group: Group
+    benchmark: int
+    trial_index: int
+    assist: bool
+    step: int  # 1-based, in the task's order
+    ring: str
+    goal_pin: str
+    placed: bool  # the step's ring came to rest on its goal pin
+    skill: str
+    duration_s: float  # NaN: never reached
+    force_sum: float  # [N]
+    torque_sum: float  # [N m]
+    grasp_failure: int
+    drop_en_route: int
+    dropoff_failure: int
+    pad_collisions: int
+
+
+@dataclass(frozen=True, kw_only=True)
 class WorkloadRating:
     subject: str
     group: Group
@@ -110,6 +134,7 @@ class ReportData:
     subjects: tuple[dict[str, Any], ...]  # name, group and (simulated) preset and parameters
     cohort_model: dict[str, Any] | None = None  # the learning model of a simulated study
     synthetic: bool = False  # every trial is a scripted trainee's, every workload rating a model's
+    steps: tuple[StepRow, ...] = ()  # simulated trials: per ring moved and skill
 
 
 # --- reading -------------------------------------------------------------------------------------
@@ -205,8 +230,9 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
             problems.append(f"{where}: a second complete trial for this cell (trial {by_cell[key].trial_id} is used)")
             continue
         by_cell[key] = record
+    benchmarks = sorted({record.benchmark for record in by_cell.values()})  # the session's tasks
     for subject in subjects:
-        for benchmark in BENCHMARK_SKILLS:
+        for benchmark in benchmarks:
             for trial_index in range(FIRST_TRIAL, LAST_TRIAL + 1):
                 if subject.group is not None and (subject.name, benchmark, trial_index) not in by_cell:
                     problems.append(f"{subject.name} benchmark {benchmark} trial {trial_index}: no complete trial in the store")
@@ -242,6 +268,7 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
             )
     maxima = _data_maxima(raw)
     rows = _normalised(raw, maxima)
+    step_rows = tuple(row for key, record in sorted(by_cell.items()) for row in _step_rows(key, record))
     ratings = tuple(
         WorkloadRating(
             subject=name, group=record.group, benchmark=benchmark, trial_index=trial_index, rating=float(record.summary["workload"])
@@ -283,7 +310,38 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
         ),
         cohort_model=cohort,
         synthetic=synthetic,
+        steps=step_rows,
     )
+
+
+def _step_rows(key: tuple[str, int, int], record: TrialRecord) -> list[StepRow]:
+    """A stored trial's rows per step (ring moved) and skill of its benchmark, from its summary's ``steps``."""
+    name, benchmark, trial_index = key
+    out = []
+    for index, step in enumerate((record.summary or {}).get("steps", []), start=1):
+        failures = step["failures"]
+        for skill in BENCHMARK_SKILLS[benchmark]:
+            values = step["skills"][skill]
+            reached = values["duration_s"] > 0
+            out.append(
+                StepRow(
+                    subject=name,
+                    group=record.group,  # type: ignore[arg-type]  # checked by the caller
+                    benchmark=benchmark,
+                    trial_index=trial_index,
+                    assist=record.assist,
+                    step=index,
+                    ring=step["ring"],
+                    goal_pin=step["goal_pin"],
+                    placed=step["placed_s"] is not None,
+                    skill=skill,
+                    duration_s=_nan_if_unreached(values["duration_s"], reached),
+                    force_sum=_nan_if_unreached(values["force_sum"], reached),
+                    torque_sum=_nan_if_unreached(values["torque_sum"], reached),
+                    **{kind: int(failures[kind]) for kind in ("grasp_failure", "drop_en_route", "dropoff_failure", "pad_collisions")},
+                )
+            )
+    return out
 
 
 def _read_workload_csv(path: Path, problems: list[str]) -> dict[tuple[str, int, int], float]:
