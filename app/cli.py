@@ -45,7 +45,7 @@ def _seed_range(text: str) -> range:
 
 def _bench(args: argparse.Namespace) -> int:
     module = importlib.import_module(BENCHMARKS[args.name])
-    options = {"seeds": args.seeds, "workers": args.workers, "logs": args.logs}
+    options = {"seeds": args.seeds, "workers": args.workers, "logs": args.logs, "scene": args.scene, "sct": args.sct}
     accepted = inspect.signature(module.run).parameters
     for name, value in options.items():
         if value is not None and name not in accepted:
@@ -224,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--seeds", type=_seed_range, default=None, help="trials: seeds FIRST-LAST (default 0-19)")
     bench.add_argument("--workers", type=int, default=None, help="trials: worker processes (default: the number of cores)")
     bench.add_argument("--logs", type=Path, default=None, help="trials: the human logs, for the TCP volume people used")
+    bench.add_argument("--scene", default=None, help="rdt, trial, trials: a shipped scene's name or a scene file's path (default dlr)")
+    bench.add_argument("--sct", default=None, help="trial, trials: an SCT set's name or folder (default: the scene's)")
     bench.set_defaults(handler=_bench)
     _add_replay_commands(commands)
     return parser

@@ -18,7 +18,7 @@ def _result(
         "trainee": trainee, "benchmark": benchmark, "assist": assist, "seed": seed, "outcome": "placed",
         "invalid_reason": "", "duration_s": duration_s, "failures": {}, "rcm_error_max_mm": rcm_mm,
         "max_rendered_force_N": 1.0, "tcp_box_m": box_m, "wall_time_s": 10.0, "clutch_count": 0, "workload": 5,
-        "follow_path_force_integral_Ns": 2.0 if assist else 4.0,
+        "follow_path_force_integral_Ns": 2.0 if assist else 4.0, "carry_force_sum": 200.0 if assist else 400.0,
     }  # fmt: skip
 
 
@@ -52,7 +52,7 @@ TYPICAL_DURATION_S = {("novice", 1): 46.0, ("novice", 2): 66.0, ("intermediate",
 def _matrix(seeds: range = range(20)) -> list[dict]:
     """A whole matrix as the bit-identical code ran it, in round numbers: every trial placed, effect 84.6 %."""
     results = []
-    for trainee, benchmark, assist, seed in bench_trials.jobs(seeds):
+    for trainee, benchmark, assist, seed, _, _ in bench_trials.jobs(seeds):
         result = _result(trainee, benchmark, assist, seed, rcm_mm=0.0006, box_m=INSIDE_BOX)
         result["duration_s"] = TYPICAL_DURATION_S[trainee, benchmark] + 0.1 * (seed % 3)
         result["follow_path_force_integral_Ns"] = 40.0 if assist else 260.0

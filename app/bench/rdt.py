@@ -76,5 +76,5 @@ def track(scene: Scene, trajectory: Lissajous, duration: float, settle: float = 
     }
 
 
-def run() -> dict[str, float]:
-    return track(load_scene("dlr"), Lissajous(), duration=10.0)
+def run(scene: str = "dlr") -> dict[str, float]:
+    return track(load_scene(scene), Lissajous(), duration=10.0)

@@ -1,7 +1,8 @@
 """Trial speed: one whole headless trial on one core, and what each part of the tick costs.
 
 The trial is the intermediate trainee on benchmark two with assistance on, seed 0, run to its end
-(trainee, device, teleoperation, RDT, ODT, SCOPE, fixtures, metrics). `real_time_factor` is
+(trainee, device, teleoperation, RDT, ODT, SCOPE, fixtures, metrics); on another scene
+(``--scene``, ``--sct``) its SCT set's last benchmark. `real_time_factor` is
 simulated over wall time of that run. The per-part figures come from a second run of the same trial
 with each part timed (the timers add a little), as mean microseconds per tick.
 """
@@ -12,8 +13,8 @@ import time
 from typing import Any
 
 from twinscope.app.trials.trial import TrialLoop, TrialSpec
-
-SPEC = TrialSpec(benchmark=2, assist=True, trainee="intermediate", seed=0)
+from twinscope.scope.sct import load_benchmarks
+from twinscope.twin.scene import load_scene
 
 
 def _timed(owner: object, method: str, totals: dict[str, int], part: str) -> None:
@@ -29,9 +30,12 @@ def _timed(owner: object, method: str, totals: dict[str, int], part: str) -> Non
     setattr(owner, method, timed)
 
 
-def run() -> dict[str, Any]:
-    summary = TrialLoop(SPEC).run()
+def run(scene: str = "dlr", sct: str | None = None) -> dict[str, Any]:
+    benchmark = max(load_benchmarks(sct if sct is not None else load_scene(scene).info.sct))
+    spec = TrialSpec(benchmark=benchmark, assist=True, trainee="intermediate", seed=0, scene=scene, sct=sct)
+    summary = TrialLoop(spec).run()
     figures: dict[str, Any] = {
+        "benchmark": benchmark,
         "outcome": summary["outcome"],
         "sim_time_s": summary["sim_time_s"],
         "wall_time_s": summary["wall_time_s"],
@@ -39,7 +43,7 @@ def run() -> dict[str, Any]:
         "tick_us_p50": summary["tick_us_p50"],
         "tick_us_p99": summary["tick_us_p99"],
     }
-    loop = TrialLoop(SPEC)
+    loop = TrialLoop(spec)
     totals: dict[str, int] = {}
     parts = (
         (loop.operator, "step", "trainee"), (loop.device, "step", "device"), (loop.teleop, "step", "teleop"),

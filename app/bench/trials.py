@@ -1,14 +1,19 @@
-"""Trial matrix: scripted trainees over many seeds, both benchmarks, assistance on and off.
+"""Trial matrix: scripted trainees over many seeds, every benchmark of the scene's SCT set, assistance on and off.
 
 For every (trainee, benchmark, assistance, seed) one whole trial runs headless (worker processes,
-one trial each; results do not depend on the worker count). Prints the outcomes, the assistance
+one trial each; results do not depend on the worker count), on the scene given (``--scene``,
+default dlr; ``--sct``). Prints the outcomes, the assistance
 effect (novice, benchmark two: follow_path force integral, assistance on against off over the same
 seeds; and over the seeds placed both ways, which one trial stuck until the time limit cannot swing), the durations against the study's human range, the TCP's bounding box against the volume
 the people's TCP used in the logs (with --logs), the largest RCM error and rendered force. All of it
 is synthetic: scripted trainees, not people.
 
-Each figure named in `trials_bands.toml` is checked against its band there (each band with its
-reason): ``band.<figure>`` gives the figure's value, the band and whether it holds, ``bands_hold``
+Per benchmark, ``novice_b<N>_carry_force_sum_on`` / ``_off``: the novice's fixture deviation while
+carrying the rings (the follow_path skill's force sum, summed over the task's steps), mean over the
+seeds, and ``novice_b<N>_carry_lower_with_assist`` whether it is lower with assistance on.
+
+Each figure named in the scene's bands file (:data:`BANDS_FILES`: `trials_bands.toml` for dlr) is
+checked against its band there (each band with its reason); a scene without one reports figures only: ``band.<figure>`` gives the figure's value, the band and whether it holds, ``bands_hold``
 whether all do, ``band_violations`` the ones that do not (figures that need --logs are listed in
 ``bands_not_measured`` without it).
 """
@@ -30,7 +35,8 @@ from twinscope.twin.errors import ParameterError, TwinscopeError
 
 TRAINEES = ("novice", "intermediate")
 HUMAN_DURATION_S = (25.0, 113.0)  # the study's trials (../shared/dlr-dataset README)
-BANDS_FILE = "trials_bands.toml"  # beside this module
+BANDS_FILES = {"dlr": "trials_bands.toml", "peg_transfer": "trials_bands_peg_transfer.toml"}  # scene name -> bands, beside this module
+BANDS_FILE = BANDS_FILES["dlr"]
 LOGS_FIGURES = ("human_trials_for_volume", "human_tcp_box_mm", "trials_inside_human_volume", "worst_excess_outside_human_volume_mm")
 
 
@@ -104,14 +110,21 @@ def check_bands(figures: Mapping[str, Any], bands: Mapping[str, Band], n_seeds: 
     return checked | {"bands_hold": not violations, "band_violations": violations, "bands_not_measured": not_measured}
 
 
-def one_trial(job: tuple[str, int, bool, int]) -> dict[str, Any]:
+Job = tuple[str, int, bool, int, str, str | None]  # trainee, benchmark, assistance, seed, scene, SCT set
+
+
+def one_trial(job: Job) -> dict[str, Any]:
     from twinscope.app.trials.trial import TrialLoop, TrialSpec
 
-    trainee, benchmark, assist, seed = job
-    summary = TrialLoop(TrialSpec(benchmark=benchmark, assist=assist, trainee=trainee, seed=seed)).run()
+    trainee, benchmark, assist, seed, scene, sct = job
+    summary = TrialLoop(TrialSpec(benchmark=benchmark, assist=assist, trainee=trainee, seed=seed, scene=scene, sct=sct)).run()
     keep = ("trainee", "benchmark", "assist", "seed", "outcome", "invalid_reason", "duration_s", "failures",
             "rcm_error_max_mm", "max_rendered_force_N", "tcp_box_m", "wall_time_s", "clutch_count", "workload")  # fmt: skip
-    return {key: summary[key] for key in keep} | {"follow_path_force_integral_Ns": summary["skills"]["follow_path"]["force_integral_Ns"]}
+    carry = summary["skills"]["follow_path"]
+    return {key: summary[key] for key in keep} | {
+        "follow_path_force_integral_Ns": carry["force_integral_Ns"],
+        "carry_force_sum": carry["force_sum"],
+    }
 
 
 def human_tcp_volume(logs: Path) -> tuple[np.ndarray, np.ndarray, int]:
@@ -137,26 +150,43 @@ def _label(result: dict[str, Any]) -> list[Any]:
     return [result["trainee"], result["benchmark"], result["assist"], result["seed"]]
 
 
-def jobs(seeds: range) -> list[tuple[str, int, bool, int]]:
-    """(trainee, benchmark, assistance, seed) of every trial of the matrix."""
-    return [(t, b, a, s) for t in TRAINEES for b in (1, 2) for a in (True, False) for s in seeds]
+def jobs(seeds: range, scene: str = "dlr", sct: str | None = None) -> list[Job]:
+    """(trainee, benchmark, assistance, seed, scene, SCT set) of every trial of the matrix."""
+    from twinscope.scope.sct import load_benchmarks
+    from twinscope.twin.scene import load_scene
+
+    benchmarks = sorted(load_benchmarks(sct if sct is not None else load_scene(scene).info.sct))
+    return [(t, b, a, s, scene, sct) for t in TRAINEES for b in benchmarks for a in (True, False) for s in seeds]
 
 
-def run(seeds: range = range(20), workers: int | None = None, logs: Path | None = None) -> dict[str, Any]:
-    bands = load_bands()
+def run(
+    seeds: range = range(20), workers: int | None = None, logs: Path | None = None, scene: str = "dlr", sct: str | None = None
+) -> dict[str, Any]:
+    from twinscope.twin.scene import load_scene
+
+    name = load_scene(scene).name
+    matrix = jobs(seeds, scene, sct)
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-        results = list(pool.map(one_trial, jobs(seeds)))
-    figures = summarise(results, seeds, logs)
-    return figures | check_bands(figures, bands, len(seeds))
+        results = list(pool.map(one_trial, matrix))
+    figures = {"scene": name} | summarise(results, seeds, logs)
+    if name not in BANDS_FILES or sct is not None:
+        return figures | {
+            "bands_hold": None,
+            "band_violations": [],
+            "bands_not_measured": [f"no bands for scene {name!r} with this SCT set"],
+        }
+    path = Path(str(files("twinscope.app.bench") / BANDS_FILES[name]))
+    return figures | check_bands(figures, load_bands(path), len(seeds), source=path.name)
 
 
 def summarise(results: list[dict[str, Any]], seeds: range, logs: Path | None = None) -> dict[str, Any]:
     """The figures of a finished matrix (see the module docstring)."""
     figures: dict[str, Any] = {"seeds": f"{seeds.start}-{seeds.stop - 1}", "trials": len(results), "synthetic": True}
+    benchmarks = sorted({r["benchmark"] for r in results})
     for trainee in TRAINEES:
-        for benchmark in (1, 2):
+        for benchmark in benchmarks:
             for assist in (True, False):
-                group = [r for r in results if (r["trainee"], r["benchmark"], r["assist"]) == (trainee, benchmark, assist)]
+                group = _cell(results, trainee, benchmark, assist)
                 key = f"{trainee}_b{benchmark}_assist_{'on' if assist else 'off'}"
                 figures[f"{key}_placed"] = sum(r["outcome"] == "placed" for r in group)
                 durations = [r["duration_s"] for r in group if r["outcome"] == "placed"]
@@ -170,23 +200,15 @@ def summarise(results: list[dict[str, Any]], seeds: range, logs: Path | None = N
         for r in results
         if r["outcome"] == "placed" and not HUMAN_DURATION_S[0] <= r["duration_s"] <= HUMAN_DURATION_S[1]
     ]
-    on = {r["seed"]: r for r in results if (r["trainee"], r["benchmark"], r["assist"]) == ("novice", 2, True)}
-    off = {r["seed"]: r for r in results if (r["trainee"], r["benchmark"], r["assist"]) == ("novice", 2, False)}
-    integral_on = float(np.mean([on[s]["follow_path_force_integral_Ns"] for s in seeds]))
-    integral_off = float(np.mean([off[s]["follow_path_force_integral_Ns"] for s in seeds]))
-    figures["novice_b2_follow_path_force_integral_Ns_on"] = integral_on
-    figures["novice_b2_follow_path_force_integral_Ns_off"] = integral_off
-    figures["novice_b2_follow_path_reduction_percent"] = 100.0 * (1.0 - integral_on / integral_off)
-    # the same over the seeds placed with and without assistance: one trial stuck until the time limit
-    # (its follow_path integral tens of times the others) cannot swing it
-    pairs = [s for s in seeds if on[s]["outcome"] == off[s]["outcome"] == "placed"]
-    figures["novice_b2_seeds_placed_on_and_off"] = len(pairs)
-    if pairs:
-        paired_on = float(np.mean([on[s]["follow_path_force_integral_Ns"] for s in pairs]))
-        paired_off = float(np.mean([off[s]["follow_path_force_integral_Ns"] for s in pairs]))
-        figures["novice_b2_follow_path_reduction_percent_placed_pairs"] = 100.0 * (1.0 - paired_on / paired_off)
-    else:
-        figures["novice_b2_follow_path_reduction_percent_placed_pairs"] = None
+    for benchmark in benchmarks:  # the novice's fixture deviation while carrying, assistance on against off
+        carried = {
+            assist: float(np.mean([r["carry_force_sum"] for r in _cell(results, "novice", benchmark, assist)])) for assist in (True, False)
+        }
+        figures[f"novice_b{benchmark}_carry_force_sum_on"] = carried[True]
+        figures[f"novice_b{benchmark}_carry_force_sum_off"] = carried[False]
+        figures[f"novice_b{benchmark}_carry_lower_with_assist"] = carried[True] < carried[False]
+    if 2 in benchmarks:
+        figures |= _path_effect(results, seeds)
     worst_rcm = max(results, key=lambda r: r["rcm_error_max_mm"])
     figures["rcm_error_max_mm"] = worst_rcm["rcm_error_max_mm"]
     figures["rcm_error_max_trial"] = _label(worst_rcm)
@@ -207,4 +229,32 @@ def summarise(results: list[dict[str, Any]], seeds: range, logs: Path | None = N
     figures["invalid"] = [[*_label(r), r["invalid_reason"]] for r in results if r["outcome"] == "invalid"]
     figures["failed"] = [[*_label(r), r["outcome"], r["failures"]] for r in results if r["outcome"] != "placed"]
     figures["wall_time_s_per_trial_median"] = float(np.median([r["wall_time_s"] for r in results]))
+    return figures
+
+
+def _cell(results: list[dict[str, Any]], trainee: str, benchmark: int, assist: bool) -> list[dict[str, Any]]:
+    """The matrix's trials of one trainee, benchmark and assistance."""
+    return [r for r in results if (r["trainee"], r["benchmark"], r["assist"]) == (trainee, benchmark, assist)]
+
+
+def _path_effect(results: list[dict[str, Any]], seeds: range) -> dict[str, Any]:
+    """Benchmark two: the novice's follow_path force integral, assistance on against off (all seeds, and the seeds placed both ways)."""
+    figures: dict[str, Any] = {}
+    on = {r["seed"]: r for r in _cell(results, "novice", 2, True)}
+    off = {r["seed"]: r for r in _cell(results, "novice", 2, False)}
+    integral_on = float(np.mean([on[s]["follow_path_force_integral_Ns"] for s in seeds]))
+    integral_off = float(np.mean([off[s]["follow_path_force_integral_Ns"] for s in seeds]))
+    figures["novice_b2_follow_path_force_integral_Ns_on"] = integral_on
+    figures["novice_b2_follow_path_force_integral_Ns_off"] = integral_off
+    figures["novice_b2_follow_path_reduction_percent"] = 100.0 * (1.0 - integral_on / integral_off)
+    # the same over the seeds placed with and without assistance: one trial stuck until the time limit
+    # (its follow_path integral tens of times the others) cannot swing it
+    pairs = [s for s in seeds if on[s]["outcome"] == off[s]["outcome"] == "placed"]
+    figures["novice_b2_seeds_placed_on_and_off"] = len(pairs)
+    if pairs:
+        paired_on = float(np.mean([on[s]["follow_path_force_integral_Ns"] for s in pairs]))
+        paired_off = float(np.mean([off[s]["follow_path_force_integral_Ns"] for s in pairs]))
+        figures["novice_b2_follow_path_reduction_percent_placed_pairs"] = 100.0 * (1.0 - paired_on / paired_off)
+    else:
+        figures["novice_b2_follow_path_reduction_percent_placed_pairs"] = None
     return figures
