@@ -164,3 +164,25 @@ def test_an_object_built_in_code_is_checked_against_the_same_declaration(tmp_pat
 def test_a_missing_file_is_named(tmp_path: Path) -> None:
     with pytest.raises(AssetError, match=re.escape(f"layout file {tmp_path / 'nope.toml'} does not exist")):
         _read(tmp_path / "nope.toml")
+
+
+ALL_KEYS = "title, mode, enabled, count, gain, optional_gain, maybe, sizes, mesh, robot, from, pins, parts, offsets"
+MISSPELT = [
+    ("gain = 2\n", "gian = 2\n", f"layout.toml: [gian] is not a known key; valid keys are: {ALL_KEYS}; did you mean 'gain'?"),
+    ("[[pins]]", "[[pin]]", f"layout.toml: [pin] is not a known key; valid keys are: {ALL_KEYS}; did you mean 'pins'?"),
+    ('name = "goal"', 'nmae = "goal"', "layout.toml: [pins[0].nmae] is not a known key; valid keys are: name, base; did you mean 'name'?"),
+    ("gain = 2\n", "gain = 2\nzzz = 1\n", f"layout.toml: [zzz] is not a known key; valid keys are: {ALL_KEYS}"),
+    ('mode = "fast"', 'mode = "fsat"', "layout.toml: [mode] is 'fsat'; valid choices are: fast, slow; did you mean 'fast'?"),
+    ('kind = "spring"', 'kind = "sprung"', "layout.toml: [parts.k.kind] is 'sprung'; valid choices are: spring, damper; did you mean 'spring'?"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("old", "new", "message"), MISSPELT)
+def test_a_misspelt_key_or_choice_names_the_closest_valid_one_after_the_valid_ones(
+    tmp_path: Path, old: str, new: str, message: str
+) -> None:
+    assert old in GOOD
+    path = _write(tmp_path, GOOD.replace(old, new, 1))
+    with pytest.raises(AssetError) as caught:
+        _read(path)
+    assert str(caught.value) == message

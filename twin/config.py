@@ -30,11 +30,12 @@ another key (for TOML keys that are Python keywords).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import math
 import tomllib
 import types
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
@@ -156,6 +157,12 @@ def check_value(
                 owner=owner,
                 field=field,
             )
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """ "; did you mean 'x'?" naming the choice closest to a misspelt word (difflib), or "" when none is close."""
+    close = difflib.get_close_matches(word, list(choices), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def _join(*parts: str) -> str:
@@ -309,7 +316,8 @@ class _Reader:
             return self.path(value, keys, spec)
         if origin is Literal:
             if value not in args or isinstance(value, bool):
-                raise self.fail(keys, f"is {value!r}; valid choices are: {', '.join(str(a) for a in args)}")
+                choices = [str(a) for a in args]
+                raise self.fail(keys, f"is {value!r}; valid choices are: {', '.join(choices)}{did_you_mean(str(value), choices)}")
             return value
         if origin is tuple:
             return self.sequence(tp, args, value, keys, spec)
@@ -348,7 +356,10 @@ class _Reader:
                 items.append(self.read(item_type, item, keys, _PLAIN, {}))
             except AssetError:  # an entry of a plain list: the message shows the whole list, or the bad name
                 if get_origin(item_type) is Literal:
-                    raise self.fail(keys, f"has {item!r}; valid choices are: {', '.join(str(a) for a in get_args(item_type))}") from None
+                    choices = [str(a) for a in get_args(item_type)]
+                    raise self.fail(
+                        keys, f"has {item!r}; valid choices are: {', '.join(choices)}{did_you_mean(str(item), choices)}"
+                    ) from None
                 raise self.wrong(keys, tp, spec, value) from None
         if spec.unit is not None:
             try:
@@ -365,7 +376,7 @@ class _Reader:
         file_keys = {(f.metadata.get(_KEY, _PLAIN).key or f.name): f for f in fields}
         for key in value:
             if key not in file_keys:
-                raise self.fail((*keys, key), f"is not a known key; valid keys are: {', '.join(file_keys)}")
+                raise self.fail((*keys, key), f"is not a known key; valid keys are: {', '.join(file_keys)}{did_you_mean(key, file_keys)}")
         values: dict[str, Any] = dict(given)
         for key, f in file_keys.items():
             spec = f.metadata.get(_KEY, _PLAIN)
@@ -387,7 +398,9 @@ class _Reader:
         if "kind" not in value:
             raise self.fail((*keys, "kind"), f"is missing; valid kinds are: {', '.join(kinds)}")
         if not isinstance(value["kind"], str) or value["kind"] not in kinds:
-            raise self.fail((*keys, "kind"), f"is {value['kind']!r}; valid choices are: {', '.join(kinds)}")
+            raise self.fail(
+                (*keys, "kind"), f"is {value['kind']!r}; valid choices are: {', '.join(kinds)}{did_you_mean(str(value['kind']), kinds)}"
+            )
         return self.table(kinds[value["kind"]], value, keys, {})
 
     def path(self, value: str, keys: tuple[str | int, ...], spec: Declaration) -> Path:
@@ -411,6 +424,7 @@ __all__ = [
     "check_value",
     "declaration",
     "declared_as",
+    "did_you_mean",
     "field_names",
     "key_path",
     "parameter",
