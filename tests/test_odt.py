@@ -470,17 +470,19 @@ def test_ring_pose_that_is_no_rigid_transform_is_refused(scene: Scene) -> None:
         ObjectTwin(scene, T_world_rings={"torus": homogeneous(np.eye(3), scene.rings[0].center)})
 
 
-def test_ring_sunk_into_the_pad_is_an_overlap(tmp_path: Path, scene: Scene) -> None:
-    sunk = _scene_variant(tmp_path, scene, "center = [0.3339, -0.3808, 0.1798]", "center = [0.3339, -0.3808, 0.1788]")
+# A scene file's layout is checked when it loads (tests/test_scene_checks.py); the object twin still
+# refuses start poses of rings given at run time (a replay's) that overlap or leave the pad.
+def test_ring_sunk_into_the_pad_is_an_overlap(scene: Scene) -> None:
+    sunk = homogeneous(np.eye(3), (0.3339, -0.3808, 0.1788))
     with pytest.raises(SceneOverlapError, match=r"ring 'ring' intersects pad 'pad' by 1\.00 mm"):
-        ObjectTwin(sunk)
+        ObjectTwin(scene, T_world_rings={"ring": sunk})
 
 
-def test_ring_spawned_inside_a_pin_is_an_overlap(tmp_path: Path, scene: Scene) -> None:
+def test_ring_spawned_inside_a_pin_is_an_overlap(scene: Scene) -> None:
     # the tube's centre line on the goal pin's axis: the pin pierces the tube
-    inside = _scene_variant(tmp_path, scene, "center = [0.3339, -0.3808, 0.1798]", "center = [0.3929, -0.3857, 0.1798]")
+    inside = homogeneous(np.eye(3), (0.3929, -0.3857, 0.1798))
     with pytest.raises(SceneOverlapError, match="ring 'ring' intersects pin 'goal'"):
-        ObjectTwin(inside)
+        ObjectTwin(scene, T_world_rings={"ring": inside})
 
 
 def test_ring_around_a_pin_is_no_overlap_and_is_on_that_pin(scene: Scene) -> None:
@@ -490,13 +492,10 @@ def test_ring_around_a_pin_is_no_overlap_and_is_on_that_pin(scene: Scene) -> Non
     assert odt.semantic("ring_on_pin", "ring") == "left"
 
 
-def test_overlapping_pins_and_a_ring_off_the_pad_are_refused(tmp_path: Path, scene: Scene) -> None:
-    pins = _scene_variant(tmp_path, scene, "base = [0.345, -0.345, 0.1783]", "base = [0.4029, -0.3857, 0.1783]")
-    with pytest.raises(SceneOverlapError, match="pin 'goal' intersects pin 'left'"):
-        ObjectTwin(pins)
-    off = _scene_variant(tmp_path, scene, "center = [0.3339, -0.3808, 0.1798]", "center = [0.5339, -0.3808, 0.1798]")
+def test_a_ring_off_the_pad_is_refused(scene: Scene) -> None:
+    off = homogeneous(np.eye(3), (0.5339, -0.3808, 0.1798))
     with pytest.raises(SceneOverlapError, match=r"ring 'ring' .* is not above the pad"):
-        ObjectTwin(off)
+        ObjectTwin(scene, T_world_rings={"ring": off})
 
 
 def test_negative_jaw_friction_in_the_scene_is_an_asset_error(tmp_path: Path, scene: Scene) -> None:

@@ -70,6 +70,7 @@ from pybullet_utils.bullet_client import BulletClient
 from twinscope.twin.errors import AssetError, InvalidCommandError, TwinscopeError, UnknownNameError
 from twinscope.twin.odt_kernel import bullet_quaternion, carried_pose, clevis_twist, command_pose, hold_slip, pose_from_bullet, tcp_offset
 from twinscope.twin.scene import Ring, Scene, homogeneous, rpy_to_matrix
+from twinscope.twin.scene_checks import CONTACT_TOLERANCE
 from twinscope.twin.spatial import clamp, transform_point
 
 INSTRUMENT = "instrument"
@@ -145,7 +146,7 @@ class OdtSettings:
     release_margin: float = 0.02  # [rad] gripper command past the held opening that lets the ring go
     max_speed: float = 5.0  # [m/s] a ring faster than this is a physics blow-up
     max_angular_speed: float = 2000.0  # [rad/s]
-    spawn_tolerance: float = 1e-5  # [m] penetration between objects tolerated at the start
+    spawn_tolerance: float = CONTACT_TOLERANCE  # [m] penetration between objects tolerated at the start (what a scene is checked with)
 
     def __post_init__(self) -> None:
         positive = (

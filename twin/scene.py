@@ -21,6 +21,7 @@ import numpy as np
 from twinscope.twin import assets
 from twinscope.twin.config import Declaration, check_ranges, check_value, parameter, read_asset
 from twinscope.twin.errors import ParameterError, UnknownNameError
+from twinscope.twin.scene_checks import check_layout
 
 Vector3 = tuple[float, float, float]
 _POSITION = Declaration(unit="m")
@@ -285,6 +286,7 @@ class Scene:
         ):
             if value not in valid:
                 raise ParameterError(f"is {value!r}; valid choices are: {', '.join(valid)}", owner="Scene", field=f"roles.{role}")
+        check_layout(self)
 
     @property
     def name(self) -> str:
