@@ -221,10 +221,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_scene(args: argparse.Namespace) -> None:
+    """Load the scene a command names (``--scene``, ``--template``), so a bad one is one error before anything runs or is imported."""
+    from twinscope.twin.scene import load_scene
+
+    for option in ("scene", "template"):
+        value = getattr(args, option, None)
+        if value is not None:
+            load_scene(value)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handler: Callable[[argparse.Namespace], int] = args.handler
     try:
+        _check_scene(args)
         return handler(args)
     except TwinscopeError as exc:
         print(f"twinscope: error: {exc}", file=sys.stderr)

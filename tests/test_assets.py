@@ -250,3 +250,11 @@ def test_a_penetration_depth_the_pad_cannot_take_is_refused_when_the_trial_is_se
     benchmark = load_benchmark(1, folder)
     with pytest.raises(SctError, match=re.escape("carry.toml: [fixtures.pad_guard.pd_rf] must be at most half the smallest edge, 0.01 m")):
         FixtureFactory(load_scene("dlr"), benchmark)
+
+
+def test_a_folder_given_as_a_scene_and_a_file_given_as_an_sct_set_are_named_as_such(tmp_path: Path) -> None:
+    with pytest.raises(AssetError, match=re.escape(f"scene file {tmp_path} is a folder, not a .toml file")):
+        load_scene(tmp_path)
+    pick = _copy(tmp_path, "sct/dlr") / "pick.toml"
+    with pytest.raises(AssetError, match=re.escape(f"SCT set folder {pick} is a file, not a folder holding benchmarks.toml")):
+        load_benchmark(1, pick)

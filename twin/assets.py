@@ -63,7 +63,7 @@ def locate(kind: str, name_or_path: str | Path) -> Path:
     """The file (or folder) of a shipped asset by name, or the given path made absolute.
 
     An unknown name raises :class:`UnknownNameError` listing the shipped names; a path that does not
-    exist raises :class:`AssetError`.
+    exist, or is a folder where the kind is a file (or the other way round), raises :class:`AssetError`.
     """
     label, suffix = KINDS[kind].label, KINDS[kind].suffix
     if isinstance(name_or_path, str) and is_name(name_or_path):
@@ -73,6 +73,10 @@ def locate(kind: str, name_or_path: str | Path) -> Path:
             raise UnknownNameError(label, name_or_path, shipped, hint=hint)
         return _folder(kind) / f"{name_or_path}{suffix}"
     path = Path(name_or_path).resolve()
+    if suffix and path.is_dir():
+        raise AssetError(f"{label} file {path} is a folder, not a {suffix} file")
+    if not suffix and path.is_file():
+        raise AssetError(f"{label} folder {path} is a file, not a folder holding benchmarks.toml")
     if not (path.is_file() if suffix else path.is_dir()):
         raise AssetError(f"{label} {'file' if suffix else 'folder'} {path} does not exist")
     return path
