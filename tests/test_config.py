@@ -186,3 +186,10 @@ def test_a_misspelt_key_or_choice_names_the_closest_valid_one_after_the_valid_on
     with pytest.raises(AssetError) as caught:
         _read(path)
     assert str(caught.value) == message
+
+
+def test_a_folder_named_where_an_asset_file_belongs_is_named_as_such(tmp_path: Path) -> None:
+    path = _write(tmp_path, GOOD.replace('robot = "mirosurge"', 'robot = "parts/"', 1))
+    message = f"layout.toml: [robot] names 'parts/', but {tmp_path / 'parts'} is a folder, not a .urdf file"
+    with pytest.raises(AssetError, match=f"^{re.escape(message)}$"):
+        _read(path)

@@ -414,6 +414,11 @@ class _Reader:
         path = (self.source.parent / value).resolve()
         if not path.exists():
             raise self.fail(keys, f"names {value!r}, but {path} does not exist")
+        suffix = assets.KINDS[spec.asset].suffix if spec.asset else None
+        if suffix and path.is_dir():
+            raise self.fail(keys, f"names {value!r}, but {path} is a folder, not a {suffix} file")
+        if suffix == "" and path.is_file():
+            raise self.fail(keys, f"names {value!r}, but {path} is a file, not a folder holding benchmarks.toml")
         return path
 
 

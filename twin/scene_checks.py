@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from twinscope.twin.scene import Pad, Pin, Ring, Scene, SinePath, Vector3
 
 CONTACT_TOLERANCE = 1e-5  # [m] gap or penetration between two surfaces still counted as resting contact
-_SAMPLES_PER_PERIOD = 256  # of the sine path; its extremes are then met within 8e-5 of the amplitude
+_SAMPLES_PER_PERIOD = 256  # of the sine path: its sampled extremes are within 8e-5 amplitudes of the true ones
 
 
 def check_layout(scene: Scene) -> None:
@@ -77,8 +77,7 @@ def _mm(length: float) -> str:
 
 def _past_edges(pad: Pad, x: float, y: float, reach: float) -> Iterator[str]:
     """How far a disc of radius `reach` [m] at (x, y) sticks out past each pad edge it crosses, in words."""
-    for axis, value in (("x", x), ("y", y)):
-        index = "xy".index(axis)
+    for index, (axis, value) in enumerate((("x", x), ("y", y))):
         low = pad.center[index] - 0.5 * pad.size[index]
         high = pad.center[index] + 0.5 * pad.size[index]
         if value - reach < low - CONTACT_TOLERANCE:
