@@ -231,10 +231,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_scene(args: argparse.Namespace) -> None:
+    """Load the scene and SCT set a command names (``--scene``, ``--template``, ``--sct``, else the scene's), so a bad one
+    is one error before anything runs or is imported."""
+    from twinscope.scope.sct import load_benchmarks
+    from twinscope.twin.scene import load_scene
+
+    for option in ("scene", "template"):
+        value = getattr(args, option, None)
+        if value is not None:
+            scene = load_scene(value)
+            load_benchmarks(getattr(args, "sct", None) or scene.info.sct)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handler: Callable[[argparse.Namespace], int] = args.handler
     try:
+        _check_scene(args)
         return handler(args)
     except TwinscopeError as exc:
         print(f"twinscope: error: {exc}", file=sys.stderr)

@@ -21,6 +21,7 @@ import numpy as np
 from twinscope.twin import assets
 from twinscope.twin.config import Declaration, check_ranges, check_value, parameter, read_asset
 from twinscope.twin.errors import AssetError, ParameterError, UnknownNameError
+from twinscope.twin.scene_checks import check_layout
 
 Vector3 = tuple[float, float, float]
 _POSITION = Declaration(unit="m")
@@ -304,6 +305,7 @@ class Scene:
                     raise ParameterError(
                         f"is {value!r}; valid choices are: {', '.join(valid)}", owner="Scene", field=f"roles.steps[{index}].{role}"
                     )
+        check_layout(self)
 
     @property
     def name(self) -> str:
