@@ -56,7 +56,8 @@ def check_layout(scene: Scene) -> None:
     trocar_z = scene.trocar.position[2]
     if trocar_z <= pad.top_z:
         _fail("trocar.position", f"z {trocar_z!r} m is not above the pad top {pad.top_z:.4f} m; the incision point must be above the pad")
-    _check_sine(pad, "path", scene.path)
+    if scene.path is not None:
+        _check_sine(pad, "path", scene.path)
     fixture = scene.path_fixture
     if fixture is not None and fixture.kind == "spline":
         _check_waypoints(pad, "path_fixture", fixture.points)
