@@ -11,10 +11,12 @@ scene and from the context C at the moment the state is entered:
   on the ring's tube (:func:`tube_point`), where the jaws will close, instead of the ring's centre;
 - ``repulsive`` at ``pad``: the pad's box, grown by ``margin``;
 - ``path`` at ``scene_path``: the scene's ``[path_fixture]`` curve (without one, its drawn ``[path]``);
+- ``path`` at ``reference_to_target`` (a transport): the straight line ``height`` above the target,
+  from over where the TCP is at the state's entry to over the target (the goal pin);
 - ``gripper_wall``: a detent on the gripper angle.
 
 An attractive or path fixture takes the SCT's s_f table when it gives one, else the fixture
-library's default scale; ``height`` raises an attractive pose above its anchor [m].
+library's default scale; ``height`` raises an attractive pose or a transport line above its anchor [m].
 
 The objects are the scene's roles (``[roles]``): the attractive fixtures act on the role ``tcp``'s
 frame and ``target_tube`` grasps the tube of the role ``ring``'s ring. Fixtures whose pose does not
@@ -106,6 +108,11 @@ def _given(spec: FixtureSpec, *names: str) -> dict[str, Any]:
     return values
 
 
+def _built_at_entry(spec: FixtureSpec) -> bool:
+    """A fixture whose pose depends on the context at its state's entry (the others are built once)."""
+    return spec.kind == "attractive" or (spec.kind == "path" and spec.anchor == "reference_to_target")
+
+
 class FixtureFactory:
     """Builds the fixtures of a state from its specs, the scene and the context at entry."""
 
@@ -119,7 +126,7 @@ class FixtureFactory:
         self._curve = fixture_curve(scene) if scene.path is not None else None  # now: a curve the kernel cannot hold fails at set-up
         for sct in benchmark.sequence if benchmark is not None else ():
             for spec in sct.fixtures.values():
-                if spec.kind != "attractive":
+                if not _built_at_entry(spec):
                     try:
                         self._build_static(spec)
                     except ParameterError as exc:
@@ -136,6 +143,12 @@ class FixtureFactory:
 
     def _build(self, sct: Sct, spec: FixtureSpec, context: ContextView, T_world_tcp: np.ndarray) -> FixtureParams:
         p = spec.parameters
+        if spec.kind == "path" and spec.anchor == "reference_to_target":
+            target = np.asarray(context.T_world_tar)[:3, 3]
+            z = float(target[2]) + p.get("height", 0.0)
+            start = (float(T_world_tcp[0, 3]), float(T_world_tcp[1, 3]), z)
+            end = (float(target[0]), float(target[1]), z)
+            return self.path(spec, SplineCurve(waypoints=(start, end)))
         if spec.kind == "attractive":
             T_world_af = np.eye(4)
             T_world_af[:3, :3] = _jaws_down(T_world_tcp)

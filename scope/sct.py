@@ -156,6 +156,17 @@ class Benchmark:
     sequence: tuple[Sct, ...]  # run once per step of the scene's task ([[roles.steps]])
     along_path: bool = False  # the task, as the trainee is told it: carry the ring along the path drawn on the pad
 
+    def state_skills(self) -> dict[str, str]:
+        """State name -> skill over the sequence's SCTs (a state of the same name in two SCTs has one skill)."""
+        mapping: dict[str, str] = {}
+        for sct in self.sequence:
+            for state, skill in sct.state_skills.items():
+                if mapping.setdefault(state, skill) != skill:
+                    raise SctError(
+                        f"{sct.source.name}: state {state!r} belongs to two skills in benchmark {self.number}, {mapping[state]} and {skill}"
+                    )
+        return mapping
+
     def sct(self, name: str) -> Sct:
         for sct in self.sequence:
             if sct.name == name:
@@ -262,7 +273,10 @@ class _RepulsiveTable:
 @dataclass(frozen=True, kw_only=True)
 class _PathTable(_ScaleTable):
     kind: Literal["path"]
-    anchor: Literal["scene_path"] = "scene_path"
+    # scene_path: the scene's path fixture curve; reference_to_target: the straight line, `height` above the
+    # target, from over where the reference is at the state's entry to over the target
+    anchor: Literal["scene_path", "reference_to_target"] = "scene_path"
+    height: float | None = parameter("m", -0.1, 0.1, default=None)  # reference_to_target: the line's height above the target
     td_af: float = declared_as(PathParams, "td_af")
     stiffness: float | None = declared_as(PathParams, "stiffness", default=None)
     damping: float | None = declared_as(PathParams, "damping", default=None)
@@ -332,13 +346,13 @@ class _SctFile:
 @dataclass(frozen=True, kw_only=True)
 class _BenchmarkEntry:
     description: str
-    sequence: tuple[str, ...] = parameter(min_items=1)  # SCT names, each a file NAME.toml in the `scts` folder
-    scts: Path | None = parameter(asset="sct_set", default=None)  # where the SCT files are (None: beside benchmarks.toml)
+    sequence: tuple[str, ...] = parameter(min_items=1)  # SCT names, each a file NAME.toml beside benchmarks.toml or in `base`
     along_path: bool = False
 
 
 @dataclass(frozen=True, kw_only=True)
 class _BenchmarksFile:
+    base: Path | None = parameter(asset="sct_set", default=None)  # the set the SCT files not in this folder come from
     benchmark: dict[str, _BenchmarkEntry]
 
 
@@ -475,15 +489,22 @@ def load_benchmarks(name_or_path: str | Path = "dlr") -> dict[int, Benchmark]:
             raise SctError(
                 f"{where(path, ('benchmark', key))} is not a benchmark number; benchmarks are numbered [benchmark.1], [benchmark.2], ..."
             )
-        files = entry.scts or folder
         scts = tuple(
-            load_sct(files / f"{name}.toml", known_scts=entry.sequence) for name in entry.sequence
+            load_sct(_sct_file(folder, data.base, name), known_scts=entry.sequence) for name in entry.sequence
         )  # hand-overs stay in the benchmark
         for name, sct in zip(entry.sequence, scts, strict=True):
             if sct.name != name:
                 raise SctError(f"{sct.source.name}: [sct.name] is {sct.name!r} but the file is listed as {name!r} in benchmarks.toml")
         benchmarks[int(key)] = Benchmark(number=int(key), description=entry.description, sequence=scts, along_path=entry.along_path)
     return benchmarks
+
+
+def _sct_file(folder: Path, base: Path | None, name: str) -> Path:
+    """SCT `name`'s file: beside benchmarks.toml, else in the base set (a missing one is named where it was looked for)."""
+    own = folder / f"{name}.toml"
+    if own.is_file() or base is None:
+        return own
+    return base / f"{name}.toml"
 
 
 def load_benchmark(number: int, name_or_path: str | Path = "dlr") -> Benchmark:

@@ -31,7 +31,7 @@ from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 
-from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
+from twinscope.app.analysis.paper_metrics import SKILLS
 from twinscope.app.operator.device import DeviceState, VirtualDevice, load_device
 from twinscope.app.operator.teleop import Teleoperation, load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, ScriptedTrainee, TraineeParameters, trainee_presets
@@ -230,6 +230,7 @@ class TrialLoop:
         self._limit_ticks = round(spec.limit_s / self.dt)
         self.outcome: Outcome | None = None
         self.invalid_reason = ""
+        self._state_skills = self.benchmark.state_skills()
         self.steps: list[_StepRecord] = []  # one per step begun
         self._begin_step()
         self._next_log_sample = 0.0
@@ -270,7 +271,7 @@ class TrialLoop:
         record = _StepRecord(ring=self.ring, goal_pin=self.goal_pin, start_s=self.t)
         self.steps.append(record)
         self.failures = record.failures
-        self._skill_accumulators = {state: record.skills[skill] for state, skill in skill_of_state().items()}
+        self._skill_accumulators = {state: record.skills[skill] for state, skill in self._state_skills.items()}
 
     def _step_placed(self) -> None:
         """The current step's ring rests on its pin: on to the next step, or the trial is done."""
