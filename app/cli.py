@@ -125,7 +125,7 @@ def _report(args: argparse.Namespace) -> int:
 def _serve(args: argparse.Namespace) -> int:
     from twinscope.app.station.page import serve
 
-    return serve(args.host, args.port, Path(args.store), realtime=not args.normal_priority)
+    return serve(args.host, args.port, Path(args.store), realtime=not args.normal_priority, scene=args.scene, sct=args.sct)
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -216,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run the simulation at normal scheduling priority (default: real-time SCHED_FIFO where permitted)",
     )
+    _scene_options(serve)
     serve.set_defaults(handler=_serve)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its figures")

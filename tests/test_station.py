@@ -10,8 +10,10 @@ import socket
 import subprocess
 import threading
 import time
+import tomllib
 from collections.abc import Callable
 from dataclasses import replace
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +26,7 @@ from twinscope.app.operator.hand import HandImpedance
 from twinscope.app.operator.teleop import load_teleop
 from twinscope.app.operator.trainee import TraineeParameters
 from twinscope.app.station.runner import (
-    NUMERIC_SIZE,
+    NUMERIC_CAPACITY,
     PERIOD_S,
     BrowserHand,
     GizmoMapping,
@@ -186,7 +188,7 @@ def test_a_due_snapshot_waits_for_a_tick_that_leaves_time_and_stays_on_its_grid(
 def test_the_snapshot_slot_gives_the_newest_numbers_and_the_rest_only_when_it_changed() -> None:
     slot = SnapshotSlot(capacity=1024)
     assert slot.read() is None
-    numbers = np.arange(NUMERIC_SIZE, dtype=float)
+    numbers = np.arange(NUMERIC_CAPACITY - 16, dtype=float)  # a scene with one ring fewer than the slot holds
     slot.write(numbers, b"static-1")
     seq, got, version, static = slot.read()
     np.testing.assert_array_equal(got, numbers)
@@ -197,6 +199,8 @@ def test_the_snapshot_slot_gives_the_newest_numbers_and_the_rest_only_when_it_ch
     assert seq2 > seq and version2 == version and static2 is None and got2[0] == 1.0
     with pytest.raises(StationError, match="exceeds"):
         slot.write(numbers, b"x" * 2048)
+    with pytest.raises(StationError, match="exceed the slot"):
+        slot.write(np.zeros(NUMERIC_CAPACITY + 1))
 
 
 @pytest.fixture
@@ -450,3 +454,80 @@ def test_a_store_path_that_cannot_be_created_stops_serve_before_it_starts(tmp_pa
     blocker.write_text("")
     with pytest.raises(StoreError, match=f"cannot create the trial store folder {blocker / 'store'}: Not a directory"):
         serve(port=0, store=blocker / "store")
+
+
+def _scene_text(name: str) -> str:
+    return resources.files("twinscope.assets").joinpath("scenes", f"{name}.toml").read_text()
+
+
+def _scene_file(name: str) -> dict[str, Any]:
+    """A shipped scene's TOML as written (the test's own reading, not the scene module's)."""
+    return tomllib.loads(_scene_text(name))
+
+
+def test_settings_take_a_scene_and_an_sct_set_by_name_or_path_as_a_trial_spec_does(tmp_path: Path) -> None:
+    """peg_transfer: its SCT set has benchmark 1 only; the default time limit is 180 s per ring moved;
+    a copied scene file is kept by its absolute path; another scene keeps a benchmark only if its set has it."""
+    steps = len(_scene_file("peg_transfer")["roles"]["steps"])
+    settings = StationSettings(scene="peg_transfer", benchmark=1)
+    spec = settings.spec()
+    assert (spec.scene, spec.sct, spec.benchmark) == ("peg_transfer", None, 1)
+    assert steps == 3 and settings.time_limit_s == pytest.approx(180.0 * steps)
+    with pytest.raises(Exception, match=r"valid benchmarks are: 1 \(of SCT set peg_transfer\)"):
+        StationSettings(scene="peg_transfer", benchmark=2)
+    copy = tmp_path / "my_pad.toml"
+    copy.write_text(_scene_text("peg_transfer"))
+    moved = StationSettings(benchmark=2).on_scene(str(copy), None)
+    assert moved.scene == moved.spec().scene == str(copy.resolve()) and moved.benchmark == 1
+    assert moved.on_scene("dlr", None).benchmark == 1  # dlr's set has benchmark 1 too: kept
+    assert StationSettings(benchmark=2).on_scene("dlr", "dlr").benchmark == 2
+    with pytest.raises(Exception, match="does not exist"):
+        StationSettings(scene=str(tmp_path / "missing.toml"))
+
+
+def test_a_snapshot_carries_every_rings_pose_by_name_and_the_step_under_way(tmp_path: Path) -> None:
+    """peg_transfer: the three rings of the scene file, each at its twin pose; the first step's ring and
+    pin; once the first ring is placed, the second step's, and the distance is measured to its pin."""
+    written = _scene_file("peg_transfer")
+    with TrialStore.open(tmp_path) as store:
+        simulation, _events, _server = _in_process(store)
+        simulation._prepare(StationSettings(scene="peg_transfer", benchmark=1, seed=3))
+        seq, numbers, version, static = simulation.slot.read()
+        fields = pickle.loads(static)
+        snapshot = _assemble(seq, numbers, fields)
+        loop = simulation.loop
+        assert loop is not None
+        assert list(snapshot.T_world_rings) == [ring["name"] for ring in written["rings"]]
+        for ring in written["rings"]:
+            T = snapshot.T_world_rings[ring["name"]]
+            np.testing.assert_array_equal(T, loop.twin.objects.pose(ring["name"]))
+            np.testing.assert_allclose(T[:3, 3], ring["center"], atol=1.5e-3)  # the seeded start offset is at most 1 mm a side
+        first, second = written["roles"]["steps"][:2]
+        assert (snapshot.step_index, snapshot.steps_total, snapshot.ring, snapshot.goal_pin) == (0, 3, first["ring"], first["goal_pin"])
+        loop._step_placed()  # as the loop does once the first ring has rested on its pin
+        simulation.phase = "running"  # the pickled part is written again on a change of the step
+        simulation.publish()
+        seq2, numbers2, _, static2 = simulation.slot.read(seq, version)
+        snapshot = _assemble(seq2, numbers2, pickle.loads(static2))
+        assert (snapshot.step_index, snapshot.ring, snapshot.goal_pin) == (1, second["ring"], second["goal_pin"])
+        assert snapshot.sct == "pick"
+        p_tcp = loop.twin.state.T_world_tcp[:3, 3]
+        p_ring = loop.twin.objects.pose(second["ring"])[:3, 3]
+        assert snapshot.distance_to_target_m == pytest.approx(float(np.linalg.norm(p_tcp - p_ring)), abs=1e-12)
+
+
+def test_serve_refuses_a_scene_or_sct_set_that_does_not_exist_in_one_line_before_it_starts(tmp_path: Path) -> None:
+    missing = tmp_path / "no_scene.toml"
+    for extra, problem in (
+        (["--scene", str(missing)], f"scene file {missing} does not exist"),
+        (["--sct", str(tmp_path)], "benchmarks.toml"),
+        (["--scene", "peg_transfer", "--sct", "no_such_set"], "no_such_set"),
+    ):
+        out = subprocess.run(
+            [*_twinscope(), "serve", "--port", "0", "--store", str(tmp_path / "s"), *extra], capture_output=True, text=True, timeout=120
+        )
+        assert out.returncode == 2, out.stderr
+        lines = [line for line in out.stderr.splitlines() if line.startswith("twinscope")]  # not PyBullet's banner
+        assert len(lines) == 1 and lines[0].startswith("twinscope: error: ") and problem in lines[0], out.stderr
+        assert "open http" not in out.stdout
+        assert not (tmp_path / "s").exists()  # before the store was even made

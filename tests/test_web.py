@@ -197,11 +197,11 @@ def test_the_page_without_a_browser_draws_a_trial_and_replays_it(tmp_path: Path)
             assert "| 1 | intermediate | 2 | on | timeout |" in ui.session_md.content
             assert "state" in ui.state_md.content and ui.timeline_md.content.count("|") > 6
             assert len(ui._trace) > 10
-            replay = _Replay(store, 1, ui._robot_twin)
+            replay = _Replay(store, 1)
             frame = replay.frame(1.5)
             T_stored = replay._pose(replay.series["tcp_pose"][int(np.searchsorted(replay.t, 1.5))])
-            ui.robot.update(frame.q)
-            p_drawn = ui._robot_twin.frame_pose("tcp")[:3, 3]
+            np.testing.assert_array_equal(frame.q, replay.robot.q)  # the arm drawn is the replay's IK posture
+            p_drawn = replay.robot.frame_pose("tcp")[:3, 3]
             np.testing.assert_allclose(p_drawn, T_stored[:3, 3], atol=2e-4)
         finally:
             station.close()
@@ -245,7 +245,6 @@ def test_a_stored_trial_replays_with_the_fixtures_it_had_at_each_moment(tmp_path
     from twinscope.app.station.page import _Replay
     from twinscope.app.station.runner import StationSettings
     from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop
-    from twinscope.twin.rdt import RobotTwin
 
     settings = StationSettings(benchmark=1, trainee="expert", seed=3, time_limit_s=9.0)
     loop = TrialLoop(settings.spec())
@@ -270,7 +269,7 @@ def test_a_stored_trial_replays_with_the_fixtures_it_had_at_each_moment(tmp_path
                 live.append((loop.t, loop.engine.state, loop.pipeline.fixtures))
         handle.finish(loop.outcome, loop.summary(), {})
     assert any(len(fixtures) >= 2 for _, _, fixtures in live), live  # the ring's attractor came on
-    replay = _Replay(tmp_path, handle.trial_id, RobotTwin(loop.scene))
+    replay = _Replay(tmp_path, handle.trial_id)
     assert [s.state for s in replay.fixture_sets] == [state for _, state, _ in live]
     np.testing.assert_allclose([s.t for s in replay.fixture_sets], [t for t, _, _ in live], atol=1e-9)
     for t, state, fixtures in live:

@@ -2,7 +2,7 @@
 
 What the page shows (paper 001, Figures 2 and 3): the arm and instrument (the URDF's visuals, posed
 by forward kinematics of the robot twin's joints), the trocar point, the training pad with the
-drawn path, the pins and the ring; the fixtures of the current SCT state only -- attractive
+drawn path (if the scene has one), the pins (the current step's goal pin red) and every ring; the fixtures of the current SCT state only -- attractive
 cylinders blue, repulsive boxes yellow and translucent, the path fixture green, the always-on
 workspace limit red; arrows at the TCP for the fixture force as computed (orange) and for the ring's
 contact force on the jaws (cyan), and 1.5 cm above it for the fixture force as rendered to the device
@@ -10,11 +10,15 @@ contact force on the jaws (cyan), and 1.5 cm above it for the fixture force as r
 trace of the TCP. For a person: the transform gizmo (the hand on the handle), the device's actual
 handle as a ghost, the felt force on it (red) and the device's workspace (a faint sphere).
 
-Panels: the trial's settings and start / reset / abort; the SCT state with the visited states and
+Panels: the trial's settings (the scene: the shipped ones and the one given to ``serve``; the
+benchmarks of its SCT set) and start / reset / abort; the SCT state with the visited states and
 their times; live plots (fixture force, distance to the target) and the loop's rate; the results
 of the last trial and, for a person, the Overall Workload Scale rating; this session's trials and
 the session report; replay of a stored trial (the station's, ``twinscope trial``'s, or a human log
-replayed by ``twinscope replay``) with the fixtures that were active at each moment.
+replayed by ``twinscope replay``) with the fixtures that were active at each moment, on its scene.
+A stored trial's series has only the pose of the ring of each moment's step (``ring_pose``); the
+replay puts every other ring where the series last had it (a ring of an earlier step) or where it
+was when its own step began (a later step's), and a ring no begun step moved at its scene position.
 
 Threads: viser's own; the UI thread (:meth:`StationUi.run`, 30 Hz: reads the newest snapshot, sends
 only what changed, inside ``server.atomic()``); the station's event thread; viser's callback pool.
@@ -58,13 +62,14 @@ from twinscope.fixtures import FixtureParams
 from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
 from twinscope.fixtures.paths import PathParams
 from twinscope.scope.parametrize import FixtureFactory, workspace_limit
-from twinscope.scope.sct import FixtureSpec, Sct, load_benchmark
+from twinscope.scope.sct import FixtureSpec, Sct, load_benchmark, load_benchmarks
+from twinscope.twin import assets
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.rdt import RobotTwin
 from twinscope.twin.scene import Scene, homogeneous, load_scene
 from twinscope.twin.spatial import quat_wxyz_from_matrix, rotation_from_quat_wxyz
 
-__all__ = ["ServeError", "StationUi", "check_port", "serve", "start_viser", "stop_viser"]
+__all__ = ["SceneChoice", "ServeError", "StationUi", "check_port", "scene_choices", "serve", "start_viser", "stop_viser"]
 
 UI_RATE_HZ = 30.0  # scene updates
 PANEL_RATE_HZ = 4.0  # text, plots
@@ -82,6 +87,7 @@ MOVED = 1e-5  # [m] and [rad]: smaller changes of a pose are not sent
 ME = "me (gizmo)"
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 BLUE, YELLOW, RED, GREEN = (40, 110, 230), (240, 200, 30), (220, 40, 40), (30, 170, 60)
+GOAL_PIN, PIN, RING = (200, 60, 60), (150, 150, 150), (255, 120, 30)
 ORANGE, MAGENTA, CYAN, FELT = (255, 140, 0), (200, 0, 200), (0, 170, 200), (230, 30, 30)
 BACKGROUND = np.array((255, 255, 255), dtype=float)
 TRACE_COLOR = np.array((90, 40, 160), dtype=float)
@@ -117,7 +123,8 @@ class _Frame:
     t: float
     q: np.ndarray
     T_world_tcp: np.ndarray
-    T_world_ring: np.ndarray
+    T_world_rings: Mapping[str, np.ndarray]  # every ring of the scene, by name
+    goal_pin: str  # of the moment's task step
     computed_force: np.ndarray  # at the TCP, world [N]
     rendered_force: np.ndarray  # rendered to the device, in TCP terms, world [N]
     contact_force: np.ndarray  # ring on the jaws, world [N]
@@ -131,7 +138,7 @@ class _Frame:
 class _Robot:
     """The URDF's visuals, one scene frame per moving joint, posed by forward kinematics."""
 
-    def __init__(self, scene_api: viser.SceneApi, robot: RobotTwin, urdf: Path) -> None:
+    def __init__(self, scene_api: viser.SceneApi, robot: RobotTwin, urdf: Path, root: str) -> None:
         self.model = robot.model
         self.data = self.model.createData()
         visuals = pin.buildGeomFromUrdf(self.model, str(urdf), pin.GeometryType.VISUAL)
@@ -143,10 +150,10 @@ class _Robot:
                 continue
             joint = int(item.parentJoint)
             if joint not in self.frames:
-                self.frames[joint] = scene_api.add_frame(f"/robot/j{joint}", show_axes=False)
+                self.frames[joint] = scene_api.add_frame(f"{root}/robot/j{joint}", show_axes=False)
             color = tuple(round(255 * c) for c in item.meshColor[:3])
             scene_api.add_mesh_simple(
-                f"/robot/j{joint}/v{index}",
+                f"{root}/robot/j{joint}/v{index}",
                 vertices=mesh.vertices.astype(np.float32),
                 faces=mesh.faces.astype(np.uint32),
                 color=color,
@@ -170,11 +177,139 @@ class _Robot:
 
 
 @dataclass(frozen=True)
+class SceneChoice:
+    """A scene the panel offers: its label, and the scene and SCT set a trial on it runs."""
+
+    label: str
+    scene: str  # a shipped scene's name or a scene file's absolute path
+    sct: str | None  # an SCT set's name or absolute folder; None: the one the scene names
+
+
+def scene_choices(scene: str = "dlr", sct: str | None = None) -> tuple[SceneChoice, ...]:
+    """The shipped scenes, each with its own SCT set, after the given scene and SCT set if they are none of those."""
+    shipped = tuple(SceneChoice(label=name, scene=name, sct=None) for name in assets.names("scene"))
+    given = _choice(scene, sct)
+    return shipped if given in shipped else (given, *shipped)
+
+
+def _choice(scene: str, sct: str | None) -> SceneChoice:
+    """The choice of a scene and SCT set as a trial spec holds them (an SCT set that is the scene's own: None)."""
+    shown = assets.shown("scene", scene)
+    own = assets.shown("sct_set", load_scene(scene).info.sct)
+    if sct is None or assets.shown("sct_set", sct) == own:
+        return SceneChoice(label=shown, scene=shown, sct=None)
+    return SceneChoice(label=f"{shown} · SCT set {assets.shown('sct_set', sct)}", scene=shown, sct=assets.shown("sct_set", sct))
+
+
+class _SceneView:
+    """The nodes of one scene under ``/scene``: table, pad, pins, rings, drawn path, trocar, workspace limit, arm."""
+
+    ROOT = "/scene"
+
+    def __init__(self, scene_api: viser.SceneApi, scene: Scene) -> None:
+        self.scene = scene
+        self.key = assets.shown("scene", scene.source)
+        sc, root = scene_api, self.ROOT
+        self.root = sc.add_frame(root, show_axes=False)
+        sc.add_grid(
+            f"{root}/table",
+            width=1.2,
+            height=1.2,
+            cell_size=0.05,
+            position=(0.4, -0.5, scene.pad.center[2] - 0.5 * scene.pad.size[2] - 0.003),
+        )
+        pad = trimesh.creation.box(extents=scene.pad.size)
+        sc.add_mesh_simple(
+            f"{root}/pad", pad.vertices.astype(np.float32), pad.faces.astype(np.uint32), color=(235, 225, 205), position=scene.pad.center
+        )
+        self.goal_pin = scene.roles.steps[0].goal_pin
+        self.pins = {}
+        for pin_ in scene.pins:
+            mesh = trimesh.creation.cylinder(radius=pin_.radius, height=pin_.height, sections=24)
+            self.pins[pin_.name] = sc.add_mesh_simple(
+                f"{root}/pins/{pin_.name}",
+                mesh.vertices.astype(np.float32),
+                mesh.faces.astype(np.uint32),
+                color=GOAL_PIN if pin_.name == self.goal_pin else PIN,
+                position=tuple(np.array(pin_.base) + (0.0, 0.0, 0.5 * pin_.height)),
+            )
+        if scene.path is not None:
+            drawn = scene.path.point(np.linspace(0.0, 1.0, 200))
+            drawn[:, 2] = scene.pad.top_z + 2e-4
+            segments = np.stack((drawn[:-1], drawn[1:]), axis=1).astype(np.float32)
+            sc.add_line_segments(f"{root}/path_drawn", segments, colors=GREEN, thickness=0.0012)
+        self.rings = {}
+        self.ring_last: dict[str, np.ndarray] = {}
+        for ring in scene.rings:
+            torus = trimesh.creation.torus(
+                major_radius=ring.major_radius, minor_radius=ring.tube_radius, major_sections=48, minor_sections=12
+            )
+            self.rings[ring.name] = sc.add_mesh_simple(
+                f"{root}/rings/{ring.name}",
+                torus.vertices.astype(np.float32),
+                torus.faces.astype(np.uint32),
+                color=RING,
+                position=ring.center,
+            )
+            self.ring_last[ring.name] = np.zeros(12)
+        trocar = scene.trocar
+        sc.add_icosphere(f"{root}/trocar", radius=0.004, color=(255, 160, 0), position=trocar.position)
+        axis = np.array(trocar.axis) / np.linalg.norm(trocar.axis)
+        p = np.array(trocar.position)
+        sc.add_line_segments(
+            f"{root}/trocar_axis",
+            np.array([[p - 0.03 * axis, p + 0.03 * axis]], dtype=np.float32),
+            colors=(255, 160, 0),
+            thickness=0.0008,
+        )
+        sc.add_label(f"{root}/trocar/label", "trocar", position=(0.0, 0.0, 0.01))
+        limit = workspace_limit(scene)
+        margin = 0.04
+        plane = trimesh.creation.box(extents=(scene.pad.size[0] + margin, scene.pad.size[1] + margin, 4e-4))
+        center = np.array(scene.pad.center)
+        n = np.array(limit.normal)
+        center = center - n * (center.dot(n) - limit.offset)  # onto the plane
+        sc.add_mesh_simple(
+            f"{root}/workspace_limit",
+            plane.vertices.astype(np.float32),
+            plane.faces.astype(np.uint32),
+            color=RED,
+            opacity=0.45,
+            position=tuple(center - n * 3e-4),
+            side="double",
+        )
+        self.robot_twin = RobotTwin(scene)
+        self.robot = _Robot(sc, self.robot_twin, scene.robot.urdf_path, root)
+        self.robot.update(self.robot_twin.q)
+
+    def highlight(self, goal_pin: str) -> None:
+        """The goal pin red, the others grey."""
+        if goal_pin == self.goal_pin or goal_pin not in self.pins:
+            return
+        self.pins[self.goal_pin].color = PIN
+        self.pins[goal_pin].color = GOAL_PIN
+        self.goal_pin = goal_pin
+
+    def remove(self) -> None:
+        self.root.remove()
+
+
+@dataclass(frozen=True)
 class _RecordedPoses:
     """What the fixture factory reads of SCOPE's context at a state change, taken from a stored series."""
 
     T_world_ref: np.ndarray
     T_world_tar: np.ndarray
+
+
+@dataclass(frozen=True)
+class _ReplayStep:
+    """A step of the task in a stored trial: when it began, its ring and goal pin, its rows of the series."""
+
+    t: float  # [s]
+    ring: str
+    goal_pin: str
+    rows: range
 
 
 @dataclass(frozen=True)
@@ -209,7 +344,7 @@ class _Replay:
         "device_pose",
     )
 
-    def __init__(self, store_dir: Path, trial_id: int, robot: RobotTwin) -> None:
+    def __init__(self, store_dir: Path, trial_id: int) -> None:
         with TrialStore.open(store_dir) as store:
             self.record = store.trial(trial_id)
             self.series = store.series(trial_id, self.COLUMNS)
@@ -218,12 +353,15 @@ class _Replay:
         self.t = np.asarray(self.series["t"], dtype=float)
         if len(self.t) == 0:
             raise StationError(f"trial {trial_id} has an empty series")
+        summary = self.record.summary or {}
+        self.scene = load_scene(self.record.scene)
+        self.sct_set = summary.get("sct") or self.scene.info.sct  # the SCT set it ran (stored since issue 20; before, the scene's)
+        self._steps = self._task_steps(events)
         self.fixture_sets = self._fixture_sets(events)
         self._set_times = np.array([item.t for item in self.fixture_sets])
         self.duration = float(self.t[-1])
-        self.robot = robot
+        self.robot = RobotTwin(self.scene)
         self._index = -1
-        summary = self.record.summary or {}
         station = summary.get("station") or {}
         scaling = station.get("motion_scaling", 1.0)
         self.mapping = GizmoMapping.of_names(self.record.scene, station.get("teleop", "dlr"), station.get("device", "sigma7"), scaling)
@@ -237,10 +375,26 @@ class _Replay:
         T[:3, :3] = rotation_from_quat_wxyz(tuple(row[3:7]))
         return T
 
+    def _task_steps(self, events: Sequence[TrialEvent]) -> list[_ReplayStep]:
+        """The task's steps the trial began: the first, then one per stored ``task_step`` event, with their series rows."""
+        first = self.scene.roles.steps[0]
+        begun = [(0.0, first.ring, first.goal_pin)]
+        begun += [(e.t_s, e.data["ring"], e.data["goal_pin"]) for e in events if e.kind == "task_step"]
+        starts = [int(np.searchsorted(self.t, t - 1e-9)) for t, _, _ in begun]  # a step's rows: from the tick it began on
+        ends = [*starts[1:], len(self.t)]
+        return [
+            _ReplayStep(t=t, ring=ring, goal_pin=pin, rows=range(start, end))
+            for (t, ring, pin), start, end in zip(begun, starts, ends, strict=True)
+        ]
+
+    def _step_at(self, t: float) -> int:
+        """The index of the step under way at time t [s]."""
+        return max(0, int(np.searchsorted([step.t for step in self._steps], t + 1e-9)) - 1)
+
     def _fixture_sets(self, events: Sequence[TrialEvent]) -> list[_FixtureSet]:
         """The fixtures of the start state, then of every stored state change, in time order."""
-        benchmark = load_benchmark(self.record.benchmark)
-        scene = load_scene(self.record.scene)
+        benchmark = load_benchmark(self.record.benchmark, self.sct_set)
+        scene = self.scene
         factory = FixtureFactory(scene)
         first = benchmark.sequence[0]
         changes: list[tuple[float, Sct, str, tuple[str, ...], tuple[str, ...]]] = [(0.0, first, first.start, first.states[first.start], ())]
@@ -259,7 +413,9 @@ class _Replay:
                     f"{', '.join(sct.fixtures)}; it was recorded with other SCT files"
                 )
             row = min(len(self.t) - 1, int(np.searchsorted(self.t, t - 1e-9)))
-            poses = _RecordedPoses(self._object_pose(sct.reference, row, scene), self._object_pose(sct.target, row, scene))
+            step = self._steps[self._step_at(t)]
+            factory.ring = step.ring
+            poses = _RecordedPoses(self._object_pose(sct.reference, row, step), self._object_pose(sct.target, row, step))
             specs = tuple(previous[name] if name in kept else sct.fixtures[name] for name in names)
             built = factory.build(sct, specs, poses, self._pose(self.series["tcp_pose"][row]), kept)  # type: ignore[arg-type]
             previous = {spec.name: spec for spec in specs}
@@ -267,13 +423,26 @@ class _Replay:
             sets.append(_FixtureSet(t=t, sct=sct.name, state=state, names=names, fixtures=enabled))
         return sets
 
-    def _object_pose(self, role: str, row: int, scene: Scene) -> np.ndarray:
-        """The pose of an SCT role (tcp, ring, goal_pin) at a series row: recorded, or the scene's pin."""
+    def _object_pose(self, role: str, row: int, step: _ReplayStep) -> np.ndarray:
+        """The pose of an SCT role (tcp, ring, goal_pin) at a series row of a step: recorded, or the step's pin."""
         if role == "tcp":
             return self._pose(self.series["tcp_pose"][row])
         if role == "ring":
             return self._pose(self.series["ring_pose"][row])
-        return homogeneous(np.eye(3), scene.pin(scene.roles.objects()[role]).base)
+        return homogeneous(np.eye(3), self.scene.pin(step.goal_pin).base)
+
+    def _ring_poses(self, row: int, current: int) -> dict[str, np.ndarray]:
+        """Every ring's pose at a series row during step `current` (see the module docstring)."""
+        poses = {ring.name: homogeneous(np.eye(3), ring.center) for ring in self.scene.rings}
+        recorded = self.series["ring_pose"]
+        for step in reversed(self._steps[current + 1 :]):  # a later step's ring: where it was when its step began
+            if len(step.rows):
+                poses[step.ring] = self._pose(recorded[step.rows.start])
+        for step in self._steps[:current]:  # an earlier step's ring: where its step left it
+            if len(step.rows):
+                poses[step.ring] = self._pose(recorded[step.rows.stop - 1])
+        poses[self._steps[current].ring] = self._pose(recorded[row])
+        return poses
 
     def fixtures_at(self, t: float) -> _FixtureSet:
         """The fixture set active at time t [s]."""
@@ -300,11 +469,13 @@ class _Replay:
         if self.person:
             handle = self.mapping.to_world(self._pose(s["device_pose"][i]))
             felt = R_wd.dot(rendered_device)
+        step = self._step_at(float(self.t[i]))
         return _Frame(
             t=float(self.t[i]),
             q=self.robot.q.copy(),
             T_world_tcp=T_tcp,
-            T_world_ring=self._pose(s["ring_pose"][i]),
+            T_world_rings=self._ring_poses(i, step),
+            goal_pin=self._steps[step].goal_pin,
             computed_force=computed,
             rendered_force=R_wd.dot(rendered_device) / self.s_teleop,
             contact_force=np.asarray(s["contact_wrench"][i][:3], dtype=float),
@@ -326,7 +497,8 @@ def _frame_of(snapshot: Snapshot) -> _Frame:
         t=snapshot.t,
         q=snapshot.q,
         T_world_tcp=snapshot.T_world_tcp,
-        T_world_ring=snapshot.T_world_ring,
+        T_world_rings=snapshot.T_world_rings,
+        goal_pin=snapshot.goal_pin,
         computed_force=snapshot.computed_wrench_tcp[:3],
         rendered_force=R_wd.dot(rendered_device) / s_teleop,
         contact_force=snapshot.contact_wrench_tcp[:3],
@@ -341,8 +513,10 @@ def _frame_of(snapshot: Snapshot) -> _Frame:
 class StationUi:
     """The page: scene, panels, callbacks. ``run()`` is the UI thread."""
 
-    def __init__(self, server: viser.ViserServer, station: Station, store_dir: Path, scene: Scene) -> None:
-        self.server, self.station, self.store_dir, self.scene_data = server, station, Path(store_dir), scene
+    def __init__(self, server: viser.ViserServer, station: Station, store_dir: Path, scene: Scene, sct: str | None = None) -> None:
+        """`scene` and `sct` (None: the scene's own SCT set): what the panel offers first, beside the shipped scenes."""
+        self.server, self.station, self.store_dir = server, station, Path(store_dir)
+        self.choices = scene_choices(str(scene.source), sct)
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._seq = 0
@@ -360,14 +534,16 @@ class StationUi:
         self._last_result: dict[str, Any] | None = None
         self._rated_trial: int | None = None
         self._report_html: Path | None = None
-        self._robot_twin = RobotTwin(scene)
+        self._tasks: dict[SceneChoice, dict[int, str]] = {}
+        self._view_wanted = str(scene.source)  # the scene (name or path) the view was last asked for
+        self.view = _SceneView(server.scene, scene)
         server.scene.set_up_direction("+z")
         server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
         pad = np.array(scene.pad.center)
         server.initial_camera.position = tuple(pad + CAMERA_OFFSET)
         server.initial_camera.look_at = tuple(pad + (0.0, 0.0, 0.015))
         server.initial_camera.up = (0.0, 0.0, 1.0)
-        self._build_scene()
+        self._build_overlays()
         self._build_gui()
         station.listen(self._on_event)
         server.on_client_connect(self._on_connect)
@@ -376,58 +552,9 @@ class StationUi:
         self._refresh_replay_choices()
 
     # ------------------------------------------------------------------ the scene
-    def _build_scene(self) -> None:
-        sc, scene = self.server.scene, self.scene_data
-        sc.add_grid(
-            "/table", width=1.2, height=1.2, cell_size=0.05, position=(0.4, -0.5, scene.pad.center[2] - 0.5 * scene.pad.size[2] - 0.003)
-        )
-        pad = trimesh.creation.box(extents=scene.pad.size)
-        sc.add_mesh_simple(
-            "/pad", pad.vertices.astype(np.float32), pad.faces.astype(np.uint32), color=(235, 225, 205), position=scene.pad.center
-        )
-        for pin_ in scene.pins:
-            mesh = trimesh.creation.cylinder(radius=pin_.radius, height=pin_.height, sections=24)
-            color = (200, 60, 60) if pin_.name == scene.roles.steps[0].goal_pin else (150, 150, 150)
-            sc.add_mesh_simple(
-                f"/pins/{pin_.name}",
-                mesh.vertices.astype(np.float32),
-                mesh.faces.astype(np.uint32),
-                color=color,
-                position=tuple(np.array(pin_.base) + (0.0, 0.0, 0.5 * pin_.height)),
-            )
-        if scene.path is not None:
-            drawn = scene.path.point(np.linspace(0.0, 1.0, 200))
-            drawn[:, 2] = scene.pad.top_z + 2e-4
-            segments = np.stack((drawn[:-1], drawn[1:]), axis=1).astype(np.float32)
-            sc.add_line_segments("/path_drawn", segments, colors=GREEN, thickness=0.0012)
-        ring = scene.ring(scene.roles.steps[0].ring)
-        torus = trimesh.creation.torus(major_radius=ring.major_radius, minor_radius=ring.tube_radius, major_sections=48, minor_sections=12)
-        self.ring = sc.add_mesh_simple("/ring", torus.vertices.astype(np.float32), torus.faces.astype(np.uint32), color=(255, 120, 30))
-        trocar = scene.trocar
-        sc.add_icosphere("/trocar", radius=0.004, color=(255, 160, 0), position=trocar.position)
-        axis = np.array(trocar.axis) / np.linalg.norm(trocar.axis)
-        p = np.array(trocar.position)
-        sc.add_line_segments(
-            "/trocar_axis", np.array([[p - 0.03 * axis, p + 0.03 * axis]], dtype=np.float32), colors=(255, 160, 0), thickness=0.0008
-        )
-        sc.add_label("/trocar/label", "trocar", position=(0.0, 0.0, 0.01))
-        limit = workspace_limit(scene)
-        margin = 0.04
-        plane = trimesh.creation.box(extents=(scene.pad.size[0] + margin, scene.pad.size[1] + margin, 4e-4))
-        center = np.array(scene.pad.center)
-        n = np.array(limit.normal)
-        center = center - n * (center.dot(n) - limit.offset)  # onto the plane
-        sc.add_mesh_simple(
-            "/fixtures_static/workspace_limit",
-            plane.vertices.astype(np.float32),
-            plane.faces.astype(np.uint32),
-            color=RED,
-            opacity=0.45,
-            position=tuple(center - n * 3e-4),
-            side="double",
-        )
-        self.robot = _Robot(sc, self._robot_twin, scene.robot.urdf_path)
-        self.robot.update(self._robot_twin.q)
+    def _build_overlays(self) -> None:
+        """What every scene shares: the force arrows, the TCP trace, the gizmo, the handle's ghost, the device's workspace."""
+        sc, scene = self.server.scene, self.view.scene
         self.arrows = {
             name: sc.add_arrows(
                 f"/forces/{name}",
@@ -462,7 +589,6 @@ class StationUi:
             opacity=0.15,
             visible=False,
         )
-        self._ring_last = np.zeros(12)
 
     def _draw_fixtures(self, fixtures: Sequence[Any]) -> None:
         for node in self._fixture_nodes:
@@ -541,9 +667,23 @@ class StationUi:
         if not handle.visible:
             handle.visible = True
 
+    def _show_scene(self, scene: str) -> None:
+        """The view of this scene (UI thread, in ``server.atomic()``): rebuilt when it is another scene than the one shown."""
+        if scene == self._view_wanted:
+            return
+        self._view_wanted = scene
+        if assets.shown("scene", scene) == self.view.key:
+            return
+        self.view.remove()
+        self.view = _SceneView(self.server.scene, load_scene(scene))
+        self._trace.clear()
+
     def _draw(self, frame: _Frame, *, person: bool, mapping: GizmoMapping | None) -> None:
-        self.robot.update(frame.q)
-        self._ring_last = self._pose_node(self.ring, frame.T_world_ring, self._ring_last)
+        view = self.view
+        view.robot.update(frame.q)
+        for name, T in frame.T_world_rings.items():
+            view.ring_last[name] = self._pose_node(view.rings[name], T, view.ring_last[name])
+        view.highlight(frame.goal_pin)
         p_tcp = frame.T_world_tcp[:3, 3]
         self._arrow("computed", p_tcp, frame.computed_force)
         self._arrow("rendered", p_tcp + RENDERED_ABOVE, frame.rendered_force)
@@ -588,9 +728,21 @@ class StationUi:
         tabs = gui.add_tab_group()
         trial = tabs.add_tab("Trial")
         with trial:
-            self.benchmark = gui.add_dropdown(
-                "Benchmark", ("1", "2"), initial_value="2", hint="1: unconstrained pick and place; 2: along the sine path"
+            first = self.choices[0]
+            initial = StationSettings().on_scene(first.scene, first.sct)
+            self.scene_choice = gui.add_dropdown(
+                "Scene",
+                tuple(c.label for c in self.choices),
+                initial_value=first.label,
+                hint="the pad, pins and rings, and the task's steps (which ring onto which pin); a trial runs on it",
             )
+            self.benchmark = gui.add_dropdown(
+                "Benchmark",
+                tuple(str(n) for n in self._benchmarks(first)),
+                initial_value=str(initial.benchmark),
+                hint="a task of the scene's SCT set",
+            )
+            self.tasks_md = gui.add_markdown("")
             self.assist = gui.add_dropdown(
                 "Assistance",
                 ("on", "off"),
@@ -605,7 +757,7 @@ class StationUi:
                 "Group", ("test", "control"), initial_value="test", hint="the subject's group in this session's study report"
             )
             self.seed = gui.add_number("Seed", 0, min=0, step=1, hint="the ring's start offset and the trainee's randomness")
-            self.time_limit = gui.add_number("Time limit [s]", 180.0, min=1.0, max=3600.0, step=1.0)
+            self.time_limit = gui.add_number("Time limit [s]", initial.limit_s, min=1.0, max=3600.0, step=1.0)
             self.start_button = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY)
             self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="a fresh trial with these settings, not started")
             self.pause_button = gui.add_button(
@@ -665,6 +817,9 @@ class StationUi:
         self.abort_button.on_click(self._on_abort)
         self.pause_button.on_click(self._on_pause)
         self.operator.on_update(self._on_operator)
+        self.scene_choice.on_update(self._on_scene)
+        self.benchmark.on_update(lambda _: self._show_tasks())
+        self._show_tasks()
         for control in (self.benchmark, self.assist, self.operator, self.seed, self.scaling):
             control.on_update(self._on_setting)
         for hand_control in (self.grip, self.clutch):
@@ -677,10 +832,29 @@ class StationUi:
         self.replay_time.on_update(self._on_replay_time)
         self.replay_live.on_click(self._on_replay_live)
 
+    def _chosen(self) -> SceneChoice:
+        return next(c for c in self.choices if c.label == self.scene_choice.value)
+
+    def _benchmarks(self, choice: SceneChoice) -> dict[int, str]:
+        """Benchmark number -> description, of the choice's SCT set (read once)."""
+        if choice not in self._tasks:
+            sct = choice.sct if choice.sct is not None else load_scene(choice.scene).info.sct
+            self._tasks[choice] = {number: b.description for number, b in sorted(load_benchmarks(sct).items())}
+        return self._tasks[choice]
+
+    def _show_tasks(self) -> None:
+        """The benchmarks of the chosen scene's SCT set below the dropdown, the chosen one bold."""
+        chosen = self.benchmark.value
+        lines = [f"{n}: {html.escape(d)}" for n, d in self._benchmarks(self._chosen()).items()]
+        self.tasks_md.content = "\n\n".join(f"**{line}**" if line.startswith(f"{chosen}:") else line for line in lines)
+
     def _settings(self) -> StationSettings:
         person = self.operator.value == ME
+        choice = self._chosen()
         return StationSettings(
-            benchmark=int(self.benchmark.value),  # type: ignore[arg-type]
+            scene=choice.scene,
+            sct=choice.sct,
+            benchmark=int(self.benchmark.value),
             assist=self.assist.value == "on",
             operator="person" if person else "scripted",
             trainee=self.name.value if person else self.operator.value,
@@ -734,6 +908,24 @@ class StationUi:
             self._tell(event.client, "Nothing to pause", "no trial is running", color="yellow")
             return
         self.station.pause(not snapshot.paused, client=event.client_id)
+
+    def _on_scene(self, event: Any) -> None:
+        """The chosen scene's benchmarks in the dropdown and below it, its default time limit; then as any setting."""
+        choice = self._chosen()
+        try:
+            benchmarks = self._benchmarks(choice)
+        except TwinscopeError as exc:
+            self._tell(event.client, "Cannot use this scene", str(exc))
+            return
+        options = tuple(str(n) for n in benchmarks)
+        if tuple(self.benchmark.options) != options:
+            self.benchmark.options = options  # keeps the chosen number if the set has it, else the first
+        self._show_tasks()
+        chosen = int(self.benchmark.value)
+        if event.client is not None:  # the person chose it: the scene's default time limit (180 s per ring moved)
+            with contextlib.suppress(TwinscopeError):
+                self.time_limit.value = StationSettings(scene=choice.scene, sct=choice.sct, benchmark=chosen).limit_s
+        self._on_setting(event)
 
     def _on_operator(self, event: viser.GuiEvent) -> None:
         person = self.operator.value == ME
@@ -848,7 +1040,7 @@ class StationUi:
             self._tell(event.client, "A trial is running", "replay when it has ended (or abort it)", color="yellow")
             return
         try:
-            replay = _Replay(self.store_dir, int(choice[1:].split()[0]), self._robot_twin)
+            replay = _Replay(self.store_dir, int(choice[1:].split()[0]))
         except TwinscopeError as exc:
             self._tell(event.client, "Cannot replay", str(exc))
             return
@@ -939,6 +1131,11 @@ class StationUi:
 
     def _show_settings(self, settings: StationSettings) -> None:
         """The controls show the running trial's settings (every tab sees what runs)."""
+        choice = _choice(settings.scene, settings.sct)
+        if choice not in self.choices:  # started with settings the panel does not offer (a script's)
+            self.choices = (*self.choices, choice)
+            self.scene_choice.options = tuple(c.label for c in self.choices)
+        self.scene_choice.value = choice.label
         self.benchmark.value = str(settings.benchmark)
         self.assist.value = "on" if settings.assist else "off"
         self.operator.value = ME if settings.operator == "person" else settings.trainee
@@ -946,7 +1143,7 @@ class StationUi:
             self.name.value = settings.trainee
         self.group.value = settings.group
         self.seed.value = settings.seed
-        self.time_limit.value = settings.time_limit_s
+        self.time_limit.value = settings.limit_s
 
     def _refresh_session(self) -> None:
         try:
@@ -996,6 +1193,7 @@ class StationUi:
             frame = replay.frame(replay_t)
             active = replay.fixtures_at(frame.t)
             with self.server.atomic():
+                self._show_scene(replay.record.scene)
                 key: tuple[Any, ...] = ("replay", replay.trial_id, active.t)
                 if key != self._fixtures_drawn:
                     self._fixtures_drawn = key
@@ -1017,6 +1215,7 @@ class StationUi:
             person = snapshot.settings.operator == "person" and snapshot.phase in ("prepared", "running")
             frame = _frame_of(snapshot)
             with self.server.atomic():
+                self._show_scene(snapshot.settings.scene)
                 key = ("live", snapshot.fixtures_key)
                 if key != self._fixtures_drawn:
                     self._fixtures_drawn = key
@@ -1042,8 +1241,10 @@ class StationUi:
             phase = "paused"
         who = s.settings.trainee + (" (you)" if s.settings.operator == "person" else " (scripted)")
         clients = len(self.server.get_clients())
+        step = f"ring {s.step_index + 1} of {s.steps_total} ({html.escape(s.ring)} onto {html.escape(s.goal_pin)})"
         status = (
-            f"**{phase}** · trial {s.trial_id if s.trial_id is not None else '-'} · benchmark {s.settings.benchmark} · "
+            f"**{phase}** · trial {s.trial_id if s.trial_id is not None else '-'} · "
+            f"{html.escape(assets.shown('scene', s.settings.scene))} benchmark {s.settings.benchmark} · {step} · "
             f"assistance {'on' if s.settings.assist else 'off'} · {html.escape(who)} · session {self.station.session_id} · "
             f"{clients} browser{'s' if clients != 1 else ''}"
         )
@@ -1090,7 +1291,8 @@ def _results_markdown(trial_id: int, summary: Mapping[str, Any]) -> str:
     else:
         rated = f"{workload:.1f} of 20 (modelled, synthetic)" if workload is not None else "-"
     return (
-        f"**Trial {trial_id}: {summary['outcome']}** after {summary['duration_s']:.1f} s\n\n"
+        f"**Trial {trial_id}: {summary['outcome']}** after {summary['duration_s']:.1f} s, "
+        f"{summary['steps_placed']} of {summary['steps_total']} rings placed\n\n"
         f"| skill | duration [s] | deviation force sum [N] | torque sum [N m] |\n|---|---|---|---|\n{rows}\n\n"
         f"Failures: {failures} · clutches {summary['clutch_count']} · largest rendered force {summary['max_rendered_force_N']:.2f} N"
         f" · RCM error max {summary['rcm_error_max_mm']:.3f} mm\n\nWorkload: {rated}"
@@ -1098,9 +1300,10 @@ def _results_markdown(trial_id: int, summary: Mapping[str, Any]) -> str:
 
 
 def _trial_label(record: TrialRecord) -> str:
-    """A stored trial in a few words: benchmark, assistance, who, outcome, and where it came from."""
+    """A stored trial in a few words: scene, benchmark, assistance, who, outcome, and where it came from."""
     origin = {"browser": "station", "simulated": "simulated", "human_log": "human log replay"}[record.source]
-    return f"b{record.benchmark} {'on' if record.assist else 'off'} {record.trainee} {record.outcome} ({origin})"
+    scene = Path(assets.shown("scene", record.scene)).stem  # a scene file by its name only
+    return f"{scene} b{record.benchmark} {'on' if record.assist else 'off'} {record.trainee} {record.outcome} ({origin})"
 
 
 def _session_markdown(session_id: int | None, records: Sequence[Any]) -> str:
@@ -1164,9 +1367,22 @@ def check_port(host: str, port: int) -> None:
             raise ServeError(f"port {port} on {host} is in use ({exc.strerror}); another twinscope serve? choose one with --port") from None
 
 
-def serve(host: str = "127.0.0.1", port: int = 8080, store: Path = Path("twinscope-data"), *, realtime: bool = True) -> int:
-    """Run the station until Ctrl-C or SIGTERM; a trial still running then is stored as aborted."""
+def serve(
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    store: Path = Path("twinscope-data"),
+    *,
+    realtime: bool = True,
+    scene: str = "dlr",
+    sct: str | None = None,
+) -> int:
+    """Run the station until Ctrl-C or SIGTERM; a trial still running then is stored as aborted.
+
+    `scene` (a shipped name or a path) and `sct` (an SCT set's name or folder; None: the scene's) are
+    what the station shows first; the panel offers them and the shipped scenes.
+    """
     store = Path(store)
+    first = StationSettings().on_scene(scene, sct)  # a bad scene or SCT set stops here, before anything starts
     TrialStore.open(store).close()  # StoreError (not writable, not a store) before anything starts
     check_port(host, port)
     if host not in LOOPBACK:
@@ -1175,7 +1391,7 @@ def serve(host: str = "127.0.0.1", port: int = 8080, store: Path = Path("twinsco
             "and drive trials (there is no login)",
             file=sys.stderr,
         )
-    station = Station(store, realtime=realtime)
+    station = Station(store, realtime=realtime, settings=first)
     station.open()
     server = None
     ui = None
@@ -1184,10 +1400,11 @@ def serve(host: str = "127.0.0.1", port: int = 8080, store: Path = Path("twinsco
         bound = server.get_port()
         if port != 0 and bound != port:
             raise ServeError(f"port {port} on {host} is in use; another twinscope serve? choose one with --port")
-        ui = StationUi(server, station, store, load_scene("dlr"))
+        ui = StationUi(server, station, store, load_scene(first.scene), first.sct)
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
         print(
             f"twinscope serve: open http://{shown}:{bound}/ in a browser (session {station.session_id}, store {store}, "
+            f"scene {assets.shown('scene', first.scene)}, "
             f"simulation: {station.scheduling}); Ctrl-C to stop",
             flush=True,
         )

@@ -50,8 +50,8 @@ import signal
 import threading
 import time
 from array import array
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -63,6 +63,7 @@ from twinscope.app.operator.teleop import TeleopParameters, load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
 from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
 from twinscope.app.trials.trial import TrialLoop, TrialSpec, begin_stored_trial, skill_metrics, warm_up
+from twinscope.scope.sct import load_benchmarks
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.odt import INSTRUMENT
 from twinscope.twin.scene import load_scene
@@ -72,6 +73,7 @@ __all__ = [
     "BrowserHand",
     "GizmoMapping",
     "LoopRate",
+    "NumbersLayout",
     "Pacer",
     "Snapshot",
     "SnapshotSchedule",
@@ -90,7 +92,8 @@ PUBLISH_SLACK_S = 4e-4  # a due snapshot is written after a tick that leaves thi
 RATE_WINDOW = 1000  # ticks over which the shown loop rate is measured
 RATE_EVERY_S = 0.5  # the shown loop rate is measured again this often [s]
 RT_PRIORITY = 20  # SCHED_FIFO priority of the simulation process (1..99)
-SNAPSHOT_CAPACITY = 1 << 20  # bytes of the shared snapshot slot
+SNAPSHOT_CAPACITY = 1 << 20  # bytes of the shared snapshot slot's pickled part
+MAX_RINGS = 64  # rings a snapshot carries the poses of (the shared slot's numbers are sized for them)
 _ZERO6 = np.zeros(6)
 HAND_FILTER_TAU_S = 0.04  # the gizmo arrives at 30-60 Hz in steps; the hand's intent follows it smoothly [s]
 READY_TIMEOUT_S = 120.0  # the simulation process loads the twins within this [s]
@@ -109,18 +112,23 @@ class StationError(TwinscopeError):
 
 @dataclass(frozen=True, kw_only=True)
 class StationSettings:
-    """What the next trial is, as chosen in the browser; validated like a trial spec."""
+    """What the next trial is, as chosen in the browser; validated like a trial spec.
 
-    benchmark: Literal[1, 2] = 2
+    ``scene`` and ``sct`` as in :class:`~twinscope.app.trials.trial.TrialSpec` (a path is kept
+    absolute); ``time_limit_s`` None: the spec's default for the scene's task.
+    """
+
+    benchmark: int = 2  # a benchmark (task) of the SCT set
     assist: bool = True
     operator: OperatorKind = "scripted"
     trainee: str = "intermediate"  # the scripted preset, or the person's name
     group: Group = "test"  # of the subject in this session's study (the report splits by it)
     seed: int = 0
-    time_limit_s: float = 180.0
+    time_limit_s: float | None = None  # [s]
     motion_scaling: float = 1.0  # person: instrument motion per gizmo motion [-]
     hand: str = "intermediate"  # person: the trainee preset whose hand impedance the gizmo acts through
-    scene: str = "dlr"
+    scene: str = "dlr"  # a shipped scene's name or a scene file's path
+    sct: str | None = None  # an SCT set's name or folder (None: the one the scene names)
 
     def __post_init__(self) -> None:
         if self.operator not in get_args(OperatorKind):
@@ -139,7 +147,25 @@ class StationSettings:
             raise StationError(f"motion scaling must be in [0.1, 4], got {self.motion_scaling!r}")
         if self.hand not in trainee_presets():
             raise UnknownNameError("hand preset", self.hand, trainee_presets())
-        self.spec()  # the trial spec checks benchmark, preset, seed, scene and time limit
+        spec = self.spec()  # the trial spec checks scene, SCT set, benchmark, preset, seed and time limit
+        rings = len(load_scene(spec.scene).rings)
+        if rings > MAX_RINGS:
+            raise StationError(f"scene {spec.scene} has {rings} rings; the station shows at most {MAX_RINGS} (runner.MAX_RINGS)")
+        object.__setattr__(self, "scene", spec.scene)
+        object.__setattr__(self, "sct", spec.sct)
+        object.__setattr__(self, "time_limit_s", spec.limit_s)
+
+    def on_scene(self, scene: str, sct: str | None) -> StationSettings:
+        """These settings on another scene and SCT set: the same benchmark if the set has it, else its first; its default time limit."""
+        benchmarks = load_benchmarks(sct if sct is not None else load_scene(scene).info.sct)
+        benchmark = self.benchmark if self.benchmark in benchmarks else min(benchmarks)
+        return replace(self, scene=scene, sct=sct, benchmark=benchmark, time_limit_s=None)
+
+    @property
+    def limit_s(self) -> float:
+        """The time limit [s] (set by __post_init__)."""
+        assert self.time_limit_s is not None
+        return self.time_limit_s
 
     def spec(self) -> TrialSpec:
         """The trial spec of these settings (a person: operator 'person', trainee = the name)."""
@@ -150,6 +176,7 @@ class StationSettings:
             seed=self.seed,
             operator=self.operator,
             scene=self.scene,
+            sct=self.sct,
             time_limit_s=self.time_limit_s,
         )
 
@@ -405,7 +432,7 @@ class Snapshot:
     q: np.ndarray  # the robot twin's joint positions [rad]
     T_world_tcp: np.ndarray
     gripper_angle: float  # [rad]
-    T_world_ring: np.ndarray
+    T_world_rings: dict[str, np.ndarray]  # every ring of the scene, by name
     T_device_handle: np.ndarray
     device_grip: float  # [rad]
     clutched: bool
@@ -414,6 +441,10 @@ class Snapshot:
     contact_wrench_tcp: np.ndarray  # (6,) ring on the jaws about the TCP, world axes [N, N m]
     sct: str
     state: str
+    step_index: int  # the task's step under way (0: the first of the scene's [[roles.steps]])
+    steps_total: int
+    ring: str  # the step's ring
+    goal_pin: str  # the step's goal pin
     visited: tuple[tuple[str, float], ...]  # (state, entry time [s])
     active_fixtures: tuple[str, ...]  # names in the SCT file
     fixtures: tuple[Any, ...]  # the active fixtures' parameter objects (fixtures/params.py, fixtures/paths.py)
@@ -426,13 +457,13 @@ class Snapshot:
     wall_s: float  # time.time() when taken [s]
 
 
-# The numbers of a snapshot that change every tick: one float64 vector at fixed offsets (no pickling).
+# The numbers of a snapshot that change every tick: one float64 vector (no pickling), these fields
+# first, then one pose per ring of the scene (NumbersLayout).
 _NUMERIC_FIELDS: tuple[tuple[str, int], ...] = (
     ("t", 1),
     ("q", 16),  # the first nq entries
     ("T_world_tcp", 16),
     ("gripper_angle", 1),
-    ("T_world_ring", 16),
     ("T_device_handle", 16),
     ("device_grip", 1),
     ("clutched", 1),
@@ -450,10 +481,29 @@ _at = 0
 for _name, _size in _NUMERIC_FIELDS:
     _OFFSETS[_name] = slice(_at, _at + _size)
     _at += _size
-NUMERIC_SIZE = _at
-_MATRICES = ("T_world_tcp", "T_world_ring", "T_device_handle")
+_POSE_SIZE = 16  # a 4x4 pose, row by row
+NUMERIC_CAPACITY = _at + MAX_RINGS * _POSE_SIZE  # float64 numbers the shared slot holds
+_MATRICES = ("T_world_tcp", "T_device_handle")
 _SCALARS = ("t", "gripper_angle", "device_grip", "distance_to_target_m", "fixture_force_N", "wall_s")
 _RATE_NUMBERS = ("hz", "period_us_p50", "period_us_p99", "tick_us_p50", "tick_us_p99", "overruns", "slips")
+
+
+@dataclass(frozen=True, eq=False)
+class NumbersLayout:
+    """Where a snapshot's numbers are in its float64 vector: the fixed fields by name, then each ring's pose by the ring's name."""
+
+    fields: Mapping[str, slice]
+    rings: Mapping[str, slice]  # ring name -> its pose (16 numbers)
+    size: int
+
+    @classmethod
+    def of(cls, rings: Sequence[str]) -> NumbersLayout:
+        """The layout for a scene with these rings (at most :data:`MAX_RINGS`)."""
+        if len(rings) > MAX_RINGS:
+            raise StationError(f"{len(rings)} rings; a snapshot carries at most {MAX_RINGS} (runner.MAX_RINGS)")
+        start = _at
+        poses = {name: slice(start + i * _POSE_SIZE, start + (i + 1) * _POSE_SIZE) for i, name in enumerate(rings)}
+        return cls(fields=_OFFSETS, rings=poses, size=start + len(rings) * _POSE_SIZE)
 
 
 def _rate_numbers(rate: LoopRate) -> tuple[float, ...]:
@@ -478,7 +528,8 @@ class SnapshotSlot:
         context = multiprocessing.get_context("spawn")
         self.capacity = capacity
         self._seq = context.RawValue(ctypes.c_uint64, 0)
-        self._numbers = context.RawArray(ctypes.c_double, NUMERIC_SIZE)
+        self._numbers = context.RawArray(ctypes.c_double, NUMERIC_CAPACITY)
+        self._numbers_size = context.RawValue(ctypes.c_uint64, 0)
         self._static_version = context.RawValue(ctypes.c_uint64, 0)
         self._static_size = context.RawValue(ctypes.c_uint64, 0)
         self._static = context.RawArray(ctypes.c_char, capacity)
@@ -487,8 +538,11 @@ class SnapshotSlot:
         """Publish the numbers and, when given, a new static part."""
         if static is not None and len(static) > self.capacity:
             raise StationError(f"a snapshot's static part of {len(static)} bytes exceeds the slot's {self.capacity}")
+        if len(numbers) > NUMERIC_CAPACITY:
+            raise StationError(f"a snapshot's {len(numbers)} numbers exceed the slot's {NUMERIC_CAPACITY}")
         self._seq.value += 1
-        ctypes.memmove(self._numbers, numbers.ctypes.data, NUMERIC_SIZE * 8)
+        ctypes.memmove(self._numbers, numbers.ctypes.data, len(numbers) * 8)
+        self._numbers_size.value = len(numbers)
         if static is not None:
             ctypes.memmove(self._static, static, len(static))
             self._static_size.value = len(static)
@@ -507,7 +561,7 @@ class SnapshotSlot:
             if seq & 1:
                 time.sleep(0)
                 continue
-            numbers = np.ctypeslib.as_array(self._numbers).copy()
+            numbers = np.ctypeslib.as_array(self._numbers)[: self._numbers_size.value].copy()
             version = self._static_version.value
             static = None
             if version != static_version:
@@ -518,7 +572,9 @@ class SnapshotSlot:
 
 
 def _assemble(seq: int, numbers: np.ndarray, static: Mapping[str, Any]) -> Snapshot:
-    values: dict[str, Any] = {name: numbers[_OFFSETS[name]] for name in _OFFSETS}
+    layout: NumbersLayout = static["layout"]
+    values: dict[str, Any] = {name: numbers[at] for name, at in layout.fields.items()}
+    values["T_world_rings"] = {name: numbers[at].reshape(4, 4) for name, at in layout.rings.items()}
     for name in _MATRICES:
         values[name] = values[name].reshape(4, 4)
     for name in _SCALARS:
@@ -527,7 +583,7 @@ def _assemble(seq: int, numbers: np.ndarray, static: Mapping[str, Any]) -> Snaps
     values["clutched"] = bool(values["clutched"][0])
     values["hand_inputs"] = int(values["hand_inputs"][0])
     values["rate"] = _rate_of(values["rate"], static["scheduling"])
-    fields = {k: v for k, v in static.items() if k not in ("nq", "scheduling")}
+    fields = {k: v for k, v in static.items() if k not in ("nq", "scheduling", "layout")}
     return Snapshot(seq=seq, **values, **fields)
 
 
@@ -561,13 +617,15 @@ class _Simulation:
         events: multiprocessing.connection.Connection,
         slot: SnapshotSlot,
         scheduling: str,
+        settings: StationSettings | None = None,
     ) -> None:
+        """`settings`: of the trial shown first (None: the defaults)."""
         self.store, self.session_id = store, session_id
         self.requests, self.events, self.slot = requests, events, slot
         self._requests_poll = select.poll()  # one system call a tick, without Connection.poll's selector set-up
         self._requests_poll.register(requests.fileno(), select.POLLIN)
         self.scheduling = scheduling
-        self.settings = StationSettings()
+        self.settings = settings if settings is not None else StationSettings()
         self.loop: TrialLoop | None = None
         self.hand: BrowserHand | None = None
         self.mapping: GizmoMapping | None = None
@@ -582,9 +640,10 @@ class _Simulation:
         self._fixture_ids: tuple[int, ...] = ()
         self._fixtures_key = 0
         self._rate = LoopRate(scheduling=scheduling)
-        self._numbers = np.zeros(NUMERIC_SIZE)
+        self._layout = NumbersLayout.of(())
+        self._numbers = np.zeros(self._layout.size)
         self._static_key: tuple[Any, ...] = ()
-        self._goal_top = np.zeros(3)
+        self._pin_tops: dict[str, np.ndarray] = {}  # pin name -> the centre of its top [m], world
 
     # -------------------------------------------------------------- requests
     def _send(self, kind: str, **payload: Any) -> None:
@@ -650,8 +709,9 @@ class _Simulation:
             device = load_device(spec.device)
             hand = BrowserHand(TraineeParameters.from_preset(settings.hand), device, load_teleop(spec.teleop), mapping, PERIOD_S)
         loop = TrialLoop(spec, operator=hand)  # None: the spec's scripted trainee
-        goal = loop.scene.pin(loop.goal_pin)
-        self._goal_top = np.array(goal.base) + (0.0, 0.0, goal.height)
+        self._pin_tops = {pin.name: np.array(pin.base) + (0.0, 0.0, pin.height) for pin in loop.scene.pins}
+        self._layout = NumbersLayout.of([ring.name for ring in loop.scene.rings])
+        self._numbers = np.zeros(self._layout.size)
         self.loop, self.hand, self.mapping = loop, hand, mapping
         self.phase = "prepared"
         self.trial_id = None
@@ -814,24 +874,25 @@ class _Simulation:
         device = loop.device
         output = loop.output
         engine = loop.engine
-        T_ring = twin.objects.pose(loop.ring)
-        p_tcp, p_ring = state.T_world_tcp[:3, 3], T_ring[:3, 3]
         numbers = self._numbers
+        layout = self._layout
+        for name, at in layout.rings.items():
+            numbers[at] = twin.objects.pose(name).ravel()
+        p_tcp, p_ring = state.T_world_tcp[:3, 3], numbers[layout.rings[loop.ring]].reshape(4, 4)[:3, 3]
         computed = output.wrench_tcp if output is not None else _ZERO6
         device_state = device.state
-        offsets = _OFFSETS
+        offsets = layout.fields
         numbers[offsets["t"]] = loop.t
         numbers[0 + offsets["q"].start : offsets["q"].start + len(twin.robot.q)] = twin.robot.q
         numbers[offsets["T_world_tcp"]] = state.T_world_tcp.ravel()
         numbers[offsets["gripper_angle"]] = state.gripper_angle
-        numbers[offsets["T_world_ring"]] = T_ring.ravel()
         numbers[offsets["T_device_handle"]] = device_state.T_device_handle.ravel()
         numbers[offsets["device_grip"]] = device_state.grip_angle
         numbers[offsets["clutched"]] = loop.teleop.clutched
         numbers[offsets["rendered_wrench_device"]] = device_state.rendered_wrench
         numbers[offsets["computed_wrench_tcp"]] = computed
         numbers[offsets["contact_wrench_tcp"]] = twin.objects.wrench(INSTRUMENT, loop.ring)
-        d = p_tcp - p_ring if engine.sct.name == "pick" else p_ring - self._goal_top
+        d = p_tcp - p_ring if engine.sct.name == "pick" else p_ring - self._pin_tops[loop.goal_pin]
         numbers[offsets["distance_to_target_m"]] = math.sqrt(float(d.dot(d)))
         f = computed[:3]
         numbers[offsets["fixture_force_N"]] = math.sqrt(float(f.dot(f)))
@@ -843,13 +904,24 @@ class _Simulation:
         if ids != self._fixture_ids:
             self._fixture_ids = ids
             self._fixtures_key += 1
-        key = (self.phase, self.paused, self.trial_id, loop.outcome, engine.sct.name, engine.state, self._fixtures_key, self.settings)
+        key = (
+            self.phase,
+            self.paused,
+            self.trial_id,
+            loop.outcome,
+            engine.sct.name,
+            engine.state,
+            self._fixtures_key,
+            self.settings,
+            loop.step_index,
+        )
         static = None
         if key != self._static_key:
             self._static_key = key
             static = pickle.dumps(
                 {
                     "nq": len(twin.robot.q),
+                    "layout": layout,
                     "phase": self.phase,
                     "paused": self.paused,
                     "settings": self.settings,
@@ -857,6 +929,10 @@ class _Simulation:
                     "outcome": loop.outcome,
                     "sct": engine.sct.name,
                     "state": engine.state,
+                    "step_index": loop.step_index,
+                    "steps_total": len(loop.scene.roles.steps),
+                    "ring": loop.ring,
+                    "goal_pin": loop.goal_pin,
                     "visited": tuple((s, float(t)) for s, t in engine.visited()),
                     "active_fixtures": tuple(spec.name for spec in engine.active_fixtures),
                     "fixtures": fixtures,
@@ -891,6 +967,7 @@ def _sim_main(
     events: multiprocessing.connection.Connection,
     slot: SnapshotSlot,
     realtime: bool,
+    settings: StationSettings | None,
 ) -> None:
     """The simulation process: open the store, start a browser session, serve requests until shutdown."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the server, which shuts this down cleanly
@@ -903,7 +980,7 @@ def _sim_main(
     with store:
         try:
             session_id = store.create_session(label, "browser")
-            simulation = _Simulation(store, session_id, requests, events, slot, scheduling)
+            simulation = _Simulation(store, session_id, requests, events, slot, scheduling, settings)
             warm_up()  # no trial of the session stalls on a kernel compiled or loaded in its first ticks
             events.send(("ready", {"session_id": session_id, "scheduling": scheduling, "pid": os.getpid()}))
             simulation.serve()
@@ -937,10 +1014,14 @@ class Station:
     is in flight at a time; a second is refused with a message, here and again in the simulation.
     """
 
-    def __init__(self, store_dir: Path, *, realtime: bool = True, label: str = "twinscope serve") -> None:
+    def __init__(
+        self, store_dir: Path, *, realtime: bool = True, label: str = "twinscope serve", settings: StationSettings | None = None
+    ) -> None:
+        """`settings`: of the trial the station shows first (None: the defaults, scene dlr)."""
         self.store_dir = Path(store_dir)
         self.realtime = realtime
         self.label = label
+        self.settings = settings
         self.session_id: int | None = None
         self.scheduling = ""
         self._lock = threading.Lock()
@@ -960,7 +1041,7 @@ class Station:
         self._events, events_send = context.Pipe(duplex=False)
         self._process = context.Process(
             target=_sim_main,
-            args=(str(self.store_dir), self.label, requests_recv, events_send, self._slot, self.realtime),
+            args=(str(self.store_dir), self.label, requests_recv, events_send, self._slot, self.realtime, self.settings),
             name="twinscope-simulation",
             daemon=True,
         )
