@@ -21,7 +21,6 @@ from pathlib import Path
 from twinscope.app.station.headless import chromium_page, wait_for_station
 from twinscope.app.station.page import StationUi, start_viser, stop_viser
 from twinscope.app.station.runner import Station, StationSettings
-from twinscope.twin.scene import load_scene
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 SHOTS = {1: ("x_y_perfectly_over_ring", 1.0), 2: ("transition_with_spline", 6.0)}  # state, seconds into it [s]
@@ -48,7 +47,7 @@ def main() -> int:
         store = Path(folder)
         with Station(store, label="screenshots") as station:
             server = start_viser("127.0.0.1", 0)
-            ui = StationUi(server, station, store, load_scene("dlr"))
+            ui = StationUi(server, station, store, "dlr")
             threading.Thread(target=ui.run, daemon=True).start()
             try:
                 with chromium_page(f"http://127.0.0.1:{server.get_port()}/", viewport={"width": 1400, "height": 860}) as page:

@@ -15,6 +15,7 @@ import signal
 import subprocess
 import threading
 import time
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -177,13 +178,12 @@ def test_the_page_without_a_browser_draws_a_trial_and_replays_it(tmp_path: Path)
 
     from twinscope.app.station.page import StationUi, _Replay
     from twinscope.app.station.runner import Station, StationSettings
-    from twinscope.twin.scene import load_scene
 
     store = tmp_path / "store"
     with Station(store) as station:
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         try:
-            ui = StationUi(server, station, store, load_scene("dlr"))
+            ui = StationUi(server, station, store, "dlr")
             done = threading.Event()
             station.listen(lambda kind, payload: done.set() if kind == "finished" else None)
             station.start(StationSettings(benchmark=2, seed=2, time_limit_s=2.0))
@@ -287,7 +287,6 @@ def test_a_human_log_replay_is_offered_and_played_with_its_fixtures(tmp_path: Pa
     from twinscope.app.analysis.replay import replay_trial
     from twinscope.app.station.page import StationUi
     from twinscope.app.station.runner import Station
-    from twinscope.twin.scene import load_scene
 
     store = tmp_path / "store"
     with TrialStore.open(store) as opened:
@@ -296,7 +295,7 @@ def test_a_human_log_replay_is_offered_and_played_with_its_fixtures(tmp_path: Pa
     with Station(store, realtime=False) as station:
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         try:
-            ui = StationUi(server, station, store, load_scene("dlr"))
+            ui = StationUi(server, station, store, "dlr")
             choice = next(o for o in ui.replay_choice.options if o.startswith(f"#{trial_id} "))
             assert "VP9" in choice and "human log replay" in choice
             ui.replay_choice.value = choice
@@ -331,7 +330,6 @@ def test_a_browser_leaving_mid_trial_aborts_only_a_persons_own_trial(tmp_path: P
 
     from twinscope.app.station.page import StationUi
     from twinscope.app.station.runner import Station, StationSettings
-    from twinscope.twin.scene import load_scene
 
     store = tmp_path / "store"
     events: list[tuple[str, dict]] = []
@@ -349,7 +347,7 @@ def test_a_browser_leaving_mid_trial_aborts_only_a_persons_own_trial(tmp_path: P
     with Station(store, realtime=False) as station:
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         try:
-            ui = StationUi(server, station, store, load_scene("dlr"))
+            ui = StationUi(server, station, store, "dlr")
             station.listen(lambda kind, payload: events.append((kind, payload)))
             station.start(StationSettings(operator="person", trainee="Eve", time_limit_s=60.0), client=5)
             wait_for("started")
@@ -375,3 +373,107 @@ def test_a_browser_leaving_mid_trial_aborts_only_a_persons_own_trial(tmp_path: P
         person, scripted = opened.trials(status=None)
     assert person.status == "incomplete" and "the operator's browser disconnected" in (person.status_note or "")
     assert scripted.status == "complete" and scripted.outcome == "timeout"
+
+
+def _shipped(*parts: str) -> dict[str, Any]:
+    """A shipped TOML file as written (the test's own reading)."""
+    from importlib import resources
+
+    return tomllib.loads(resources.files("twinscope.assets").joinpath(*parts).read_text())
+
+
+def test_the_panel_picks_the_peg_transfer_scene_and_a_short_trial_runs_on_it_with_every_ring(tmp_path: Path) -> None:
+    """In a real browser: choosing peg_transfer redraws the scene with its three rings and offers its SCT
+    set's one benchmark with its description; a 3 s scripted trial runs on it (ring 1 of 3) and is stored
+    with the scene; the rings drawn are where the simulation has them."""
+    pytest.importorskip("playwright.sync_api")
+    if not CHROMIUM.is_file():
+        pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)")
+    from twinscope.app.station.headless import chromium_page, wait_for_station
+    from twinscope.app.station.page import StationUi, start_viser, stop_viser
+    from twinscope.app.station.runner import Station
+
+    scene = _shipped("scenes", "peg_transfer.toml")
+    benchmarks = _shipped("sct", "peg_transfer", "benchmarks.toml")["benchmark"]
+    rings = [ring["name"] for ring in scene["rings"]]
+    store = tmp_path / "store"
+    finished: list[dict[str, Any]] = []
+    with Station(store) as station:
+        station.listen(lambda kind, payload: finished.append(payload) if kind == "finished" else None)
+        server = start_viser("127.0.0.1", 0)
+        ui = StationUi(server, station, store, "dlr")
+        ui_thread = threading.Thread(target=ui.run, daemon=True)
+        ui_thread.start()
+        try:
+            with chromium_page(f"http://127.0.0.1:{server.get_port()}/", viewport=SMALL, timeout_s=120.0) as page:
+                wait_for_station(page)
+                assert list(ui.view.rings) == ["ring"]  # dlr's one ring
+                _choose(page, "Scene", "peg_transfer")
+                deadline = time.time() + 60.0
+                while (ui.view.key != "peg_transfer" or ui._snapshot is None or ui._snapshot.settings.scene != "peg_transfer") and (
+                    time.time() < deadline
+                ):
+                    time.sleep(0.1)
+                assert ui.view.scene.name == "peg_transfer" and list(ui.view.rings) == rings and len(rings) == 3
+                assert tuple(ui.benchmark.options) == tuple(benchmarks) == ("1",)
+                assert benchmarks["1"]["description"] in ui.tasks_md.content
+                assert ui.time_limit.value == pytest.approx(180.0 * len(scene["roles"]["steps"]))
+                _field(page, "Time limit [s]").fill("3")
+                _field(page, "Time limit [s]").press("Tab")
+                time.sleep(0.5)
+                page.get_by_role("button", name="Start").click()
+                page.get_by_text("ring 1 of 3").first.wait_for(timeout=60_000)
+                page.get_by_text("finished · trial").first.wait_for(timeout=120_000)
+                _not_blank(page.screenshot())
+                time.sleep(1.0)  # the UI thread draws the last snapshot
+                snapshot = ui._snapshot
+                assert snapshot is not None and snapshot.phase == "finished"
+                assert snapshot.settings.spec().scene == "peg_transfer" and snapshot.settings.benchmark == 1
+                assert list(snapshot.T_world_rings) == rings
+                for name in rings:
+                    drawn = np.asarray(ui.view.rings[name].position)
+                    np.testing.assert_allclose(drawn, snapshot.T_world_rings[name][:3, 3], atol=1e-4)
+                assert tuple(ui.view.pins[scene["roles"]["steps"][0]["goal_pin"]].color) == (200, 60, 60)  # the goal pin, red
+        finally:
+            ui.stop()
+            ui_thread.join(timeout=5.0)
+            station.close()
+            stop_viser(server)
+    [payload] = finished
+    with TrialStore.open(store) as opened:
+        record = opened.trial(payload["trial_id"])
+    assert record.scene == "peg_transfer" and record.benchmark == 1 and record.status == "complete"
+    summary = record.summary or {}
+    assert (summary["sct"], summary["steps_total"], summary["duration_s"]) == ("peg_transfer", 3, pytest.approx(3.0))
+
+
+def test_a_stored_peg_transfer_trial_replays_every_ring_where_the_series_last_had_it(tmp_path: Path) -> None:
+    """A peg-transfer trial that placed its first ring: in the replay the first ring stays on its pin
+    once its step is done, the second ring is where it rested until its step began and then the
+    series' ring, and the third (its step never began) at its scene position; the goal pin follows."""
+    from twinscope.app.station.page import _Replay
+    from twinscope.app.trials.trial import TrialSpec, run_and_store
+
+    scene = _shipped("scenes", "peg_transfer.toml")
+    (first, second, third) = scene["roles"]["steps"]
+    pins = {pin["name"]: pin for pin in scene["pins"]}
+    centers = {ring["name"]: np.array(ring["center"]) for ring in scene["rings"]}
+    spec = TrialSpec(scene="peg_transfer", benchmark=1, assist=True, trainee="expert", seed=0, time_limit_s=26.0)
+    with TrialStore.open(tmp_path) as store:
+        summary = run_and_store(store, store.create_session("replay test", "simulated"), None, spec)
+        [placed_at] = [e.t_s for e in store.events(summary["trial_id"]) if e.kind == "task_step"]
+    assert summary["steps_placed"] == 1
+    replay = _Replay(tmp_path, summary["trial_id"])
+    before, after = replay.frame(placed_at - 1.0), replay.frame(summary["duration_s"])
+    assert (before.goal_pin, after.goal_pin) == (first["goal_pin"], second["goal_pin"])
+    pin = pins[first["goal_pin"]]
+    for frame in (replay.frame(placed_at + 0.5), after):  # the first ring on its pin, around it
+        p = frame.T_world_rings[first["ring"]][:3, 3]
+        assert np.linalg.norm(p[:2] - np.array(pin["base"][:2])) < 2e-3
+        assert pin["base"][2] <= p[2] <= pin["base"][2] + pin["height"]
+    rows = replay.series["ring_pose"]
+    start_row = int(np.searchsorted(replay.t, placed_at - 1e-9))
+    np.testing.assert_allclose(before.T_world_rings[second["ring"]][:3, 3], rows[start_row][:3], atol=1e-12)
+    np.testing.assert_allclose(after.T_world_rings[second["ring"]][:3, 3], rows[-1][:3], atol=1e-12)
+    np.testing.assert_allclose(after.T_world_rings[third["ring"]][:3, 3], centers[third["ring"]], atol=1e-12)
+    assert np.linalg.norm(before.T_world_rings[second["ring"]][:2, 3] - centers[second["ring"]][:2]) < 1.5e-3  # still at rest

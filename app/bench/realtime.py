@@ -26,7 +26,6 @@ import numpy as np
 from twinscope.app.station.headless import chromium_page, wait_for_station
 from twinscope.app.station.page import StationUi, start_viser, stop_viser
 from twinscope.app.station.runner import Station, StationError, StationSettings
-from twinscope.twin.scene import load_scene
 
 TRIAL_LIMIT_S = 180.0
 
@@ -87,7 +86,7 @@ def run(seconds: float = 60.0, baseline_seconds: float = 30.0) -> dict[str, Any]
         station = Station(store, label="twinscope bench realtime")
         station.open()
         server = start_viser("127.0.0.1", 0)
-        ui = StationUi(server, station, store, load_scene("dlr"))
+        ui = StationUi(server, station, store, "dlr")
         ui_thread = threading.Thread(target=ui.run, name="twinscope-ui", daemon=True)
         ui_thread.start()
         try:

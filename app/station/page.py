@@ -66,7 +66,7 @@ from twinscope.scope.sct import FixtureSpec, Sct, load_benchmark, load_benchmark
 from twinscope.twin import assets
 from twinscope.twin.errors import TwinscopeError
 from twinscope.twin.rdt import RobotTwin
-from twinscope.twin.scene import Scene, homogeneous, load_scene
+from twinscope.twin.scene import homogeneous, load_scene
 from twinscope.twin.spatial import quat_wxyz_from_matrix, rotation_from_quat_wxyz
 
 __all__ = ["SceneChoice", "ServeError", "StationUi", "check_port", "scene_choices", "serve", "start_viser", "stop_viser"]
@@ -206,9 +206,9 @@ class _SceneView:
 
     ROOT = "/scene"
 
-    def __init__(self, scene_api: viser.SceneApi, scene: Scene) -> None:
-        self.scene = scene
-        self.key = assets.shown("scene", scene.source)
+    def __init__(self, scene_api: viser.SceneApi, name_or_path: str) -> None:
+        scene = self.scene = load_scene(name_or_path)
+        self.key = assets.shown("scene", name_or_path)
         sc, root = scene_api, self.ROOT
         self.root = sc.add_frame(root, show_axes=False)
         sc.add_grid(
@@ -513,10 +513,10 @@ def _frame_of(snapshot: Snapshot) -> _Frame:
 class StationUi:
     """The page: scene, panels, callbacks. ``run()`` is the UI thread."""
 
-    def __init__(self, server: viser.ViserServer, station: Station, store_dir: Path, scene: Scene, sct: str | None = None) -> None:
-        """`scene` and `sct` (None: the scene's own SCT set): what the panel offers first, beside the shipped scenes."""
+    def __init__(self, server: viser.ViserServer, station: Station, store_dir: Path, scene: str = "dlr", sct: str | None = None) -> None:
+        """`scene` (a name or path) and `sct` (an SCT set's name or folder; None: the scene's): what the panel offers first."""
         self.server, self.station, self.store_dir = server, station, Path(store_dir)
-        self.choices = scene_choices(str(scene.source), sct)
+        self.choices = scene_choices(scene, sct)
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._seq = 0
@@ -535,11 +535,11 @@ class StationUi:
         self._rated_trial: int | None = None
         self._report_html: Path | None = None
         self._tasks: dict[SceneChoice, dict[int, str]] = {}
-        self._view_wanted = str(scene.source)  # the scene (name or path) the view was last asked for
+        self._view_wanted = scene  # the scene (name or path) the view was last asked for
         self.view = _SceneView(server.scene, scene)
         server.scene.set_up_direction("+z")
         server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
-        pad = np.array(scene.pad.center)
+        pad = np.array(self.view.scene.pad.center)
         server.initial_camera.position = tuple(pad + CAMERA_OFFSET)
         server.initial_camera.look_at = tuple(pad + (0.0, 0.0, 0.015))
         server.initial_camera.up = (0.0, 0.0, 1.0)
@@ -675,7 +675,7 @@ class StationUi:
         if assets.shown("scene", scene) == self.view.key:
             return
         self.view.remove()
-        self.view = _SceneView(self.server.scene, load_scene(scene))
+        self.view = _SceneView(self.server.scene, scene)
         self._trace.clear()
 
     def _draw(self, frame: _Frame, *, person: bool, mapping: GizmoMapping | None) -> None:
@@ -1400,7 +1400,7 @@ def serve(
         bound = server.get_port()
         if port != 0 and bound != port:
             raise ServeError(f"port {port} on {host} is in use; another twinscope serve? choose one with --port")
-        ui = StationUi(server, station, store, load_scene(first.scene), first.sct)
+        ui = StationUi(server, station, store, first.scene, first.sct)
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
         print(
             f"twinscope serve: open http://{shown}:{bound}/ in a browser (session {station.session_id}, store {store}, "
