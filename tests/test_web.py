@@ -477,3 +477,23 @@ def test_a_stored_peg_transfer_trial_replays_every_ring_where_the_series_last_ha
     np.testing.assert_allclose(after.T_world_rings[second["ring"]][:3, 3], rows[-1][:3], atol=1e-12)
     np.testing.assert_allclose(after.T_world_rings[third["ring"]][:3, 3], centers[third["ring"]], atol=1e-12)
     assert np.linalg.norm(before.T_world_rings[second["ring"]][:2, 3] - centers[second["ring"]][:2]) < 1.5e-3  # still at rest
+
+
+def test_the_panel_offers_the_shipped_scenes_and_the_one_given_to_serve(tmp_path: Path) -> None:
+    from importlib import resources
+
+    from twinscope.app.station.page import SceneChoice, scene_choices
+
+    shipped = sorted(
+        p.name.removesuffix(".toml") for p in resources.files("twinscope.assets").joinpath("scenes").iterdir() if p.name.endswith(".toml")
+    )
+    assert {"dlr", "peg_transfer"} <= set(shipped)
+    assert scene_choices("dlr") == tuple(SceneChoice(label=name, scene=name, sct=None) for name in shipped)
+    assert scene_choices("dlr", "dlr") == scene_choices("peg_transfer", "peg_transfer") == scene_choices()  # a scene's own set
+    copy = tmp_path / "my_pad.toml"
+    copy.write_text(resources.files("twinscope.assets").joinpath("scenes", "peg_transfer.toml").read_text())
+    given, *rest = scene_choices(str(copy))
+    assert given == SceneChoice(label=str(copy.resolve()), scene=str(copy.resolve()), sct=None)
+    assert [c.label for c in rest] == shipped
+    other, *_ = scene_choices("dlr", "peg_transfer")
+    assert other == SceneChoice(label="dlr · SCT set peg_transfer", scene="dlr", sct="peg_transfer")
