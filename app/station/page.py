@@ -223,7 +223,7 @@ class _SceneView:
             f"{root}/pad", pad.vertices.astype(np.float32), pad.faces.astype(np.uint32), color=(235, 225, 205), position=scene.pad.center
         )
         self.goal_pin = scene.roles.steps[0].goal_pin
-        self.pins = {}
+        self.pins: dict[str, Any] = {}  # name -> mesh handle
         for pin_ in scene.pins:
             mesh = trimesh.creation.cylinder(radius=pin_.radius, height=pin_.height, sections=24)
             self.pins[pin_.name] = sc.add_mesh_simple(
@@ -238,7 +238,7 @@ class _SceneView:
             drawn[:, 2] = scene.pad.top_z + 2e-4
             segments = np.stack((drawn[:-1], drawn[1:]), axis=1).astype(np.float32)
             sc.add_line_segments(f"{root}/path_drawn", segments, colors=GREEN, thickness=0.0012)
-        self.rings = {}
+        self.rings: dict[str, Any] = {}  # name -> mesh handle
         self.ring_last: dict[str, np.ndarray] = {}
         for ring in scene.rings:
             torus = trimesh.creation.torus(
@@ -278,13 +278,13 @@ class _SceneView:
             position=tuple(center - n * 3e-4),
             side="double",
         )
-        self.robot_twin = RobotTwin(scene)
-        self.robot = _Robot(sc, self.robot_twin, scene.robot.urdf_path, root)
-        self.robot.update(self.robot_twin.q)
+        robot = RobotTwin(scene)  # its model and rest posture
+        self.robot = _Robot(sc, robot, scene.robot.urdf_path, root)
+        self.robot.update(robot.q)
 
     def highlight(self, goal_pin: str) -> None:
         """The goal pin red, the others grey."""
-        if goal_pin == self.goal_pin or goal_pin not in self.pins:
+        if goal_pin == self.goal_pin:
             return
         self.pins[self.goal_pin].color = PIN
         self.pins[goal_pin].color = GOAL_PIN

@@ -498,9 +498,7 @@ class NumbersLayout:
 
     @classmethod
     def of(cls, rings: Sequence[str]) -> NumbersLayout:
-        """The layout for a scene with these rings (at most :data:`MAX_RINGS`)."""
-        if len(rings) > MAX_RINGS:
-            raise StationError(f"{len(rings)} rings; a snapshot carries at most {MAX_RINGS} (runner.MAX_RINGS)")
+        """The layout for a scene with these rings (the slot holds :data:`MAX_RINGS`; StationSettings checks the scene)."""
         start = _at
         poses = {name: slice(start + i * _POSE_SIZE, start + (i + 1) * _POSE_SIZE) for i, name in enumerate(rings)}
         return cls(fields=_OFFSETS, rings=poses, size=start + len(rings) * _POSE_SIZE)
