@@ -86,9 +86,9 @@ def shown(kind: str, name_or_path: str | Path) -> str:
     """How messages and records name an asset: a shipped one by its name, anything else by its path."""
     if isinstance(name_or_path, str) and is_name(name_or_path):
         return name_or_path
-    path = Path(name_or_path).resolve()
+    path = Path(name_or_path).absolute()  # not resolved: an installed asset may be a link out of the package
     shipped = _folder(kind).resolve()
-    if path.parent == shipped and path.name.removesuffix(KINDS[kind].suffix) in names(kind):
+    if path.parent.resolve() == shipped and path.name.removesuffix(KINDS[kind].suffix) in names(kind):
         return path.name.removesuffix(KINDS[kind].suffix)
     return str(path)
 
