@@ -44,8 +44,9 @@ def test_reset_puts_the_tcp_at_the_start_pose_through_the_trocar(robot: RobotTwi
     assert state.gripper_angle == pytest.approx(scene.start.gripper_angle)
 
 
-def test_lissajous_is_tracked_within_the_issue_bounds(scene: Scene) -> None:
-    figures = track(scene, Lissajous(), duration=2.5)
+def test_the_whole_lissajous_is_tracked_within_the_issue_bounds(scene: Scene) -> None:
+    figures = track(scene, Lissajous(), duration=10.0)
+    assert figures["ticks"] == 10_000
     assert figures["rcm_error_max_mm"] <= 0.05
     assert figures["tcp_error_max_mm"] <= 0.1
     assert figures["orientation_error_max_deg"] <= 0.2

@@ -420,6 +420,18 @@ class RobotTwin:
 
     # ------------------------------------------------------------------ queries
     @property
+    def motion_joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper position limits [rad] of the motion joints (motion_joint_names order), read-only."""
+        lower, upper = self._q_lower.view(), self._q_upper.view()
+        lower.flags.writeable = upper.flags.writeable = False
+        return lower, upper
+
+    @property
+    def manipulability(self) -> float:
+        """sqrt(det(J_a J_a^T)) at the current posture; the IK damps its steps below IkSettings.manipulability_threshold."""
+        return self._manipulability
+
+    @property
     def T_world_trocar(self) -> np.ndarray:
         """Trocar frame: origin at the trocar point, z along the scene's trocar axis (into the patient)."""
         z = self._trocar_axis
