@@ -232,7 +232,9 @@ def test_a_scene_missing_a_key_names_file_and_key(scene: Scene, tmp_path: Path) 
 
 
 def test_a_scene_with_a_wrong_type_names_the_key(scene: Scene, tmp_path: Path) -> None:
-    text = scene.source.read_text().replace("position = [0.36, -0.42, 0.32]", 'position = "above the pad"')
+    trocar_line = f"position = {list(scene.trocar.position)}"
+    assert trocar_line in scene.source.read_text()
+    text = scene.source.read_text().replace(trocar_line, 'position = "above the pad"')
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace('"../robots/mirosurge.urdf"', f'"{scene.robot.urdf_path}"'))
     with pytest.raises(AssetError, match=r"\[trocar.position\] must be a list of 3 finite numbers"):
