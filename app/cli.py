@@ -215,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("name", choices=sorted(BENCHMARKS), help="what to benchmark")
     bench.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     bench.add_argument("--seeds", type=_seed_range, default=None, help="trials: seeds FIRST-LAST (default 0-19)")
-    bench.add_argument("--workers", type=int, default=None, help="trials: worker processes (default: the number of cores)")
+    bench.add_argument("--workers", type=int, default=None, help="trials, workspace: worker processes (default: the number of cores)")
     bench.add_argument("--logs", type=Path, default=None, help="trials, workspace: the human logs, for the TCP volume people used")
     bench.set_defaults(handler=_bench)
     _add_replay_commands(commands)

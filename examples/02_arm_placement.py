@@ -6,7 +6,7 @@ the rest posture (`[robot.seed_joint_positions]`: the posture the start pose's i
 finds, which the IK's null space pulls toward in a trial) for the largest smallest joint-limit
 margin, then manipulability, over the task volume of `twinscope bench workspace`
 (app/bench/workspace.toml). Each candidate is scored on a coarse grid of that volume (the box's 8
-corners; straight down and 40 degrees in 4 directions; 4 rolls) tracked with the IK at a 10 ms tick
+corners; straight down and 40 degrees in 8 directions; 4 rolls over a half turn) tracked with the IK at a 10 ms tick
 (the same law as the 1 kHz twin with ten times fewer ticks); random candidates first, then a
 shrinking local search around the best. Prints the scene keys to copy into assets/scenes/dlr.toml;
 check the result with `twinscope bench workspace` and `twinscope bench rdt`. The search and its
@@ -45,8 +45,8 @@ class Candidate:
     seed: np.ndarray  # motion joints [rad], RobotTwin.motion_joint_names order
 
 
-def scene_of(template: Scene, candidate: Candidate, centre: np.ndarray) -> Scene:
-    axis = centre - candidate.trocar
+def scene_of(template: Scene, candidate: Candidate, centre: np.ndarray, fixed_trocar: bool) -> Scene:
+    axis = np.array(template.trocar.axis) if fixed_trocar else centre - candidate.trocar
     robot = replace(
         template.robot,
         base_position=tuple(candidate.base[:3].tolist()),
@@ -78,8 +78,10 @@ def score(scene: Scene, poses: np.ndarray, settings: ReachSettings) -> tuple[flo
     return float(value), float(margins.min()), manipulability, scene
 
 
-def search(template: Scene, volume: TaskVolume, samples: int, refine: int, rng: np.random.Generator) -> tuple[float, Candidate, Scene]:
-    coarse = replace(volume, position_steps=2, tilt_steps=1, tilt_directions=4, rolls=4)
+def search(
+    template: Scene, volume: TaskVolume, samples: int, refine: int, rng: np.random.Generator, fixed_trocar: bool
+) -> tuple[float, Candidate, Scene]:
+    coarse = replace(volume, position_steps=2, tilt_steps=1, tilt_directions=8, rolls=4)
     from twinscope.app.bench.workspace import _heading
 
     poses = task_poses(coarse, _heading(template))
@@ -91,21 +93,24 @@ def search(template: Scene, volume: TaskVolume, samples: int, refine: int, rng: 
         base = rng.uniform(BASE_LOW, BASE_HIGH)
         offset = rng.uniform(-TROCAR_OFFSET, TROCAR_OFFSET, 2)
         trocar = np.array([centre[0] + offset[0], centre[1] + offset[1], rng.uniform(*TROCAR_Z)])
+        if fixed_trocar:
+            trocar = np.array(template.trocar.position)
         seed = rng.uniform(0.8 * lower, 0.8 * upper)
         return Candidate(base, trocar, seed)
 
-    # The first candidate: the template's base and rest posture, the trocar over the volume's centre.
+    # The first candidate: the template's base and rest posture, the trocar over the volume's centre
+    # (or the template's, with fixed_trocar).
     first = Candidate(
         np.array([*template.robot.base_position, template.robot.base_rpy[2]]),
-        np.array([centre[0], centre[1], 0.5 * sum(TROCAR_Z)]),
+        np.array(template.trocar.position) if fixed_trocar else np.array([centre[0], centre[1], 0.5 * sum(TROCAR_Z)]),
         np.array([template.robot.seed_joint_positions.get(n, 0.0) for n in _JOINTS]),
     )
-    value, margin, manipulability, scene = score(scene_of(template, first, centre), poses, settings)
+    value, margin, manipulability, scene = score(scene_of(template, first, centre, fixed_trocar), poses, settings)
     print(f"template: score {value:.3f} margin {margin:.3f} rad manipulability {manipulability:.2e}", flush=True)
     best = (value, replace(first, seed=np.array([scene.robot.seed_joint_positions[n] for n in _JOINTS])), scene)
     for k in range(samples):
         candidate = draw()
-        value, margin, manipulability, scene = score(scene_of(template, candidate, centre), poses, settings)
+        value, margin, manipulability, scene = score(scene_of(template, candidate, centre, fixed_trocar), poses, settings)
         print(f"sample {k}: score {value:.3f} margin {margin:.3f} rad manipulability {manipulability:.2e}", flush=True)
         if value > best[0]:
             best = (value, replace(candidate, seed=np.array([scene.robot.seed_joint_positions[n] for n in _JOINTS])), scene)
@@ -114,10 +119,10 @@ def search(template: Scene, volume: TaskVolume, samples: int, refine: int, rng: 
         _, parent, _ = best
         candidate = Candidate(
             np.clip(parent.base + rng.normal(0.0, 1.0, 4) * step[0], BASE_LOW, BASE_HIGH),
-            parent.trocar + rng.normal(0.0, step[1], 3) * np.array([1.0, 1.0, 2.0]),
+            parent.trocar + (0.0 if fixed_trocar else rng.normal(0.0, step[1], 3) * np.array([1.0, 1.0, 2.0])),
             np.clip(parent.seed + rng.normal(0.0, step[2], parent.seed.size), 0.8 * lower, 0.8 * upper),
         )
-        value, margin, manipulability, scene = score(scene_of(template, candidate, centre), poses, settings)
+        value, margin, manipulability, scene = score(scene_of(template, candidate, centre, fixed_trocar), poses, settings)
         accepted = value > best[0]
         if accepted:
             rest = np.array([scene.robot.seed_joint_positions[n] for n in _JOINTS])
@@ -135,9 +140,10 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=0, help="random candidates")
     parser.add_argument("--refine", type=int, default=120, help="local-search steps around the best")
     parser.add_argument("--seed", type=int, default=0, help="of the random generator")
+    parser.add_argument("--fixed-trocar", action="store_true", help="keep the scene's trocar; search the base and rest posture only")
     args = parser.parse_args()
     template = load_scene("dlr")
-    value, candidate, scene = search(template, task_volume(), args.samples, args.refine, np.random.default_rng(args.seed))
+    value, candidate, scene = search(template, task_volume(), args.samples, args.refine, np.random.default_rng(args.seed), args.fixed_trocar)
     print(f"\nbest score {value:.4f}\n\n[robot]")
     print(f"base_position = {np.round(candidate.base[:3], 4).tolist()}")
     print(f"base_rpy = [0.0, 0.0, {candidate.base[3]:.4f}]")

@@ -22,9 +22,9 @@ def _tilt_deg(T: np.ndarray) -> float:
 
 def test_the_grid_has_every_position_tilt_direction_and_roll() -> None:
     volume = TaskVolume(low=(0.0, 0.0, 0.0), high=(0.2, 0.1, 0.04), max_tilt=math.radians(40.0), position_steps=2,
-                        tilt_steps=2, tilt_directions=4, rolls=3)  # fmt: skip
+                        tilt_steps=2, tilt_directions=4, rolls=4)  # fmt: skip
     poses = task_poses(volume, R_DOWN)
-    orientations = (1 + 2 * 4) * 3
+    orientations = (1 + 2 * 4) * 4
     assert poses.shape == (8 * orientations, 4, 4)
     corners = {tuple(np.round(p[:3, 3], 9)) for p in poses}
     assert corners == {(x, y, z) for x in (0.0, 0.2) for y in (0.0, 0.1) for z in (0.0, 0.04)}
@@ -36,9 +36,35 @@ def test_the_grid_has_every_position_tilt_direction_and_roll() -> None:
     # The 40-degree ring leans the jaws toward +x, +y, -x, -y.
     leans = {tuple(np.round(-T[:2, 2] / math.sin(math.radians(40.0)), 6)) for T in first if abs(_tilt_deg(T) - 40.0) < 1e-6}
     assert leans == {(-1.0, 0.0), (0.0, -1.0), (1.0, 0.0), (0.0, 1.0)} or leans == {(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)}
-    # Straight down, the three rolls turn the jaws' x axis by 0, 120 and 240 degrees.
-    rolls = sorted(round(math.degrees(math.atan2(T[1, 0], T[0, 0])) % 360.0, 6) for T in first[:3])
-    assert rolls == [0.0, 120.0, 240.0]
+    # Straight down, the four rolls turn the jaws' x axis by -90, -45, 0 and 45 degrees about the
+    # jaws' axis (world -z), i.e. 90, 45, 0, -45 about world z: a half turn, as the jaws are
+    # symmetric (test below).
+    rolls = sorted(round(math.degrees(math.atan2(T[1, 0], T[0, 0])), 6) for T in first[:4])
+    assert rolls == [-45.0, 0.0, 45.0, 90.0]
+
+
+@pytest.mark.parametrize("opening", [0.002, 0.1, 0.2])
+def test_the_jaws_are_the_same_after_a_half_turn_about_the_tcp_z(scene: Scene, opening: float) -> None:
+    # Why the grid rolls through a half turn only: turned 180 degrees about the TCP's z, each jaw's
+    # collision box lies where the other's was (a box is the same turned a half turn about its own z).
+    model, collision, _ = pin.buildModelsFromUrdf(str(scene.robot.urdf_path))
+    data, geometry = model.createData(), pin.GeometryData(collision)
+    q = pin.neutral(model)
+    q[model.joints[model.getJointId("jaw_upper")].idx_q] = 0.5 * opening
+    q[model.joints[model.getJointId("jaw_lower")].idx_q] = -0.5 * opening
+    pin.framesForwardKinematics(model, data, q)
+    pin.updateGeometryPlacements(model, data, collision, geometry, q)
+    T_world_tcp = data.oMf[model.getFrameId("tcp")]
+    half_turn = pin.SE3(np.diag([-1.0, -1.0, 1.0]), np.zeros(3))
+
+    def box(link: str) -> tuple[pin.SE3, np.ndarray]:
+        (k,) = [k for k, g in enumerate(collision.geometryObjects) if g.parentFrame == model.getFrameId(link)]
+        return T_world_tcp.inverse() * geometry.oMg[k], 2.0 * collision.geometryObjects[k].geometry.halfSide
+
+    (upper, upper_size), (lower, lower_size) = box("jaw_upper_link"), box("jaw_lower_link")
+    assert not np.allclose(upper.translation, lower.translation)
+    np.testing.assert_allclose(upper_size, lower_size)
+    np.testing.assert_allclose((half_turn * upper * half_turn).homogeneous, lower.homogeneous, atol=1e-12)
 
 
 def test_the_start_pose_is_reached_with_the_rest_postures_margin(scene: Scene) -> None:
@@ -79,8 +105,10 @@ def test_the_workspace_figures_on_a_small_grid(scene: Scene) -> None:
     assert figures["reachable_fraction"] == 1.0
     assert figures["min_joint_margin_rad"] >= 0.1
     assert figures["rcm_error_max_mm"] <= 0.05 and figures["min_manipulability"] > 0.0
-    # The same pose and its half turn about the jaws: the twin's a7 (+-170 degrees) cannot roll the
-    # shaft 180 degrees alone, so the half turn is reached, if at all, with less margin.
+    # The same pose and rolled -90 degrees about the jaws: a7 rolls the shaft toward its limit, so the
+    # rolled pose is reached, if at all, with less margin.
     rolled = evaluate(scene, replace(at_start, rolls=2))
     assert rolled["poses"] == 2
     assert rolled["min_joint_margin_rad"] < figures["min_joint_margin_rad"]
+    # Shared out to two processes (one pose each), the figures are the same.
+    assert evaluate(scene, replace(at_start, rolls=2), workers=2) == rolled

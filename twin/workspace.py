@@ -9,8 +9,10 @@ every motion joint stays at least ``min_joint_margin`` from its limits all the w
 
 :func:`task_poses` lays a grid over a :class:`TaskVolume`: a box of TCP positions [m, world] times a
 set of orientations, the jaws' axis tilted from straight down by up to ``max_tilt`` in every
-direction and rolled about itself through a whole turn. Evidence for the shipped volume and the
-search that placed the robot: docs/calibration.md#arm-reach.
+direction and rolled about itself through a half turn: the two jaws open symmetrically about the
+TCP's z axis (the URDF's jaw_lower mimics jaw_upper mirrored), so a roll r and r + 180 degrees give
+the same jaws, swapped, and the rolls [-90, 90) degrees about the heading cover every roll. Evidence
+for the shipped volume and the search that placed the robot: docs/calibration.md#arm-reach.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from twinscope.twin.spatial import exp3, log3, mul3, rotation_from_vector
 
 @dataclass(frozen=True, kw_only=True)
 class TaskVolume:
-    """TCP poses a task needs: a box of positions and the jaws' axis within ``max_tilt`` of straight down, any roll."""
+    """TCP poses a task needs: a box of positions and the jaws' axis within ``max_tilt`` of straight down, any roll of the jaws."""
 
     low: Vector3 = parameter("m")  # lowest x, y, z of the TCP, world
     high: Vector3 = parameter("m")  # highest x, y, z
@@ -37,7 +39,9 @@ class TaskVolume:
     position_steps: int = parameter("-", 1, 20)  # grid points along each of x, y, z (1: the box centre)
     tilt_steps: int = parameter("-", 0, 10)  # tilt rings from 0 to max_tilt past straight down (0: straight down only)
     tilt_directions: int = parameter("-", 1, 36)  # directions of tilt on each ring
-    rolls: int = parameter("-", 1, 36)  # rolls about the jaws' axis, evenly through a whole turn
+    # Rolls about the jaws' axis, 180 / rolls degrees apart through a half turn, one of them 0 (the
+    # jaws are symmetric): with an even number [-90, 90) degrees, e.g. 4: -90, -45, 0, 45.
+    rolls: int = parameter("-", 1, 36)
 
     def __post_init__(self) -> None:
         check_ranges(self)
@@ -94,7 +98,7 @@ def task_poses(volume: TaskVolume, R_world_heading: np.ndarray) -> np.ndarray:
         # Tilt: a turn about the horizontal axis that swings world -z toward the direction's azimuth.
         R_tilt = rotation_from_vector((tilt * math.sin(direction), -tilt * math.cos(direction), 0.0))
         for k in range(volume.rolls):
-            roll = 2.0 * math.pi * k / volume.rolls
+            roll = math.pi * (k - volume.rolls // 2) / volume.rolls
             rotations.append(R_tilt @ R_world_heading @ rotation_from_vector((0.0, 0.0, roll)))
     return np.array([homogeneous(R, p) for p in positions for R in rotations])
 

@@ -1,7 +1,9 @@
 """Workspace benchmark: does the arm reach every pose of the task volume through the trocar, with margin.
 
 Grids the task volume of `workspace.toml` beside this module (the logged TCP box plus 10 mm; the
-jaws up to 40 degrees from straight down in any direction, any roll) and tracks each pose from the
+jaws up to 40 degrees from straight down in any direction, any roll: as the two jaws are symmetric
+about the TCP's z axis, a roll r and r + 180 degrees give the same jaws, swapped, so the grid rolls
+through a half turn, [-90, 90) degrees about the start pose's heading) and tracks each pose from the
 scene's start pose at 1 kHz (:func:`twinscope.twin.workspace.reach`). ``reachable_fraction`` counts
 the poses followed without a limited tick, reached within 0.1 mm / 0.2 deg with the shaft through
 the trocar (0.05 mm) and every joint at least 0.1 rad from its limits all the way; the other figures
@@ -11,6 +13,8 @@ are the worst over the grid, and the pose where the joint margin is smallest.
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -51,11 +55,17 @@ def task_volume(logs: Path | None = None, path: Path = VOLUME_FILE) -> TaskVolum
     return replace(shipped.volume, low=tuple((low - margin).tolist()), high=tuple((high + margin).tolist()))
 
 
-def evaluate(scene: Scene, volume: TaskVolume, settings: ReachSettings | None = None) -> dict[str, Any]:
-    """The figures of the volume's grid for the scene."""
+def evaluate(scene: Scene, volume: TaskVolume, settings: ReachSettings | None = None, workers: int = 1) -> dict[str, Any]:
+    """The figures of the volume's grid for the scene; the poses are shared out to `workers` processes."""
     settings = settings or ReachSettings()
     poses = task_poses(volume, _heading(scene))
-    results = reach(scene, poses, settings)
+    if workers > 1:
+        # Every pose is tracked from the start pose on its own, so the share-out changes no figure.
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            shares = list(pool.map(reach, [scene] * workers, [poses[k::workers] for k in range(workers)], [settings] * workers))
+        results = [shares[k % workers][k // workers] for k in range(len(poses))]
+    else:
+        results = reach(scene, poses, settings)
     worst = min(range(len(results)), key=lambda k: results[k].min_joint_margin)
     pose = poses[worst]
     tilt = math.degrees(math.acos(max(-1.0, min(1.0, -pose[2, 2]))))
@@ -89,5 +99,5 @@ def _heading(scene: Scene) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
-def run(logs: Path | None = None) -> dict[str, Any]:
-    return evaluate(load_scene("dlr"), task_volume(logs))
+def run(logs: Path | None = None, workers: int | None = None) -> dict[str, Any]:
+    return evaluate(load_scene("dlr"), task_volume(logs), workers=workers or os.cpu_count() or 1)
