@@ -143,7 +143,9 @@ def main() -> None:
     parser.add_argument("--fixed-trocar", action="store_true", help="keep the scene's trocar; search the base and rest posture only")
     args = parser.parse_args()
     template = load_scene("dlr")
-    value, candidate, scene = search(template, task_volume(), args.samples, args.refine, np.random.default_rng(args.seed), args.fixed_trocar)
+    value, candidate, scene = search(
+        template, task_volume(), args.samples, args.refine, np.random.default_rng(args.seed), args.fixed_trocar
+    )
     print(f"\nbest score {value:.4f}\n\n[robot]")
     print(f"base_position = {np.round(candidate.base[:3], 4).tolist()}")
     print(f"base_rpy = [0.0, 0.0, {candidate.base[3]:.4f}]")
