@@ -89,6 +89,11 @@ def search(
     centre = 0.5 * (np.array(volume.low) + np.array(volume.high))
     lower, upper = RobotTwin(template).motion_joint_limits
 
+    # The trocar stays in its box while refining too: higher, it would sit near the drive unit, the
+    # shaft almost all in, and the arm would hardly move.
+    trocar_low = np.array([centre[0] - TROCAR_OFFSET, centre[1] - TROCAR_OFFSET, TROCAR_Z[0]])
+    trocar_high = np.array([centre[0] + TROCAR_OFFSET, centre[1] + TROCAR_OFFSET, TROCAR_Z[1]])
+
     def draw() -> Candidate:
         base = rng.uniform(BASE_LOW, BASE_HIGH)
         offset = rng.uniform(-TROCAR_OFFSET, TROCAR_OFFSET, 2)
@@ -119,7 +124,9 @@ def search(
         _, parent, _ = best
         candidate = Candidate(
             np.clip(parent.base + rng.normal(0.0, 1.0, 4) * step[0], BASE_LOW, BASE_HIGH),
-            parent.trocar + (0.0 if fixed_trocar else rng.normal(0.0, step[1], 3) * np.array([1.0, 1.0, 2.0])),
+            parent.trocar
+            if fixed_trocar
+            else np.clip(parent.trocar + rng.normal(0.0, step[1], 3) * np.array([1.0, 1.0, 2.0]), trocar_low, trocar_high),
             np.clip(parent.seed + rng.normal(0.0, step[2], parent.seed.size), 0.8 * lower, 0.8 * upper),
         )
         value, margin, manipulability, scene = score(scene_of(template, candidate, centre, fixed_trocar), poses, settings)

@@ -156,7 +156,7 @@ def test_a_lateral_force_on_the_shaft_is_shared_between_trocar_and_tcp(robot: Ro
 
 def test_unreachable_target_gives_bounded_flagged_motion(robot: RobotTwin, scene: Scene) -> None:
     far = scene.start.T_world_tcp.copy()
-    far[:3, 3] += np.array([0.25, 0.25, -0.05])
+    far[:3, 3] += np.array([0.0, 0.4, -0.05])  # 0.4 m on, away from the base: past the arm's joint limits
     dq_max = robot.model.velocityLimit[robot._active] * robot.settings.dt
     q_prev = robot.q.copy()
     flagged = 0
