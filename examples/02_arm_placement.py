@@ -12,7 +12,8 @@ shrinking local search around the best. Prints the scene keys to copy into asset
 check the result with `twinscope bench workspace` and `twinscope bench rdt`. The search and its
 result are described in docs/calibration.md#arm-reach.
 
-Run: python examples/02_arm_placement.py [--samples 0] [--refine 120] [--seed 0]
+Run: python examples/02_arm_placement.py [--samples 0] [--refine 120] [--seed 0] [--fixed-trocar]
+(the shipped scene: --samples 30 --refine 150 --seed 1, from the scene before it)
 """
 
 from __future__ import annotations
