@@ -44,8 +44,9 @@ def test_reset_puts_the_tcp_at_the_start_pose_through_the_trocar(robot: RobotTwi
     assert state.gripper_angle == pytest.approx(scene.start.gripper_angle)
 
 
-def test_lissajous_is_tracked_within_the_issue_bounds(scene: Scene) -> None:
-    figures = track(scene, Lissajous(), duration=2.5)
+def test_the_whole_lissajous_is_tracked_within_the_issue_bounds(scene: Scene) -> None:
+    figures = track(scene, Lissajous(), duration=10.0)
+    assert figures["ticks"] == 10_000
     assert figures["rcm_error_max_mm"] <= 0.05
     assert figures["tcp_error_max_mm"] <= 0.1
     assert figures["orientation_error_max_deg"] <= 0.2
@@ -155,7 +156,7 @@ def test_a_lateral_force_on_the_shaft_is_shared_between_trocar_and_tcp(robot: Ro
 
 def test_unreachable_target_gives_bounded_flagged_motion(robot: RobotTwin, scene: Scene) -> None:
     far = scene.start.T_world_tcp.copy()
-    far[:3, 3] += np.array([0.25, 0.25, -0.05])
+    far[:3, 3] += np.array([0.0, 0.4, -0.05])  # 0.4 m on, away from the base: past the arm's joint limits
     dq_max = robot.model.velocityLimit[robot._active] * robot.settings.dt
     q_prev = robot.q.copy()
     flagged = 0
@@ -231,7 +232,9 @@ def test_a_scene_missing_a_key_names_file_and_key(scene: Scene, tmp_path: Path) 
 
 
 def test_a_scene_with_a_wrong_type_names_the_key(scene: Scene, tmp_path: Path) -> None:
-    text = scene.source.read_text().replace("position = [0.36, -0.42, 0.32]", 'position = "above the pad"')
+    trocar_line = f"position = {list(scene.trocar.position)}"
+    assert trocar_line in scene.source.read_text()
+    text = scene.source.read_text().replace(trocar_line, 'position = "above the pad"')
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace('"../robots/mirosurge.urdf"', f'"{scene.robot.urdf_path}"'))
     with pytest.raises(AssetError, match=r"\[trocar.position\] must be a list of 3 finite numbers"):
