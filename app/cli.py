@@ -224,15 +224,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("name", choices=sorted(BENCHMARKS), help="what to benchmark")
     bench.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     bench.add_argument("--seeds", type=_seed_range, default=None, help="trials: seeds FIRST-LAST (default 0-19)")
-<<<<<<< HEAD
-    bench.add_argument("--workers", type=int, default=None, help="trials: worker processes (default: the number of cores)")
-    bench.add_argument("--logs", type=Path, default=None, help="trials: the human logs, for the TCP volume people used")
-    bench.add_argument("--scene", default=None, help="rdt, trial, trials: a shipped scene's name or a scene file's path (default dlr)")
-    bench.add_argument("--sct", default=None, help="trial, trials: an SCT set's name or folder (default: the scene's)")
-=======
     bench.add_argument("--workers", type=int, default=None, help="trials, workspace: worker processes (default: the number of cores)")
     bench.add_argument("--logs", type=Path, default=None, help="trials, workspace: the human logs, for the TCP volume people used")
->>>>>>> i20-reach
+    bench.add_argument("--scene", default=None, help="rdt, trial, trials: a shipped scene's name or a scene file's path (default dlr)")
+    bench.add_argument("--sct", default=None, help="trial, trials: an SCT set's name or folder (default: the scene's)")
     bench.set_defaults(handler=_bench)
     _add_replay_commands(commands)
     return parser
@@ -243,12 +238,15 @@ def _check_scene(args: argparse.Namespace) -> None:
     is one error before anything runs or is imported."""
     from twinscope.scope.sct import load_benchmarks
     from twinscope.twin.scene import load_scene
+    from twinscope.twin.workspace import check_task_reach
 
     for option in ("scene", "template"):
         value = getattr(args, option, None)
         if value is not None:
             scene = load_scene(value)
             load_benchmarks(getattr(args, "sct", None) or scene.info.sct)
+            if option == "scene":
+                check_task_reach(scene)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -427,6 +427,11 @@ class RobotTwin:
         return lower, upper
 
     @property
+    def trocar_insertion(self) -> float:
+        """Where the trocar lies along the shaft from its base [m]: the shaft passes through it while 0 < this < shaft_length."""
+        return float(self._trocar_in_shaft[2])
+
+    @property
     def manipulability(self) -> float:
         """sqrt(det(J_a J_a^T)) at the current posture; the IK damps its steps below IkSettings.manipulability_threshold."""
         return self._manipulability

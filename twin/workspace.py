@@ -5,7 +5,8 @@ posture :meth:`RobotTwin.reset` finds from the seed, which is also the rest post
 space pulls toward) and tracks a smooth minimum-jerk motion at 1 kHz from the start pose to the pose,
 then holds it while the null space settles. A pose is reachable when the IK follows the whole motion
 without a limited tick, ends on the pose (TCP and trocar errors within :class:`ReachSettings`), and
-every motion joint stays at least ``min_joint_margin`` from its limits all the way.
+every motion joint stays at least ``min_joint_margin`` from its limits and the shaft passes through
+the trocar (not pulled out past it with its axis still on it) all the way.
 
 :func:`task_poses` lays a grid over a :class:`TaskVolume`: a box of TCP positions [m, world] times a
 set of orientations, the jaws' axis tilted from straight down by up to ``max_tilt`` in every
@@ -23,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twinscope.twin.config import check_ranges, parameter
+from twinscope.twin.config import check_ranges, parameter, where
+from twinscope.twin.errors import AssetError, TwinscopeError
 from twinscope.twin.rdt import IkSettings, RobotTwin
 from twinscope.twin.scene import Scene, Vector3, homogeneous
 from twinscope.twin.spatial import exp3, log3, mul3, rotation_from_vector
@@ -76,6 +78,7 @@ class PoseReach:
     tcp_error: float  # [m] at the pose after the hold
     orientation_error: float  # [rad] at the pose after the hold
     limited_ticks: int  # ticks the IK could not follow exactly
+    through_trocar: bool  # the shaft passed through the trocar all the way (not pulled out past it, the axis still on it)
 
 
 def task_poses(volume: TaskVolume, R_world_heading: np.ndarray) -> np.ndarray:
@@ -123,7 +126,7 @@ def reach(
         ticks = max(1, round(_approach_duration(p_target - p_start, math.sqrt(rx * rx + ry * ry + rz * rz), settings) / dt))
         total = ticks + round(settings.settle_time / dt)
         q = np.empty((total, len(columns)))
-        manipulability, rcm, limited = math.inf, 0.0, 0
+        manipulability, rcm, limited, inserted = math.inf, 0.0, 0, True
         for k in range(total):
             s = _minimum_jerk(min((k + 1) / ticks, 1.0))
             exp3(s * rx, s * ry, s * rz, R_step)
@@ -134,11 +137,13 @@ def reach(
             manipulability = min(manipulability, robot.manipulability)
             rcm = max(rcm, state.rcm_error)
             limited += state.limited
+            inserted = inserted and 0.0 < robot.trocar_insertion < robot.shaft_length
         distance = np.minimum(q - q_lower, q_upper - q).min(axis=0)
         worst = int(distance.argmin())
         margin = float(distance[worst])
         reachable = (
-            limited == 0
+            inserted
+            and limited == 0
             and margin >= settings.min_joint_margin
             and rcm <= settings.max_rcm_error
             and state.tcp_position_error <= settings.max_tcp_error
@@ -154,6 +159,7 @@ def reach(
                 tcp_error=state.tcp_position_error,
                 orientation_error=state.tcp_orientation_error,
                 limited_ticks=limited,
+                through_trocar=inserted,
             )
         )
     return results
@@ -168,3 +174,52 @@ def _approach_duration(offset: np.ndarray, angle: float, settings: ReachSettings
 def _minimum_jerk(tau: float) -> float:
     """The minimum-jerk profile from 0 to 1 over tau in [0, 1]."""
     return tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+
+
+def check_task_reach(scene: Scene, settings: ReachSettings | None = None) -> None:
+    """Refuse a scene whose task the arm cannot reach through the trocar (:class:`AssetError` naming file and key).
+
+    The task's poses, jaws down with the start heading: the start pose, `hover` above each step's
+    ring (over the tube's grasp side, as a trainee comes down onto it) and at its tube, and over each
+    step's goal pin at the height a ring clears it. Each is tracked from the start pose as
+    :func:`reach` does, joint margin included.
+    """
+    try:
+        robot_start = RobotTwin(scene).reset()
+    except TwinscopeError as exc:
+        raise AssetError(
+            f"{where(scene.source, 'start.tcp_position')} the arm cannot take the TCP there through the trocar: {exc}"
+        ) from None
+    R = robot_start.T_world_tcp[:3, :3].copy()
+    R[:, 2] = (0.0, 0.0, -1.0)  # jaws straight down, the start heading kept
+    R[:, 0] -= R[2, 0] * np.array((0.0, 0.0, 1.0))
+    R[:, 0] /= np.linalg.norm(R[:, 0])
+    R[:, 1] = np.cross(R[:, 2], R[:, 0])
+    poses: list[tuple[str, str, np.ndarray]] = [("start.tcp_position", "the start pose", scene.start.T_world_tcp)]
+    for index, step in enumerate(scene.roles.steps):
+        ring = scene.ring(step.ring)
+        pin = scene.pin(step.goal_pin)
+        key = f"rings[{[r.name for r in scene.rings].index(ring.name)}].center"
+        x, y, z = ring.center
+        for height, what in ((0.0, "at"), (TASK_HOVER, f"{TASK_HOVER * 1e3:.0f} mm above")):
+            poses.append((key, f"{what} ring {ring.name!r} (step {index + 1})", homogeneous(R, (x - ring.major_radius, y, z + height))))
+        px, py, pz = pin.base
+        clear = pz + pin.height + 2.0 * ring.tube_radius + TASK_HOVER / 2.0
+        pin_key = f"pins[{[p.name for p in scene.pins].index(pin.name)}].base"
+        poses.append((pin_key, f"over pin {pin.name!r} (step {index + 1})", homogeneous(R, (px, py, clear))))
+    results = reach(scene, [T for _, _, T in poses], settings)
+    for (key, what, T), result in zip(poses, results, strict=True):
+        if not result.reachable:
+            raise AssetError(
+                f"{where(scene.source, key)} the arm cannot reach the TCP {what} ({_mm(T[:3, 3])}) through the trocar: "
+                + ("the shaft leaves the trocar, " if not result.through_trocar else "")
+                + f"joint {result.limiting_joint} comes within {result.min_joint_margin:.3f} rad of its limit, {result.limited_ticks} "
+                f"limited ticks, TCP error {result.tcp_error * 1e3:.2f} mm; move the objects or the robot's base, trocar or rest posture"
+            )
+
+
+TASK_HOVER = 0.02  # [m] above a ring where a trainee lines up before coming down onto it
+
+
+def _mm(position: np.ndarray) -> str:
+    return "[" + ", ".join(f"{v:.4f}" for v in position) + "] m"
