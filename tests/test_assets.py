@@ -90,7 +90,7 @@ BAD_FILES = [
     # benchmarks.toml
     ("benchmarks", "unknown key", 'sequence = ["pick", "carry", "place"]', 'sequence = ["pick", "carry", "place"]\nsequense = ["pick"]',
      "FILE: [benchmark.1.sequense] is not a known key; valid keys are: description, sequence"),
-    ("benchmarks", "misspelt table", "[benchmark.2]", "[benchmarks.2]", "FILE: [benchmarks] is not a known key; valid keys are: benchmark"),
+    ("benchmarks", "misspelt table", "[benchmark.2]", "[benchmarks.2]", "FILE: [benchmarks] is not a known key; valid keys are: base, benchmark"),
     ("benchmarks", "wrong type", 'sequence = ["pick", "carry", "place"]', 'sequence = "pick, carry, place"',
      "FILE: [benchmark.1.sequence] must be a non-empty list of strings, got 'pick, carry, place'"),
     ("benchmarks", "out of range", "[benchmark.2]", "[benchmark.0]",

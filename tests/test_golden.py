@@ -96,11 +96,11 @@ def test_the_perturbations_move_the_ring_and_the_start_tcp_and_are_undone() -> N
     plain = TrialLoop(spec)
     with golden.perturbed({"ring_shift_m": (1e-3, -2e-3, 0.0), "tcp_shift_m": (0.0, 1e-3, -1e-3)}):
         shifted = TrialLoop(spec)
-    np.testing.assert_allclose(shifted.ring_start[:3, 3] - plain.ring_start[:3, 3], [1e-3, -2e-3, 0.0], atol=1e-15)
+    np.testing.assert_allclose(shifted.ring_starts["ring"][:3, 3] - plain.ring_starts["ring"][:3, 3], [1e-3, -2e-3, 0.0], atol=1e-15)
     tcp_moved = shifted.twin.state.T_world_tcp[:3, 3] - plain.twin.state.T_world_tcp[:3, 3]
     np.testing.assert_allclose(tcp_moved, [0.0, 1e-3, -1e-3], atol=1e-6)  # the reset's IK tolerance
     again = TrialLoop(spec)
-    np.testing.assert_array_equal(again.ring_start, plain.ring_start)
+    np.testing.assert_array_equal(again.ring_starts["ring"], plain.ring_starts["ring"])
     np.testing.assert_array_equal(again.twin.state.T_world_tcp, plain.twin.state.T_world_tcp)
 
 

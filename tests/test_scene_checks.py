@@ -80,7 +80,7 @@ BROKEN = [
     # on the tube's centre circle: 8 mm along x from the ring's centre
     ("start pose inside a ring", "tcp_position = [0.3866, -0.3431, 0.2098]", "tcp_position = [0.3419, -0.3808, 0.1798]",
      "start.tcp_position", "is inside ring 'ring' (rings[0])"),
-    ("trocar below the pad", "position = [0.36, -0.42, 0.32]", "position = [0.36, -0.42, 0.15]", "trocar.position",
+    ("trocar below the pad", "position = [0.3661, -0.3566, 0.44]", "position = [0.3661, -0.3566, 0.15]", "trocar.position",
      "z 0.15 m is not above the pad top 0.1783 m"),
     ("path leaving the pad in x", "x_end = 0.3898", "x_end = 0.4500", "path.x_end", "0.45 m is 5.00 mm past the pad's edge x = 0.4450 m"),
     # y_center - |amplitude| = -0.3885 - 0.06 = -0.4485, 3.5 mm past -0.445
