@@ -316,6 +316,15 @@ def test_serve_refuses_a_port_in_use_and_a_store_that_is_not_a_folder(tmp_path: 
         )
     assert out.returncode == 2
     assert f"port {port} on 127.0.0.1 is in use" in out.stderr and "--port" in out.stderr
+    for wrong in ("99999", "-1"):
+        out = subprocess.run(
+            [*_twinscope(), "serve", "--port", wrong, "--store", str(tmp_path / "s")], capture_output=True, text=True, timeout=120
+        )
+        assert out.returncode == 2
+        assert [line for line in out.stderr.splitlines() if line.startswith("twinscope")] == [
+            f"twinscope: error: --port {wrong} is no port; valid ports are 0 (any free one) to 65535"
+        ]
+        assert not (tmp_path / "s").exists()  # refused before the store is made
     not_a_folder = tmp_path / "file"
     not_a_folder.write_text("")
     out = subprocess.run([*_twinscope(), "serve", "--port", "0", "--store", str(not_a_folder)], capture_output=True, text=True, timeout=120)

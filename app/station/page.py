@@ -1352,6 +1352,8 @@ def stop_viser(server: viser.ViserServer) -> None:
 
 def check_port(host: str, port: int) -> None:
     """ServeError if (host, port) cannot be bound (viser would silently take the next port)."""
+    if not 0 <= port <= 65535:
+        raise ServeError(f"--port {port} is no port; valid ports are 0 (any free one) to 65535")
     if port == 0:
         return
     try:
@@ -1383,8 +1385,8 @@ def serve(
     """
     store = Path(store)
     first = StationSettings().on_scene(scene, sct)  # a bad scene or SCT set stops here, before anything starts
-    TrialStore.open(store).close()  # StoreError (not writable, not a store) before anything starts
     check_port(host, port)
+    TrialStore.open(store).close()  # StoreError (not writable, not a store) before anything starts
     if host not in LOOPBACK:
         print(
             f"twinscope serve: warning: listening on {host}: anyone who can reach this machine can open the station "
