@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from tests.test_project import _twinscope
+from twinscope.app.devices.simulated import SimulatedDevice
 from twinscope.app.operator.device import VirtualDevice, load_device
 from twinscope.app.operator.hand import HandImpedance
 from twinscope.app.operator.teleop import load_teleop
@@ -52,7 +53,7 @@ def _hand_loop(assist: bool) -> tuple[TrialLoop, BrowserHand, GizmoMapping]:
     spec = StationSettings(operator="person", trainee="Anna", assist=assist).spec()
     mapping = GizmoMapping.of_spec(spec, 1.0)
     hand = BrowserHand(TraineeParameters.from_preset("intermediate"), load_device(), load_teleop(), mapping, PERIOD_S)
-    return TrialLoop(spec, operator=hand), hand, mapping
+    return TrialLoop(spec, SimulatedDevice("browser", hand, VirtualDevice(load_device(), PERIOD_S), synthetic=False)), hand, mapping
 
 
 def test_the_gizmo_mapping_starts_at_the_tcp_and_round_trips() -> None:
@@ -82,7 +83,7 @@ def test_the_browser_hand_moves_the_instrument_and_the_pad_guard_pushes_it_back(
         for _ in range(2500):
             loop.tick()
         p_tcp = loop.twin.state.T_world_tcp[:3, 3]
-        p_ghost, _ = mapping.to_world(loop.device.state.T_device_handle)
+        p_ghost, _ = mapping.to_world(loop.device_state.T_device_handle)
         depth[assist] = loop.scene.pad.top_z - p_tcp[2]
         np.testing.assert_allclose(p_tcp[:2], goal[:2], atol=2e-4)  # it follows the gizmo sideways
         if assist:
@@ -123,7 +124,9 @@ def test_the_scripted_trainee_and_the_browser_hand_push_through_the_one_hand_law
         for _ in range(20):
             loop.advance()
             wrench, grip = pushed[-1]
-            assert loop._action.hand_wrench is wrench and loop._action.hand_grip_force == grip
+            device = loop.device
+            assert isinstance(device, SimulatedDevice)
+            assert device.action.hand_wrench is wrench and device.action.hand_grip_force == grip
         assert len(pushed) == 20
 
 

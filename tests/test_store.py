@@ -581,3 +581,44 @@ def test_a_killed_writer_loses_only_its_trial(tmp_path: Path, where: str) -> Non
 
 def test_store_errors_are_twinscope_errors() -> None:
     assert issubclass(StoreError, TwinscopeError)
+
+
+def test_a_version_1_store_is_migrated_keeping_every_trial(tmp_path: Path) -> None:
+    """A store written before the outcome 'aborted' existed opens, keeps its trials, and then takes aborted ones."""
+    from twinscope.app.trials import store as store_module
+
+    v1_schema = store_module._SCHEMA.replace(", 'aborted'", "").replace("user_version = 2", "user_version = 1")
+    assert v1_schema != store_module._SCHEMA and "'aborted'" not in v1_schema
+    database = tmp_path / "trials.sqlite"
+    with closing(sqlite3.connect(database, isolation_level=None)) as db:
+        for statement in v1_schema.split(";"):
+            if statement.strip():
+                db.execute(statement)
+        db.execute("INSERT INTO sessions VALUES (1, 'old', 'simulated', 0.0)")
+        db.execute("INSERT INTO subjects VALUES (1, 1, 'Ann', 'test', '{}')")
+        db.execute(
+            "INSERT INTO trials VALUES (1, 1, 1, 2, 1, 'novice', 3, 'dlr', 1, 1, 'complete', NULL, 'placed', 0, '{\"duration_s\": 12.5}',"
+            " 0.0, 1.0, 'elsewhere', 1, NULL)"
+        )
+        db.execute("INSERT INTO metrics VALUES (1, 'pick.duration_s', 4.0)")
+        with pytest.raises(sqlite3.IntegrityError):  # version 1 refuses the new outcome
+            db.execute(
+                "INSERT INTO trials VALUES (2, 1, 1, 2, 1, 'novice', 3, 'dlr', 2, 1, 'complete', NULL, 'aborted', 0, '{}',"
+                " 0.0, 1.0, 'elsewhere', 1, NULL)"
+            )
+    with TrialStore.open(tmp_path) as store:
+        (old,) = store.trials(session_id=1)
+        assert (old.trial_id, old.outcome, old.summary, old.subject_name) == (1, "placed", {"duration_s": 12.5}, "Ann")
+        assert store.metrics(1) == {"pick.duration_s": 4.0}
+        with store.begin_trial(
+            1, 1, benchmark=2, assist=True, trainee="novice", seed=4, scene="dlr", trial_index=2, synthetic=True, columns=COLUMNS
+        ) as handle:
+            handle.finish("aborted", {"abort_reason": "e-stop (test)"}, {})
+        assert store.trial(handle.trial_id).outcome == "aborted"
+    with closing(sqlite3.connect(database)) as db:
+        assert db.execute("PRAGMA user_version").fetchone()[0] == 2
+        assert db.execute("PRAGMA foreign_key_check").fetchall() == []
+        assert {row[0] for row in db.execute("SELECT name FROM sqlite_schema WHERE type = 'index' AND tbl_name = 'trials'")} >= {
+            "trials_by_status",
+            "trials_by_session",
+        }

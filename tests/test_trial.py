@@ -226,7 +226,8 @@ def test_a_tcp_source_drives_the_twin_without_device_or_operator(tmp_path: Path)
     replay_spec = TrialSpec(benchmark=2, assist=False, trainee="log", seed=4, time_limit_s=6.0, operator="replay")
     replay = TrialLoop(replay_spec, tcp_source=_RecordedTcp(series))
     replayed = replay.run()
-    assert replay.device.state.T_device_handle[:3, 3] == pytest.approx(np.zeros(3))  # nobody touched the handle
+    assert replay.device is None and replay.device_state.T_device_handle[:3, 3] == pytest.approx(np.zeros(3))  # nobody touched the handle
+    assert replayed["device_backend"] == "replay"
     assert not replayed["synthetic"] and replayed["clutch_count"] == 0
     assert [state for state, _ in replayed["states"]] == [state for state, _ in scripted["states"]]
     assert replayed["tcp_path_length_m"] == pytest.approx(scripted["tcp_path_length_m"], rel=0.05)

@@ -104,6 +104,28 @@ class RenderingParameters:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SafetyParameters:
+    """The ``[safety]`` table: the watchdog, the stall cut-out and the rate limits (:mod:`twinscope.app.devices.guard`).
+
+    A file without the table gets these defaults: the issue-21 promises (stale after 3 ms, zero within
+    10 ms, a 30 ms stall cuts out) and rate limits that let the fixtures' own fastest change through
+    (docs/calibration.md#device-safety).
+    """
+
+    stale_after: float = parameter("s", 0.0, 0.1, low_open=True, default=0.003)  # input older than this is stale
+    fade_out: float = parameter("s", 0.0, 0.01, low_open=True, default=0.005)  # stale: the force ramps to zero over this
+    fade_in: float = parameter("s", 0.0, 1.0, low_open=True, default=0.05)  # fresh again: it ramps back in over this
+    stall_after: float = parameter("s", 0.002, 0.03, default=0.03)  # a loop period longer than this cuts out and aborts
+    force_rate_limit: float = parameter("N/s", 0.0, low_open=True, default=2400.0)
+    torque_rate_limit: float = parameter("N m/s", 0.0, low_open=True, default=40.0)
+    grip_force_rate_limit: float = parameter("N/s", 0.0, low_open=True, default=1600.0)
+    device_watchdog: float = parameter("s", 0.001, 0.03, default=0.02)  # the device zeroes its force after this without a reply
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
+
+@dataclass(frozen=True, kw_only=True)
 class DeviceParameters:
     """A whole device file: one field per table (``[device]`` is :attr:`info`), and the file it came from."""
 
@@ -113,6 +135,7 @@ class DeviceParameters:
     rotation: RotationParameters
     grip: GripParameters
     rendering: RenderingParameters
+    safety: SafetyParameters = SafetyParameters()
 
     @property
     def name(self) -> str:
@@ -135,6 +158,7 @@ __all__ = [
     "GripParameters",
     "RenderingParameters",
     "RotationParameters",
+    "SafetyParameters",
     "TranslationParameters",
     "device_names",
     "load_device",

@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from twinscope.app.devices.simulated import SimulatedDevice
 from twinscope.app.trials.trial import TrialLoop, TrialSpec
 from twinscope.scope.sct import load_benchmarks
 from twinscope.twin.scene import load_scene
@@ -44,9 +45,11 @@ def run(scene: str = "dlr", sct: str | None = None) -> dict[str, Any]:
         "tick_us_p99": summary["tick_us_p99"],
     }
     loop = TrialLoop(spec)
+    device = loop.device
+    assert isinstance(device, SimulatedDevice)  # the spec's scripted trainee on the virtual device
     totals: dict[str, int] = {}
     parts = (
-        (loop.operator, "step", "trainee"), (loop.device, "step", "device"), (loop.teleop, "step", "teleop"),
+        (device.hand, "step", "trainee"), (device.virtual, "step", "device"), (loop.guard, "apply", "guard"), (loop.teleop, "step", "teleop"),
         (loop.twin.robot, "step", "rdt"), (loop.twin.objects, "step", "odt"), (loop.twin, "check_sync", "sync"),
         (loop.engine, "tick", "scope"), (loop.pipeline, "tick", "fixtures"), (loop, "_measure", "metrics"),
     )  # fmt: skip

@@ -57,7 +57,8 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
-from twinscope.app.operator.device import DeviceParameters, DeviceState, load_device
+from twinscope.app.devices.simulated import SimulatedDevice
+from twinscope.app.operator.device import DeviceParameters, DeviceState, VirtualDevice, load_device
 from twinscope.app.operator.hand import HandImpedance
 from twinscope.app.operator.teleop import TeleopParameters, load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
@@ -703,10 +704,12 @@ class _Simulation:
         spec = settings.spec()
         mapping = GizmoMapping.of_spec(spec, settings.motion_scaling)
         hand = None
+        operator_device = None  # the spec's scripted trainee
         if settings.operator == "person":
             device = load_device(spec.device)
             hand = BrowserHand(TraineeParameters.from_preset(settings.hand), device, load_teleop(spec.teleop), mapping, PERIOD_S)
-        loop = TrialLoop(spec, operator=hand)  # None: the spec's scripted trainee
+            operator_device = SimulatedDevice("browser", hand, VirtualDevice(device, PERIOD_S), synthetic=False)
+        loop = TrialLoop(spec, operator_device)
         self._pin_tops = {pin.name: np.array(pin.base) + (0.0, 0.0, pin.height) for pin in loop.scene.pins}
         self._layout = NumbersLayout.of([ring.name for ring in loop.scene.rings])
         self._numbers = np.zeros(self._layout.size)
@@ -869,7 +872,6 @@ class _Simulation:
             return
         twin = loop.twin
         state = twin.state
-        device = loop.device
         output = loop.output
         engine = loop.engine
         numbers = self._numbers
@@ -878,7 +880,7 @@ class _Simulation:
             numbers[at] = twin.objects.pose(name).ravel()
         p_tcp, p_ring = state.T_world_tcp[:3, 3], numbers[layout.rings[loop.ring]].reshape(4, 4)[:3, 3]
         computed = output.wrench_tcp if output is not None else _ZERO6
-        device_state = device.state
+        device_state = loop.device_state
         offsets = layout.fields
         numbers[offsets["t"]] = loop.t
         numbers[0 + offsets["q"].start : offsets["q"].start + len(twin.robot.q)] = twin.robot.q
@@ -887,7 +889,7 @@ class _Simulation:
         numbers[offsets["T_device_handle"]] = device_state.T_device_handle.ravel()
         numbers[offsets["device_grip"]] = device_state.grip_angle
         numbers[offsets["clutched"]] = loop.teleop.clutched
-        numbers[offsets["rendered_wrench_device"]] = device_state.rendered_wrench
+        numbers[offsets["rendered_wrench_device"]] = loop.guard.wrench
         numbers[offsets["computed_wrench_tcp"]] = computed
         numbers[offsets["contact_wrench_tcp"]] = twin.objects.wrench(INSTRUMENT, loop.ring)
         d = p_tcp - p_ring if engine.sct.name == "pick" else p_ring - self._pin_tops[loop.goal_pin]

@@ -44,6 +44,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import socket
 import sqlite3
 import time
@@ -79,7 +80,7 @@ __all__ = [
     "TrialStore",
 ]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: the outcome 'aborted' (an e-stop, a stall, a stop signal)
 APPLICATION_ID = 0x54574E53  # "TWNS"
 DEFAULT_STORE_DIR = Path("twinscope-data")
 DATABASE_NAME = "trials.sqlite"
@@ -89,7 +90,7 @@ ZLIB_LEVEL = 1  # level 6 saves about 5 % more for twice the time
 SessionSource = Literal["simulated", "human_log", "browser"]
 SubjectGroup = Literal["test", "control"]
 TrialStatus = Literal["running", "complete", "incomplete"]
-TrialOutcome = Literal["placed", "timeout", "invalid"]
+TrialOutcome = Literal["placed", "timeout", "invalid", "aborted"]
 ColumnKind = Literal["float32", "float64", "label"]
 BENCHMARKS = (1, 2)
 
@@ -129,7 +130,7 @@ CREATE TABLE trials (
     synthetic INTEGER NOT NULL CHECK (synthetic IN (0, 1)),
     status TEXT NOT NULL CHECK (status IN ('running', 'complete', 'incomplete')),
     status_note TEXT,
-    outcome TEXT CHECK (outcome IN ('placed', 'timeout', 'invalid')),
+    outcome TEXT CHECK (outcome IN ('placed', 'timeout', 'invalid', 'aborted')),
     n_rows INTEGER,
     summary_json TEXT,
     started_unix_s REAL NOT NULL,
@@ -877,6 +878,8 @@ def _prepare_database(db: sqlite3.Connection, database: Path) -> None:
         _switch_to_wal(db)
         db.execute("PRAGMA synchronous = FULL")
         db.execute("PRAGMA foreign_keys = ON")
+        if version == 1:
+            _migrate_from_v1(db)
         if version == 0:
             db.execute("BEGIN IMMEDIATE")
             try:
@@ -890,6 +893,36 @@ def _prepare_database(db: sqlite3.Connection, database: Path) -> None:
                 raise
     except sqlite3.Error as exc:
         raise StoreError(f"cannot set up the trial store {database}: {exc}") from exc
+
+
+def _migrate_from_v1(db: sqlite3.Connection) -> None:
+    """Version 1 -> 2: the trials table's outcome check admits 'aborted'.
+
+    SQLite cannot change a CHECK in place, so the table is rebuilt (copied, dropped, renamed) in one
+    transaction with foreign keys off while it runs: a crash leaves the version-1 store as it was.
+    """
+    table = re.search(r"CREATE TABLE trials \(.*?\n\);", _SCHEMA, re.DOTALL)
+    indexes = re.findall(r"CREATE INDEX trials_by_\w+ ON trials \([^)]*\);", _SCHEMA)
+    assert table is not None and indexes
+    db.execute("PRAGMA foreign_keys = OFF")  # a no-op inside a transaction: set before it begins
+    db.execute("BEGIN IMMEDIATE")
+    try:
+        if db.execute("PRAGMA user_version").fetchone()[0] == 1:  # not migrated meanwhile by another process
+            db.execute(table.group(0).replace("CREATE TABLE trials", "CREATE TABLE trials_v2", 1))
+            db.execute("INSERT INTO trials_v2 SELECT * FROM trials")
+            db.execute("DROP TABLE trials")
+            db.execute("ALTER TABLE trials_v2 RENAME TO trials")
+            for index in indexes:
+                db.execute(index)
+            if db.execute("PRAGMA foreign_key_check").fetchall():
+                raise sqlite3.IntegrityError("the migrated store fails its foreign-key check")
+            db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+        db.execute("COMMIT")
+    except BaseException:
+        db.execute("ROLLBACK")
+        raise
+    finally:
+        db.execute("PRAGMA foreign_keys = ON")
 
 
 def _switch_to_wal(db: sqlite3.Connection) -> None:

@@ -2,14 +2,20 @@
 
 One tick (DESIGN.md):
 
-1. operator: the scripted trainee (or a browser hand) looks at the scene and pushes on the handle;
-2. the virtual device integrates the hand's wrench plus the rendered fixture wrench (assistance
-   on; off: the fixtures are computed and recorded, the device feels nothing of them);
-3. teleoperation: handle -> TCP command (scaling, hand-eye rotation, clutch);
-4. digital twin: RDT (trocar-constrained IK), ODT (jaws, physics);
-5. SCOPE: context -> state; on a change the state's fixtures are parameterised;
-6. fixtures: wrenches at the POIs -> TCP -> fade -> passivity -> limits -> device frame;
-7. metrics and the time-series row.
+1. the operator device (:mod:`twinscope.app.devices`) is read: the handle's pose, grip and buttons.
+   On the simulated backends this is one tick of the virtual device under the hand's wrench (the
+   scripted trainee's, or the browser gizmo's) plus the last rendered wrench;
+2. teleoperation: handle -> TCP command (scaling, hand-eye rotation, clutch);
+3. digital twin: RDT (trocar-constrained IK), ODT (jaws, physics);
+4. SCOPE: context -> state; on a change the state's fixtures are parameterised;
+5. fixtures: wrenches at the POIs -> TCP -> fade -> passivity -> limits -> device frame;
+6. the safety guard (:mod:`twinscope.app.devices.guard`: cut-out, limits, rate limit, watchdog)
+   and the render to the device (assistance off: the fixtures are computed and recorded, the device
+   feels nothing of them);
+7. metrics and the time-series row; the operator looks at the scene (a scripted trainee decides).
+
+A trial ends placed, at its time limit, invalid (the twin failed) or aborted (:meth:`TrialLoop.abort`:
+an e-stop, a loop stall, a stop signal), the last stored with its series up to the abort.
 
 Metrics follow paper 001 and paper 004: per skill (the SCT state's skill) the duration, the
 accumulated deviation ``force_sum`` / ``torque_sum`` (sum of per-sample norms of the computed
@@ -25,16 +31,19 @@ import math
 import tempfile
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 
 from twinscope.app.analysis.paper_metrics import SKILLS
+from twinscope.app.devices.guard import OutputGuard
+from twinscope.app.devices.interface import DeviceInput, OperatorDevice
+from twinscope.app.devices.simulated import SimulatedDevice
 from twinscope.app.operator.device import DeviceState, VirtualDevice, load_device
 from twinscope.app.operator.teleop import Teleoperation, load_teleop
-from twinscope.app.operator.trainee import Observation, OperatorAction, ScriptedTrainee, TraineeParameters, trainee_presets
+from twinscope.app.operator.trainee import Observation, ScriptedTrainee, TraineeParameters, trainee_presets
 from twinscope.app.trials.store import SeriesColumn, TrialHandle, TrialStore
 from twinscope.app.trials.workload import workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
@@ -48,7 +57,7 @@ from twinscope.twin.odt import INSTRUMENT
 from twinscope.twin.scene import load_scene
 from twinscope.twin.spatial import quat_wxyz_from_matrix
 
-Outcome = Literal["placed", "timeout", "invalid"]
+Outcome = Literal["placed", "timeout", "invalid", "aborted"]
 OperatorKind = Literal["scripted", "person", "replay"]  # who moves the instrument
 LOG_RATE_HZ = 122.0  # the human logs' sampling rate: force_sum / torque_sum are sampled at it
 RECORD_EVERY = 4  # ticks per time-series row (250 Hz)
@@ -67,7 +76,7 @@ SERIES_COLUMNS = (
     SeriesColumn(name="tcp_pose", width=7),
     SeriesColumn(name="gripper_angle"),
     SeriesColumn(name="sct_state", kind="label"),
-    SeriesColumn(name="rendered_wrench", width=6),  # device axes [N, N m]
+    SeriesColumn(name="rendered_wrench", width=6),  # sent to the device this tick (after the guard), device axes [N, N m]
     SeriesColumn(name="computed_wrench", width=6),  # at the TCP, world axes [N, N m]
     SeriesColumn(name="contact_wrench", width=6),  # ring on the instrument, about the TCP, world [N, N m]
     SeriesColumn(name="ring_pose", width=7),
@@ -135,15 +144,8 @@ class TrialSpec:
         return self.sct if self.sct is not None else load_scene(self.scene).info.sct
 
 
-class Operator(Protocol):
-    """Who holds the handle: the scripted trainee, or a person in the browser."""
-
-    def reset(self, observation: Observation, device_state: DeviceState) -> OperatorAction: ...
-
-    def step(self, observation: Observation, device_state: DeviceState) -> OperatorAction: ...
-
-
-_HANDS_OFF = OperatorAction(np.zeros(6), 0.0, False)
+_NO_WRENCH = np.zeros(6)
+_NO_WRENCH.flags.writeable = False
 
 
 class TcpSource(Protocol):
@@ -190,8 +192,8 @@ class _StepRecord:
 class TrialLoop:
     """The loop of one trial. ``tick()`` advances 1 ms; ``run()`` to the end; ``summary()`` the result."""
 
-    def __init__(self, spec: TrialSpec, operator: Operator | None = None, *, tcp_source: TcpSource | None = None) -> None:
-        """The operator defaults to the spec's scripted trainee; a tcp_source replaces device and operator."""
+    def __init__(self, spec: TrialSpec, device: OperatorDevice | None = None, *, tcp_source: TcpSource | None = None) -> None:
+        """The device defaults to the spec's scripted trainee on the virtual device; a tcp_source replaces device and operator."""
         self.spec = spec
         scene = self.scene = load_scene(spec.scene)
         self.benchmark = load_benchmarks(spec.sct if spec.sct is not None else scene.info.sct)[spec.benchmark]
@@ -199,7 +201,8 @@ class TrialLoop:
         self.ring, self.goal_pin = scene.roles.steps[0].ring, scene.roles.steps[0].goal_pin  # the objects it moves and aims at
         self.twin = DigitalTwin(scene)
         self.dt = self.twin.robot.settings.dt
-        self.device = VirtualDevice(load_device(spec.device), self.dt)
+        self.device_params = load_device(spec.device)
+        self.guard = OutputGuard(self.device_params, self.dt)
         self.teleop = Teleoperation(load_teleop(spec.teleop), scene.trocar)
         rng = np.random.default_rng(spec.seed)
         self.ring_starts = {ring.name: self._ring_start(ring.name, rng) for ring in scene.rings}
@@ -208,12 +211,16 @@ class TrialLoop:
             self.twin.reset(T_world_rings=self.ring_starts)
         else:
             self.twin.reset(*tcp_source.command(0.0), T_world_rings=self.ring_starts)
-        if operator is None and tcp_source is None:
-            params = TraineeParameters.from_preset(spec.trainee, dict(spec.trainee_overrides))
-            operator = ScriptedTrainee(
-                params, scene, self.benchmark.along_path, rng, mapping=self.teleop.params, device=self.device.params, dt=self.dt
-            )
-        self.operator = operator
+        if device is None:
+            virtual = VirtualDevice(self.device_params, self.dt)
+            if tcp_source is None:
+                params = TraineeParameters.from_preset(spec.trainee, dict(spec.trainee_overrides))
+                trainee = ScriptedTrainee(
+                    params, scene, self.benchmark.along_path, rng, mapping=self.teleop.params, device=self.device_params, dt=self.dt
+                )
+                device = SimulatedDevice("scripted", trainee, virtual, synthetic=True)
+        self.device = device  # None: a tcp_source drives the instrument, nobody holds the handle
+        self.abort_reason = ""
         R_world_device = self.teleop.params.R_world_device
         self.pipeline = FixturePipeline(
             self.twin.robot,
@@ -248,11 +255,14 @@ class TrialLoop:
         self._placed_since: float | None = None
         self._gripper_prev = self.twin.state.gripper_angle
 
-        device_state = self.device.reset()
+        if self.device is None:
+            self._input = DeviceInput(VirtualDevice(self.device_params, self.dt).state, False, False, 0.0, _NO_WRENCH)
+        else:
+            self._input = self.device.start(self._observation())
+        device_state = self._input.state
         self.teleop.reset(device_state.T_device_handle, self.twin.state.T_world_tcp, device_state.grip_angle)
-        self._device_state = device_state
         self._output: FixtureOutput | None = None
-        self._action = _HANDS_OFF if self.operator is None else self.operator.reset(self._observation(), device_state)
+        self._input_age_max = 0.0
 
     # ------------------------------------------------------------------ set-up helpers
     def _ring_start(self, name: str, rng: np.random.Generator) -> np.ndarray:
@@ -277,7 +287,7 @@ class TrialLoop:
         """The current step's ring rests on its pin: on to the next step, or the trial is done."""
         self.steps[-1].placed_s = self.t
         if self.step_index + 1 == len(self.scene.roles.steps):
-            self.outcome = "placed"
+            self._release("placed")
             return
         self.step_index += 1
         step = self.scene.roles.steps[self.step_index]
@@ -307,18 +317,21 @@ class TrialLoop:
         start = time.perf_counter_ns()
         self.ticks += 1
         self.t = self.ticks * self.dt
-        output = self._output
-        rendered = None
-        rendered_grip = 0.0
-        if output is not None and self.spec.assist:
-            rendered, rendered_grip = output.wrench_device, output.gripper_force_device
-        action = self._action
+        device = self.device
         if self.tcp_source is None:
-            device_state = self.device.step(action.hand_wrench, action.hand_grip_force, rendered, rendered_grip)
-            command = self.teleop.step(device_state.T_device_handle, device_state.grip_angle, action.clutch_pressed)
+            assert device is not None
+            reading = self._input = device.read()
+            device_state = reading.state
+            if reading.input_age_s > self._input_age_max:
+                self._input_age_max = reading.input_age_s
+            if reading.estop:
+                self.estop("device button")
+                return
+            command = self.teleop.step(device_state.T_device_handle, device_state.grip_angle, reading.clutch)
             T_command, gripper_command = command.T_world_tcp, command.gripper_angle
         else:
-            device_state = self._device_state  # the device rests: nobody holds it
+            reading = self._input  # the device rests: nobody holds it
+            device_state = reading.state
             T_command, gripper_command = self.tcp_source.command(self.t)
         try:
             state = self.twin.step(T_command, gripper_command)
@@ -334,21 +347,52 @@ class TrialLoop:
         # the fixtures read their frames' poses from the robot twin, at the posture of this tick
         output = self.pipeline.tick(None, state.gripper_angle, DeviceSample(T_handle[:3, 3], T_handle[:3, :3], device_state.grip_angle))
         self._output = output
-        self._device_state = device_state
-        self._measure(state, device_state, output, action)
-        if self.operator is not None:
-            self._action = self.operator.step(self._observation(), device_state)
+        wrench, grip_force = (output.wrench_device, output.gripper_force_device) if self.spec.assist else (_NO_WRENCH, 0.0)
+        rendered, rendered_grip = self.guard.apply(wrench, grip_force, reading.input_age_s)
+        if device is not None:
+            device.render(rendered, rendered_grip, self.guard.state)
+        self._measure(state, rendered, output, reading.hand_wrench)
+        if device is not None:
+            device.observe(self._observation())
         if self._recorder is not None and self.ticks % RECORD_EVERY == 0:
-            self._record(state, device_state, output)
+            self._record(state, device_state, rendered, output)
         self._tick_ns.append(time.perf_counter_ns() - start)
 
-    def _invalid(self, reason: str) -> None:
-        self.outcome = "invalid"
-        self.invalid_reason = reason
-        if self._recorder is not None:
-            self._recorder.event(self.t, "invalid", {"reason": reason})
+    @property
+    def device_state(self) -> DeviceState:
+        """The handle as last read (device frame)."""
+        return self._input.state
 
-    def _measure(self, state: Any, device_state: DeviceState, output: FixtureOutput, action: OperatorAction) -> None:
+    def _end(self, outcome: Outcome, kind: str, reason: str) -> None:
+        """The trial ends now: the force off, the event noted."""
+        self.outcome = outcome
+        self.guard.cut(reason)
+        if self.device is not None:
+            self.device.render(self.guard.wrench, 0.0, self.guard.state)
+        if self._recorder is not None:
+            self._recorder.event(self.t, kind, {"reason": reason})
+
+    def _release(self, outcome: Outcome) -> None:
+        """The trial ends as it should (placed, time limit): the force off, the device told the station is idle."""
+        self.outcome = outcome
+        if self.device is not None:
+            self.device.render(_NO_WRENCH, 0.0, "idle")
+
+    def _invalid(self, reason: str) -> None:
+        self.invalid_reason = reason
+        self._end("invalid", "invalid", reason)
+
+    def abort(self, reason: str) -> None:
+        """End the trial now as ``aborted`` (the force zero from this tick on); a trial already ended stays as it ended."""
+        if self.outcome is None:
+            self.abort_reason = reason
+            self._end("aborted", "aborted", reason)
+
+    def estop(self, source: str) -> None:
+        """The emergency stop (a page button, a key, a device button): :meth:`abort` with reason ``e-stop (source)``."""
+        self.abort(f"e-stop ({source})")
+
+    def _measure(self, state: Any, rendered_wrench: np.ndarray, output: FixtureOutput, hand_wrench: np.ndarray) -> None:
         dt = self.dt
         fx, fy, fz, mx, my, mz = output.wrench_tcp.tolist()
         force, torque = math.sqrt(fx * fx + fy * fy + fz * fz), math.sqrt(mx * mx + my * my + mz * mz)
@@ -367,7 +411,7 @@ class TrialLoop:
             self._rcm_max = state.rcm_error
         if state.tcp_position_error > self._tcp_error_max:
             self._tcp_error_max = state.tcp_position_error
-        rx, ry, rz = device_state.rendered_wrench[:3].tolist()
+        rx, ry, rz = rendered_wrench[:3].tolist()
         rendered = math.sqrt(rx * rx + ry * ry + rz * rz)
         if rendered > self._rendered_max:
             self._rendered_max = rendered
@@ -383,7 +427,7 @@ class TrialLoop:
                     low[axis] = value
                 elif value > high[axis]:
                     high[axis] = value
-        hx, hy, hz = action.hand_wrench[:3].tolist()
+        hx, hy, hz = hand_wrench[:3].tolist()
         self._hand_force_sum += math.sqrt(hx * hx + hy * hy + hz * hz) * dt
         self._watch_gripper(state)
         if self.ticks % SEMANTIC_EVERY == 0:
@@ -440,7 +484,7 @@ class TrialLoop:
         if self._recorder is not None:
             self._recorder.event(self.t, kind, {"sct": self.engine.sct.name, "state": self.engine.state})
 
-    def _record(self, state: Any, device_state: DeviceState, output: FixtureOutput) -> None:
+    def _record(self, state: Any, device_state: DeviceState, rendered_wrench: np.ndarray, output: FixtureOutput) -> None:
         T_handle = device_state.T_device_handle
         T_tcp = state.T_world_tcp
         T_ring = self.twin.objects.pose(self.ring)
@@ -453,7 +497,7 @@ class TrialLoop:
             tcp_pose=(*T_tcp[:3, 3].tolist(), *quat_wxyz_from_matrix(T_tcp)),
             gripper_angle=state.gripper_angle,
             sct_state=self.engine.state,
-            rendered_wrench=device_state.rendered_wrench,
+            rendered_wrench=rendered_wrench,
             computed_wrench=output.wrench_tcp,
             contact_wrench=contact,
             ring_pose=(*T_ring[:3, 3].tolist(), *quat_wxyz_from_matrix(T_ring)),
@@ -475,7 +519,7 @@ class TrialLoop:
         Returns whether the trial goes on. ``run`` and the paced browser station both step with it.
         """
         if self.outcome is None and self.ticks >= self._limit_ticks:
-            self.outcome = "timeout"
+            self._release("timeout")
         if self.outcome is not None:
             return False
         self.tick()
@@ -544,7 +588,14 @@ class TrialLoop:
             "tcp_box_m": [list(self._tcp_low), list(self._tcp_high)],  # lowest and highest x, y, z
             "workload": workload,
             "workload_synthetic": True,
-            "synthetic": isinstance(self.operator, ScriptedTrainee),  # a person's or a log's motion: False
+            "synthetic": self.device is not None and self.device.synthetic,  # a person's or a log's motion: False
+            "device_backend": self.device.backend if self.device is not None else "replay",
+            "abort_reason": self.abort_reason,
+            "safety": {
+                **asdict(self.guard.counts),
+                "input_age_max_ms": self._input_age_max * 1e3,
+                "cut_reason": self.guard.cut_reason if self.outcome == "aborted" else None,
+            },
             "sim_time_s": duration,
             "wall_time_s": getattr(self, "wall_time_s", 0.0),
             "ticks": self.ticks,
