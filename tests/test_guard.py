@@ -70,3 +70,18 @@ def test_a_cut_zeroes_the_output_on_the_same_tick_and_stays() -> None:
     other = OutputGuard(SIGMA7, DT)
     other.cut("loop stall")
     assert other.state == "aborted"
+
+
+def test_the_time_from_stale_input_to_zero_output_is_measured_per_episode() -> None:
+    guard = OutputGuard(SIGMA7, DT)
+    force = np.array([0.0, 4.0, 0.0, 0.0, 0.0, 0.0])
+    _run(guard, force, 0.0, 10)
+    ages = [0.0035 + i * DT for i in range(20)]  # stale 0.5 ms before the first of these ticks
+    out = [guard.apply(force, 0.0, age)[0][1] for age in ages]
+    ticks_to_zero = out.index(0.0) + 1
+    assert guard.counts.stale_episodes == 1
+    assert guard.counts.stale_to_zero_max_ms == pytest.approx(0.5 + (ticks_to_zero - 1) * 1.0)
+    assert guard.counts.stale_to_zero_max_ms <= 10.0
+    _run(guard, force, 0.0, 100)
+    _run(guard, force, 0.0, 3, age_s=0.01)
+    assert guard.counts.stale_episodes == 2  # a second episode, ended by fresh input before zero

@@ -23,6 +23,7 @@ import numpy as np
 
 from twinscope.app.devices.interface import StationState
 from twinscope.twin.device import DeviceParameters
+from twinscope.twin.spatial import limit_norm
 
 
 @dataclass
@@ -33,18 +34,11 @@ class GuardCounts:
     limited: int = 0  # ticks scaled down to the device's limits
     rate_limited: int = 0  # ticks whose change was held to the rate limit
     faded: int = 0  # ticks with the watchdog's gain below 1 (stale input)
+    stale_episodes: int = 0  # times the input went stale
+    stale_to_zero_max_ms: float = 0.0  # longest time from the input going stale to a zero output [ms]
 
 
-_ROUNDING = 1.0 + 1e-9  # a vector the fixtures already limited may come out a rounding error longer
-
-
-def _scale_to(x: float, y: float, z: float, limit: float) -> tuple[float, float, float, bool]:
-    """The vector scaled down to length `limit` if longer, and whether it was."""
-    norm = math.sqrt(x * x + y * y + z * z)
-    if norm <= limit * _ROUNDING:
-        return x, y, z, False
-    s = limit / norm
-    return x * s, y * s, z * s, True
+_ROUNDING = 1.0 + 1e-9  # a vector the fixtures already limited may come out a rounding error longer: not counted
 
 
 class OutputGuard:
@@ -65,6 +59,8 @@ class OutputGuard:
         self.counts = GuardCounts()
         self.cut_reason: str | None = None
         self.gain = 1.0
+        self._stale_for: float | None = None  # how long the input has been stale [s] (None: fresh)
+        self._zero_noted = False  # this stale episode's time to zero is counted
         self._held = [0.0] * 6  # the rate-limited wrench before the gain
         self._held_grip = 0.0
         self.wrench = np.zeros(6)  # the output of the last tick
@@ -97,15 +93,19 @@ class OutputGuard:
         if not all(map(math.isfinite, (fx, fy, fz, mx, my, mz, g))):
             counts.nonfinite += 1
             fx = fy = fz = mx = my = mz = g = 0.0
-        fx, fy, fz, force_limited = _scale_to(fx, fy, fz, self._force_limit)
-        mx, my, mz, torque_limited = _scale_to(mx, my, mz, self._torque_limit)
+        over = (
+            fx * fx + fy * fy + fz * fz > (self._force_limit * _ROUNDING) ** 2
+            or mx * mx + my * my + mz * mz > (self._torque_limit * _ROUNDING) ** 2
+        )
+        fx, fy, fz, _ = limit_norm(fx, fy, fz, self._force_limit)
+        mx, my, mz, _ = limit_norm(mx, my, mz, self._torque_limit)
         grip_limited = abs(g) > self._grip_limit
         if grip_limited:
             g = math.copysign(self._grip_limit, g)
-        counts.limited += force_limited or torque_limited or grip_limited
+        counts.limited += over or grip_limited
         h = self._held
-        dfx, dfy, dfz, force_rated = _scale_to(fx - h[0], fy - h[1], fz - h[2], self._force_step)
-        dmx, dmy, dmz, torque_rated = _scale_to(mx - h[3], my - h[4], mz - h[5], self._torque_step)
+        dfx, dfy, dfz, force_rated = limit_norm(fx - h[0], fy - h[1], fz - h[2], self._force_step)
+        dmx, dmy, dmz, torque_rated = limit_norm(mx - h[3], my - h[4], mz - h[5], self._torque_step)
         dg = g - self._held_grip
         grip_rated = abs(dg) > self._grip_step
         if grip_rated:
@@ -114,8 +114,17 @@ class OutputGuard:
         h = self._held = [h[0] + dfx, h[1] + dfy, h[2] + dfz, h[3] + dmx, h[4] + dmy, h[5] + dmz]
         self._held_grip += dg
         if input_age_s > self.safety.stale_after:
+            if self._stale_for is None:  # stale since between the last tick and this one
+                counts.stale_episodes += 1
+                self._stale_for, self._zero_noted = input_age_s - self.safety.stale_after, False
+            else:
+                self._stale_for += self.dt
             self.gain = max(0.0, self.gain - self._gain_down)
+            if self.gain == 0.0 and not self._zero_noted:
+                counts.stale_to_zero_max_ms = max(counts.stale_to_zero_max_ms, self._stale_for * 1e3)
+                self._zero_noted = True
         else:
+            self._stale_for = None
             self.gain = min(1.0, self.gain + self._gain_up)
         gain = self.gain
         if gain < 1.0:
