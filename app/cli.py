@@ -69,6 +69,8 @@ def _trial(args: argparse.Namespace) -> int:
     from twinscope.app.trials.store import TrialStore
     from twinscope.app.trials.trial import TrialSpec, run_and_store
 
+    if args.device != "scripted":
+        return _live_trial(args)
     spec = TrialSpec(
         benchmark=args.benchmark,
         assist=args.assist == "on",
@@ -88,6 +90,117 @@ def _trial(args: argparse.Namespace) -> int:
             f"({summary['wall_time_s']:.1f} s wall), failures {summary['failures']}, workload {summary['workload']} (synthetic)"
         )
     return 0
+
+
+def _live_trial(args: argparse.Namespace) -> int:
+    """``trial --device network|sigma7``: one trial in real time with a device a hand holds."""
+    from twinscope.app.devices.network import NetworkDevice, parse_address
+    from twinscope.app.trials.live import TrialStopped, run_live_trial
+    from twinscope.app.trials.pacing import raise_priority
+    from twinscope.app.trials.store import TrialStore
+    from twinscope.app.trials.trial import TrialSpec, warm_up
+
+    spec = TrialSpec(
+        benchmark=args.benchmark,
+        assist=args.assist == "on",
+        trainee=args.trainee,
+        seed=args.seed,
+        operator="person",
+        scene=args.scene,
+        sct=args.sct,
+        time_limit_s=args.time_limit,
+    )
+    stops = _StopSignals()
+    host, port = parse_address(args.listen)
+    with (
+        TrialStore.open(Path(args.store)) as store,
+        NetworkDevice(
+            host, port, token=args.token, connect_timeout_s=args.connect_timeout, stop=lambda: stops.reason is not None
+        ) as device,
+    ):
+        bound_host, bound_port = device.address
+        scheduling = raise_priority(not args.normal_priority)
+        print(
+            f"twinscope trial: listening for the network device on UDP {bound_host}:{bound_port} ({scheduling}); preparing the twins",
+            flush=True,
+        )
+        warm_up()  # no tick of the trial stalls on a kernel compiled or loaded in its first ticks
+        print("twinscope trial: ready; the trial starts with the device's first datagram", flush=True)
+        session = store.create_session("twinscope trial --device network", "simulated")
+        try:
+            summary = run_live_trial(store, session, spec, device, stop=lambda: stops.reason)
+        except TrialStopped as exc:
+            print(f"twinscope trial: {exc}", flush=True)
+            return stops.exit_code
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        reason = f" ({summary['abort_reason']})" if summary["outcome"] == "aborted" else ""
+        print(
+            f"trial {summary['trial_id']}: {summary['outcome']}{reason} after {summary['duration_s']:.1f} s, "
+            f"device {summary['device_backend']} ({'synthetic' if summary['synthetic'] else 'a person'}), "
+            f"loop period p99 {summary['station']['period_us_p99']:.0f} us"
+        )
+    return stops.exit_code if stops.reason is not None else 0
+
+
+class _StopSignals:
+    """SIGINT and SIGTERM as a stop request: the reason, and the exit code 128 + signal."""
+
+    def __init__(self) -> None:
+        import signal
+
+        self.reason: str | None = None
+        self.exit_code = 0
+        for number in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(number, self._on_signal)
+
+    def _on_signal(self, number: int, _frame: Any) -> None:
+        import signal
+
+        self.reason = f"stopped by {signal.Signals(number).name}"
+        self.exit_code = 128 + number
+
+
+def _device_sim(args: argparse.Namespace) -> int:
+    from twinscope.app.devices.device_sim import DeviceSim, DeviceSimSettings, write_report
+    from twinscope.app.devices.network import parse_address
+    from twinscope.app.trials.pacing import raise_priority
+
+    trajectory = None
+    if args.trajectory is not None:
+        folder, _, trial = args.trajectory.rpartition(":")
+        if not folder or not trial.isdigit():
+            raise TwinscopeError(f"--trajectory must be STORE_FOLDER:TRIAL_ID, got {args.trajectory!r}")
+        trajectory = (Path(folder), int(trial))
+    settings = DeviceSimSettings(
+        station=parse_address(args.station),
+        token=args.token,
+        scene=args.scene,
+        sct=args.sct,
+        benchmark=args.benchmark,
+        trainee=args.trainee,
+        seed=args.seed,
+        trajectory=trajectory,
+        seconds=args.seconds,
+        trials=args.trials,
+        connect_timeout_s=args.connect_timeout,
+        silence_at_s=args.silence_at,
+        silence_for_s=args.silence_for,
+        estop_at_s=args.estop_at,
+    )
+    sim = DeviceSim(settings)
+    stops = _StopSignals()
+    scheduling = raise_priority(not args.normal_priority)
+    print(f"twinscope device-sim: sending to UDP {settings.station[0]}:{settings.station[1]} ({scheduling})", flush=True)
+    report = sim.run(stop=lambda: stops.reason)
+    write_report(report, args.report)
+    print(
+        f"twinscope device-sim: stopped ({report.stopped_by}): {report.sent} datagrams sent, {report.replies} replies, "
+        f"round trip p50 {report.rtt_ms_p50:.2f} ms p99 {report.rtt_ms_p99:.2f} ms, {report.trials} trial(s)",
+        flush=True,
+    )
+    return stops.exit_code
 
 
 def _study(args: argparse.Namespace) -> int:
@@ -190,7 +303,36 @@ def build_parser() -> argparse.ArgumentParser:
     trial.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
     trial.add_argument("--time-limit", type=float, default=None, help="[s] (default 180 per ring the task moves)")
     trial.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    trial.add_argument(
+        "--device",
+        choices=("scripted", "network"),
+        default="scripted",
+        help="who holds the handle: the scripted trainee on the virtual device (default), or a network device in real time "
+        "(then --trainee is the person's name)",
+    )
+    trial.add_argument("--listen", default="127.0.0.1:47110", help="network device: UDP HOST:PORT to listen on (default 127.0.0.1:47110)")
+    trial.add_argument("--token", default=None, help="network device: a token every datagram must carry")
+    trial.add_argument("--connect-timeout", type=float, default=30.0, help="network device: wait this long for it [s] (default 30)")
+    trial.add_argument("--normal-priority", action="store_true", help="network device: no real-time scheduling for the loop")
     trial.set_defaults(handler=_trial)
+
+    sim = commands.add_parser("device-sim", help="a reference network haptic device: a scripted trainee or a recorded handle, over UDP")
+    sim.add_argument("--station", default="127.0.0.1:47110", help="the station's UDP HOST:PORT (default 127.0.0.1:47110)")
+    sim.add_argument("--token", default=None, help="the station's access token, if it requires one")
+    _scene_options(sim)
+    sim.add_argument("--benchmark", type=int, default=2, help="the task the station runs (default 2)")
+    sim.add_argument("--trainee", default="intermediate", help="the scripted trainee's preset (default intermediate)")
+    sim.add_argument("--seed", type=int, default=0, help="the trainee's seed (default 0)")
+    sim.add_argument("--trajectory", default=None, help="STORE_FOLDER:TRIAL_ID: follow that stored trial's handle instead of a trainee")
+    sim.add_argument("--seconds", type=float, default=None, help="stop after this long [s] (default: when the station goes silent)")
+    sim.add_argument("--trials", type=int, default=None, help="stop after this many trials have ended")
+    sim.add_argument("--connect-timeout", type=float, default=60.0, help="give up without a reply after this long [s] (default 60)")
+    sim.add_argument("--silence-at", type=float, default=None, help="fault: stop sending this long into each trial [s]")
+    sim.add_argument("--silence-for", type=float, default=0.05, help="fault: for this long [s] (default 0.05)")
+    sim.add_argument("--estop-at", type=float, default=None, help="fault: press the e-stop button this long into each trial [s]")
+    sim.add_argument("--report", type=Path, default=None, help="write what it measured as JSON to this file")
+    sim.add_argument("--normal-priority", action="store_true", help="no real-time scheduling for the device's loop")
+    sim.set_defaults(handler=_device_sim)
 
     study = commands.add_parser("study", help="run a study protocol with synthetic subjects in parallel and store every trial")
     study.add_argument("--protocol", required=True, help="study protocol (paper: paper 001's pilot study)")

@@ -28,20 +28,17 @@ from twinscope.app.operator.teleop import load_teleop
 from twinscope.app.operator.trainee import TraineeParameters
 from twinscope.app.station.runner import (
     NUMERIC_CAPACITY,
-    PERIOD_S,
     BrowserHand,
     GizmoMapping,
-    LoopRate,
-    Pacer,
     SnapshotSchedule,
     SnapshotSlot,
     Station,
     StationError,
     StationSettings,
     _assemble,
-    _percentiles,
     _Simulation,
 )
+from twinscope.app.trials.pacing import PERIOD_S, LoopRate, Pacer, percentiles
 from twinscope.app.trials.store import StoreError, TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, warm_up
 from twinscope.twin.spatial import quat_wxyz_from_matrix
@@ -171,8 +168,8 @@ def test_the_loops_percentiles_are_numpys_linear_ones() -> None:
     rng = np.random.default_rng(3)
     for n in (1, 2, 7, 1000, 1001):
         values = rng.exponential(1e-3, n)
-        np.testing.assert_allclose(_percentiles(values, (50.0, 99.0)), np.percentile(values, (50.0, 99.0)), rtol=1e-12)
-        np.testing.assert_allclose(_percentiles(values, (0.0, 100.0)), (values.min(), values.max()), rtol=1e-12)
+        np.testing.assert_allclose(percentiles(values, (50.0, 99.0)), np.percentile(values, (50.0, 99.0)), rtol=1e-12)
+        np.testing.assert_allclose(percentiles(values, (0.0, 100.0)), (values.min(), values.max()), rtol=1e-12)
 
 
 def test_a_due_snapshot_waits_for_a_tick_that_leaves_time_and_stays_on_its_grid() -> None:

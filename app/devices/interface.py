@@ -17,7 +17,7 @@ Frames: ``device`` is the device's base frame (x toward the operator, y to the r
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple, Protocol
+from typing import Any, Literal, NamedTuple, Protocol
 
 import numpy as np
 
@@ -44,6 +44,7 @@ class OperatorDevice(Protocol):
 
     backend: Backend
     synthetic: bool  # the motion comes from a model of a person (the scripted trainee), not from a person
+    haptic: bool  # the rendered force reaches a hand on a device (network, sigma7): a loop stall aborts the trial
 
     def start(self, observation: Observation) -> DeviceInput:
         """The handle at the trial's start (the teleoperation anchors to it)."""
@@ -59,6 +60,10 @@ class OperatorDevice(Protocol):
 
     def observe(self, observation: Observation) -> None:
         """The scene after the tick (what a person would see on the screen)."""
+        ...
+
+    def counters(self) -> dict[str, Any]:
+        """What the backend counted since it opened (the network link's datagrams, failed reads; simulated: nothing)."""
         ...
 
     def close(self) -> None:

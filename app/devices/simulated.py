@@ -9,7 +9,7 @@ rendered wrench; :meth:`SimulatedDevice.observe` lets the hand look and decide i
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -32,6 +32,7 @@ class SimulatedDevice:
     def __init__(self, backend: Backend, hand: Hand, virtual: VirtualDevice, *, synthetic: bool) -> None:
         self.backend: Backend = backend
         self.synthetic = synthetic
+        self.haptic = False  # the virtual handle: the force is seen on the screen, not felt
         self.hand = hand
         self.virtual = virtual
         self._wrench = np.zeros(6)  # the rendered wrench the next tick applies [N, N m], device axes
@@ -57,6 +58,9 @@ class SimulatedDevice:
 
     def observe(self, observation: Observation) -> None:
         self.action = self.hand.step(observation, self._state)
+
+    def counters(self) -> dict[str, Any]:
+        return {}
 
     def close(self) -> None:
         self._wrench[:] = 0.0

@@ -17,13 +17,10 @@ scheduling (``SCHED_FIFO``) where the system allows it. Three channels connect i
   one float64 vector; the rest (phase, state, fixtures) is pickled only when it changes;
 - events, simulation -> server: a pipe of rare, small messages (ready, started, finished, ...).
 
-Pacing (:class:`Pacer`): sleep until :data:`SPIN_S` before the tick's deadline, then spin on the
-clock; a tick that starts more than :data:`LATE_S` after its deadline is an overrun; a late tick
-leaves the schedule as it was, so the next ones start as soon as they can until the loop is back on
-time; behind by more than :data:`MAX_LAG_S`, the schedule is reset to now (a slip). The period is
-measured from tick start to tick start. A due snapshot (:class:`SnapshotSchedule`) waits for a tick
-that leaves :data:`PUBLISH_SLACK_S` before the next deadline, and the cyclic garbage collector is
-off during a trial. Why these choices: docs/calibration.md#station.
+Pacing: :class:`~twinscope.app.trials.pacing.Pacer`. A due snapshot (:class:`SnapshotSchedule`)
+waits for a tick that leaves :data:`PUBLISH_SLACK_S` before the next deadline, and the cyclic garbage
+collector is off during a trial. With a haptic device (network, sigma7), a period longer than the
+device's ``[safety] stall_after`` aborts the trial (the force is cut on that tick).
 
 A person holds the handle through :class:`BrowserHand`: the browser's transform gizmo is the hand's
 intent, mapped into the device frame by :class:`GizmoMapping`, and the hand's impedance turns it into
@@ -49,7 +46,6 @@ import select
 import signal
 import threading
 import time
-from array import array
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -62,6 +58,7 @@ from twinscope.app.operator.device import DeviceParameters, DeviceState, Virtual
 from twinscope.app.operator.hand import HandImpedance
 from twinscope.app.operator.teleop import TeleopParameters, load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
+from twinscope.app.trials.pacing import PERIOD_S, LoopRate, Pacer, raise_priority, stall_reason
 from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
 from twinscope.app.trials.trial import TrialLoop, TrialSpec, begin_stored_trial, skill_metrics, warm_up
 from twinscope.scope.sct import load_benchmarks
@@ -73,9 +70,7 @@ from twinscope.twin.spatial import clamp, log3, rotation_from_quat_wxyz, rotatio
 __all__ = [
     "BrowserHand",
     "GizmoMapping",
-    "LoopRate",
     "NumbersLayout",
-    "Pacer",
     "Snapshot",
     "SnapshotSchedule",
     "SnapshotSlot",
@@ -84,15 +79,9 @@ __all__ = [
     "StationSettings",
 ]
 
-PERIOD_S = 1e-3  # the loop's period [s]
-SPIN_S = 2e-4  # sleep until this long before a deadline, then spin [s]
-LATE_S = 1e-4  # a tick starting later than this after its deadline is an overrun [s]
-MAX_LAG_S = 5e-3  # further behind than this, the schedule restarts from now (a slip) [s]
 SNAPSHOT_EVERY = 20  # ticks per snapshot (50 Hz)
 PUBLISH_SLACK_S = 4e-4  # a due snapshot is written after a tick that leaves this long before the next deadline [s]
-RATE_WINDOW = 1000  # ticks over which the shown loop rate is measured
 RATE_EVERY_S = 0.5  # the shown loop rate is measured again this often [s]
-RT_PRIORITY = 20  # SCHED_FIFO priority of the simulation process (1..99)
 SNAPSHOT_CAPACITY = 1 << 20  # bytes of the shared snapshot slot's pickled part
 MAX_RINGS = 64  # rings a snapshot carries the poses of (the shared slot's numbers are sized for them)
 _ZERO6 = np.zeros(6)
@@ -307,92 +296,6 @@ class BrowserHand:
 # --------------------------------------------------------------------------------- pacing
 
 
-@dataclass(frozen=True, kw_only=True)
-class LoopRate:
-    """The loop's timing over a window of ticks (people's units: us)."""
-
-    hz: float = 0.0  # ticks per second of wall time
-    period_us_p50: float = 0.0
-    period_us_p99: float = 0.0
-    tick_us_p50: float = 0.0
-    tick_us_p99: float = 0.0
-    overruns: int = 0  # since the trial started
-    slips: int = 0
-    scheduling: str = ""
-
-
-class Pacer:
-    """Sleep then spin to a fixed period; measures each period (start to start) and each tick's work."""
-
-    def __init__(self, period_s: float = PERIOD_S, *, spin_s: float = SPIN_S, late_s: float = LATE_S, max_lag_s: float = MAX_LAG_S) -> None:
-        self.period_s, self.spin_s, self.late_s, self.max_lag_s = period_s, spin_s, late_s, max_lag_s
-        self.periods = array("d")  # [s]
-        self.works = array("d")  # [s]
-        self.overruns = 0
-        self.slips = 0
-        self._deadline = 0.0
-        self._last = 0.0
-
-    def start(self) -> None:
-        """The first tick is due now."""
-        self._deadline = self._last = time.perf_counter()
-
-    def wait(self) -> float:
-        """Until this tick's deadline; returns the tick's start time [s, perf_counter]."""
-        deadline = self._deadline
-        remaining = deadline - time.perf_counter()
-        if remaining > self.spin_s:
-            time.sleep(remaining - self.spin_s)
-        now = time.perf_counter()
-        while now < deadline:
-            now = time.perf_counter()
-        late = now - deadline
-        if late > self.late_s:
-            self.overruns += 1
-            if late > self.max_lag_s:
-                self.slips += 1
-                deadline = now
-        if self.works:
-            self.periods.append(now - self._last)
-        self._last = now
-        self._deadline = deadline + self.period_s
-        return now
-
-    def time_left(self) -> float:
-        """From now to the next tick's deadline [s] (negative when the loop is behind)."""
-        return self._deadline - time.perf_counter()
-
-    def worked(self, start: float, end: float) -> None:
-        self.works.append(end - start)
-
-    def rate(self, window: int = RATE_WINDOW, scheduling: str = "") -> LoopRate:
-        periods = np.frombuffer(self.periods, dtype=float)[-window:] if self.periods else np.zeros(1)
-        works = np.frombuffer(self.works, dtype=float)[-window:] if self.works else np.zeros(1)
-        mean = float(periods.mean())
-        period_p50, period_p99 = _percentiles(periods, (50.0, 99.0))
-        tick_p50, tick_p99 = _percentiles(works, (50.0, 99.0))
-        return LoopRate(
-            hz=1.0 / mean if mean > 0 else 0.0,
-            period_us_p50=period_p50 * 1e6,
-            period_us_p99=period_p99 * 1e6,
-            tick_us_p50=tick_p50 * 1e6,
-            tick_us_p99=tick_p99 * 1e6,
-            overruns=self.overruns,
-            slips=self.slips,
-            scheduling=scheduling,
-        )
-
-
-def _percentiles(values: np.ndarray, qs: tuple[float, ...]) -> list[float]:
-    """``np.percentile(values, qs)`` (linear interpolation) from one partial sort, in a third of its time."""
-    n = len(values)
-    positions = [q / 100.0 * (n - 1) for q in qs]
-    below = [math.floor(x) for x in positions]
-    above = [min(i + 1, n - 1) for i in below]
-    ordered = np.partition(values, sorted(set(below + above)))
-    return [float(ordered[lo] + (ordered[hi] - ordered[lo]) * (x - lo)) for x, lo, hi in zip(positions, below, above, strict=True)]
-
-
 class SnapshotSchedule:
     """When the simulation writes a snapshot: every ``every`` ticks, after a tick that leaves time.
 
@@ -587,22 +490,6 @@ def _assemble(seq: int, numbers: np.ndarray, static: Mapping[str, Any]) -> Snaps
 
 
 # --------------------------------------------------------------------------------- the simulation process
-
-
-def _raise_priority(realtime: bool) -> str:
-    """Real-time scheduling for this process where permitted; what was granted."""
-    if not realtime:
-        return "normal"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
-        return f"SCHED_FIFO {RT_PRIORITY}"
-    except (OSError, AttributeError):
-        pass
-    try:
-        os.nice(-10)
-        return "nice -10"
-    except OSError:
-        return "normal (real-time scheduling not permitted)"
 
 
 class _Simulation:
@@ -804,11 +691,15 @@ class _Simulation:
             pacer.start()
             wall_start = clock()
             next_rate = wall_start + RATE_EVERY_S
+            stall_after = loop.device_params.safety.stall_after if loop.device is not None and loop.device.haptic else math.inf
             while loop.outcome is None and self.abort_reason is None and not self.shutdown:
                 if self.paused:
                     self._hold()
                     continue
                 start = pacer.wait()
+                if pacer.last_period_s > stall_after:
+                    loop.abort(stall_reason(pacer.last_period_s))
+                    break
                 loop.advance()
                 pacer.worked(start, clock())
                 self.handle_requests()
@@ -971,7 +862,7 @@ def _sim_main(
 ) -> None:
     """The simulation process: open the store, start a browser session, serve requests until shutdown."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the server, which shuts this down cleanly
-    scheduling = _raise_priority(realtime)
+    scheduling = raise_priority(realtime)
     try:
         store = TrialStore.open(Path(store_dir))
     except StoreError as exc:

@@ -590,6 +590,7 @@ class TrialLoop:
             "workload_synthetic": True,
             "synthetic": self.device is not None and self.device.synthetic,  # a person's or a log's motion: False
             "device_backend": self.device.backend if self.device is not None else "replay",
+            "device_counters": self.device.counters() if self.device is not None else {},
             "abort_reason": self.abort_reason,
             "safety": {
                 **asdict(self.guard.counts),
