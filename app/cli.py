@@ -24,6 +24,7 @@ BENCHMARKS = {
     "golden": "twinscope.app.bench.golden",
     "realtime": "twinscope.app.bench.realtime",
     "workspace": "twinscope.app.bench.workspace",
+    "device": "twinscope.app.bench.device",
 }
 
 

@@ -120,6 +120,7 @@ class SafetyParameters:
     torque_rate_limit: float = parameter("N m/s", 0.0, low_open=True, default=40.0)
     grip_force_rate_limit: float = parameter("N/s", 0.0, low_open=True, default=1600.0)
     device_watchdog: float = parameter("s", 0.001, 0.03, default=0.02)  # the device zeroes its force after this without a reply
+    device_lost_after: float = parameter("s", 0.01, 60.0, default=1.0)  # input this old: the device is gone, the trial aborts
 
     def __post_init__(self) -> None:
         check_ranges(self)

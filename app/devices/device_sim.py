@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import select
 import socket
 import time
 from array import array
@@ -40,7 +41,7 @@ from twinscope.app.devices.network import (
 from twinscope.app.operator.device import VirtualDevice, load_device
 from twinscope.app.operator.teleop import load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, ScriptedTrainee, TraineeParameters
-from twinscope.app.trials.pacing import PERIOD_S, Pacer, percentiles
+from twinscope.app.trials.pacing import MAX_LAG_S, PERIOD_S, percentiles
 from twinscope.app.trials.store import TrialStore
 from twinscope.scope.sct import load_benchmarks
 from twinscope.twin.errors import TwinscopeError
@@ -145,6 +146,28 @@ class DeviceSim:
         self.sock.setblocking(False)
         self._rtt = array("d")
         self._clock = time.perf_counter
+        self._buffer = bytearray(4096)
+        self._arrivals: list[tuple[bytes, float]] = []  # datagrams received since the last tick, with their arrival times
+
+    def _drain(self, now: float) -> None:
+        """Take every datagram waiting, arrived (at the latest) `now`."""
+        while True:
+            try:
+                n = self.sock.recv_into(self._buffer)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # the station's port is closed (ICMP): as silence
+                return
+            self._arrivals.append((bytes(self._buffer[:n]), now))
+
+    def _listen_until(self, deadline: float) -> float:
+        """Wait for the tick's deadline, taking each datagram as it arrives (its arrival ends a round trip); returns now."""
+        while True:
+            now = self._clock()
+            if now >= deadline:
+                return now
+            if select.select((self.sock,), (), (), deadline - now)[0]:  # microseconds: poll() would round to milliseconds
+                self._drain(self._clock())
 
     def _limits_exceeded(self, force: float, torque: float, grip: float) -> bool:
         p = self.device_params
@@ -155,8 +178,6 @@ class DeviceSim:
         """Tick at 1 kHz until `seconds`, `trials`, the station's silence or `stop()` returns a reason."""
         s, report, device = self.settings, self.report, self.device
         watchdog = self.device_params.safety.device_watchdog
-        pacer = Pacer(spin_s=0.0)  # the device's own clock; sleeping is precise enough on this side
-        buffer = bytearray(4096)
         started = self._clock()
         seq = 0
         last_reply_rx: float | None = None
@@ -171,9 +192,12 @@ class DeviceSim:
         action = _HANDS_OFF
         state = device.reset()
         report.synthetic = True
-        pacer.start()
+        deadline = started
         while True:
-            now = pacer.wait()
+            deadline += PERIOD_S
+            now = self._listen_until(deadline)
+            if now - deadline > MAX_LAG_S:
+                deadline = now  # far behind: the schedule restarts from now
             reason = stop()
             if reason is None and s.seconds is not None and now - started >= s.seconds:
                 reason = "the time given"
@@ -190,24 +214,19 @@ class DeviceSim:
             if reason is not None:
                 report.stopped_by = reason
                 break
-            # ---- replies and views
-            while True:
-                try:
-                    n = self.sock.recv_into(buffer)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:  # the station's port is closed (ICMP): as silence
-                    break
-                data = memoryview(buffer)[:n]
+            # ---- replies and views, each with its arrival time
+            self._drain(now)
+            arrivals, self._arrivals = self._arrivals, []
+            for data, arrived in arrivals:
                 reply = decode_reply(data)
                 if reply is None:
                     seen = decode_view(data, self.ring_names)
                     if seen is not None:
-                        view = (seen, now)
+                        view = (seen, arrived)
                     continue
                 report.replies += 1
                 report.states[reply.state] = report.states.get(reply.state, 0) + 1
-                last_reply_rx = now
+                last_reply_rx = arrived
                 values = (*reply.force, *reply.torque, reply.grip_force)
                 if not all(map(math.isfinite, values)):
                     report.nonfinite_replies += 1
@@ -220,7 +239,7 @@ class DeviceSim:
                 report.force_limit_violations += self._limits_exceeded(f, m, abs(reply.grip_force))
                 if reply.ack_seq > last_ack:
                     last_ack = reply.ack_seq
-                    rtt = now - reply.echo_time_s
+                    rtt = arrived - reply.echo_time_s
                     self._rtt.append(rtt)
                     report.late += rtt > LATE_S
                 if estop_seq is not None and reply.ack_seq >= estop_seq and (f > 0.0 or m > 0.0 or reply.grip_force != 0.0):
@@ -260,7 +279,6 @@ class DeviceSim:
                 except OSError:
                     pass  # nobody listens yet (ICMP): keep sending
                 seq += 1
-            pacer.worked(now, self._clock())
             if self.trajectory is None and running_since is not None and view is not None:
                 seen, at = view
                 observation = seen._replace(t=seen.t + (self._clock() - at))

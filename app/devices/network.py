@@ -249,6 +249,7 @@ class NetworkDevice:
         self._state = DeviceState(np.eye(4), np.zeros(3), np.zeros(3), 0.0, 0.0, np.zeros(6), 0.0, False)
         self._ticks = 0
         self.synthetic = False
+        _pose((0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0))  # compiles (or loads) the pose kernel now, not on a tick of a trial
         self.on_datagram: Callable[[HandleMessage], None] | None = None  # called for each accepted datagram (tests, benches)
 
     # ------------------------------------------------------------ receiving

@@ -203,6 +203,7 @@ class TrialLoop:
         self.dt = self.twin.robot.settings.dt
         self.device_params = load_device(spec.device)
         self.guard = OutputGuard(self.device_params, self.dt)
+        self._device_lost_after = self.device_params.safety.device_lost_after
         self.teleop = Teleoperation(load_teleop(spec.teleop), scene.trocar)
         rng = np.random.default_rng(spec.seed)
         self.ring_starts = {ring.name: self._ring_start(ring.name, rng) for ring in scene.rings}
@@ -326,6 +327,9 @@ class TrialLoop:
                 self._input_age_max = reading.input_age_s
             if reading.estop:
                 self.estop("device button")
+                return
+            if reading.input_age_s > self._device_lost_after:
+                self.abort(f"the device went silent: no input for {reading.input_age_s:.1f} s")
                 return
             command = self.teleop.step(device_state.T_device_handle, device_state.grip_angle, reading.clutch)
             T_command, gripper_command = command.T_world_tcp, command.gripper_angle
