@@ -1,0 +1,265 @@
+"""The network haptic device: its UDP protocol on real sockets, bad datagrams, the token, and faults end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twinscope.app.devices.network import (
+    FLAG_CLUTCH,
+    FLAG_ESTOP,
+    HANDLE,
+    REPLY,
+    DeviceLinkError,
+    NetworkDevice,
+    decode_reply,
+    encode_handle,
+    token_field,
+)
+from twinscope.app.trials.store import TrialStore
+from twinscope.twin.spatial import rotation_from_vector
+
+from .udp_faults import POSITION_X_OFFSET, Faults, FaultyRelay
+
+CLI = [sys.executable, "-m", "twinscope.app.cli"]
+
+
+def _pose(p: tuple[float, float, float], rotvec: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rotation_from_vector(rotvec)
+    T[:3, 3] = p
+    return T
+
+
+@pytest.fixture
+def link() -> tuple[NetworkDevice, socket.socket]:
+    device = NetworkDevice("127.0.0.1", 0, connect_timeout_s=1.0)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.connect(device.address)
+    client.settimeout(1.0)
+    yield device, client
+    client.close()
+    device.close()
+
+
+def _send(client: socket.socket, seq: int, T: np.ndarray, grip: float = 0.3, flags: int = 0, token: str | None = None) -> bytes:
+    data = encode_handle(seq, time.perf_counter(), T, grip, flags, 0, token_field(token))
+    client.send(data)
+    return data
+
+
+def _read_until(device: NetworkDevice, accepted: int) -> None:
+    deadline = time.monotonic() + 2.0
+    while (
+        device.counts.accepted + sum(device.counts.malformed.values()) + device.counts.out_of_order + device.counts.refused_token < accepted
+    ):
+        device.poll()
+        assert time.monotonic() < deadline, "the datagrams did not arrive"
+
+
+def test_a_datagram_moves_the_handle_and_the_reply_carries_the_force_and_state(link: tuple[NetworkDevice, socket.socket]) -> None:
+    device, client = link
+    T = _pose((0.01, -0.02, 0.03), (0.1, 0.2, -0.3))
+    _send(client, 7, T, grip=0.25, flags=FLAG_CLUTCH)
+    _read_until(device, 1)
+    reading = device.read()
+    np.testing.assert_allclose(reading.state.T_device_handle, T, atol=1e-12)
+    assert reading.state.grip_angle == 0.25 and reading.clutch and not reading.estop
+    assert 0.0 <= reading.input_age_s < 0.5
+    wrench = np.array([1.0, -2.0, 3.0, 0.01, -0.02, 0.03])
+    device.render(wrench, 1.5, "faded")
+    reply = decode_reply(client.recv(4096))
+    assert reply is not None and reply.ack_seq == 7 and reply.state == "faded"
+    assert reply.force == (1.0, -2.0, 3.0) and reply.torque == (0.01, -0.02, 0.03) and reply.grip_force == 1.5
+    _send(client, 8, T, flags=FLAG_ESTOP)
+    _read_until(device, 2)
+    assert device.read().estop
+
+
+def test_malformed_datagrams_are_counted_and_never_taken(link: tuple[NetworkDevice, socket.socket]) -> None:
+    device, client = link
+    good = _pose((0.01, 0.0, 0.0))
+    data = _send(client, 1, good)
+    _read_until(device, 1)
+    version = bytearray(data)
+    version[4:6] = struct.pack("<H", 99)
+    nan = bytearray(encode_handle(2, 0.0, good, 0.3, 0, 0, token_field(None)))
+    nan[POSITION_X_OFFSET : POSITION_X_OFFSET + 8] = struct.pack("<d", math.inf)
+    skewed = bytearray(encode_handle(3, 0.0, good, 0.3, 0, 0, token_field(None)))
+    skewed[44:52] = struct.pack("<d", 2.0)  # quaternion w: |q| far from 1, not a rotation
+    far = encode_handle(4, 0.0, _pose((2.0, 0.0, 0.0)), 0.3, 0, 0, token_field(None))
+    bad = {
+        "version": bytes(version),
+        "size": data[:-5],
+        "magic": b"XXXX" + data[4:],
+        "non-finite": bytes(nan),
+        "not a rotation": bytes(skewed),
+        "out of reach": far,
+    }
+    for payload in bad.values():
+        client.send(payload)
+    client.send(data + bytes(3000))  # oversize
+    _read_until(device, 1 + len(bad) + 1)
+    assert device.counts.malformed == {**{reason: 1 for reason in bad}, "size": 2}
+    reading = device.read()
+    np.testing.assert_allclose(reading.state.T_device_handle, good)
+    assert device.counts.accepted == 1
+
+
+def test_duplicated_and_reordered_datagrams_are_ignored(link: tuple[NetworkDevice, socket.socket]) -> None:
+    device, client = link
+    _send(client, 5, _pose((0.0, 0.0, 0.05)))
+    _send(client, 5, _pose((0.0, 0.0, 0.01)))
+    _send(client, 3, _pose((0.0, 0.0, 0.02)))
+    _read_until(device, 3)
+    assert device.counts.out_of_order == 2
+    assert device.read().state.T_device_handle[2, 3] == 0.05
+
+
+def test_a_station_with_a_token_refuses_datagrams_without_it() -> None:
+    with NetworkDevice("127.0.0.1", 0, token="s3cret-token") as device, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
+        client.connect(device.address)
+        client.settimeout(0.3)
+        _send(client, 1, _pose((0.02, 0.0, 0.0)))
+        _send(client, 2, _pose((0.02, 0.0, 0.0)), token="wrong")
+        _read_until(device, 2)
+        assert device.counts.refused_token == 2 and device.counts.accepted == 0 and device.peer is None
+        device.render(np.ones(6), 1.0, "running")
+        with pytest.raises(TimeoutError):
+            client.recv(4096)  # nothing is sent to a sender without the token
+        _send(client, 3, _pose((0.02, 0.0, 0.0)), token="s3cret-token")
+        _read_until(device, 3)
+        assert device.counts.accepted == 1 and device.read().state.T_device_handle[0, 3] == 0.02
+
+
+def test_a_second_sender_is_ignored_while_the_device_talks(link: tuple[NetworkDevice, socket.socket]) -> None:
+    device, client = link
+    _send(client, 1, _pose((0.01, 0.0, 0.0)))
+    _read_until(device, 1)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
+        other.sendto(encode_handle(99, 0.0, _pose((0.05, 0.0, 0.0)), 0.3, 0, 0, token_field(None)), device.address)
+        deadline = time.monotonic() + 2.0
+        while device.counts.other_sender == 0:
+            device.poll()
+            assert time.monotonic() < deadline
+    assert device.read().state.T_device_handle[0, 3] == 0.01
+
+
+def test_a_device_that_never_connects_gets_one_clear_message() -> None:
+    message = r"no haptic device sent a datagram to UDP 127\.0\.0\.1:\d+ within 0\.2 s: start it"
+    with NetworkDevice("127.0.0.1", 0) as device, pytest.raises(DeviceLinkError, match=message):
+        device.wait_for_device(0.2)
+
+
+def test_the_layouts_are_the_documented_sizes() -> None:
+    assert (HANDLE.size, REPLY.size) == (120, 84)
+    doc = (Path(__file__).parents[1] / "docs" / "device-protocol.md").read_text()
+    assert "120 bytes" in doc and "84 bytes" in doc
+
+
+# ------------------------------------------------------------------ end to end, through the faults
+
+
+def _start_station(store: Path, *extra: str) -> tuple[subprocess.Popen[str], int]:
+    station = subprocess.Popen(
+        [*CLI, "trial", "--device", "network", "--listen", "127.0.0.1:0", "--benchmark", "2", "--assist", "on",
+         "--trainee", "Device Sim", "--seed", "0", "--store", str(store), "--json", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert station.stdout is not None
+    line = station.stdout.readline()
+    assert "listening for the network device on UDP 127.0.0.1:" in line, line + (station.stderr.read() if station.stderr else "")
+    port = int(line.split("UDP 127.0.0.1:")[1].split()[0])
+    return station, port
+
+
+def _device_sim(port: int, report: Path, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [*CLI, "device-sim", "--station", f"127.0.0.1:{port}", "--trials", "1", "--report", str(report), *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
+def _stored(store: Path) -> dict[str, object]:
+    with TrialStore.open(store) as trials:
+        (record,) = trials.trials()
+        assert record.summary is not None
+        return record.summary
+
+
+def test_through_loss_delay_bursts_and_bad_datagrams_the_force_stays_bounded_and_the_trial_is_stored(tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    station, port = _start_station(store, "--time-limit", "12")
+    relay = FaultyRelay(("127.0.0.1", port), Faults(), seed=3)
+    sim = _device_sim(relay.device_port, tmp_path / "sim.json")
+    try:
+        relay.run(240.0, until=lambda: station.poll() is not None)
+        out, err = station.communicate(timeout=30)
+        sim.communicate(timeout=30)
+    finally:
+        for process in (station, sim):
+            if process.poll() is None:
+                process.kill()
+        relay.close()
+    assert station.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    report = json.loads((tmp_path / "sim.json").read_text())
+    c = relay.counts
+    assert (
+        c.lost > 100 and c.replies_lost > 100 and c.bursts >= 5 and c.duplicated and c.reordered and c.truncated and c.oversized and c.nan
+    )
+    # what reached the hand (the device's end): bounded, finite
+    assert report["force_max_N"] <= 12.0 and report["torque_max_Nm"] <= 0.2 and report["grip_force_max_N"] <= 8.0
+    assert report["nonfinite_replies"] == 0 and report["force_limit_violations"] == 0 and report["replies"] > 1000
+    # what the station made of it
+    link = summary["device_counters"]
+    assert link["malformed"].get("size", 0) >= c.truncated + c.oversized - 5 and link["malformed"].get("non-finite", 0) >= 1
+    assert link["out_of_order"] >= 1
+    safety = summary["safety"]
+    assert safety["nonfinite"] == 0 and summary["max_rendered_force_N"] <= 12.0
+    assert safety["stale_episodes"] >= 1 and safety["stale_to_zero_max_ms"] <= 10.0
+    assert summary["device_backend"] == "network" and summary["synthetic"] is True
+    assert summary["outcome"] in ("placed", "timeout", "aborted")
+    assert _stored(store)["outcome"] == summary["outcome"]
+
+
+def test_the_sender_dying_mid_trial_fades_the_force_out_and_the_trial_ends_stored(tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    station, port = _start_station(store, "--time-limit", "60")
+    sim = _device_sim(port, tmp_path / "sim.json")
+    try:
+        deadline = time.monotonic() + 240.0
+        while not (tmp_path / "store").exists() or not _running(store):
+            assert time.monotonic() < deadline and station.poll() is None
+            time.sleep(0.2)
+        time.sleep(3.0)
+        os.kill(sim.pid, signal.SIGKILL)
+        killed = time.monotonic()
+        out, err = station.communicate(timeout=60)
+        ended_after = time.monotonic() - killed
+    finally:
+        for process in (station, sim):
+            if process.poll() is None:
+                process.kill()
+    assert station.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["outcome"] == "aborted" and "the device went silent" in summary["abort_reason"]
+    assert summary["safety"]["stale_to_zero_max_ms"] <= 10.0
+    assert ended_after < 10.0
+    assert _stored(store)["abort_reason"] == summary["abort_reason"]
+
+
+def _running(store: Path) -> bool:
+    with TrialStore.open(store) as trials:
+        return bool(trials.trials(status="running"))
