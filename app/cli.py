@@ -25,6 +25,7 @@ BENCHMARKS = {
     "realtime": "twinscope.app.bench.realtime",
     "workspace": "twinscope.app.bench.workspace",
     "device": "twinscope.app.bench.device",
+    "soak": "twinscope.app.bench.soak",
 }
 
 
@@ -47,7 +48,14 @@ def _seed_range(text: str) -> range:
 
 def _bench(args: argparse.Namespace) -> int:
     module = importlib.import_module(BENCHMARKS[args.name])
-    options = {"seeds": args.seeds, "workers": args.workers, "logs": args.logs, "scene": args.scene, "sct": args.sct}
+    options = {
+        "seeds": args.seeds,
+        "workers": args.workers,
+        "logs": args.logs,
+        "scene": args.scene,
+        "sct": args.sct,
+        "minutes": args.minutes,
+    }
     accepted = inspect.signature(module.run).parameters
     for name, value in options.items():
         if value is not None and name not in accepted:
@@ -238,9 +246,12 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
+    from twinscope.app.devices.network import parse_address
     from twinscope.app.station.page import serve
+    from twinscope.app.station.runner import DeviceListen
 
-    return serve(args.host, args.port, Path(args.store), realtime=not args.normal_priority, scene=args.scene, sct=args.sct)
+    listen = DeviceListen(*parse_address(args.device_listen)) if args.device == "network" else None
+    return serve(args.host, args.port, Path(args.store), realtime=not args.normal_priority, scene=args.scene, sct=args.sct, listen=listen)
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -361,6 +372,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the simulation at normal scheduling priority (default: real-time SCHED_FIFO where permitted)",
     )
     _scene_options(serve)
+    serve.add_argument(
+        "--device",
+        choices=("gizmo", "network"),
+        default="gizmo",
+        help="what a person's trials are driven by: the page's gizmo (default) or a network haptic device",
+    )
+    serve.add_argument(
+        "--device-listen", default="127.0.0.1:47110", help="network device: UDP HOST:PORT to listen on (default 127.0.0.1:47110)"
+    )
     serve.set_defaults(handler=_serve)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its figures")
@@ -371,6 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--logs", type=Path, default=None, help="trials, workspace: the human logs, for the TCP volume people used")
     bench.add_argument("--scene", default=None, help="rdt, trial, trials: a shipped scene's name or a scene file's path (default dlr)")
     bench.add_argument("--sct", default=None, help="trial, trials: an SCT set's name or folder (default: the scene's)")
+    bench.add_argument("--minutes", type=float, default=None, help="soak: how long to run [min] (default 1)")
     bench.set_defaults(handler=_bench)
     _add_replay_commands(commands)
     return parser

@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +31,17 @@ from twinscope.app.station.runner import Station, StationError, StationSettings
 TRIAL_LIMIT_S = 180.0
 
 
-def _run_trials(station: Station, seconds: float, first_seed: int) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
-    """Trials back to back until `seconds` of ticking; periods [us], ticks [us], counts (trials, overruns, slips, next seed)."""
-    counts = {"trials": 0, "overruns": 0, "slips": 0, "seed": first_seed}
+def scripted(seed: int, time_limit_s: float) -> StationSettings:
+    """The bench's trials: benchmark two, assistance on, the intermediate preset."""
+    return StationSettings(seed=seed, time_limit_s=time_limit_s)
+
+
+def run_trials(
+    station: Station, seconds: float, first_seed: int, settings: Callable[[int, float], StationSettings] = scripted
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Trials back to back until `seconds` of ticking; periods [us], ticks [us], counts (trials, overruns, slips, next seed,
+    outcomes). `settings(seed, time_limit_s)`: the next trial's."""
+    counts: dict[str, Any] = {"trials": 0, "overruns": 0, "slips": 0, "seed": first_seed, "outcomes": {}}
     periods: list[np.ndarray] = []
     ticks: list[np.ndarray] = []
     done = threading.Event()
@@ -46,7 +55,7 @@ def _run_trials(station: Station, seconds: float, first_seed: int) -> tuple[np.n
 
     station.listen(listener)
     try:
-        return _trials_until(station, seconds, done, result, periods, ticks, counts)
+        return _trials_until(station, seconds, settings, done, result, periods, ticks, counts)
     finally:
         station.unlisten(listener)
 
@@ -54,16 +63,17 @@ def _run_trials(station: Station, seconds: float, first_seed: int) -> tuple[np.n
 def _trials_until(
     station: Station,
     seconds: float,
+    settings: Callable[[int, float], StationSettings],
     done: threading.Event,
     result: dict[str, Any],
     periods: list[np.ndarray],
     ticks: list[np.ndarray],
-    counts: dict[str, int],
-) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    counts: dict[str, Any],
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     remaining = seconds
     while remaining > 0.05:
         done.clear()
-        station.start(StationSettings(seed=counts["seed"], time_limit_s=min(TRIAL_LIMIT_S, max(1.0, remaining))))
+        station.start(settings(counts["seed"], min(TRIAL_LIMIT_S, max(1.0, remaining))))
         if not done.wait(remaining + 120.0):
             raise StationError("a bench trial did not end in time")
         if result["kind"] != "finished":
@@ -76,6 +86,8 @@ def _trials_until(
         counts["slips"] += loop["slips"]
         counts["trials"] += 1
         counts["seed"] += 1
+        outcome = result["summary"]["outcome"]
+        counts["outcomes"][outcome] = counts["outcomes"].get(outcome, 0) + 1
     return np.concatenate(periods), np.concatenate(ticks), counts
 
 
@@ -90,11 +102,11 @@ def run(seconds: float = 60.0, baseline_seconds: float = 30.0) -> dict[str, Any]
         ui_thread = threading.Thread(target=ui.run, name="twinscope-ui", daemon=True)
         ui_thread.start()
         try:
-            quiet_periods, quiet_ticks, quiet = _run_trials(station, baseline_seconds, 0)
+            quiet_periods, quiet_ticks, quiet = run_trials(station, baseline_seconds, 0)
             with chromium_page(f"http://127.0.0.1:{server.get_port()}/") as page:
                 wait_for_station(page)
                 clients = len(server.get_clients())
-                periods, ticks, counts = _run_trials(station, seconds, quiet["seed"])
+                periods, ticks, counts = run_trials(station, seconds, quiet["seed"])
                 page.screenshot()  # the page still draws at the end
         finally:
             ui.stop()

@@ -53,6 +53,8 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
+from twinscope.app.devices.interface import OperatorDevice
+from twinscope.app.devices.network import DEFAULT_PORT, NetworkDevice
 from twinscope.app.devices.simulated import SimulatedDevice
 from twinscope.app.operator.device import DeviceParameters, DeviceState, VirtualDevice, load_device
 from twinscope.app.operator.hand import HandImpedance
@@ -69,6 +71,7 @@ from twinscope.twin.spatial import clamp, log3, rotation_from_quat_wxyz, rotatio
 
 __all__ = [
     "BrowserHand",
+    "DeviceListen",
     "GizmoMapping",
     "NumbersLayout",
     "Snapshot",
@@ -86,6 +89,8 @@ SNAPSHOT_CAPACITY = 1 << 20  # bytes of the shared snapshot slot's pickled part
 MAX_RINGS = 64  # rings a snapshot carries the poses of (the shared slot's numbers are sized for them)
 _ZERO6 = np.zeros(6)
 HAND_FILTER_TAU_S = 0.04  # the gizmo arrives at 30-60 Hz in steps; the hand's intent follows it smoothly [s]
+DEVICE_CONNECT_S = 10.0  # a person's trial with the network device waits this long for it, then is refused [s]
+IDLE_REPLY_S = 0.01  # between trials the network device is answered (force zero, state idle) this often [s]
 READY_TIMEOUT_S = 120.0  # the simulation process loads the twins within this [s]
 Phase = Literal["prepared", "running", "finished", "aborted"]
 OperatorKind = Literal["scripted", "person"]
@@ -95,6 +100,15 @@ MAX_NAME = 40
 
 class StationError(TwinscopeError):
     """The station cannot do what was asked (bad settings, a trial already running, the simulation gone)."""
+
+
+@dataclass(frozen=True)
+class DeviceListen:
+    """Where the station listens for a network haptic device (:mod:`twinscope.app.devices.network`)."""
+
+    host: str = "127.0.0.1"
+    port: int = DEFAULT_PORT
+    token: str | None = None  # required in every datagram (None: none)
 
 
 # --------------------------------------------------------------------------------- settings
@@ -504,14 +518,16 @@ class _Simulation:
         slot: SnapshotSlot,
         scheduling: str,
         settings: StationSettings | None = None,
+        device: NetworkDevice | None = None,
     ) -> None:
-        """`settings`: of the trial shown first (None: the defaults)."""
+        """`settings`: of the trial shown first (None: the defaults); `device`: a person's trials use it instead of the gizmo."""
         self.store, self.session_id = store, session_id
         self.requests, self.events, self.slot = requests, events, slot
         self._requests_poll = select.poll()  # one system call a tick, without Connection.poll's selector set-up
         self._requests_poll.register(requests.fileno(), select.POLLIN)
         self.scheduling = scheduling
         self.settings = settings if settings is not None else StationSettings()
+        self.device = device
         self.loop: TrialLoop | None = None
         self.hand: BrowserHand | None = None
         self.mapping: GizmoMapping | None = None
@@ -591,8 +607,10 @@ class _Simulation:
         spec = settings.spec()
         mapping = GizmoMapping.of_spec(spec, settings.motion_scaling)
         hand = None
-        operator_device = None  # the spec's scripted trainee
-        if settings.operator == "person":
+        operator_device: OperatorDevice | None = None  # the spec's scripted trainee
+        if settings.operator == "person" and self.device is not None:
+            operator_device = self.device
+        elif settings.operator == "person":
             device = load_device(spec.device)
             hand = BrowserHand(TraineeParameters.from_preset(settings.hand), device, load_teleop(spec.teleop), mapping, PERIOD_S)
             operator_device = SimulatedDevice("browser", hand, VirtualDevice(device, PERIOD_S), synthetic=False)
@@ -845,10 +863,12 @@ class _Simulation:
                 self.run_trial(settings, client)
                 continue
             try:
-                if self.requests.poll(0.05):
+                if self.requests.poll(0.05 if self.device is None else IDLE_REPLY_S):
                     self.handle_requests()
             except (EOFError, OSError):
                 self.shutdown = True
+            if self.device is not None:
+                self.device.idle()
 
 
 def _sim_main(
@@ -859,6 +879,7 @@ def _sim_main(
     slot: SnapshotSlot,
     realtime: bool,
     settings: StationSettings | None,
+    listen: DeviceListen | None,
 ) -> None:
     """The simulation process: open the store, start a browser session, serve requests until shutdown."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the server, which shuts this down cleanly
@@ -871,10 +892,18 @@ def _sim_main(
     with store:
         try:
             session_id = store.create_session(label, "browser")
-            simulation = _Simulation(store, session_id, requests, events, slot, scheduling, settings)
+            device = None
+            if listen is not None:
+                device = NetworkDevice(listen.host, listen.port, token=listen.token, connect_timeout_s=DEVICE_CONNECT_S)
+            simulation = _Simulation(store, session_id, requests, events, slot, scheduling, settings, device)
             warm_up()  # no trial of the session stalls on a kernel compiled or loaded in its first ticks
-            events.send(("ready", {"session_id": session_id, "scheduling": scheduling, "pid": os.getpid()}))
-            simulation.serve()
+            address = device.address if device is not None else None
+            events.send(("ready", {"session_id": session_id, "scheduling": scheduling, "pid": os.getpid(), "device_address": address}))
+            try:
+                simulation.serve()
+            finally:
+                if device is not None:
+                    device.close()
         except (BrokenPipeError, EOFError):
             pass
         except Exception as exc:  # the server is told, then the process ends
@@ -906,13 +935,23 @@ class Station:
     """
 
     def __init__(
-        self, store_dir: Path, *, realtime: bool = True, label: str = "twinscope serve", settings: StationSettings | None = None
+        self,
+        store_dir: Path,
+        *,
+        realtime: bool = True,
+        label: str = "twinscope serve",
+        settings: StationSettings | None = None,
+        listen: DeviceListen | None = None,
     ) -> None:
-        """`settings`: of the trial the station shows first (None: the defaults, scene dlr)."""
+        """`settings`: of the trial the station shows first (None: the defaults, scene dlr); `listen`: a network
+        device's address (a person's trials are then driven by it instead of the browser's gizmo)."""
         self.store_dir = Path(store_dir)
         self.realtime = realtime
         self.label = label
         self.settings = settings
+        self.device_listen = listen
+        self.device_address: tuple[str, int] | None = None  # where the network device is listened for (once open)
+        self.sim_pid: int | None = None  # the simulation process (once open)
         self.session_id: int | None = None
         self.scheduling = ""
         self._lock = threading.Lock()
@@ -932,7 +971,16 @@ class Station:
         self._events, events_send = context.Pipe(duplex=False)
         self._process = context.Process(
             target=_sim_main,
-            args=(str(self.store_dir), self.label, requests_recv, events_send, self._slot, self.realtime, self.settings),
+            args=(
+                str(self.store_dir),
+                self.label,
+                requests_recv,
+                events_send,
+                self._slot,
+                self.realtime,
+                self.settings,
+                self.device_listen,
+            ),
             name="twinscope-simulation",
             daemon=True,
         )
@@ -953,6 +1001,8 @@ class Station:
             raise StationError(payload.get("message", f"the simulation process said {kind!r}"))
         self.session_id = payload["session_id"]
         self.scheduling = payload["scheduling"]
+        self.device_address = payload["device_address"]
+        self.sim_pid = payload["pid"]
         self._reader = threading.Thread(target=self._read_events, name="twinscope-station-events", daemon=True)
         self._reader.start()
 
