@@ -220,3 +220,33 @@ def test_ttests_are_related_first_vs_last_and_fill_every_cell() -> None:
     )
     assert "at least 2" in tests[(1, "control", "pick", "translational")].note
     assert "path fixture renders no torque" in tests[(2, "control", "follow_path", "rotational")].note
+
+
+def test_an_aborted_trial_is_left_out_and_the_one_run_again_fills_its_cell(tmp_path: Path) -> None:
+    """An e-stopped trial keeps its series in the store, but the study's cell is the trial the subject ran again."""
+    from twinscope.app.analysis.report_data import load_source
+    from twinscope.app.trials.store import SeriesColumn, TrialStore
+
+    def summary(duration: float, reason: str = "") -> dict[str, object]:
+        skills = {
+            skill: {"duration_s": duration, "force_sum": 10.0 * duration, "torque_sum": duration}
+            for skill in ("pick", "follow_path", "place")
+        }
+        return {"skills": skills, "workload": 40.0, "abort_reason": reason, "steps": []}
+
+    with TrialStore.open(tmp_path) as store:
+        session = store.create_session("station", "browser")
+        subject = store.add_subject(session, "Ann", "test", {"operator": "person"})
+        trials = []
+        for outcome, duration, reason in (("aborted", 3.0, "e-stop (page button)"), ("placed", 20.0, "")):
+            with store.begin_trial(
+                session, subject, benchmark=2, assist=True, trainee="Ann", seed=0, scene="dlr", trial_index=1, synthetic=False,
+                columns=(SeriesColumn(name="t", kind="float64"),),
+            ) as handle:  # fmt: skip
+                handle.series.record(t=0.0)
+                handle.finish(outcome, summary(duration, reason), {})
+            trials.append(handle.trial_id)
+    data = load_source(tmp_path)
+    assert {row.duration_s for row in data.rows if row.subject == "Ann"} == {20.0}
+    assert any(f"trial {trials[0]} " in p and "was aborted (e-stop (page button)); left out" in p for p in data.problems)
+    assert not any("second complete trial" in p for p in data.problems)

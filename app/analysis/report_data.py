@@ -225,6 +225,10 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
         if record.status != "complete":
             problems.append(f"{where} is {record.status}: {record.status_note or 'no note'}; left out")
             continue
+        if record.outcome == "aborted":  # an e-stop, a stall, a stop signal: the cell's trial is the one run again
+            reason = (record.summary or {}).get("abort_reason") or "no reason"
+            problems.append(f"{where} was aborted ({reason}); left out")
+            continue
         key = (record.subject_name, record.benchmark, record.trial_index)
         if key in by_cell:
             problems.append(f"{where}: a second complete trial for this cell (trial {by_cell[key].trial_id} is used)")
