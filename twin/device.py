@@ -126,6 +126,26 @@ class SafetyParameters:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ButtonParameters:
+    """The ``[buttons]`` table: which of a real device's buttons (the SDK's index, 0 the one on the grip) does what.
+
+    A file without the table gets these defaults (:mod:`twinscope.app.devices.sigma7`).
+    """
+
+    clutch: int = parameter("-", 0, 31, default=0)  # held: the handle moves without moving the instrument
+    estop: int = parameter("-", 0, 31, default=1)  # pressed: the emergency stop
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+        if self.clutch == self.estop:
+            raise ParameterError(
+                f"must differ from clutch {self.clutch!r} (one button cannot be both), got {self.estop!r}",
+                owner="ButtonParameters",
+                field="estop",
+            )
+
+
+@dataclass(frozen=True, kw_only=True)
 class DeviceParameters:
     """A whole device file: one field per table (``[device]`` is :attr:`info`), and the file it came from."""
 
@@ -136,6 +156,7 @@ class DeviceParameters:
     grip: GripParameters
     rendering: RenderingParameters
     safety: SafetyParameters = SafetyParameters()
+    buttons: ButtonParameters = ButtonParameters()
 
     @property
     def name(self) -> str:
@@ -153,6 +174,7 @@ def load_device(name_or_path: str | Path = "sigma7") -> DeviceParameters:
 
 
 __all__ = [
+    "ButtonParameters",
     "DeviceInfo",
     "DeviceParameters",
     "GripParameters",

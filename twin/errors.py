@@ -58,3 +58,7 @@ class TargetBehindTrocarError(TwinscopeError):
 
 class UnreachableTargetError(TwinscopeError):
     """No posture reaches a target through the trocar within the joint limits."""
+
+
+class DeviceError(TwinscopeError):
+    """An operator device cannot be used: its backend is not installed, its SDK is missing, or it is not connected."""
