@@ -273,6 +273,10 @@ def test_a_failing_read_returns_the_last_reading_with_a_growing_age() -> None:
     now[0] += 0.001
     reading = device.read()
     assert (reading.input_age_s, reading.state.T_device_handle[0, 3]) == (0.0, 0.05)
+    sdk.failing.add("getGripperAngleRad")
+    now[0] += 0.003
+    assert device.read().input_age_s == pytest.approx(0.003)  # since the last good read
+    assert device.counts.read_failures == 4
 
 
 def test_a_reading_that_is_not_finite_counts_as_a_failed_read() -> None:
