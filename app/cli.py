@@ -9,9 +9,12 @@ import json
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from twinscope.twin.errors import TwinscopeError
+
+if TYPE_CHECKING:
+    from twinscope.app.devices.choice import DeviceChoice
 
 # Benchmark name -> module with `run() -> dict` (figures) and a module docstring (what it measures).
 BENCHMARKS = {
@@ -101,13 +104,31 @@ def _trial(args: argparse.Namespace) -> int:
     return 0
 
 
+def _device_choice(args: argparse.Namespace, token: str | None = None) -> DeviceChoice:
+    """The ``--device``, ``--device-listen`` and ``--device-serial`` options as a device choice."""
+    from twinscope.app.devices.choice import DeviceChoice
+    from twinscope.app.devices.network import parse_address
+
+    host, port = parse_address(args.device_listen)
+    return DeviceChoice(backend=args.device, host=host, port=port, token=token, serial=args.device_serial)
+
+
+def _device_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--device-listen", default="127.0.0.1:47110", help="network device: UDP HOST:PORT to listen on (default 127.0.0.1:47110)"
+    )
+    parser.add_argument(
+        "--device-serial", type=int, default=None, help="sigma7: the Force Dimension device's serial number (default: the first)"
+    )
+
+
 def _live_trial(args: argparse.Namespace) -> int:
     """``trial --device network|sigma7``: one trial in real time with a device a hand holds."""
-    from twinscope.app.devices.network import NetworkDevice, parse_address
     from twinscope.app.trials.live import TrialStopped, run_live_trial
     from twinscope.app.trials.pacing import raise_priority
     from twinscope.app.trials.store import TrialStore
     from twinscope.app.trials.trial import TrialSpec, warm_up
+    from twinscope.twin.device import load_device
 
     spec = TrialSpec(
         benchmark=args.benchmark,
@@ -120,27 +141,21 @@ def _live_trial(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit,
     )
     stops = _StopSignals()
-    host, port = parse_address(args.listen)
-    with (
-        TrialStore.open(Path(args.store)) as store,
-        NetworkDevice(
-            host, port, token=args.token, connect_timeout_s=args.connect_timeout, stop=lambda: stops.reason is not None
-        ) as device,
-    ):
-        bound_host, bound_port = device.address
-        scheduling = raise_priority(not args.normal_priority)
-        print(
-            f"twinscope trial: listening for the network device on UDP {bound_host}:{bound_port} ({scheduling}); preparing the twins",
-            flush=True,
-        )
-        warm_up()  # no tick of the trial stalls on a kernel compiled or loaded in its first ticks
-        print("twinscope trial: ready; the trial starts with the device's first datagram", flush=True)
-        session = store.create_session("twinscope trial --device network", "simulated")
+    choice = _device_choice(args, args.token)
+    with TrialStore.open(Path(args.store)) as store:
+        device = choice.open(load_device(spec.device), connect_timeout_s=args.connect_timeout, stop=lambda: stops.reason is not None)
         try:
+            scheduling = raise_priority(not args.normal_priority)
+            print(f"twinscope trial: {choice.describe(device)} ({scheduling}); preparing the twins", flush=True)
+            warm_up()  # no tick of the trial stalls on a kernel compiled or loaded in its first ticks
+            print("twinscope trial: ready; the trial starts when the device is there", flush=True)
+            session = store.create_session(f"twinscope trial --device {args.device}", "simulated")
             summary = run_live_trial(store, session, spec, device, stop=lambda: stops.reason)
         except TrialStopped as exc:
             print(f"twinscope trial: {exc}", flush=True)
             return stops.exit_code
+        finally:
+            device.close()
     if args.json:
         print(json.dumps(summary))
     else:
@@ -246,12 +261,10 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from twinscope.app.devices.network import parse_address
     from twinscope.app.station.page import serve
-    from twinscope.app.station.runner import DeviceListen
 
-    listen = DeviceListen(*parse_address(args.device_listen)) if args.device == "network" else None
-    return serve(args.host, args.port, Path(args.store), realtime=not args.normal_priority, scene=args.scene, sct=args.sct, listen=listen)
+    device = _device_choice(args) if args.device != "gizmo" else None
+    return serve(args.host, args.port, Path(args.store), realtime=not args.normal_priority, scene=args.scene, sct=args.sct, device=device)
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -317,15 +330,15 @@ def build_parser() -> argparse.ArgumentParser:
     trial.add_argument("--json", action="store_true", help="print the result as one JSON object")
     trial.add_argument(
         "--device",
-        choices=("scripted", "network"),
+        choices=("scripted", "network", "sigma7"),
         default="scripted",
-        help="who holds the handle: the scripted trainee on the virtual device (default), or a network device in real time "
-        "(then --trainee is the person's name)",
+        help="who holds the handle: the scripted trainee on the virtual device (default), or in real time a network device "
+        "or a Force Dimension device (then --trainee is the person's name)",
     )
-    trial.add_argument("--listen", default="127.0.0.1:47110", help="network device: UDP HOST:PORT to listen on (default 127.0.0.1:47110)")
+    _device_options(trial)
     trial.add_argument("--token", default=None, help="network device: a token every datagram must carry")
     trial.add_argument("--connect-timeout", type=float, default=30.0, help="network device: wait this long for it [s] (default 30)")
-    trial.add_argument("--normal-priority", action="store_true", help="network device: no real-time scheduling for the loop")
+    trial.add_argument("--normal-priority", action="store_true", help="network, sigma7: no real-time scheduling for the loop")
     trial.set_defaults(handler=_trial)
 
     sim = commands.add_parser("device-sim", help="a reference network haptic device: a scripted trainee or a recorded handle, over UDP")
@@ -374,13 +387,11 @@ def build_parser() -> argparse.ArgumentParser:
     _scene_options(serve)
     serve.add_argument(
         "--device",
-        choices=("gizmo", "network"),
+        choices=("gizmo", "network", "sigma7"),
         default="gizmo",
-        help="what a person's trials are driven by: the page's gizmo (default) or a network haptic device",
+        help="what a person's trials are driven by: the page's gizmo (default), a network haptic device, a Force Dimension device",
     )
-    serve.add_argument(
-        "--device-listen", default="127.0.0.1:47110", help="network device: UDP HOST:PORT to listen on (default 127.0.0.1:47110)"
-    )
+    _device_options(serve)
     serve.set_defaults(handler=_serve)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its figures")

@@ -173,13 +173,13 @@ def test_the_layouts_are_the_documented_sizes() -> None:
 
 def _start_station(store: Path, *extra: str) -> tuple[subprocess.Popen[str], int]:
     station = subprocess.Popen(
-        [*CLI, "trial", "--device", "network", "--listen", "127.0.0.1:0", "--benchmark", "2", "--assist", "on",
+        [*CLI, "trial", "--device", "network", "--device-listen", "127.0.0.1:0", "--benchmark", "2", "--assist", "on",
          "--trainee", "Device Sim", "--seed", "0", "--store", str(store), "--json", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     assert station.stdout is not None
     line = station.stdout.readline()
-    assert "listening for the network device on UDP 127.0.0.1:" in line, line + (station.stderr.read() if station.stderr else "")
+    assert "the network device on UDP 127.0.0.1:" in line, line + (station.stderr.read() if station.stderr else "")
     port = int(line.split("UDP 127.0.0.1:")[1].split()[0])
     return station, port
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import subprocess
 import sys
 import tempfile
@@ -26,9 +27,10 @@ from typing import Any
 import numpy as np
 
 from twinscope.app.bench.realtime import run_trials
+from twinscope.app.devices.choice import DeviceChoice
 from twinscope.app.station.headless import chromium_page, wait_for_station
 from twinscope.app.station.page import StationUi, start_viser, stop_viser
-from twinscope.app.station.runner import DeviceListen, Station, StationSettings
+from twinscope.app.station.runner import Station, StationSettings
 
 FIRST_TRIAL_S = 20.0  # the trial after which memory is first measured [s]
 
@@ -55,10 +57,14 @@ def run(minutes: float = 1.0) -> dict[str, Any]:
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="twinscope-bench-soak-") as folder:
         store = Path(folder)
-        station = Station(store, label="twinscope bench soak", listen=DeviceListen("127.0.0.1", 0))
+        listen = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a free UDP port for the device
+        listen.bind(("127.0.0.1", 0))
+        port = listen.getsockname()[1]
+        listen.close()
+        station = Station(store, label="twinscope bench soak", device=DeviceChoice("network", "127.0.0.1", port))
         station.open()
-        assert station.device_address is not None and station.sim_pid is not None
-        host, port = station.device_address
+        assert station.sim_pid is not None
+        host = "127.0.0.1"
         report_path = store / "device-sim.json"
         sim = subprocess.Popen(
             [sys.executable, "-m", "twinscope.app.cli", "device-sim", "--station", f"{host}:{port}", "--report", str(report_path)],

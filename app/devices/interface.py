@@ -62,6 +62,10 @@ class OperatorDevice(Protocol):
         """The scene after the tick (what a person would see on the screen)."""
         ...
 
+    def idle(self) -> None:
+        """Between trials: read, and render no force with the station ``idle`` (a device kept waiting)."""
+        ...
+
     def counters(self) -> dict[str, Any]:
         """What the backend counted since it opened (the network link's datagrams, failed reads; simulated: nothing)."""
         ...

@@ -50,6 +50,8 @@ EXTRA_MISSING = "the sigma7 backend needs the optional extra: pip install 'twins
 WATCHDOG_UNIT_S = 125e-6  # the SDK's watchdog counts in multiples of this [s]
 _ZERO3 = np.zeros(3)  # the velocities of every reading (shared: read-only)
 _ZERO3.flags.writeable = False
+_ZERO6 = np.zeros(6)
+_ZERO6.flags.writeable = False
 
 
 def _library_search() -> str:
@@ -251,6 +253,10 @@ class Sigma7Device:
 
     def observe(self, observation: Observation) -> None:
         """Nothing: the person sees the scene on the screen."""
+
+    def idle(self) -> None:
+        self.read()
+        self.render(_ZERO6, 0.0, "idle")
 
     def counters(self) -> dict[str, Any]:
         return asdict(self.counts)

@@ -59,6 +59,9 @@ class SimulatedDevice:
     def observe(self, observation: Observation) -> None:
         self.action = self.hand.step(observation, self._state)
 
+    def idle(self) -> None:
+        self.render(self._wrench * 0.0, 0.0, "idle")
+
     def counters(self) -> dict[str, Any]:
         return {}
 

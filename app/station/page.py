@@ -49,9 +49,9 @@ import trimesh
 import viser
 
 from twinscope.app.analysis.report import build_report
+from twinscope.app.devices.choice import DeviceChoice
 from twinscope.app.operator.trainee import trainee_presets
 from twinscope.app.station.runner import (
-    DeviceListen,
     GizmoMapping,
     Snapshot,
     Station,
@@ -1378,7 +1378,7 @@ def serve(
     realtime: bool = True,
     scene: str = "dlr",
     sct: str | None = None,
-    listen: DeviceListen | None = None,
+    device: DeviceChoice | None = None,
 ) -> int:
     """Run the station until Ctrl-C or SIGTERM; a trial still running then is stored as aborted.
 
@@ -1395,7 +1395,7 @@ def serve(
             "and drive trials (there is no login)",
             file=sys.stderr,
         )
-    station = Station(store, realtime=realtime, settings=first, listen=listen)
+    station = Station(store, realtime=realtime, settings=first, device=device)
     station.open()
     server = None
     ui = None
@@ -1406,10 +1406,10 @@ def serve(
             raise ServeError(f"port {port} on {host} is in use; another twinscope serve? choose one with --port")
         ui = StationUi(server, station, store, first.scene, first.sct)
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
-        device = f"network device on UDP {station.device_address[0]}:{station.device_address[1]}, " if station.device_address else ""
+        held = f"a person's trials driven by {station.device}, " if station.device else ""
         print(
             f"twinscope serve: open http://{shown}:{bound}/ in a browser (session {station.session_id}, store {store}, "
-            f"scene {assets.shown('scene', first.scene)}, {device}"
+            f"scene {assets.shown('scene', first.scene)}, {held}"
             f"simulation: {station.scheduling}); Ctrl-C to stop",
             flush=True,
         )

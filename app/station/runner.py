@@ -53,8 +53,8 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
+from twinscope.app.devices.choice import DeviceChoice
 from twinscope.app.devices.interface import OperatorDevice
-from twinscope.app.devices.network import DEFAULT_PORT, NetworkDevice
 from twinscope.app.devices.simulated import SimulatedDevice
 from twinscope.app.operator.device import DeviceParameters, DeviceState, VirtualDevice, load_device
 from twinscope.app.operator.hand import HandImpedance
@@ -71,7 +71,6 @@ from twinscope.twin.spatial import clamp, log3, rotation_from_quat_wxyz, rotatio
 
 __all__ = [
     "BrowserHand",
-    "DeviceListen",
     "GizmoMapping",
     "NumbersLayout",
     "Snapshot",
@@ -100,15 +99,6 @@ MAX_NAME = 40
 
 class StationError(TwinscopeError):
     """The station cannot do what was asked (bad settings, a trial already running, the simulation gone)."""
-
-
-@dataclass(frozen=True)
-class DeviceListen:
-    """Where the station listens for a network haptic device (:mod:`twinscope.app.devices.network`)."""
-
-    host: str = "127.0.0.1"
-    port: int = DEFAULT_PORT
-    token: str | None = None  # required in every datagram (None: none)
 
 
 # --------------------------------------------------------------------------------- settings
@@ -518,7 +508,7 @@ class _Simulation:
         slot: SnapshotSlot,
         scheduling: str,
         settings: StationSettings | None = None,
-        device: NetworkDevice | None = None,
+        device: OperatorDevice | None = None,
     ) -> None:
         """`settings`: of the trial shown first (None: the defaults); `device`: a person's trials use it instead of the gizmo."""
         self.store, self.session_id = store, session_id
@@ -879,7 +869,7 @@ def _sim_main(
     slot: SnapshotSlot,
     realtime: bool,
     settings: StationSettings | None,
-    listen: DeviceListen | None,
+    choice: DeviceChoice | None,
 ) -> None:
     """The simulation process: open the store, start a browser session, serve requests until shutdown."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the server, which shuts this down cleanly
@@ -892,13 +882,13 @@ def _sim_main(
     with store:
         try:
             session_id = store.create_session(label, "browser")
-            device = None
-            if listen is not None:
-                device = NetworkDevice(listen.host, listen.port, token=listen.token, connect_timeout_s=DEVICE_CONNECT_S)
+            device = (
+                None if choice is None else choice.open(load_device(StationSettings().spec().device), connect_timeout_s=DEVICE_CONNECT_S)
+            )
             simulation = _Simulation(store, session_id, requests, events, slot, scheduling, settings, device)
             warm_up()  # no trial of the session stalls on a kernel compiled or loaded in its first ticks
-            address = device.address if device is not None else None
-            events.send(("ready", {"session_id": session_id, "scheduling": scheduling, "pid": os.getpid(), "device_address": address}))
+            where = None if choice is None or device is None else choice.describe(device)
+            events.send(("ready", {"session_id": session_id, "scheduling": scheduling, "pid": os.getpid(), "device": where}))
             try:
                 simulation.serve()
             finally:
@@ -941,16 +931,16 @@ class Station:
         realtime: bool = True,
         label: str = "twinscope serve",
         settings: StationSettings | None = None,
-        listen: DeviceListen | None = None,
+        device: DeviceChoice | None = None,
     ) -> None:
-        """`settings`: of the trial the station shows first (None: the defaults, scene dlr); `listen`: a network
-        device's address (a person's trials are then driven by it instead of the browser's gizmo)."""
+        """`settings`: of the trial the station shows first (None: the defaults, scene dlr); `device`: a device a
+        hand holds (network, sigma7): a person's trials are then driven by it instead of the browser's gizmo."""
         self.store_dir = Path(store_dir)
         self.realtime = realtime
         self.label = label
         self.settings = settings
-        self.device_listen = listen
-        self.device_address: tuple[str, int] | None = None  # where the network device is listened for (once open)
+        self.device_choice = device
+        self.device: str | None = None  # where the device a hand holds is, in words (once open)
         self.sim_pid: int | None = None  # the simulation process (once open)
         self.session_id: int | None = None
         self.scheduling = ""
@@ -979,7 +969,7 @@ class Station:
                 self._slot,
                 self.realtime,
                 self.settings,
-                self.device_listen,
+                self.device_choice,
             ),
             name="twinscope-simulation",
             daemon=True,
@@ -1001,7 +991,7 @@ class Station:
             raise StationError(payload.get("message", f"the simulation process said {kind!r}"))
         self.session_id = payload["session_id"]
         self.scheduling = payload["scheduling"]
-        self.device_address = payload["device_address"]
+        self.device = payload["device"]
         self.sim_pid = payload["pid"]
         self._reader = threading.Thread(target=self._read_events, name="twinscope-station-events", daemon=True)
         self._reader.start()
