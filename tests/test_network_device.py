@@ -263,3 +263,33 @@ def test_the_sender_dying_mid_trial_fades_the_force_out_and_the_trial_ends_store
 def _running(store: Path) -> bool:
     with TrialStore.open(store) as trials:
         return bool(trials.trials(status="running"))
+
+
+def test_device_sim_follows_a_recorded_handle_and_the_instrument_retraces_it(tmp_path: Path) -> None:
+    """A stored trial's handle, played back by device-sim over the network, moves the instrument along the same path."""
+    from twinscope.app.trials.trial import TrialSpec, run_and_store
+
+    recorded = tmp_path / "recorded"
+    with TrialStore.open(recorded) as trials:
+        spec = TrialSpec(benchmark=2, assist=False, trainee="intermediate", seed=2, time_limit_s=6.0)
+        original = run_and_store(trials, trials.create_session("recorded", "simulated"), None, spec)
+    assert original["clutch_count"] >= 1  # the recorded clutch is played back too
+    store = tmp_path / "store"
+    station, port = _start_station(store, "--time-limit", "5.5", "--assist", "off")
+    sim = _device_sim(port, tmp_path / "sim.json", "--trajectory", f"{recorded}:{original['trial_id']}")
+    try:
+        out, err = station.communicate(timeout=240)
+        sim.communicate(timeout=30)
+    finally:
+        for process in (station, sim):
+            if process.poll() is None:
+                process.kill()
+    assert station.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["synthetic"] is True and summary["outcome"] == "timeout"  # the scripted trainee's handle played back
+    assert summary["clutch_count"] == original["clutch_count"]
+    assert summary["tcp_path_length_m"] == pytest.approx(original["tcp_path_length_m"], rel=0.25)
+    low, high = (np.array(corner) for corner in summary["tcp_box_m"])
+    original_low, original_high = (np.array(corner) for corner in original["tcp_box_m"])
+    np.testing.assert_allclose(low, original_low, atol=0.005)
+    np.testing.assert_allclose(high, original_high, atol=0.005)

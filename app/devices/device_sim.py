@@ -104,14 +104,23 @@ class _Trajectory:
 
     def __init__(self, store: Path, trial_id: int) -> None:
         with TrialStore.open(store) as trials:
-            series = trials.series(trial_id, ["t", "device_pose", "device_grip"])
-        self.t = series["t"]
-        self.pose = series["device_pose"]
-        self.grip = series["device_grip"].reshape(-1)
+            columns = trials.series(trial_id)
+            self.synthetic = trials.trial(trial_id).synthetic  # a model's motion played back is still a model's
+        missing = {"t", "device_pose", "device_grip", "clutch"} - set(columns)
+        if missing:
+            raise TwinscopeError(
+                f"trial {trial_id} of {store} has no {', '.join(sorted(missing))} in its series (stored by an older twinscope?): "
+                "no handle trajectory to follow"
+            )
+        self.t = columns["t"]
+        self.pose = columns["device_pose"]
+        self.grip = columns["device_grip"].reshape(-1)
+        self.clutch = columns["clutch"].reshape(-1) > 0.5
         if len(self.t) < 2:
             raise TwinscopeError(f"trial {trial_id} of {store} has fewer than two rows: no trajectory to follow")
 
-    def at(self, t: float) -> tuple[np.ndarray, float]:
+    def at(self, t: float) -> tuple[np.ndarray, float, bool]:
+        """The handle's pose, grip angle [rad] and clutch at `t` [s] into the trial (held at the ends)."""
         i = int(np.clip(np.searchsorted(self.t, t) - 1, 0, len(self.t) - 2))
         a = float(np.clip((t - self.t[i]) / (self.t[i + 1] - self.t[i]), 0.0, 1.0))
         row = (1.0 - a) * self.pose[i] + a * self.pose[i + 1]
@@ -119,7 +128,7 @@ class _Trajectory:
         T[:3, 3] = row[:3]
         q = row[3:7] / np.linalg.norm(row[3:7])
         T[:3, :3] = rotation_from_quat_wxyz(tuple(q))
-        return T, float((1.0 - a) * self.grip[i] + a * self.grip[i + 1])
+        return T, float((1.0 - a) * self.grip[i] + a * self.grip[i + 1]), bool(self.clutch[i if a < 0.5 else i + 1])
 
 
 class DeviceSim:
@@ -191,7 +200,7 @@ class DeviceSim:
         view: tuple[Observation, float] | None = None  # the newest view and when it arrived
         action = _HANDS_OFF
         state = device.reset()
-        report.synthetic = True
+        report.synthetic = self.trajectory is None or self.trajectory.synthetic
         deadline = started
         while True:
             deadline += PERIOD_S
@@ -262,7 +271,8 @@ class DeviceSim:
             into = now - running_since if running_since is not None else 0.0
             flags = 0
             if self.trajectory is not None:
-                T, grip = self.trajectory.at(into) if running_since is not None else self.trajectory.at(0.0)
+                T, grip, clutch = self.trajectory.at(into) if running_since is not None else self.trajectory.at(0.0)
+                flags |= (FLAG_CLUTCH if clutch else 0) | (FLAG_SYNTHETIC if self.trajectory.synthetic else 0)
             else:
                 state = device.step(action.hand_wrench, action.hand_grip_force, force, grip_force)
                 T, grip = state.T_device_handle, state.grip_angle

@@ -73,6 +73,7 @@ SERIES_COLUMNS = (
     SeriesColumn(name="t", kind="float64"),
     SeriesColumn(name="device_pose", width=7),  # position [m], quaternion wxyz
     SeriesColumn(name="device_grip"),
+    SeriesColumn(name="clutch"),  # 1 while the clutch is pressed
     SeriesColumn(name="tcp_pose", width=7),
     SeriesColumn(name="gripper_angle"),
     SeriesColumn(name="sct_state", kind="label"),
@@ -498,6 +499,7 @@ class TrialLoop:
             t=self.t,
             device_pose=(*T_handle[:3, 3].tolist(), *quat_wxyz_from_matrix(T_handle)),
             device_grip=device_state.grip_angle,
+            clutch=float(self._input.clutch),
             tcp_pose=(*T_tcp[:3, 3].tolist(), *quat_wxyz_from_matrix(T_tcp)),
             gripper_angle=state.gripper_angle,
             sct_state=self.engine.state,
