@@ -95,7 +95,7 @@ class DeviceSimReport:
     estop_replies_with_force: int = 0  # replies answering the e-stop datagram or later that still carried a force
     trials: int = 0  # trials the station ran with this device
     states: dict[str, int] = field(default_factory=dict)  # replies per station state
-    synthetic: bool = True  # a scripted trainee or a recorded trajectory moved the handle: a model, not a person
+    synthetic: bool = True  # a model moved the handle (the scripted trainee, or a recorded model trial played back)
     stopped_by: str = ""
 
 
