@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from twinscope.app import stops
 from twinscope.twin.errors import TwinscopeError
 
 # Benchmark name -> module with `run() -> dict` (figures) and a module docstring (what it measures).
@@ -25,6 +26,10 @@ BENCHMARKS = {
     "realtime": "twinscope.app.bench.realtime",
     "workspace": "twinscope.app.bench.workspace",
 }
+
+# Commands that end on SIGINT / SIGTERM within 2 s with one line, the running trial stored as aborted,
+# exit code 130 / 143 (twinscope.app.stops).
+STOPPABLE = frozenset({"trial", "study", "serve", "replay"})
 
 
 def _scene_options(parser: argparse.ArgumentParser) -> None:
@@ -64,8 +69,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _trial(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
+    from twinscope.app import stops
     from twinscope.app.trials.store import TrialStore
     from twinscope.app.trials.trial import TrialSpec, run_and_store
 
@@ -79,7 +83,15 @@ def _trial(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit,
     )
     with TrialStore.open(Path(args.store)) as store:
-        summary = run_and_store(store, store.create_session("twinscope trial", "simulated"), None, spec)
+        summary = run_and_store(store, store.create_session("twinscope trial", "simulated"), None, spec, stop=stops.reason)
+    stop = stops.received()
+    if stop is not None:
+        print(
+            f"twinscope trial: stopped ({stop.name}); trial {summary['trial_id']} stored as {summary['outcome']} "
+            f"at {summary['duration_s']:.1f} s",
+            file=sys.stderr,
+        )
+        return stop.exit_code
     if args.json:
         print(json.dumps(summary))
     else:
@@ -91,12 +103,19 @@ def _trial(args: argparse.Namespace) -> int:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from twinscope.app.trials.study import plan_study, run_study
 
     plan = plan_study(args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit, scene=args.scene, sct=args.sct)
     result = run_study(plan, Path(args.store), workers=args.workers, progress=sys.stderr)
+    if result.stopped is not None:
+        stored = sum(result.outcomes.values())
+        print(
+            f"twinscope study: stopped ({result.stopped.name}); session {result.session_id} in {args.store}: "
+            f"{result.aborted_by_stop} running trials stored as aborted, {stored - result.aborted_by_stop} stored before, "
+            f"{result.not_started} not started",
+            file=sys.stderr,
+        )
+        return result.stopped.exit_code
     outcomes = ", ".join(f"{count} {outcome}" for outcome, count in sorted(result.outcomes.items())) or "none stored"
     print(
         f"study session {result.session_id} in {args.store}: {result.trials} trials of {len(plan.subjects)} subjects "
@@ -252,12 +271,17 @@ def _check_scene(args: argparse.Namespace) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handler: Callable[[argparse.Namespace], int] = args.handler
+    if args.command in STOPPABLE:
+        stops.install()
     try:
         _check_scene(args)
         return handler(args)
     except TwinscopeError as exc:
         print(f"twinscope: error: {exc}", file=sys.stderr)
         return 2
+    except stops.Stopped as stopped:  # before the command's work began: nothing was stored
+        print(f"twinscope {args.command}: stopped ({stopped.stop.name}) while starting; nothing stored", file=sys.stderr)
+        return stopped.stop.exit_code
 
 
 if __name__ == "__main__":

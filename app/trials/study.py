@@ -27,17 +27,21 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import sys
 import time
+from collections import deque
 from collections.abc import Mapping
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from contextlib import suppress
 from dataclasses import dataclass
 from functools import cache
+from multiprocessing.connection import Connection
+from multiprocessing.connection import wait as connection_wait
 from pathlib import Path
 from typing import Any, Literal, TextIO
 
 import numpy as np
 
+from twinscope.app import stops
 from twinscope.app.operator.trainee import TraineeParameters, trainee_presets
 from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.trial import TrialSpec, run_and_store
@@ -296,7 +300,7 @@ def _run_planned(store_folder: Path, session_id: int, subject_id: int, trial: Pl
         "trainee_overrides": dict(trial.spec.trainee_overrides),
     }
     with TrialStore.open(store_folder) as store:
-        summary = run_and_store(store, session_id, subject_id, trial.spec, trial_index=trial.trial_index, extra=extra)
+        summary = run_and_store(store, session_id, subject_id, trial.spec, trial_index=trial.trial_index, extra=extra, stop=stops.reason)
     return {key: summary[key] for key in ("trial_id", "outcome", "duration_s", "wall_time_s")}
 
 
@@ -340,12 +344,128 @@ class StudyResult:
     outcomes: dict[str, int]  # outcome -> count of stored trials
     failed: tuple[str, ...]  # trials that raised, in words
     wall_time_s: float
+    stopped: stops.Stop | None = None  # the stop signal that ended the study early (None: it ran to its end)
+    aborted_by_stop: int = 0  # trials running at the stop, stored as aborted
+    not_started: int = 0  # trials the stop left unrun (or, killed after STOP_GRACE_S, unstored)
+
+
+POLL_S = 0.05  # [s] the parent's wait for a result between checks of the stop flag and the workers
+STOP_GRACE_S = 1.5  # [s] after a stop, the workers' time to store their aborted trials and end before they are killed
+
+_Task = tuple[int, int, PlannedTrial]  # (index in the plan, subject id, trial)
+_Result = tuple[int, dict[str, Any] | None, str | None]  # (index, what _run_planned returned, or the error in words)
+
+
+def _work(store_folder: Path, session_id: int, channel: Connection) -> None:
+    """Worker process: a planned trial from `channel`, its result back, until None, the parent's end or a stop signal.
+
+    It ends with its parent (:func:`stops.end_with_parent`). A stop signal while it waits ends it; during
+    a trial it aborts the trial, which is stored as aborted, and the worker ends without taking another.
+    """
+    stops.end_with_parent()
+    stops.install()
+    while stops.received() is None:
+        try:
+            task: _Task | None = channel.recv()
+        except EOFError:  # the parent is gone
+            break
+        if task is None:
+            break
+        index, subject_id, trial = task
+        try:
+            result = _run_planned(store_folder, session_id, subject_id, trial)
+        except Exception as exc:  # one broken trial does not stop the study; it is named at the end
+            reply: _Result = (index, None, f"{type(exc).__name__}: {exc}")
+        else:
+            reply = (index, result, None)
+        try:
+            channel.send(reply)
+        except OSError:  # the parent is gone; the trial is stored
+            break
+    channel.close()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)  # without the interpreter's teardown (numba, PyBullet: about a second); nothing is left to clean up
+
+
+class _Workers:
+    """The study's worker processes (spawned: no forked PyBullet / BLAS state), one trial in flight per worker."""
+
+    def __init__(self, count: int, store_folder: Path, session_id: int) -> None:
+        context = multiprocessing.get_context("spawn")
+        self.processes: list[multiprocessing.process.BaseProcess] = []
+        self.process_of: dict[Connection, multiprocessing.process.BaseProcess] = {}
+        self.idle: list[Connection] = []
+        self.busy: dict[Connection, int] = {}  # channel -> the index of the trial it runs
+        with stops.blocked():  # a worker holds the stop signals back until its handlers are in
+            for n in range(count):
+                ours, theirs = context.Pipe()
+                process = context.Process(
+                    target=_work, args=(store_folder, session_id, theirs), name=f"twinscope-study-{n + 1}", daemon=True
+                )
+                process.start()
+                theirs.close()
+                self.processes.append(process)
+                self.process_of[ours] = process
+                self.idle.append(ours)
+
+    def give(self, task: _Task) -> bool:
+        """`task` to an idle worker; False if none is idle."""
+        while self.idle:
+            channel = self.idle.pop()
+            try:
+                channel.send(task)
+            except OSError:  # it died idle: its end shows in wait()
+                continue
+            self.busy[channel] = task[0]
+            return True
+        return False
+
+    def wait(self, timeout_s: float) -> list[tuple[int, _Result | None]]:
+        """(trial index, result) of the workers that answered within `timeout_s`; None: the worker ended without one."""
+        answers: list[tuple[int, _Result | None]] = []
+        for channel in connection_wait(list(self.busy), timeout=timeout_s):
+            assert isinstance(channel, Connection)
+            index = self.busy.pop(channel)
+            try:
+                answers.append((index, channel.recv()))
+                self.idle.append(channel)
+            except (EOFError, OSError):
+                answers.append((index, None))
+        return answers
+
+    def forward(self, stop: stops.Stop) -> None:
+        """The stop signal on to the workers still running (a Ctrl-C at a terminal reached them already; once more is harmless)."""
+        for process in self.processes:
+            if process.pid is not None and process.is_alive():
+                with suppress(ProcessLookupError):
+                    os.kill(process.pid, stop.signal)
+
+    def end(self, deadline: float) -> None:
+        """Every worker ended: an idle one told to (None), a busy one sent SIGTERM (its trial is stored as aborted),
+        each joined if it ends before `deadline` (time.monotonic), else killed."""
+        for channel in self.idle:
+            with suppress(OSError):
+                channel.send(None)
+        for channel in self.busy:
+            self.process_of[channel].terminate()
+        for process in self.processes:
+            process.join(timeout=max(0.0, deadline - time.monotonic()))
+        for process in self.processes:
+            if process.is_alive():
+                process.kill()
+                process.join(timeout=5.0)
+        for channel in (*self.idle, *self.busy):
+            channel.close()
 
 
 def run_study(plan: StudyPlan, store_folder: Path, *, workers: int | None = None, progress: TextIO | None = None) -> StudyResult:
     """Run every trial of `plan` in `workers` processes (default: one per core) into the trial store.
 
-    A progress bar goes to `progress` (e.g. ``sys.stderr``) when given.
+    A progress bar goes to `progress` (e.g. ``sys.stderr``) when given. On SIGINT or SIGTERM (with
+    :func:`stops.install` in this process) the signal goes on to the workers: their running trials
+    end aborted and are stored so, queued trials do not start, and the result says so (``stopped``);
+    the bar is closed and not drawn again. A worker still running STOP_GRACE_S after the stop is killed.
     """
     workers = workers if workers is not None else (os.cpu_count() or 1)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -368,47 +488,69 @@ def run_study(plan: StudyPlan, store_folder: Path, *, workers: int | None = None
                     "cohort_model": plan.cohort.as_table(),
                 },
             )
+    # Benchmark two's longer trials first, so that no worker is left with a long one at the end.
+    queue = deque(
+        (index, subject_ids[trial.subject.name], trial)
+        for index, trial in sorted(enumerate(plan.trials), key=lambda item: -item[1].spec.benchmark)
+    )
     bar = ProgressBar(len(plan.trials), progress) if progress is not None else None
     outcomes: dict[str, int] = {}
     failed: list[str] = []
-    context = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: no forked PyBullet / BLAS state
-    with ProcessPoolExecutor(max_workers=min(workers, len(plan.trials)), mp_context=context) as pool:
-        # Benchmark two's longer trials first, so that no worker is left with a long one at the end.
-        queue = sorted(plan.trials, key=lambda t: -t.spec.benchmark)
-        pending: dict[Future[dict[str, Any]], PlannedTrial] = {
-            pool.submit(_run_planned, Path(store_folder), session_id, subject_ids[t.subject.name], t): t for t in queue
-        }
-        done_count = 0
+    answered = aborted_by_stop = 0
+    stop: stops.Stop | None = None
+    deadline = math.inf  # after a stop: when the workers still running are killed
+
+    def take(index: int, result: _Result | None) -> None:
+        nonlocal answered, aborted_by_stop
+        if result is None:
+            if stop is None:
+                raise StudyError(
+                    f"a worker process died; {sum(outcomes.values())} of {len(plan.trials)} trials were stored in session "
+                    f"{session_id} of {store_folder}; the next opening of the store marks the trials in progress incomplete"
+                )
+            return  # killed after the stop: its trial is lost, counted as not started
+        answered += 1
+        _, summary, error = result
+        if summary is None:
+            trial = plan.trials[index]
+            failed.append(f"{trial.subject.name} benchmark {trial.spec.benchmark} trial {trial.trial_index}: {error}")
+            return
+        outcomes[summary["outcome"]] = outcomes.get(summary["outcome"], 0) + 1
+        if stop is not None and summary["outcome"] == "aborted":
+            aborted_by_stop += 1
+
+    with stops.polled():
+        pool = _Workers(min(workers, len(plan.trials)), Path(store_folder), session_id)
         try:
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    trial = pending.pop(future)
-                    what = f"{trial.subject.name} benchmark {trial.spec.benchmark} trial {trial.trial_index}"
-                    try:
-                        result = future.result()
-                    except BrokenProcessPool as exc:
-                        raise StudyError(
-                            f"a worker process died ({exc}); {sum(outcomes.values())} of {len(plan.trials)} trials were stored in "
-                            f"session {session_id} of {store_folder}; the next opening of the store marks the trials in progress incomplete"
-                        ) from exc
-                    except Exception as exc:  # one broken trial does not stop the study; it is named at the end
-                        failed.append(f"{what}: {type(exc).__name__}: {exc}")
-                    else:
-                        outcomes[result["outcome"]] = outcomes.get(result["outcome"], 0) + 1
-                    done_count += 1
-                    if bar is not None:
-                        bar.update(done_count)
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+            while queue and pool.give(queue[0]):
+                queue.popleft()
+            while pool.busy and stops.received() is None:
+                for index, result in pool.wait(POLL_S):
+                    take(index, result)
+                    if bar is not None and stops.received() is None:
+                        bar.update(answered)
+                while queue and stops.received() is None and pool.give(queue[0]):
+                    queue.popleft()
+            stop = stops.received()
+            if stop is None and queue:
+                raise StudyError(f"every worker process died; {sum(outcomes.values())} of {len(plan.trials)} trials were stored")
+            if stop is not None:
+                pool.forward(stop)
+                deadline = time.monotonic() + STOP_GRACE_S
+                while pool.busy and time.monotonic() < deadline:
+                    for index, result in pool.wait(POLL_S):
+                        take(index, result)
         finally:
             if bar is not None:
                 bar.close()
+            pool.end(deadline if stop is not None else time.monotonic() + STOP_GRACE_S)
     return StudyResult(
         session_id=session_id,
         trials=len(plan.trials),
         outcomes=outcomes,
         failed=tuple(failed),
         wall_time_s=time.monotonic() - start,
+        stopped=stop,
+        aborted_by_stop=aborted_by_stop,
+        not_started=len(plan.trials) - answered,
     )

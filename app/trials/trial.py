@@ -30,13 +30,14 @@ from __future__ import annotations
 import math
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 
+from twinscope.app import stops
 from twinscope.app.analysis.paper_metrics import SKILLS
 from twinscope.app.devices.guard import OutputGuard
 from twinscope.app.devices.interface import DeviceInput, OperatorDevice
@@ -68,6 +69,8 @@ GRIPPER_CLOSING = 0.1  # [rad] below: the jaws are closing on something
 TIME_LIMIT_PER_STEP_S = 180.0  # a trial's default time limit per ring moved (the study's 180 s for one)
 GRASP_WINDOW_S = 1.0  # a close at the ring not followed by a grasp within this is a grasp failure
 NEAR_RING = 0.02  # [m] TCP to the ring's tube: a close there is a grasp attempt
+
+StopCheck = Callable[[], str | None]  # asked between ticks: None, go on; a reason, abort the trial with it (stops.reason)
 
 SERIES_COLUMNS = (
     SeriesColumn(name="t", kind="float64"),
@@ -525,12 +528,13 @@ class TrialLoop:
         self.tick()
         return self.outcome is None
 
-    def run(self, recorder: TrialHandle | None = None) -> dict[str, Any]:
-        """Run to the end (placed, time limit or invalid); returns the summary."""
+    def run(self, recorder: TrialHandle | None = None, *, stop: StopCheck | None = None) -> dict[str, Any]:
+        """Run to the end (placed, time limit, invalid, or aborted when `stop` gives a reason); returns the summary."""
         self.attach(recorder)
         wall_start = time.perf_counter()
         while self.advance():
-            pass
+            if stop is not None and (why := stop()) is not None:
+                self.abort(why)
         self.wall_time_s = time.perf_counter() - wall_start
         return self.summary()
 
@@ -662,14 +666,17 @@ def run_and_store(
     *,
     trial_index: int | None = None,
     extra: Mapping[str, Any] | None = None,
+    stop: StopCheck | None = None,
 ) -> dict[str, Any]:
     """Run one trial and store it (committed in one transaction at its end); its summary with `trial_id`.
 
-    `extra` fields are added to the stored summary.
+    `extra` fields are added to the stored summary. `stop` (e.g. :func:`twinscope.app.stops.reason`)
+    is asked between ticks: once it gives a reason the trial ends ``aborted`` and is stored so, with its
+    series up to then. From the first tick to the commit a stop signal cannot cut in (:func:`stops.polled`).
     """
     loop = TrialLoop(spec)
-    with begin_stored_trial(store, session_id, subject_id, spec, trial_index=trial_index, synthetic=True) as handle:
-        summary = {**loop.run(handle), **(extra or {})}
+    with stops.polled(), begin_stored_trial(store, session_id, subject_id, spec, trial_index=trial_index, synthetic=True) as handle:
+        summary = {**loop.run(handle, stop=stop), **(extra or {})}
         handle.finish(summary["outcome"], summary, skill_metrics(summary))
     return {"trial_id": handle.trial_id, **summary}
 
