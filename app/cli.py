@@ -6,13 +6,16 @@ import argparse
 import importlib
 import inspect
 import json
+import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from twinscope.app import stops
-from twinscope.twin.errors import TwinscopeError
+from twinscope.app.trials import TIME_LIMIT_MAX_S
+from twinscope.twin.errors import ParameterError, TwinscopeError
 
 # Benchmark name -> module with `run() -> dict` (figures) and a module docstring (what it measures).
 BENCHMARKS = {
@@ -38,14 +41,43 @@ def _scene_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sct", default=None, help="an SCT set's name or folder (default: the one the scene names in [scene] sct)")
 
 
+def _number(option: str, kind: type[int] | type[float], low: float, high: float, *, unit: str = "", low_open: bool = False) -> Any:
+    """An argparse type: `kind` from the text, within [low, high] ((low, high] with `low_open`), else a
+    ParameterError naming the option, the value and the range (one line, exit 2: :func:`main`)."""
+    low_shown, high_shown = (f"{int(low)}", f"{int(high)}") if kind is int else (f"{low:g}", f"{high:g}")
+    shown = f"{'(' if low_open else '['}{low_shown}, {high_shown}]" + (f" {unit}" if unit else "")
+    what = "an integer" if kind is int else "a number"
+
+    def parse(text: str) -> int | float:
+        try:
+            value = kind(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and low <= value <= high) or (low_open and value == low):
+            raise ParameterError(f"must be {what} in {shown}, got {text!r}", field=option)
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
+
+
+SEED_MAX = 2**32 - 1  # seeds are 32-bit, as a study's trial seeds (trial_seed)
+WORKERS_MAX = 256
+
+
+def _time_limit(parser: argparse.ArgumentParser, default_help: str) -> None:
+    check = _number("--time-limit", float, 0.0, TIME_LIMIT_MAX_S, unit="s", low_open=True)
+    parser.add_argument("--time-limit", type=check, default=None, help=f"[s], at most {TIME_LIMIT_MAX_S:g} ({default_help})")
+
+
 def _seed_range(text: str) -> range:
     first, _, last = text.partition("-")
     try:
         seeds = range(int(first), int(last or first) + 1)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds must be FIRST-LAST, e.g. 0-19, got {text!r}") from None
-    if not seeds or seeds.start < 0:
-        raise argparse.ArgumentTypeError(f"seeds must be FIRST-LAST with 0 <= FIRST <= LAST, got {text!r}")
+        seeds = range(0)
+    if not seeds or seeds.start < 0 or seeds.stop - 1 > SEED_MAX:
+        raise ParameterError(f"must be FIRST-LAST with 0 <= FIRST <= LAST <= {SEED_MAX}, e.g. 0-19, got {text!r}", field="--seeds")
     return seeds
 
 
@@ -197,34 +229,41 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     demo = commands.add_parser("demo", help="headless demo: drive the robot twin along a path and print what it reports")
-    demo.add_argument("--seconds", type=float, default=5.0, help="simulated time [s] (default 5)")
+    demo.add_argument("--seconds", type=_number("--seconds", float, 0.0, 3600.0, unit="s", low_open=True), default=5.0,
+                      help="simulated time [s], at most 3600 (default 5)")  # fmt: skip
     demo.set_defaults(handler=_demo)
 
     trial = commands.add_parser("trial", help="run one scripted benchmark trial headless and store it")
     trial.add_argument("--benchmark", type=int, required=True, help="a benchmark (task) of the SCT set: dlr has 1 and 2")
     trial.add_argument("--assist", choices=("on", "off"), required=True)
     trial.add_argument("--trainee", required=True, help="trainee preset (novice, intermediate, expert)")
-    trial.add_argument("--seed", type=int, required=True)
+    trial.add_argument("--seed", type=_number("--seed", int, 0, SEED_MAX), required=True, help=f"0 to {SEED_MAX}")
     _scene_options(trial)
     trial.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
-    trial.add_argument("--time-limit", type=float, default=None, help="[s] (default 180 per ring the task moves)")
+    _time_limit(trial, "default 180 per ring the task moves")
     trial.add_argument("--json", action="store_true", help="print the result as one JSON object")
     trial.set_defaults(handler=_trial)
 
     study = commands.add_parser("study", help="run a study protocol with synthetic subjects in parallel and store every trial")
     study.add_argument("--protocol", required=True, help="study protocol (paper: paper 001's pilot study)")
-    study.add_argument("--subjects", type=int, default=6, help="synthetic subjects, an even number (default 6)")
-    study.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    study.add_argument(
+        "--subjects", type=_number("--subjects", int, 2, 1000), default=6, help="synthetic subjects, an even number, 2 to 1000 (default 6)"
+    )
+    study.add_argument("--seed", type=_number("--seed", int, 0, SEED_MAX), default=0, help=f"study seed, 0 to {SEED_MAX} (default 0)")
     study.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
-    study.add_argument("--workers", type=int, default=None, help="worker processes (default: the number of cores)")
-    study.add_argument("--time-limit", type=float, default=None, help="per trial [s] (default 180 per ring the task moves)")
+    study.add_argument(
+        "--workers", type=_number("--workers", int, 1, WORKERS_MAX), default=None, help="worker processes (default: the number of cores)"
+    )
+    _time_limit(study, "per trial; default 180 per ring the task moves")
     _scene_options(study)
     study.set_defaults(handler=_study)
 
     report = commands.add_parser("report", help="figures, CSV tables and t-tests of a study (trial store or human logs)")
     report.add_argument("source", help="a trial store folder, or a folder of the original study's logs")
     report.add_argument("--out", required=True, help="output folder (report.html, figures, trials.csv, ttests.csv)")
-    report.add_argument("--session", type=int, default=None, help="store session to report (default: the latest study)")
+    report.add_argument(
+        "--session", type=_number("--session", int, 1, 2**63 - 1), default=None, help="store session to report (default: the latest study)"
+    )
     report.set_defaults(handler=_report)
 
     serve = commands.add_parser("serve", help="the browser training station: run trials in real time, drive, watch, rate, replay")
@@ -243,7 +282,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("name", choices=sorted(BENCHMARKS), help="what to benchmark")
     bench.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     bench.add_argument("--seeds", type=_seed_range, default=None, help="trials: seeds FIRST-LAST (default 0-19)")
-    bench.add_argument("--workers", type=int, default=None, help="trials, workspace: worker processes (default: the number of cores)")
+    bench.add_argument(
+        "--workers",
+        type=_number("--workers", int, 1, WORKERS_MAX),
+        default=None,
+        help="trials, workspace: worker processes (default: the number of cores)",
+    )
     bench.add_argument("--logs", type=Path, default=None, help="trials, workspace: the human logs, for the TCP volume people used")
     bench.add_argument("--scene", default=None, help="rdt, trial, trials: a shipped scene's name or a scene file's path (default dlr)")
     bench.add_argument("--sct", default=None, help="trial, trials: an SCT set's name or folder (default: the scene's)")
@@ -269,19 +313,35 @@ def _check_scene(args: argparse.Namespace) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run a command; its exit code. After a stop signal the process ends here (:func:`_end_stopped`)."""
+    try:
+        args = build_parser().parse_args(argv)  # an option out of its range raises ParameterError through argparse
+    except TwinscopeError as exc:
+        print(f"twinscope: error: {exc}", file=sys.stderr)
+        return 2
     handler: Callable[[argparse.Namespace], int] = args.handler
     if args.command in STOPPABLE:
         stops.install()
     try:
         _check_scene(args)
-        return handler(args)
+        code = handler(args)
     except TwinscopeError as exc:
         print(f"twinscope: error: {exc}", file=sys.stderr)
         return 2
-    except stops.Stopped as stopped:  # before the command's work began: nothing was stored
-        print(f"twinscope {args.command}: stopped ({stopped.stop.name}) while starting; nothing stored", file=sys.stderr)
-        return stopped.stop.exit_code
+    except stops.Stopped as stopped:  # before the command's work began
+        print(f"twinscope {args.command}: stopped ({stopped.stop.name}) while starting; no trial stored", file=sys.stderr)
+        _end_stopped(stopped.stop.exit_code)
+    if stops.received() is not None:
+        _end_stopped(code)
+    return code
+
+
+def _end_stopped(code: int) -> NoReturn:
+    """End a stopped command now: what it wrote is flushed and its store closed; the interpreter's own teardown of the
+    numeric libraries (Pinocchio, numba, PyBullet, viser) takes one to three seconds, more than a stop may."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -260,7 +260,7 @@ def test_one_trial_at_a_time_is_stored_with_the_summary_twinscope_trial_gives(st
     assert summary == headless
 
 
-def test_an_aborted_trial_and_a_shutdown_are_stored_incomplete_with_the_reason(tmp_path: Path) -> None:
+def test_an_aborted_trial_and_a_shutdown_are_stored_as_aborted_with_the_reason_and_their_series(tmp_path: Path) -> None:
     events: list = []
     with Station(tmp_path / "store") as station:
         station.listen(lambda kind, payload: events.append((kind, payload)))
@@ -273,11 +273,15 @@ def test_an_aborted_trial_and_a_shutdown_are_stored_incomplete_with_the_reason(t
         station.start(StationSettings(seed=1, time_limit_s=60.0))
         _, started = _wait_for(events, ("started",))
         time.sleep(0.3)
+    assert aborted["status"] == "complete" and aborted["summary"]["outcome"] == "aborted"
     with TrialStore.open(tmp_path / "store") as store:
-        first = store.trial(aborted["trial_id"])
-        second = store.trial(started["trial_id"])
-    assert first.status == "incomplete" and "the operator's browser disconnected" in (first.status_note or "")
-    assert second.status == "incomplete" and "shut down" in (second.status_note or "")
+        first, second = store.trial(aborted["trial_id"]), store.trial(started["trial_id"])
+        series = {record.trial_id: store.series(record.trial_id)["t"] for record in (first, second)}
+    for record, reason in ((first, "the operator's browser disconnected"), (second, "the station was shut down")):
+        assert (record.status, record.outcome) == ("complete", "aborted")
+        assert record.summary is not None and record.summary["abort_reason"] == reason
+        t = series[record.trial_id]
+        assert len(t) > 10 and t[-1] == pytest.approx(record.summary["duration_s"], abs=0.005)  # its series up to the abort
 
 
 def test_a_persons_workload_rating_is_saved_with_the_trial(tmp_path: Path) -> None:

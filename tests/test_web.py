@@ -151,13 +151,13 @@ def test_the_station_in_a_real_browser(server: tuple, tmp_path: Path) -> None:
         page.get_by_text("finished · trial").first.wait_for(timeout=30_000)
 
     process.send_signal(signal.SIGTERM)
-    assert process.wait(timeout=60) == 0
+    assert process.wait(timeout=60) == 143
     with TrialStore.open(store) as opened:
         records = opened.trials(status=None)
     assert len(records) == 2, records
     aborted, placed = records
-    assert aborted.status == "incomplete" and aborted.trainee == "Dana"
-    assert "the operator's browser disconnected" in (aborted.status_note or "")
+    assert (aborted.status, aborted.outcome, aborted.trainee) == ("complete", "aborted", "Dana")
+    assert aborted.summary is not None and aborted.summary["abort_reason"] == "the operator's browser disconnected"
     assert placed.status == "complete" and placed.outcome == "placed" and placed.seed == SEED
     assert (placed.benchmark, placed.assist, placed.trainee, placed.subject_name) == (2, True, "intermediate", "intermediate")
 
@@ -358,8 +358,8 @@ def test_a_browser_leaving_mid_trial_aborts_only_a_persons_own_trial(tmp_path: P
             assert station.phase == "running"
             ui._on_disconnect(SimpleNamespace(client_id=5))  # the person
             aborted = wait_for("aborted")
-            assert aborted["reason"] == "the operator's browser disconnected" and aborted["status"] == "incomplete"
-            assert "It is stored as incomplete" in ui.results_md.content
+            assert aborted["reason"] == "the operator's browser disconnected" and aborted["status"] == "complete"
+            assert "the operator's browser disconnected" in ui.results_md.content
             events.clear()
             station.start(StationSettings(benchmark=1, trainee="expert", time_limit_s=1.0), client=6)
             wait_for("started")
@@ -371,7 +371,8 @@ def test_a_browser_leaving_mid_trial_aborts_only_a_persons_own_trial(tmp_path: P
             server.stop()
     with TrialStore.open(store) as opened:
         person, scripted = opened.trials(status=None)
-    assert person.status == "incomplete" and "the operator's browser disconnected" in (person.status_note or "")
+    assert (person.status, person.outcome) == ("complete", "aborted")
+    assert person.summary is not None and person.summary["abort_reason"] == "the operator's browser disconnected"
     assert scripted.status == "complete" and scripted.outcome == "timeout"
 
 

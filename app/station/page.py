@@ -31,8 +31,8 @@ from __future__ import annotations
 
 import contextlib
 import html
+import io
 import math
-import signal
 import socket
 import sys
 import threading
@@ -48,6 +48,7 @@ import pinocchio as pin
 import trimesh
 import viser
 
+from twinscope.app import stops
 from twinscope.app.analysis.report import build_report
 from twinscope.app.operator.trainee import trainee_presets
 from twinscope.app.station.runner import (
@@ -1346,7 +1347,8 @@ def start_viser(host: str, port: int) -> viser.ViserServer:
 
 
 def stop_viser(server: viser.ViserServer) -> None:
-    with contextlib.redirect_stdout(sys.stderr):
+    """Stop the server; its "Server stopped" is dropped (a stopped command says one line of its own)."""
+    with contextlib.redirect_stdout(io.StringIO()):
         server.stop()
 
 
@@ -1378,7 +1380,9 @@ def serve(
     scene: str = "dlr",
     sct: str | None = None,
 ) -> int:
-    """Run the station until Ctrl-C or SIGTERM; a trial still running then is stored as aborted.
+    """Run the station until SIGINT (Ctrl-C) or SIGTERM; a trial still running then is stored as aborted.
+
+    Returns the exit code: 130 / 143 after the signal (:mod:`twinscope.app.stops`), after one line saying what was stored.
 
     `scene` (a shipped name or a path) and `sct` (an SCT set's name or folder; None: the scene's) are
     what the station shows first; the panel offers them and the shipped scenes.
@@ -1393,10 +1397,12 @@ def serve(
             "and drive trials (there is no login)",
             file=sys.stderr,
         )
+    stops.install()
     station = Station(store, realtime=realtime, settings=first)
     station.open()
     server = None
     ui = None
+    running = None  # the trial running when the station stopped
     try:
         server = start_viser(host, port)
         bound = server.get_port()
@@ -1410,14 +1416,22 @@ def serve(
             f"simulation: {station.scheduling}); Ctrl-C to stop",
             flush=True,
         )
-        signal.signal(signal.SIGTERM, lambda *_: ui.stop() if ui is not None else None)
-        with contextlib.suppress(KeyboardInterrupt):
+        with stops.polled(ui.stop):  # SIGINT, SIGTERM: the UI loop ends, then the station (a running trial stored as aborted)
             ui.run()
+        snapshot = station.snapshot()
+        running = snapshot.trial_id if snapshot is not None and snapshot.phase == "running" else None
     finally:
-        if ui is not None:
-            ui.stop()
-        station.close()
-        if server is not None:
-            stop_viser(server)
-    print("twinscope serve: stopped", flush=True)
-    return 0
+        with stops.polled():  # a second signal does not cut the shutdown short
+            if ui is not None:
+                ui.stop()
+            station.close()
+            if server is not None:
+                stop_viser(server)
+    stop = stops.received()
+    stored = "no trial was running"
+    if running is not None:
+        with TrialStore.open(store) as opened:
+            record = opened.trial(running)
+        stored = f"trial {running} stored as {record.outcome or record.status}"
+    print(f"twinscope serve: stopped ({stop.name if stop is not None else 'asked to'}); {stored}", flush=True)
+    return stop.exit_code if stop is not None else 0

@@ -57,6 +57,7 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
+from twinscope.app import stops
 from twinscope.app.devices.simulated import SimulatedDevice
 from twinscope.app.operator.device import DeviceParameters, DeviceState, VirtualDevice, load_device
 from twinscope.app.operator.hand import HandImpedance
@@ -764,13 +765,10 @@ class _Simulation:
         closed = False  # finish() or abandon() called: each marks the trial itself if it fails
         try:
             self._tick_until_done(loop)
-            closed = True
             if self.abort_reason is not None:
-                handle.abandon(f"aborted: {self.abort_reason}")
-                self.phase = "aborted"
-                self._send("aborted", trial_id=handle.trial_id, reason=self.abort_reason, t=loop.t, client=client, status="incomplete")
-            else:
-                self._finish(loop, handle, settings, client)
+                loop.abort(self.abort_reason)
+            closed = True
+            self._finish(loop, handle, settings, client)
         except BaseException as exc:
             if not closed:
                 with contextlib.suppress(StoreError):  # an unwritable store: the status sent below says so
@@ -854,6 +852,11 @@ class _Simulation:
             summary["workload_synthetic"] = False
         metrics = skill_metrics(summary)
         handle.finish(summary["outcome"], summary, metrics)
+        if summary["outcome"] == "aborted":  # stored whole, with its series up to the abort
+            self.phase = "aborted"
+            reason = summary["abort_reason"]
+            self._send("aborted", trial_id=handle.trial_id, reason=reason, t=loop.t, client=client, status="complete", summary=summary)
+            return
         self.phase = "finished"
         self._send(
             "finished",
@@ -971,6 +974,7 @@ def _sim_main(
 ) -> None:
     """The simulation process: open the store, start a browser session, serve requests until shutdown."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the server, which shuts this down cleanly
+    stops.end_with_parent()  # SIGTERM when the server dies, however it dies
     scheduling = _raise_priority(realtime)
     try:
         store = TrialStore.open(Path(store_dir))

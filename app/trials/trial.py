@@ -45,6 +45,7 @@ from twinscope.app.devices.simulated import SimulatedDevice
 from twinscope.app.operator.device import DeviceState, VirtualDevice, load_device
 from twinscope.app.operator.teleop import Teleoperation, load_teleop
 from twinscope.app.operator.trainee import Observation, ScriptedTrainee, TraineeParameters, trainee_presets
+from twinscope.app.trials import TIME_LIMIT_MAX_S
 from twinscope.app.trials.store import SeriesColumn, TrialHandle, TrialStore
 from twinscope.app.trials.workload import workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
@@ -130,8 +131,8 @@ class TrialSpec:
             )
         if self.time_limit_s is None:
             object.__setattr__(self, "time_limit_s", TIME_LIMIT_PER_STEP_S * len(load_scene(self.scene).roles.steps))
-        elif not (math.isfinite(self.time_limit_s) and 0.0 < self.time_limit_s <= 3600.0):
-            raise TrialSpecError(f"time limit must be in (0, 3600] s, got {self.time_limit_s!r}")
+        elif not (math.isfinite(self.time_limit_s) and 0.0 < self.time_limit_s <= TIME_LIMIT_MAX_S):
+            raise TrialSpecError(f"time limit must be in (0, {TIME_LIMIT_MAX_S:g}] s, got {self.time_limit_s!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise TrialSpecError(f"seed must be a non-negative integer, got {self.seed!r}")
 
