@@ -35,7 +35,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-__all__ = ["SIGNALS", "Stop", "Stopped", "blocked", "end_with_parent", "install", "polled", "reason", "received"]
+__all__ = ["SIGNALS", "Stop", "Stopped", "blocked", "end_with_parent", "exit_code", "install", "polled", "reason", "received"]
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -91,6 +91,11 @@ def install() -> None:
 def received() -> Stop | None:
     """The first stop signal that came (None: none yet)."""
     return _received
+
+
+def exit_code() -> int:
+    """The exit code of a command the stop signal ended (130, 143); 0 before one came."""
+    return 0 if _received is None else _received.exit_code
 
 
 def reason() -> str | None:

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -50,6 +51,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.spatial.transform import Rotation, Slerp
 
+from twinscope.app import stops
 from twinscope.app.analysis.dlr_logs import LogFormatError, LoggedTrial, find_trial_folders, read_trial
 from twinscope.app.analysis.paper_metrics import SKILLS, skill_of_state
 from twinscope.app.analysis.physical_events import EventsError, TrialEvents, trial_events
@@ -63,7 +65,7 @@ from twinscope.app.analysis.session_estimate import (
     session_path,
 )
 from twinscope.app.trials.store import TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, begin_stored_trial, skill_metrics
+from twinscope.app.trials.trial import SERIES_COLUMNS, StopCheck, TrialLoop, TrialSpec, begin_stored_trial, skill_metrics
 from twinscope.fixtures import PathParams, PathTracker, path_force
 from twinscope.scope.parametrize import FixtureFactory, fixture_curve
 from twinscope.scope.sct import Benchmark, FixtureSpec, load_benchmark
@@ -396,11 +398,13 @@ class _MemoryRecorder:
         self.events.append((t_s, kind, dict(data or {})))
 
 
-def _run(loop: TrialLoop, recorder: Any, end_ticks: int) -> dict[str, Any]:
-    """Run the loop over the whole log: past a 'placed' outcome too (the log goes on after it)."""
+def _run(loop: TrialLoop, recorder: Any, end_ticks: int, stop: StopCheck | None = None) -> dict[str, Any]:
+    """Run the loop over the whole log: past a 'placed' outcome too (the log goes on after it); aborted when `stop` gives a reason."""
     wall = time.perf_counter()
-    summary = loop.run(recorder)
-    while loop.outcome != "invalid" and loop.ticks < end_ticks:
+    summary = loop.run(recorder, stop=stop)
+    while loop.outcome not in ("invalid", "aborted") and loop.ticks < end_ticks:
+        if stop is not None and stop() is not None:
+            break  # a placed trial whose log went on: it stays placed, its series up to the stop
         loop.tick()
     if loop.ticks > summary["ticks"]:
         summary = loop.summary()
@@ -612,11 +616,13 @@ def replay_trial(
     model_pin_xy: tuple[float, float] | None = None,
     session_curves: dict[str, np.ndarray] | None = None,
     session_axes: dict[str, tuple[np.ndarray | None, np.ndarray | None]] | None = None,
+    stop: StopCheck | None = None,
 ) -> dict[str, Any]:
     """Replay one logged trial folder; the comparison (a JSON-ready dict). Stores it when a store is given.
 
     session_id and subjects (participant -> subject id) let several replays share one store session;
     session, fallback_pin_xy, model_pin_xy, session_curves and session_axes are :func:`prepare`'s.
+    `stop` (:func:`twinscope.app.stops.reason`) is asked between ticks: a reason ends the replay aborted, stored so.
     """
     prepared = prepare(
         Path(folder),
@@ -631,7 +637,7 @@ def replay_trial(
     end_ticks = prepared.command.t.size - 1
     if store is None:
         recorder: Any = _MemoryRecorder()
-        summary = _run(loop, recorder, end_ticks)
+        summary = _run(loop, recorder, end_ticks, stop)
         return compare(prepared, summary, recorder.series)
     if session_id is None:
         session_id = store.create_session(f"twinscope replay {trial.folder.name}", "human_log")
@@ -640,10 +646,13 @@ def replay_trial(
         subjects[trial.participant] = store.add_subject(
             session_id, trial.participant, trial.group, {"log_root": str(trial.folder.parent.parent)}
         )
-    with begin_stored_trial(
-        store, session_id, subjects[trial.participant], loop.spec, trial_index=trial.trial_index, synthetic=False
-    ) as handle:
-        summary = _run(loop, handle, end_ticks)
+    with (
+        stops.polled(),
+        begin_stored_trial(
+            store, session_id, subjects[trial.participant], loop.spec, trial_index=trial.trial_index, synthetic=False
+        ) as handle,
+    ):
+        summary = _run(loop, handle, end_ticks, stop)
         comparison = compare(prepared, summary, handle.series)
         metrics = skill_metrics(summary)
         metrics.update({f"replay.{key}": value for key, value in comparison["tracking"].items()})
@@ -707,6 +716,7 @@ def compare(prepared: Prepared, summary: dict[str, Any], series: Any) -> dict[st
         "assist": trial.assist,
         "trial_index": trial.trial_index,
         "duration_s": motion.duration_s,
+        "replayed_s": summary["duration_s"],  # the log's duration, or less when the replay was stopped
         "ring_start": {"position": loop.ring_starts[loop.ring][:3, 3].tolist()},  # in the twin: estimate.ring_xy moved by shift_xy
         "z_offset_mm": estimate.height.grasp_shift * 1e3,
         "estimate": {**estimate.as_dict(), "session_path": None if prepared.path is None else prepared.path.as_dict()},
@@ -801,6 +811,7 @@ def replay_all(
     store: TrialStore | None = None,
     progress: Callable[[str], None] | None = None,
     leave_one_participant_out: bool = False,
+    stop: StopCheck | None = None,
 ) -> dict[str, Any]:
     """Replay every trial folder under root, each with its session's estimates; skipped ones are listed with the reason.
 
@@ -841,6 +852,8 @@ def replay_all(
     session_id = None
     subjects: dict[str, int] = {}
     for trial in trials:
+        if stop is not None and stop() is not None:
+            break
         folder, fold = trial.folder, folds[trial.participant]
         problems = replay_problems(trial)
         if problems:
@@ -868,12 +881,15 @@ def replay_all(
                 model_pin_xy=fold.model_pin_xy,
                 session_curves=curves[(folder.parent, trial.participant)],
                 session_axes=axes[(folder.parent, trial.participant)],
+                stop=stop,
             )
         except UnreplayableTrialError as exc:
             skip(folder.name, exc.reason)
             continue
         result.pop("summary", None)
         per_trial.append(result)
+        if stop is not None and stop() is not None:
+            break
         if progress:
             progress(table_row(result))
             for flag in result["estimate"]["flags"]:
@@ -980,6 +996,24 @@ def _print_one(result: dict[str, Any]) -> None:
         print(f"  flag    {flag}")
 
 
+def _said_stopped(results: Sequence[dict[str, Any]], stored: bool) -> bool:
+    """After a stop signal: one line on what was stored (the last result is the trial the stop ended), True."""
+    stop = stops.received()
+    if stop is None:
+        return False
+    if not results:
+        said = "no replay stored" if stored else "nothing replayed"
+    else:
+        last = results[-1]
+        where = f" (trial {last['trial_id']})" if stored else ""
+        said = (
+            f"{last['trial']}{where} {'stored as' if stored else 'ended'} {last['outcome']} at {last['replayed_s']:.1f} s; "
+            f"{len(results) - 1} replays before it"
+        )
+    print(f"twinscope replay: stopped ({stop.name}); {said}", file=sys.stderr)
+    return True
+
+
 def run_command(args: Any) -> int:
     """`twinscope replay`: one logged trial, or with --all every trial under a folder."""
     import json
@@ -995,8 +1029,10 @@ def run_command(args: Any) -> int:
                 print(TABLE_HEADER)
             result = replay_all(
                 Path(args.log), scene=args.scene, store=store, progress=None if args.json else print,
-                leave_one_participant_out=args.leave_one_participant_out,
+                leave_one_participant_out=args.leave_one_participant_out, stop=stops.reason,
             )  # fmt: skip
+            if _said_stopped(result["per_trial"], store is not None):
+                return stops.exit_code()
             if args.json:
                 print(json.dumps(plain(result)))
             else:
@@ -1017,7 +1053,9 @@ def run_command(args: Any) -> int:
                     print(f"  {participant} ({figures['trials']} trials; scene {figures['scene']['source']}): {shown}")
                 print(f"replayed {result['trials']}, skipped {len(result['skipped_trials'])}")
             return 0
-        result = replay_trial(Path(args.log), scene=args.scene, store=store)
+        result = replay_trial(Path(args.log), scene=args.scene, store=store, stop=stops.reason)
+        if _said_stopped([result], store is not None):
+            return stops.exit_code()
         if args.json:
             print(json.dumps(plain(result)))
         else:
