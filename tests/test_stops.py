@@ -1,0 +1,284 @@
+"""Clean stops (issue 21): SIGINT and SIGTERM to `trial`, `study`, `serve` and `replay`, each a real
+process, sent while it really works (a trial running in its store, the station's address printed).
+It ends within 2 s with one line and exit code 130 / 143, no traceback, no process of it left; the
+store opens and holds the running trial stored as aborted, with its series; the next run works.
+And every numeric option out of its range is one line and exit code 2 before anything runs.
+"""
+
+from __future__ import annotations
+
+import re
+import signal
+import sqlite3
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from tests.test_project import _twinscope
+from twinscope.app.station.headless import CHROMIUM
+from twinscope.app.trials.store import DATABASE_NAME, TrialStore
+
+STOP_WITHIN_S = 2.0  # the issue's bound, from the signal to the process's end
+EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal's number, as a shell reports it
+
+
+class _Command:
+    """A twinscope command as a process; its output lines (stdout and stderr) with the time each was read."""
+
+    def __init__(self, *args: str) -> None:
+        self.process = subprocess.Popen([*_twinscope(), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: list[tuple[float, str]] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.process.stdout is not None
+        for line in self.process.stdout:
+            self.lines.append((time.monotonic(), line.rstrip("\n")))
+
+    def output(self) -> str:
+        return "\n".join(line for _, line in self.lines)
+
+    def wait_for(self, ready: Callable[[], bool], what: str, timeout_s: float = 180.0) -> None:
+        """Until ready() is true; fails naming `what` if the process ends or the time runs out."""
+        deadline = time.monotonic() + timeout_s
+        while not ready():
+            assert self.process.poll() is None, f"ended (exit code {self.process.returncode}) before {what}:\n{self.output()}"
+            assert time.monotonic() < deadline, f"no {what} within {timeout_s} s:\n{self.output()}"
+            time.sleep(0.05)
+
+    def stop(self, signum: signal.Signals) -> tuple[float, list[str], set[int]]:
+        """Send `signum`; (seconds until the process ended, the lines after the signal, its descendants at the signal)."""
+        time.sleep(0.3)  # what it printed before is read before the signal
+        family = _descendants(self.process.pid)
+        sent = time.monotonic()
+        self.process.send_signal(signum)
+        try:
+            self.process.wait(timeout=60.0)  # generous, to report the figure rather than hang
+        finally:
+            if self.process.poll() is None:
+                self.process.kill()
+        took = time.monotonic() - sent
+        self._reader.join(timeout=10.0)
+        return took, [line for t, line in self.lines if t >= sent], family
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every process below `pid` (children, their children, ...), from /proc."""
+    parents: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    found: set[int] = set()
+    frontier = {pid}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def _alive(pid: int) -> bool:
+    """The process exists and is not a zombie (an ended process its new parent has not reaped yet)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _running_trials(store: Path) -> int:
+    """Trials with status running in the store, read without writing (the command holds it)."""
+    database = store / DATABASE_NAME
+    if not database.exists():
+        return 0
+    try:
+        with sqlite3.connect(f"file:{database}?mode=ro", uri=True, timeout=1.0) as db:
+            return int(db.execute("SELECT count(*) FROM trials WHERE status = 'running'").fetchone()[0])
+    except sqlite3.Error:
+        return 0
+
+
+def _stopped_cleanly(command: _Command, signum: signal.Signals, line: str) -> str:
+    """Stop the command: within 2 s, its exit code, one line matching `line`, no traceback, nothing of it left; the line."""
+    took, after, family = command.stop(signum)
+    assert command.process.returncode == EXIT_CODES[signum], command.output()
+    assert took < STOP_WITHIN_S, f"{signum.name}: ended {took:.2f} s after the signal"
+    assert "Traceback" not in command.output(), command.output()
+    assert len(after) == 1 and re.fullmatch(line, after[0]), after
+    settle = time.monotonic() + 1.0  # a child may need a moment to be seen gone once its parent has ended
+    while any(_alive(pid) for pid in family) and time.monotonic() < settle:
+        time.sleep(0.02)
+    assert not [pid for pid in family if _alive(pid)], f"left running: {[pid for pid in family if _alive(pid)]}"
+    return after[0]
+
+
+def _stored_aborted(store: Path, signum: signal.Signals, count: int) -> list[int]:
+    """The store opens; its last `count` trials are complete, aborted by the signal, with their series; their ids."""
+    with TrialStore.open(store) as opened:
+        records = opened.trials(status=None)[-count:]
+        for record in records:
+            assert (record.status, record.outcome) == ("complete", "aborted"), record
+            assert record.summary is not None and record.summary["abort_reason"] == f"stopped by {signum.name}"
+            t = opened.series(record.trial_id)["t"]
+            assert len(t) > 0 and t[-1] <= record.summary["duration_s"] + 1e-9
+    return [record.trial_id for record in records]
+
+
+def _trial_args(store: Path, time_limit: str) -> list[str]:
+    return ["trial", "--benchmark", "2", "--assist", "on", "--trainee", "novice", "--seed", "3", "--store", str(store),
+            "--time-limit", time_limit]  # fmt: skip
+
+
+def test_trial_stops_on_sigint_and_sigterm_stored_as_aborted_and_runs_again(tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        command = _Command(*_trial_args(store, "60"))
+        command.wait_for(lambda: _running_trials(store) == 1, "a running trial")
+        time.sleep(1.0)  # into the trial's ticks
+        line = _stopped_cleanly(command, signum, rf"twinscope trial: stopped \({signum.name}\); trial \d+ stored as aborted at [\d.]+ s")
+        (trial_id,) = _stored_aborted(store, signum, 1)
+        assert f"trial {trial_id} stored as aborted" in line
+    done = subprocess.run([*_twinscope(), *_trial_args(store, "0.3")], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("trial 3: timeout after 0.3 s")
+
+
+def test_study_stops_on_sigint_and_sigterm_running_trials_aborted_queued_ones_not_started(tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    study = ["study", "--protocol", "paper", "--subjects", "2", "--workers", "2", "--store", str(store)]
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        command = _Command(*study, "--time-limit", "60")
+        command.wait_for(lambda: _running_trials(store) == 2, "two running trials")
+        time.sleep(1.0)
+        line = _stopped_cleanly(
+            command,
+            signum,
+            rf"twinscope study: stopped \({signum.name}\); session \d+ in .*: 2 running trials stored as aborted, "
+            r"0 stored before, 18 not started",
+        )
+        _stored_aborted(store, signum, 2)
+        with TrialStore.open(store) as opened:
+            session = int(line.split("session ")[1].split()[0])
+            assert len(opened.trials(session_id=session, status=None)) == 2  # the 18 queued trials were not begun
+    done = subprocess.run([*_twinscope(), *study, "--time-limit", "0.1"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "20 trials of 2 subjects (20 timeout)" in done.stdout
+
+
+def test_serve_stops_on_sigint_with_a_running_trial_stored_as_aborted_and_on_sigterm(tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        command = _Command("serve", "--port", "0", "--store", str(store))
+        command.wait_for(lambda: "twinscope serve: open http" in command.output(), "the station's address")  # noqa: B023
+        url = re.search(r"open (http://\S+)", command.output())
+        assert url is not None
+        with_trial = signum == signal.SIGINT and CHROMIUM.is_file()
+        if with_trial:
+            pytest.importorskip("playwright.sync_api")
+            from twinscope.app.station.headless import chromium_page, wait_for_station
+
+            with chromium_page(url.group(1), viewport={"width": 800, "height": 600}, timeout_s=120.0) as page:
+                wait_for_station(page)
+                page.get_by_role("button", name="Start").click()
+                command.wait_for(lambda: _running_trials(store) == 1, "a running station trial")
+                time.sleep(1.0)
+                stored = r"trial \d+ stored as aborted"
+                line = _stopped_cleanly(command, signum, rf"twinscope serve: stopped \({signum.name}\); {stored}")
+            with TrialStore.open(store) as opened:
+                (record,) = opened.trials(status=None)
+                assert (record.status, record.outcome) == ("complete", "aborted") and f"trial {record.trial_id} " in line
+                assert record.summary is not None and record.summary["abort_reason"] == "the station was shut down"
+                assert len(opened.series(record.trial_id)["t"]) > 0
+        else:
+            _stopped_cleanly(command, signum, rf"twinscope serve: stopped \({signum.name}\); no trial was running")
+    with TrialStore.open(store) as opened:
+        assert len(opened.sessions()) == 2  # the second run opened the store the first left
+
+
+def test_replay_and_replay_all_stop_on_sigint_and_sigterm_stored_as_aborted(tmp_path: Path, dlr_dataset: Path) -> None:
+    store = tmp_path / "store"
+    cases = (
+        (signal.SIGINT, [str(dlr_dataset / "VP9" / "VP9_with_1")]),
+        (signal.SIGTERM, [str(dlr_dataset / "VP9"), "--all"]),
+    )
+    for signum, what in cases:
+        command = _Command("replay", *what, "--store", str(store))
+        command.wait_for(lambda: _running_trials(store) == 1, "a replay running")
+        time.sleep(1.0)
+        line = _stopped_cleanly(
+            command,
+            signum,
+            rf"twinscope replay: stopped \({signum.name}\); VP9\S+ \(trial \d+\) stored as aborted at [\d.]+ s; 0 replays before it",
+        )
+        (trial_id,) = _stored_aborted(store, signum, 1)
+        assert f"(trial {trial_id})" in line
+    with TrialStore.open(store) as opened:
+        assert len(opened.trials(status=None)) == 2  # --all began no replay after the stopped one
+
+
+def test_study_workers_end_with_their_parent_killed_and_store_their_trials_as_aborted(tmp_path: Path) -> None:
+    """SIGKILL to the study: the kernel sends its workers SIGTERM (PR_SET_PDEATHSIG); each stores its trial and ends."""
+    store = tmp_path / "store"
+    command = _Command("study", "--protocol", "paper", "--subjects", "2", "--workers", "2", "--store", str(store), "--time-limit", "60")
+    command.wait_for(lambda: _running_trials(store) == 2, "two running trials")
+    time.sleep(1.0)
+    workers = _descendants(command.process.pid)
+    killed = time.monotonic()
+    command.process.kill()
+    command.process.wait(timeout=60.0)
+    while any(_alive(pid) for pid in workers) and time.monotonic() < killed + 30.0:
+        time.sleep(0.02)
+    assert not [pid for pid in workers if _alive(pid)]
+    assert time.monotonic() - killed < STOP_WITHIN_S
+    _stored_aborted(store, signal.SIGTERM, 2)
+
+
+# --- range checks ------------------------------------------------------------------------------
+
+_SCRIPTED = ["--benchmark", "1", "--assist", "on", "--trainee", "novice"]
+BAD_OPTIONS = {
+    "demo --seconds 0": (["demo", "--seconds", "0"], "--seconds must be a number in (0, 3600] s, got '0'"),
+    "demo --seconds nan": (["demo", "--seconds", "nan"], "--seconds must be a number in (0, 3600] s, got 'nan'"),
+    "trial --seed -1": (["trial", *_SCRIPTED, "--seed", "-1"], "--seed must be an integer in [0, 4294967295], got '-1'"),
+    "trial --seed 1.5": (["trial", *_SCRIPTED, "--seed", "1.5"], "--seed must be an integer in [0, 4294967295], got '1.5'"),
+    "trial --time-limit 0": (
+        ["trial", *_SCRIPTED, "--seed", "0", "--time-limit", "0"],
+        "--time-limit must be a number in (0, 3600] s, got '0'",
+    ),
+    "trial --time-limit inf": (
+        ["trial", *_SCRIPTED, "--seed", "0", "--time-limit", "inf"],
+        "--time-limit must be a number in (0, 3600] s, got 'inf'",
+    ),
+    "study --workers 0": (["study", "--protocol", "paper", "--workers", "0"], "--workers must be an integer in [1, 256], got '0'"),
+    "study --subjects 0": (["study", "--protocol", "paper", "--subjects", "0"], "--subjects must be an integer in [2, 1000], got '0'"),
+    "study --seed -3": (["study", "--protocol", "paper", "--seed", "-3"], "--seed must be an integer in [0, 4294967295], got '-3'"),
+    "study --time-limit 4000": (
+        ["study", "--protocol", "paper", "--time-limit", "4000"],
+        "--time-limit must be a number in (0, 3600] s, got '4000'",
+    ),
+    "report --session 0": (
+        ["report", "store", "--out", "out", "--session", "0"],
+        "--session must be an integer in [1, 9223372036854775807], got '0'",
+    ),
+    "bench --workers -1": (["bench", "trials", "--workers", "-1"], "--workers must be an integer in [1, 256], got '-1'"),
+    "bench --seeds 5-2": (
+        ["bench", "trials", "--seeds", "5-2"],
+        "--seeds must be FIRST-LAST with 0 <= FIRST <= LAST <= 4294967295, e.g. 0-19, got '5-2'",
+    ),
+}  # serve --port: tests/test_station.py
+
+
+@pytest.mark.parametrize("case", BAD_OPTIONS)
+def test_a_numeric_option_out_of_its_range_is_one_line_and_exit_code_2(tmp_path: Path, case: str) -> None:
+    args, message = BAD_OPTIONS[case]
+    done = subprocess.run([*_twinscope(), *args], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert done.stdout == "" and done.stderr.splitlines() == [f"twinscope: error: {message}"], done.stderr
+    assert list(tmp_path.iterdir()) == []  # refused before anything runs: no store, no report
