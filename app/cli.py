@@ -6,12 +6,16 @@ import argparse
 import importlib
 import inspect
 import json
+import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
-from twinscope.twin.errors import TwinscopeError
+from twinscope.app import stops
+from twinscope.app.trials import TIME_LIMIT_MAX_S
+from twinscope.twin.errors import ParameterError, TwinscopeError
 
 if TYPE_CHECKING:
     from twinscope.app.devices.choice import DeviceChoice
@@ -31,6 +35,10 @@ BENCHMARKS = {
     "soak": "twinscope.app.bench.soak",
 }
 
+# Commands that end on SIGINT / SIGTERM within 2 s with one line, the running trial stored as aborted,
+# exit code 130 / 143 (twinscope.app.stops).
+STOPPABLE = frozenset({"trial", "study", "serve", "replay", "device-sim"})
+
 
 def _scene_options(parser: argparse.ArgumentParser) -> None:
     """--scene and --sct: a shipped name or a path, as everywhere a scene or an SCT set is used."""
@@ -38,14 +46,43 @@ def _scene_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sct", default=None, help="an SCT set's name or folder (default: the one the scene names in [scene] sct)")
 
 
+def _number(option: str, kind: type[int] | type[float], low: float, high: float, *, unit: str = "", low_open: bool = False) -> Any:
+    """An argparse type: `kind` from the text, within [low, high] ((low, high] with `low_open`), else a
+    ParameterError naming the option, the value and the range (one line, exit 2: :func:`main`)."""
+    low_shown, high_shown = (f"{int(low)}", f"{int(high)}") if kind is int else (f"{low:g}", f"{high:g}")
+    shown = f"{'(' if low_open else '['}{low_shown}, {high_shown}]" + (f" {unit}" if unit else "")
+    what = "an integer" if kind is int else "a number"
+
+    def parse(text: str) -> int | float:
+        try:
+            value = kind(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and low <= value <= high) or (low_open and value == low):
+            raise ParameterError(f"must be {what} in {shown}, got {text!r}", field=option)
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
+
+
+SEED_MAX = 2**32 - 1  # seeds are 32-bit, as a study's trial seeds (trial_seed)
+WORKERS_MAX = 256
+
+
+def _time_limit(parser: argparse.ArgumentParser, default_help: str) -> None:
+    check = _number("--time-limit", float, 0.0, TIME_LIMIT_MAX_S, unit="s", low_open=True)
+    parser.add_argument("--time-limit", type=check, default=None, help=f"[s], at most {TIME_LIMIT_MAX_S:g} ({default_help})")
+
+
 def _seed_range(text: str) -> range:
     first, _, last = text.partition("-")
     try:
         seeds = range(int(first), int(last or first) + 1)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds must be FIRST-LAST, e.g. 0-19, got {text!r}") from None
-    if not seeds or seeds.start < 0:
-        raise argparse.ArgumentTypeError(f"seeds must be FIRST-LAST with 0 <= FIRST <= LAST, got {text!r}")
+        seeds = range(0)
+    if not seeds or seeds.start < 0 or seeds.stop - 1 > SEED_MAX:
+        raise ParameterError(f"must be FIRST-LAST with 0 <= FIRST <= LAST <= {SEED_MAX}, e.g. 0-19, got {text!r}", field="--seeds")
     return seeds
 
 
@@ -76,8 +113,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _trial(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
+    from twinscope.app import stops
     from twinscope.app.trials.store import TrialStore
     from twinscope.app.trials.trial import TrialSpec, run_and_store
 
@@ -93,7 +129,15 @@ def _trial(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit,
     )
     with TrialStore.open(Path(args.store)) as store:
-        summary = run_and_store(store, store.create_session("twinscope trial", "simulated"), None, spec)
+        summary = run_and_store(store, store.create_session("twinscope trial", "simulated"), None, spec, stop=stops.reason)
+    stop = stops.received()
+    if stop is not None:
+        print(
+            f"twinscope trial: stopped ({stop.name}); trial {summary['trial_id']} stored as {summary['outcome']} "
+            f"at {summary['duration_s']:.1f} s",
+            file=sys.stderr,
+        )
+        return stop.exit_code
     if args.json:
         print(json.dumps(summary))
     else:
@@ -118,7 +162,10 @@ def _device_options(parser: argparse.ArgumentParser) -> None:
         "--device-listen", default="127.0.0.1:47110", help="network device: UDP HOST:PORT to listen on (default 127.0.0.1:47110)"
     )
     parser.add_argument(
-        "--device-serial", type=int, default=None, help="sigma7: the Force Dimension device's serial number (default: the first)"
+        "--device-serial",
+        type=_number("--device-serial", int, 0, 2**31 - 1),
+        default=None,
+        help="sigma7: the Force Dimension device's serial number (default: the first)",
     )
 
 
@@ -140,22 +187,31 @@ def _live_trial(args: argparse.Namespace) -> int:
         sct=args.sct,
         time_limit_s=args.time_limit,
     )
-    stops = _StopSignals()
     choice = _device_choice(args, args.token)
     with TrialStore.open(Path(args.store)) as store:
-        device = choice.open(load_device(spec.device), connect_timeout_s=args.connect_timeout, stop=lambda: stops.reason is not None)
+        device = choice.open(load_device(spec.device), connect_timeout_s=args.connect_timeout, stop=lambda: stops.received() is not None)
         try:
             scheduling = raise_priority(not args.normal_priority)
             print(f"twinscope trial: {choice.describe(device)} ({scheduling}); preparing the twins", flush=True)
             warm_up()  # no tick of the trial stalls on a kernel compiled or loaded in its first ticks
             print("twinscope trial: ready; the trial starts when the device is there", flush=True)
             session = store.create_session(f"twinscope trial --device {args.device}", "simulated")
-            summary = run_live_trial(store, session, spec, device, stop=lambda: stops.reason)
+            with stops.polled():
+                summary = run_live_trial(store, session, spec, device, stop=stops.reason)
         except TrialStopped as exc:
-            print(f"twinscope trial: {exc}", flush=True)
-            return stops.exit_code
+            stop = stops.received()
+            print(f"twinscope trial: {exc}", file=sys.stderr, flush=True)
+            return stop.exit_code if stop is not None else 1
         finally:
             device.close()
+    stop = stops.received()
+    if stop is not None:
+        print(
+            f"twinscope trial: stopped ({stop.name}); trial {summary['trial_id']} stored as {summary['outcome']} "
+            f"at {summary['duration_s']:.1f} s",
+            file=sys.stderr,
+        )
+        return stop.exit_code
     if args.json:
         print(json.dumps(summary))
     else:
@@ -165,25 +221,7 @@ def _live_trial(args: argparse.Namespace) -> int:
             f"device {summary['device_backend']} ({'synthetic' if summary['synthetic'] else 'a person'}), "
             f"loop period p99 {summary['station']['period_us_p99']:.0f} us"
         )
-    return stops.exit_code if stops.reason is not None else 0
-
-
-class _StopSignals:
-    """SIGINT and SIGTERM as a stop request: the reason, and the exit code 128 + signal."""
-
-    def __init__(self) -> None:
-        import signal
-
-        self.reason: str | None = None
-        self.exit_code = 0
-        for number in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(number, self._on_signal)
-
-    def _on_signal(self, number: int, _frame: Any) -> None:
-        import signal
-
-        self.reason = f"stopped by {signal.Signals(number).name}"
-        self.exit_code = 128 + number
+    return 0
 
 
 def _device_sim(args: argparse.Namespace) -> int:
@@ -214,26 +252,34 @@ def _device_sim(args: argparse.Namespace) -> int:
         estop_at_s=args.estop_at,
     )
     sim = DeviceSim(settings)
-    stops = _StopSignals()
     scheduling = raise_priority(not args.normal_priority)
     print(f"twinscope device-sim: sending to UDP {settings.station[0]}:{settings.station[1]} ({scheduling})", flush=True)
-    report = sim.run(stop=lambda: stops.reason)
+    with stops.polled():
+        report = sim.run(stop=stops.reason)
     write_report(report, args.report)
     print(
         f"twinscope device-sim: stopped ({report.stopped_by}): {report.sent} datagrams sent, {report.replies} replies, "
         f"round trip p50 {report.rtt_ms_p50:.2f} ms p99 {report.rtt_ms_p99:.2f} ms, {report.trials} trial(s)",
         flush=True,
     )
-    return stops.exit_code
+    stop = stops.received()
+    return stop.exit_code if stop is not None else 0
 
 
 def _study(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from twinscope.app.trials.study import plan_study, run_study
 
     plan = plan_study(args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit, scene=args.scene, sct=args.sct)
     result = run_study(plan, Path(args.store), workers=args.workers, progress=sys.stderr)
+    if result.stopped is not None:
+        stored = sum(result.outcomes.values())
+        print(
+            f"twinscope study: stopped ({result.stopped.name}); session {result.session_id} in {args.store}: "
+            f"{result.aborted_by_stop} running trials stored as aborted, {stored - result.aborted_by_stop} stored before, "
+            f"{result.not_started} not started",
+            file=sys.stderr,
+        )
+        return result.stopped.exit_code
     outcomes = ", ".join(f"{count} {outcome}" for outcome, count in sorted(result.outcomes.items())) or "none stored"
     print(
         f"study session {result.session_id} in {args.store}: {result.trials} trials of {len(plan.subjects)} subjects "
@@ -316,17 +362,18 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     demo = commands.add_parser("demo", help="headless demo: drive the robot twin along a path and print what it reports")
-    demo.add_argument("--seconds", type=float, default=5.0, help="simulated time [s] (default 5)")
+    demo.add_argument("--seconds", type=_number("--seconds", float, 0.0, 3600.0, unit="s", low_open=True), default=5.0,
+                      help="simulated time [s], at most 3600 (default 5)")  # fmt: skip
     demo.set_defaults(handler=_demo)
 
     trial = commands.add_parser("trial", help="run one scripted benchmark trial headless and store it")
     trial.add_argument("--benchmark", type=int, required=True, help="a benchmark (task) of the SCT set: dlr has 1 and 2")
     trial.add_argument("--assist", choices=("on", "off"), required=True)
     trial.add_argument("--trainee", required=True, help="trainee preset (novice, intermediate, expert)")
-    trial.add_argument("--seed", type=int, required=True)
+    trial.add_argument("--seed", type=_number("--seed", int, 0, SEED_MAX), required=True, help=f"0 to {SEED_MAX}")
     _scene_options(trial)
     trial.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
-    trial.add_argument("--time-limit", type=float, default=None, help="[s] (default 180 per ring the task moves)")
+    _time_limit(trial, "default 180 per ring the task moves")
     trial.add_argument("--json", action="store_true", help="print the result as one JSON object")
     trial.add_argument(
         "--device",
@@ -337,42 +384,63 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _device_options(trial)
     trial.add_argument("--token", default=None, help="network device: a token every datagram must carry")
-    trial.add_argument("--connect-timeout", type=float, default=30.0, help="network device: wait this long for it [s] (default 30)")
+    trial.add_argument(
+        "--connect-timeout",
+        type=_number("--connect-timeout", float, 0.0, 3600.0, unit="s", low_open=True),
+        default=30.0,
+        help="network device: wait this long for it [s] (default 30)",
+    )
     trial.add_argument("--normal-priority", action="store_true", help="network, sigma7: no real-time scheduling for the loop")
     trial.set_defaults(handler=_trial)
 
+    seconds = _number("--seconds", float, 0.0, 86400.0, unit="s", low_open=True)
+    into = _number("a time into the trial", float, 0.0, 3600.0, unit="s")
     sim = commands.add_parser("device-sim", help="a reference network haptic device: a scripted trainee or a recorded handle, over UDP")
     sim.add_argument("--station", default="127.0.0.1:47110", help="the station's UDP HOST:PORT (default 127.0.0.1:47110)")
     sim.add_argument("--token", default=None, help="the station's access token, if it requires one")
     _scene_options(sim)
     sim.add_argument("--benchmark", type=int, default=2, help="the task the station runs (default 2)")
     sim.add_argument("--trainee", default="intermediate", help="the scripted trainee's preset (default intermediate)")
-    sim.add_argument("--seed", type=int, default=0, help="the trainee's seed (default 0)")
+    sim.add_argument("--seed", type=_number("--seed", int, 0, SEED_MAX), default=0, help=f"the trainee's seed, 0 to {SEED_MAX} (default 0)")
     sim.add_argument("--trajectory", default=None, help="STORE_FOLDER:TRIAL_ID: follow that stored trial's handle instead of a trainee")
-    sim.add_argument("--seconds", type=float, default=None, help="stop after this long [s] (default: when the station goes silent)")
-    sim.add_argument("--trials", type=int, default=None, help="stop after this many trials have ended")
-    sim.add_argument("--connect-timeout", type=float, default=60.0, help="give up without a reply after this long [s] (default 60)")
-    sim.add_argument("--silence-at", type=float, default=None, help="fault: stop sending this long into each trial [s]")
-    sim.add_argument("--silence-for", type=float, default=0.05, help="fault: for this long [s] (default 0.05)")
-    sim.add_argument("--estop-at", type=float, default=None, help="fault: press the e-stop button this long into each trial [s]")
+    sim.add_argument("--seconds", type=seconds, default=None, help="stop after this long [s] (default: when the station goes silent)")
+    sim.add_argument("--trials", type=_number("--trials", int, 1, 10**6), default=None, help="stop after this many trials have ended")
+    sim.add_argument(
+        "--connect-timeout",
+        type=_number("--connect-timeout", float, 0.0, 3600.0, unit="s", low_open=True),
+        default=60.0,
+        help="give up without a reply after this long [s] (default 60)",
+    )
+    sim.add_argument("--silence-at", type=into, default=None, help="fault: stop sending this long into each trial [s]")
+    sim.add_argument(
+        "--silence-for", type=_number("--silence-for", float, 0.0, 60.0, unit="s", low_open=True), default=0.05,
+        help="fault: for this long [s] (default 0.05)",
+    )  # fmt: skip
+    sim.add_argument("--estop-at", type=into, default=None, help="fault: press the e-stop button this long into each trial [s]")
     sim.add_argument("--report", type=Path, default=None, help="write what it measured as JSON to this file")
     sim.add_argument("--normal-priority", action="store_true", help="no real-time scheduling for the device's loop")
     sim.set_defaults(handler=_device_sim)
 
     study = commands.add_parser("study", help="run a study protocol with synthetic subjects in parallel and store every trial")
     study.add_argument("--protocol", required=True, help="study protocol (paper: paper 001's pilot study)")
-    study.add_argument("--subjects", type=int, default=6, help="synthetic subjects, an even number (default 6)")
-    study.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    study.add_argument(
+        "--subjects", type=_number("--subjects", int, 2, 1000), default=6, help="synthetic subjects, an even number, 2 to 1000 (default 6)"
+    )
+    study.add_argument("--seed", type=_number("--seed", int, 0, SEED_MAX), default=0, help=f"study seed, 0 to {SEED_MAX} (default 0)")
     study.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
-    study.add_argument("--workers", type=int, default=None, help="worker processes (default: the number of cores)")
-    study.add_argument("--time-limit", type=float, default=None, help="per trial [s] (default 180 per ring the task moves)")
+    study.add_argument(
+        "--workers", type=_number("--workers", int, 1, WORKERS_MAX), default=None, help="worker processes (default: the number of cores)"
+    )
+    _time_limit(study, "per trial; default 180 per ring the task moves")
     _scene_options(study)
     study.set_defaults(handler=_study)
 
     report = commands.add_parser("report", help="figures, CSV tables and t-tests of a study (trial store or human logs)")
     report.add_argument("source", help="a trial store folder, or a folder of the original study's logs")
     report.add_argument("--out", required=True, help="output folder (report.html, figures, trials.csv, ttests.csv)")
-    report.add_argument("--session", type=int, default=None, help="store session to report (default: the latest study)")
+    report.add_argument(
+        "--session", type=_number("--session", int, 1, 2**63 - 1), default=None, help="store session to report (default: the latest study)"
+    )
     report.set_defaults(handler=_report)
 
     serve = commands.add_parser("serve", help="the browser training station: run trials in real time, drive, watch, rate, replay")
@@ -398,11 +466,19 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("name", choices=sorted(BENCHMARKS), help="what to benchmark")
     bench.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     bench.add_argument("--seeds", type=_seed_range, default=None, help="trials: seeds FIRST-LAST (default 0-19)")
-    bench.add_argument("--workers", type=int, default=None, help="trials, workspace: worker processes (default: the number of cores)")
+    bench.add_argument(
+        "--workers",
+        type=_number("--workers", int, 1, WORKERS_MAX),
+        default=None,
+        help="trials, workspace: worker processes (default: the number of cores)",
+    )
     bench.add_argument("--logs", type=Path, default=None, help="trials, workspace: the human logs, for the TCP volume people used")
     bench.add_argument("--scene", default=None, help="rdt, trial, trials: a shipped scene's name or a scene file's path (default dlr)")
     bench.add_argument("--sct", default=None, help="trial, trials: an SCT set's name or folder (default: the scene's)")
-    bench.add_argument("--minutes", type=float, default=None, help="soak: how long to run [min] (default 1)")
+    bench.add_argument(
+        "--minutes", type=_number("--minutes", float, 0.0, 1440.0, unit="min", low_open=True), default=None,
+        help="soak: how long to run [min] (default 1)",
+    )  # fmt: skip
     bench.set_defaults(handler=_bench)
     _add_replay_commands(commands)
     return parser
@@ -425,14 +501,35 @@ def _check_scene(args: argparse.Namespace) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    handler: Callable[[argparse.Namespace], int] = args.handler
+    """Run a command; its exit code. After a stop signal the process ends here (:func:`_end_stopped`)."""
     try:
-        _check_scene(args)
-        return handler(args)
+        args = build_parser().parse_args(argv)  # an option out of its range raises ParameterError through argparse
     except TwinscopeError as exc:
         print(f"twinscope: error: {exc}", file=sys.stderr)
         return 2
+    handler: Callable[[argparse.Namespace], int] = args.handler
+    if args.command in STOPPABLE:
+        stops.install()
+    try:
+        _check_scene(args)
+        code = handler(args)
+    except TwinscopeError as exc:
+        print(f"twinscope: error: {exc}", file=sys.stderr)
+        return 2
+    except stops.Stopped as stopped:  # before the command's work began
+        print(f"twinscope {args.command}: stopped ({stopped.stop.name}) while starting; no trial stored", file=sys.stderr)
+        _end_stopped(stopped.stop.exit_code)
+    if stops.received() is not None:
+        _end_stopped(code)
+    return code
+
+
+def _end_stopped(code: int) -> NoReturn:
+    """End a stopped command now: what it wrote is flushed and its store closed; the interpreter's own teardown of the
+    numeric libraries (Pinocchio, numba, PyBullet, viser) takes one to three seconds, more than a stop may."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":
