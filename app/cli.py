@@ -257,12 +257,13 @@ def _device_sim(args: argparse.Namespace) -> int:
     with stops.polled():
         report = sim.run(stop=stops.reason)
     write_report(report, args.report)
+    stop = stops.received()
     print(
-        f"twinscope device-sim: stopped ({report.stopped_by}): {report.sent} datagrams sent, {report.replies} replies, "
-        f"round trip p50 {report.rtt_ms_p50:.2f} ms p99 {report.rtt_ms_p99:.2f} ms, {report.trials} trial(s)",
+        f"twinscope device-sim: stopped ({stop.name if stop is not None else report.stopped_by}): {report.sent} datagrams sent, "
+        f"{report.replies} replies, round trip p50 {report.rtt_ms_p50:.2f} ms p99 {report.rtt_ms_p99:.2f} ms, {report.trials} trial(s)",
+        file=sys.stderr if stop is not None else sys.stdout,
         flush=True,
     )
-    stop = stops.received()
     return stop.exit_code if stop is not None else 0
 
 

@@ -1,4 +1,4 @@
-"""Clean stops (issue 21): SIGINT and SIGTERM to `trial`, `study`, `serve` and `replay`, each a real
+"""Clean stops (issue 21): SIGINT and SIGTERM to `trial` (scripted and live), `study`, `serve`, `replay` and `device-sim`, each a real
 process, sent while it really works (a trial running in its store, the station's address printed).
 It ends within 2 s with one line and exit code 130 / 143, no traceback, no process of it left; the
 store opens and holds the running trial stored as aborted, with its series; the next run works.
@@ -282,3 +282,26 @@ def test_a_numeric_option_out_of_its_range_is_one_line_and_exit_code_2(tmp_path:
     assert done.returncode == 2, done.stderr
     assert done.stdout == "" and done.stderr.splitlines() == [f"twinscope: error: {message}"], done.stderr
     assert list(tmp_path.iterdir()) == []  # refused before anything runs: no store, no report
+
+
+def test_a_live_trial_and_device_sim_stop_on_sigint_and_sigterm(tmp_path: Path) -> None:
+    """`trial --device network` with a running trial, and `device-sim` sending to it: each stops cleanly on either signal."""
+    store = tmp_path / "store"
+    for station_signal, device_signal in ((signal.SIGINT, signal.SIGTERM), (signal.SIGTERM, signal.SIGINT)):
+        station = _Command(*_trial_args(store, "120"), "--device", "network", "--device-listen", "127.0.0.1:0", "--trainee", "Dev")
+        station.wait_for(lambda: "the network device on UDP 127.0.0.1:" in station.output(), "the station's address")  # noqa: B023
+        port = re.search(r"UDP 127\.0\.0\.1:(\d+)", station.output())
+        assert port is not None
+        device = _Command("device-sim", "--station", f"127.0.0.1:{port.group(1)}")
+        station.wait_for(lambda: _running_trials(store) == 1, "a running trial")
+        time.sleep(1.0)
+        line = _stopped_cleanly(
+            station, station_signal, rf"twinscope trial: stopped \({station_signal.name}\); trial \d+ stored as aborted at [\d.]+ s"
+        )
+        (trial_id,) = _stored_aborted(store, station_signal, 1)
+        assert f"trial {trial_id} stored as aborted" in line
+        _stopped_cleanly(
+            device,
+            device_signal,
+            rf"twinscope device-sim: stopped \({device_signal.name}\): \d+ datagrams sent, \d+ replies, .*",
+        )
