@@ -544,3 +544,16 @@ def test_serve_refuses_a_scene_or_sct_set_that_does_not_exist_in_one_line_before
         assert len(lines) == 1 and lines[0].startswith("twinscope: error: ") and problem in lines[0], out.stderr
         assert "open http" not in out.stdout
         assert not (tmp_path / "s").exists()  # before the store was even made
+
+
+def test_the_benches_time_histogram_gives_numpys_percentiles_to_the_microsecond() -> None:
+    from twinscope.app.bench.realtime import TimeHistogram
+
+    rng = np.random.default_rng(5)
+    values = np.concatenate([rng.normal(1000.0, 20.0, 50_000), rng.exponential(300.0, 500) + 1000.0, [250_000.0]])
+    histogram = TimeHistogram()
+    for part in np.array_split(values, 7):
+        histogram.add(part)
+    assert histogram.n == len(values)
+    for q in (50.0, 99.0, 99.9):
+        assert abs(histogram.percentile(q) - np.percentile(values, q)) <= 1.0

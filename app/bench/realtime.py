@@ -31,6 +31,26 @@ from twinscope.app.station.runner import Station, StationError, StationSettings
 TRIAL_LIMIT_S = 180.0
 
 
+class TimeHistogram:
+    """Times [us] counted in 1 us bins: percentiles and a count in constant memory, however long the run."""
+
+    def __init__(self, max_us: int = 200_000) -> None:
+        self.counts = np.zeros(max_us + 1, dtype=np.int64)  # the last bin holds everything longer
+
+    def add(self, times_us: np.ndarray) -> None:
+        bins = np.clip(np.rint(times_us), 0, len(self.counts) - 1).astype(np.int64)
+        self.counts += np.bincount(bins, minlength=len(self.counts))
+
+    @property
+    def n(self) -> int:
+        return int(self.counts.sum())
+
+    def percentile(self, q: float) -> float:
+        """The smallest bin holding at least q % of the times [us] (1 us resolution)."""
+        cumulative = np.cumsum(self.counts)
+        return float(np.searchsorted(cumulative, q / 100.0 * cumulative[-1]))
+
+
 def scripted(seed: int, time_limit_s: float) -> StationSettings:
     """The bench's trials: benchmark two, assistance on, the intermediate preset."""
     return StationSettings(seed=seed, time_limit_s=time_limit_s)
@@ -38,12 +58,11 @@ def scripted(seed: int, time_limit_s: float) -> StationSettings:
 
 def run_trials(
     station: Station, seconds: float, first_seed: int, settings: Callable[[int, float], StationSettings] = scripted
-) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+) -> tuple[TimeHistogram, TimeHistogram, dict[str, Any]]:
     """Trials back to back until `seconds` of ticking; periods [us], ticks [us], counts (trials, overruns, slips, next seed,
-    outcomes). `settings(seed, time_limit_s)`: the next trial's."""
-    counts: dict[str, Any] = {"trials": 0, "overruns": 0, "slips": 0, "seed": first_seed, "outcomes": {}}
-    periods: list[np.ndarray] = []
-    ticks: list[np.ndarray] = []
+    outcomes, abort reasons). `settings(seed, time_limit_s)`: the next trial's."""
+    counts: dict[str, Any] = {"trials": 0, "overruns": 0, "slips": 0, "seed": first_seed, "outcomes": {}, "abort_reasons": []}
+    periods, ticks = TimeHistogram(), TimeHistogram()
     done = threading.Event()
     result: dict[str, Any] = {}
 
@@ -66,10 +85,10 @@ def _trials_until(
     settings: Callable[[int, float], StationSettings],
     done: threading.Event,
     result: dict[str, Any],
-    periods: list[np.ndarray],
-    ticks: list[np.ndarray],
+    periods: TimeHistogram,
+    ticks: TimeHistogram,
     counts: dict[str, Any],
-) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+) -> tuple[TimeHistogram, TimeHistogram, dict[str, Any]]:
     remaining = seconds
     while remaining > 0.05:
         done.clear()
@@ -78,8 +97,8 @@ def _trials_until(
             raise StationError("a bench trial did not end in time")
         if result["kind"] != "finished":
             raise StationError(f"a bench trial ended with {result['kind']}: {result.get('message') or result.get('reason')}")
-        periods.append(result["periods_us"])
-        ticks.append(result["ticks_us"])
+        periods.add(result["periods_us"])
+        ticks.add(result["ticks_us"])
         remaining -= result["summary"]["duration_s"]
         loop = result["summary"]["station"]
         counts["overruns"] += loop["overruns"]
@@ -88,7 +107,9 @@ def _trials_until(
         counts["seed"] += 1
         outcome = result["summary"]["outcome"]
         counts["outcomes"][outcome] = counts["outcomes"].get(outcome, 0) + 1
-    return np.concatenate(periods), np.concatenate(ticks), counts
+        if outcome == "aborted":
+            counts["abort_reasons"].append(result["summary"]["abort_reason"])
+    return periods, ticks, counts
 
 
 def run(seconds: float = 60.0, baseline_seconds: float = 30.0) -> dict[str, Any]:
@@ -113,21 +134,21 @@ def run(seconds: float = 60.0, baseline_seconds: float = 30.0) -> dict[str, Any]
             ui_thread.join(timeout=5.0)
             station.close()
             stop_viser(server)
-    quiet_p99 = float(np.percentile(quiet_ticks, 99))
-    with_p99 = float(np.percentile(ticks, 99))
+    quiet_p99 = quiet_ticks.percentile(99)
+    with_p99 = ticks.percentile(99)
     return {
-        "period_us_p50": float(np.percentile(periods, 50)),
-        "period_us_p99": float(np.percentile(periods, 99)),
+        "period_us_p50": periods.percentile(50),
+        "period_us_p99": periods.percentile(99),
         "overruns": counts["overruns"],
         "slips": counts["slips"],
         "tick_us_p99_without_client": quiet_p99,
         "tick_us_p99_with_client": with_p99,
         "tick_p99_ratio": with_p99 / quiet_p99 if quiet_p99 > 0 else float("nan"),
-        "period_us_p99_without_client": float(np.percentile(quiet_periods, 99)),
-        "tick_us_p50_without_client": float(np.percentile(quiet_ticks, 50)),
-        "tick_us_p50_with_client": float(np.percentile(ticks, 50)),
-        "seconds_with_client": float(len(periods) / 1e3),
-        "seconds_without_client": float(len(quiet_periods) / 1e3),
+        "period_us_p99_without_client": quiet_periods.percentile(99),
+        "tick_us_p50_without_client": quiet_ticks.percentile(50),
+        "tick_us_p50_with_client": ticks.percentile(50),
+        "seconds_with_client": periods.n / 1e3,
+        "seconds_without_client": quiet_periods.n / 1e3,
         "overruns_without_client": quiet["overruns"],
         "trials": counts["trials"] + quiet["trials"],
         "clients": clients,

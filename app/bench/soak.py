@@ -5,7 +5,8 @@ server, the UI thread) on free local ports, with ``twinscope device-sim`` (a scr
 trainee) as the device and one headless Chromium showing the page. A person's trials (the device
 drives them) run back to back for ``minutes`` of ticking (benchmark two, assistance on, at most
 180 s each). Memory is the resident set of the simulation process and of this server process,
-after the first trial (everything loaded and compiled) and at the end.
+after the first trial (everything loaded and compiled) and at the end; the bench keeps its own
+figures in constant memory (1 us histograms), so the growth is the station's.
 
 Figures: ``period_us_p50``, ``period_us_p99``, ``overruns``, ``slips`` over all ticks, the trials and
 their outcomes, ``rss_growth_mib`` (simulation plus server, end minus after the first trial) and each
@@ -24,8 +25,6 @@ import threading
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from twinscope.app.bench.realtime import run_trials
 from twinscope.app.devices.choice import DeviceChoice
 from twinscope.app.station.headless import chromium_page, wait_for_station
@@ -43,10 +42,10 @@ def _rss_mib(pid: int) -> float:
     return float("nan")
 
 
-def _sample(sim_pid: int, samples: list[float], done: threading.Event) -> None:
-    """The simulation's plus this process's resident set, once a minute, until `done`."""
+def _sample(sim_pid: int, samples: list[tuple[float, float]], done: threading.Event) -> None:
+    """The simulation's and this process's resident sets [MiB], once a minute, until `done`."""
     while not done.wait(60.0):
-        samples.append(round(_rss_mib(sim_pid) + _rss_mib(os.getpid()), 1))
+        samples.append((round(_rss_mib(sim_pid), 1), round(_rss_mib(os.getpid()), 1)))
 
 
 def _person(seed: int, time_limit_s: float) -> StationSettings:
@@ -80,7 +79,7 @@ def run(minutes: float = 1.0) -> dict[str, Any]:
                 first_periods, _, first = run_trials(station, FIRST_TRIAL_S, 0, _person)
                 rss_start = (_rss_mib(station.sim_pid), _rss_mib(os.getpid()))
                 sampling = threading.Event()
-                samples: list[float] = []
+                samples: list[tuple[float, float]] = []
                 sampler = threading.Thread(target=_sample, args=(station.sim_pid, samples, sampling), daemon=True)
                 sampler.start()
                 periods, ticks, counts = run_trials(station, minutes * 60.0, first["seed"], _person)
@@ -98,22 +97,23 @@ def run(minutes: float = 1.0) -> dict[str, Any]:
             sim.wait(timeout=10.0)
         device = json.loads(report_path.read_text()) if report_path.exists() else {}
     return {
-        "period_us_p50": float(np.percentile(periods, 50)),
-        "period_us_p99": float(np.percentile(periods, 99)),
+        "period_us_p50": periods.percentile(50),
+        "period_us_p99": periods.percentile(99),
         "overruns": counts["overruns"],
         "slips": counts["slips"],
-        "tick_us_p99": float(np.percentile(ticks, 99)),
-        "seconds": float(len(periods) / 1e3),
+        "tick_us_p99": ticks.percentile(99),
+        "seconds": periods.n / 1e3,
         "trials": counts["trials"],
         "outcomes": counts["outcomes"],
+        "abort_reasons": counts["abort_reasons"],
         "rss_growth_mib": (rss_end[0] - rss_start[0]) + (rss_end[1] - rss_start[1]),
         "rss_simulation_mib": [rss_start[0], rss_end[0]],
         "rss_server_mib": [rss_start[1], rss_end[1]],
-        "rss_each_minute_mib": samples,  # simulation plus server
+        "rss_each_minute_mib": samples,  # (simulation, server)
         "device_rtt_ms_p50": device.get("rtt_ms_p50"),
         "device_rtt_ms_p99": device.get("rtt_ms_p99"),
         "device_force_limit_violations": device.get("force_limit_violations"),
-        "first_trial_period_us_p99": float(np.percentile(first_periods, 99)),
+        "first_trial_period_us_p99": first_periods.percentile(99),
         "clients": clients,
         "scheduling": station.scheduling,
         "load_average_1min": load,
