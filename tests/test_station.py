@@ -546,7 +546,7 @@ def test_serve_refuses_a_scene_or_sct_set_that_does_not_exist_in_one_line_before
         assert not (tmp_path / "s").exists()  # before the store was even made
 
 
-def test_the_benches_time_histogram_gives_numpys_percentiles_to_the_microsecond() -> None:
+def test_the_benches_time_histogram_gives_the_order_statistics_to_the_microsecond() -> None:
     from twinscope.app.bench.realtime import TimeHistogram
 
     rng = np.random.default_rng(5)
@@ -555,5 +555,6 @@ def test_the_benches_time_histogram_gives_numpys_percentiles_to_the_microsecond(
     for part in np.array_split(values, 7):
         histogram.add(part)
     assert histogram.n == len(values)
+    rounded = np.minimum(np.rint(values), 200_000)
     for q in (50.0, 99.0, 99.9):
-        assert abs(histogram.percentile(q) - np.percentile(values, q)) <= 1.0
+        assert histogram.percentile(q) == np.percentile(rounded, q, method="inverted_cdf")

@@ -46,7 +46,7 @@ class TimeHistogram:
         return int(self.counts.sum())
 
     def percentile(self, q: float) -> float:
-        """The smallest bin holding at least q % of the times [us] (1 us resolution)."""
+        """The q-th percentile [us]: the smallest time (to the microsecond) with at least q % of the times at or below it."""
         cumulative = np.cumsum(self.counts)
         return float(np.searchsorted(cumulative, q / 100.0 * cumulative[-1]))
 
