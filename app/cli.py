@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from twinscope.app.station.access import MIN_TOKEN_CHARS
 from twinscope.twin.errors import TwinscopeError
 
 if TYPE_CHECKING:
@@ -264,7 +265,16 @@ def _serve(args: argparse.Namespace) -> int:
     from twinscope.app.station.page import serve
 
     device = _device_choice(args) if args.device != "gizmo" else None
-    return serve(args.host, args.port, Path(args.store), realtime=not args.normal_priority, scene=args.scene, sct=args.sct, device=device)
+    return serve(
+        args.host,
+        args.port,
+        Path(args.store),
+        realtime=not args.normal_priority,
+        scene=args.scene,
+        sct=args.sct,
+        device=device,
+        token=args.token,
+    )
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -375,8 +385,25 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--session", type=int, default=None, help="store session to report (default: the latest study)")
     report.set_defaults(handler=_report)
 
-    serve = commands.add_parser("serve", help="the browser training station: run trials in real time, drive, watch, rate, replay")
-    serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, this machine only)")
+    serve = commands.add_parser(
+        "serve",
+        help="the browser training station: run trials in real time, drive, watch, rate, replay",
+        description="The browser training station. On 127.0.0.1 (the default) it needs no token; on any other --host "
+        "every page and websocket request must carry the access token, which is printed in the address to open "
+        "(http://HOST:PORT/?token=...). While a trial runs, the red E-STOP button at the top of the panel, or the Escape "
+        "key, in any tab stops it at once (stored as aborted, reason 'e-stop (...)').",
+    )
+    serve.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to listen on (default 127.0.0.1, this machine only; any other address requires the access token)",
+    )
+    serve.add_argument(
+        "--token",
+        default=None,
+        help=f"the access token to require (at least {MIN_TOKEN_CHARS} letters, digits, - _ . ~; "
+        "default: a new random one on any host but 127.0.0.1, localhost, ::1)",
+    )
     serve.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
     serve.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
     serve.add_argument(

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import html
+import inspect
 import math
 import signal
 import socket
@@ -39,7 +40,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -51,6 +52,7 @@ import viser
 from twinscope.app.analysis.report import build_report
 from twinscope.app.devices.choice import DeviceChoice
 from twinscope.app.operator.trainee import trainee_presets
+from twinscope.app.station.access import cookie_name, request_token, station_token, token_matches
 from twinscope.app.station.runner import (
     GizmoMapping,
     Snapshot,
@@ -86,7 +88,6 @@ MIN_ARROW_N = 0.05  # shorter arrows are hidden [N]
 CAMERA_OFFSET = (-0.17, 0.09, 0.15)  # from the pad's centre: the operator's side, a little to the left, above [m]
 MOVED = 1e-5  # [m] and [rad]: smaller changes of a pose are not sent
 ME = "me (gizmo)"
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
 BLUE, YELLOW, RED, GREEN = (40, 110, 230), (240, 200, 30), (220, 40, 40), (30, 170, 60)
 GOAL_PIN, PIN, RING = (200, 60, 60), (150, 150, 150), (255, 120, 30)
 ORANGE, MAGENTA, CYAN, FELT = (255, 140, 0), (200, 0, 200), (0, 170, 200), (230, 30, 30)
@@ -1340,10 +1341,75 @@ def _session_markdown(session_id: int | None, records: Sequence[Any]) -> str:
 # ---------------------------------------------------------------------------------- serve
 
 
-def start_viser(host: str, port: int) -> viser.ViserServer:
-    """A viser server; its banner goes to stderr (stdout stays for what the command prints, e.g. --json)."""
+def start_viser(host: str, port: int, token: str | None = None) -> viser.ViserServer:
+    """A viser server; its banner goes to stderr (stdout stays for what the command prints, e.g. --json).
+
+    `token`: every HTTP request and websocket handshake must carry it (``?token=`` or the cookie
+    :func:`~twinscope.app.station.access.cookie_name` that the first good request sets); a request
+    without it gets 403. None: no check (loopback).
+    """
     with contextlib.redirect_stdout(sys.stderr):
-        return viser.ViserServer(host=host, port=port, verbose=False)
+        if token is None:
+            return viser.ViserServer(host=host, port=port, verbose=False)
+        return _viser_with_token(host, port, token)
+
+
+_SERVE_LOCK = threading.Lock()
+
+
+def _viser_with_token(host: str, port: int, token: str) -> viser.ViserServer:
+    """viser.ViserServer whose websockets server checks the token before viser sees a request.
+
+    viser (checked with viser 1.1.1 and websockets 16.1.1, both pinned in constraints.txt) has no
+    hook for its HTTP requests or websocket handshakes: ``WebsockServer._background_worker`` passes
+    its own ``process_request`` closure to ``websockets.asyncio.server.serve``. So while the server
+    starts (``ViserServer.__init__`` returns once the socket is bound), that one function is wrapped
+    to put :func:`_token_gate` in front of viser's ``process_request``, then restored. If viser did
+    not call it, the server is stopped and serving refused: it never listens unchecked.
+    """
+    import websockets.asyncio.server as ws_server
+
+    real_serve = ws_server.serve
+    gated = []
+
+    def serve_gated(*args: Any, process_request: Any = None, **kwargs: Any) -> Any:
+        gated.append(process_request)
+        return real_serve(*args, process_request=_token_gate(token, process_request), **kwargs)
+
+    with _SERVE_LOCK:
+        ws_server.serve = serve_gated  # type: ignore[assignment]
+        try:
+            server = viser.ViserServer(host=host, port=port, verbose=False)
+        finally:
+            ws_server.serve = real_serve
+    if not gated:
+        server.stop()
+        raise ServeError(
+            f"this viser ({viser.__version__}) cannot be given the access check; serve on 127.0.0.1 or install the pinned viser"
+        )
+    return server
+
+
+def _token_gate(token: str, inner: Any) -> Any:
+    """A websockets ``process_request``: 403 without the token, else `inner` (viser's), whose page response sets the cookie."""
+    from websockets.http11 import Request, Response
+
+    async def process_request(connection: Any, request: Request) -> Response | None:
+        cookie = cookie_name(connection.local_address[1])
+        given, in_query = request_token(request.path, request.headers.get_all("Cookie"), cookie)
+        if not token_matches(given, token):
+            problem = "missing" if given is None else "wrong"
+            return connection.respond(
+                403, f"twinscope serve: the access token is {problem}; open the address twinscope serve printed (with ?token=...)\n"
+            )
+        response = inner(connection, request) if inner is not None else None
+        if inspect.isawaitable(response):
+            response = await response
+        if response is not None and in_query:
+            response.headers["Set-Cookie"] = f"{cookie}={token}; Path=/; HttpOnly; SameSite=Strict"
+        return response
+
+    return process_request
 
 
 def stop_viser(server: viser.ViserServer) -> None:
@@ -1379,36 +1445,37 @@ def serve(
     scene: str = "dlr",
     sct: str | None = None,
     device: DeviceChoice | None = None,
+    token: str | None = None,
 ) -> int:
     """Run the station until Ctrl-C or SIGTERM; a trial still running then is stored as aborted.
 
     `scene` (a shipped name or a path) and `sct` (an SCT set's name or folder; None: the scene's) are
-    what the station shows first; the panel offers them and the shipped scenes.
+    what the station shows first; the panel offers them and the shipped scenes. `token`: the access
+    token to require (None: a new one on any host but loopback's names, none on those; see
+    :mod:`twinscope.app.station.access`); the address printed carries it.
     """
     store = Path(store)
     first = StationSettings().on_scene(scene, sct)  # a bad scene or SCT set stops here, before anything starts
     check_port(host, port)
+    token = station_token(host, token)  # a bad --token stops here too
     TrialStore.open(store).close()  # StoreError (not writable, not a store) before anything starts
-    if host not in LOOPBACK:
-        print(
-            f"twinscope serve: warning: listening on {host}: anyone who can reach this machine can open the station "
-            "and drive trials (there is no login)",
-            file=sys.stderr,
-        )
+    if device is not None and device.backend == "network" and token is not None:
+        device = replace(device, token=token)  # the network device's datagrams carry the page's token too
     station = Station(store, realtime=realtime, settings=first, device=device)
     station.open()
     server = None
     ui = None
     try:
-        server = start_viser(host, port)
+        server = start_viser(host, port, token)
         bound = server.get_port()
         if port != 0 and bound != port:
             raise ServeError(f"port {port} on {host} is in use; another twinscope serve? choose one with --port")
         ui = StationUi(server, station, store, first.scene, first.sct)
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
         held = f"a person's trials driven by {station.device}, " if station.device else ""
+        query = f"?token={token}" if token is not None else ""
         print(
-            f"twinscope serve: open http://{shown}:{bound}/ in a browser (session {station.session_id}, store {store}, "
+            f"twinscope serve: open http://{shown}:{bound}/{query} in a browser (session {station.session_id}, store {store}, "
             f"scene {assets.shown('scene', first.scene)}, {held}"
             f"simulation: {station.scheduling}); Ctrl-C to stop",
             flush=True,
