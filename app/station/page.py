@@ -512,6 +512,16 @@ def _frame_of(snapshot: Snapshot) -> _Frame:
     )
 
 
+@dataclass(frozen=True)
+class _HandInput:
+    """The hand a tab sent: the gizmo's pose (world), grip 0 (open) .. 1 (closed), clutch pressed."""
+
+    p_world: tuple[float, float, float]  # [m]
+    wxyz_world: tuple[float, float, float, float]
+    grip: float  # [-]
+    clutch: bool
+
+
 class StationUi:
     """The page: scene, panels, callbacks. ``run()`` is the UI thread."""
 
@@ -535,6 +545,9 @@ class StationUi:
         self._replay_playing = False
         self._last_result: dict[str, Any] | None = None
         self._rated_trial: int | None = None
+        self._driver: int | None = None  # the tab that started the running person's trial (only it drives it)
+        self._told_watching: set[int] = set()  # tabs told, this trial, that their input is ignored
+        self._hand_sent: _HandInput | None = None  # the driver's last hand (or the prepared trial's start)
         self._report_html: Path | None = None
         self._tasks: dict[SceneChoice, dict[int, str]] = {}
         self._view_wanted = scene  # the scene (name or path) the view was last asked for
@@ -727,6 +740,16 @@ class StationUi:
     def _build_gui(self) -> None:
         gui = self.server.gui
         self.status = gui.add_markdown("**twinscope training station**")
+        self.estop_button = gui.add_button(
+            "E-STOP",
+            color="red",
+            icon=viser.Icon.HAND_STOP,
+            hint="emergency stop (any tab; also the Escape key): the trial ends now, stored as aborted",
+            visible=False,
+        )
+        self.estop_key = gui.add_command(
+            "E-STOP", description="emergency stop of the running trial", hotkey="escape", icon=viser.Icon.HAND_STOP
+        )
         tabs = gui.add_tab_group()
         trial = tabs.add_tab("Trial")
         with trial:
@@ -817,6 +840,8 @@ class StationUi:
         self.start_button.on_click(self._on_start)
         self.reset_button.on_click(self._on_reset)
         self.abort_button.on_click(self._on_abort)
+        self.estop_button.on_click(self._on_estop_button)
+        self.estop_key.on_trigger(self._on_estop_key)
         self.pause_button.on_click(self._on_pause)
         self.operator.on_update(self._on_operator)
         self.scene_choice.on_update(self._on_scene)
@@ -895,9 +920,29 @@ class StationUi:
         except TwinscopeError as exc:
             self._tell(event.client, "Cannot reset", str(exc))
 
+    def _on_estop_button(self, event: viser.GuiEvent) -> None:
+        self._estop(event.client, event.client_id, "E-STOP button", quiet=False)
+
+    def _on_estop_key(self, event: viser.CommandEvent) -> None:
+        self._estop(event.client, event.client_id, "Escape key", quiet=True)
+
+    def _estop(self, client: viser.ClientHandle | None, client_id: int | None, what: str, *, quiet: bool) -> None:
+        """From any tab (safety before ownership); with no trial running only the button says so."""
+        if self.station.phase == "idle":
+            if not quiet:
+                self._tell(client, "Nothing to stop", "no trial is running", color="yellow")
+            return
+        try:
+            self.station.estop(f"{what}, client {client_id}", client=client_id)
+        except TwinscopeError as exc:
+            self._tell(client, "E-STOP not sent", str(exc))
+
     def _on_abort(self, event: viser.GuiEvent) -> None:
         if self.station.phase == "idle":
             self._tell(event.client, "Nothing to abort", "no trial is running", color="yellow")
+            return
+        if not self._may_drive(event.client_id):
+            self._watching(event.client, "Abort")
             return
         try:
             self.station.abort(f"aborted from the browser (client {event.client_id})")
@@ -908,6 +953,9 @@ class StationUi:
         snapshot = self._snapshot
         if self.station.phase != "running" or snapshot is None:
             self._tell(event.client, "Nothing to pause", "no trial is running", color="yellow")
+            return
+        if not self._may_drive(event.client_id):
+            self._watching(event.client, "Pause")
             return
         self.station.pause(not snapshot.paused, client=event.client_id)
 
@@ -944,22 +992,56 @@ class StationUi:
             self._tell(event.client, "Not applied", str(exc), color="yellow")
 
     def _may_drive(self, client_id: int | None) -> bool:
-        driver = self.station.running_client
+        """Whether this tab's hand, pause and abort reach the trial: any tab's, unless a person's trial runs (then its starter's)."""
+        driver = self._driver
         return driver is None or driver == client_id
 
+    def _watching(self, client: viser.ClientHandle | None, what: str) -> None:
+        """Tell a tab, once per trial, that its input to the running person's trial is ignored."""
+        if client is None or client.client_id in self._told_watching:
+            return
+        self._told_watching.add(client.client_id)
+        self._tell(
+            client,
+            "Watching",
+            f"{what} ignored: another tab runs this person's trial and only it drives, pauses or aborts it (E-STOP works from every tab)",
+            color="yellow",
+        )
+
     def _send_hand(self) -> None:
+        p, (w, x, y, z) = self.gizmo.position, self.gizmo.wxyz
+        hand = _HandInput(
+            p_world=(float(p[0]), float(p[1]), float(p[2])),
+            wxyz_world=(float(w), float(x), float(y), float(z)),
+            grip=float(self.grip.value),
+            clutch=bool(self.clutch.value),
+        )
+        self._hand_sent = hand
         with contextlib.suppress(StationError):  # the simulation is gone; the status line says so
-            self.station.hand(np.asarray(self.gizmo.position), tuple(self.gizmo.wxyz), float(self.grip.value), bool(self.clutch.value))
+            self.station.hand(np.asarray(hand.p_world), hand.wxyz_world, hand.grip, hand.clutch)
+
+    def _restore_hand(self) -> None:
+        """The shared gizmo and hand controls back where the driver left them (another tab moved them)."""
+        hand = self._hand_sent
+        if hand is None:
+            return
+        self.gizmo.position, self.gizmo.wxyz = hand.p_world, hand.wxyz_world
+        self.grip.value, self.clutch.value = hand.grip, hand.clutch  # their callbacks see no client and send nothing
 
     def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
-        if self._may_drive(event.client.client_id if event.client is not None else None):
-            self._send_hand()
+        self._on_hand(event.client, "Moving the gizmo")
 
     def _on_hand_control(self, event: viser.GuiEvent) -> None:
-        if self._may_drive(event.client_id):
+        self._on_hand(event.client, "The grip and clutch")
+
+    def _on_hand(self, client: viser.ClientHandle | None, what: str) -> None:
+        if client is None:
+            return  # set by the server (a reset, _restore_hand)
+        if self._may_drive(client.client_id):
             self._send_hand()
         else:
-            self._tell(event.client, "Watching", "another browser drives this trial")
+            self._restore_hand()
+            self._watching(client, what)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         self._tell(client, "twinscope", f"session {self.station.session_id}: you see the station live", color="blue")
@@ -1083,8 +1165,14 @@ class StationUi:
 
     # ------------------------------------------------------------------ events (the station's thread)
     def _on_event(self, kind: str, payload: Mapping[str, Any]) -> None:
+        if kind in ("finished", "aborted", "fatal", "gone"):
+            self._driver = None
+            self.estop_button.visible = False
         if kind == "started":
             settings = payload["settings"]
+            self._driver = payload.get("client") if settings.operator == "person" else None
+            self._told_watching.clear()
+            self.estop_button.visible = True
             self._trace.clear()
             self._show_settings(settings)
             self.rating.visible = self.rate_button.visible = False
@@ -1100,6 +1188,13 @@ class StationUi:
             mapping = GizmoMapping.of_spec(settings.spec(), settings.motion_scaling)
             self.gizmo.position = tuple(mapping.p_world_tcp0)
             self.gizmo.wxyz = _wxyz(mapping.R_world_tcp0)
+            p0 = mapping.p_world_tcp0
+            self._hand_sent = _HandInput(
+                p_world=(float(p0[0]), float(p0[1]), float(p0[2])),
+                wxyz_world=_wxyz(mapping.R_world_tcp0),
+                grip=float(self.grip.value),
+                clutch=bool(self.clutch.value),
+            )
         elif kind == "finished":
             summary = payload["summary"]
             self._last_result = summary

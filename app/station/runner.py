@@ -575,6 +575,14 @@ class _Simulation:
         elif kind == "abort":
             if running:
                 self.abort_reason = str(payload.get("reason") or "aborted")
+        elif kind == "estop":
+            reason = f"e-stop ({payload['source']})"
+            if running:
+                self.abort_reason = reason
+            elif self.pending_start is not None:  # pressed while the trial was starting: it does not start
+                starter = self.pending_start[1]
+                self.pending_start = None
+                self._send("refused", client=starter, message=f"{reason}: the trial was not started")
         elif kind == "pause":
             if running:
                 self.paused = bool(payload["paused"])
@@ -1054,6 +1062,13 @@ class Station:
 
     def abort(self, reason: str) -> None:
         self._post("abort", {"reason": reason})
+
+    def estop(self, source: str, client: Any = None) -> None:
+        """Emergency stop: the running trial ends now, stored as aborted with the reason ``e-stop (source)``.
+
+        From anyone (no ownership check); a trial still starting does not start.
+        """
+        self._post("estop", {"source": source, "client": client})
 
     def pause(self, paused: bool, client: Any = None) -> None:
         """Hold (True) or resume (False) the running trial; the simulation clock stops meanwhile."""
