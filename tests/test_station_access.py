@@ -70,10 +70,9 @@ def _get(url: str, cookie: str | None = None) -> tuple[int, str, dict[str, str]]
 
 
 def test_serve_on_a_non_loopback_name_refuses_pages_and_websockets_without_the_token(tmp_path: Path) -> None:
+    import viser
     from websockets.exceptions import InvalidStatus
     from websockets.sync.client import connect
-
-    import viser
 
     serve = _Serve("--host", HOST, "--port", "0", "--store", str(tmp_path / "store"))
     try:
@@ -81,9 +80,15 @@ def test_serve_on_a_non_loopback_name_refuses_pages_and_websockets_without_the_t
         root, port, token = found.group(1), int(found.group(2)), found.group(3)
         assert len(token) >= 43
         status, body, _ = _get(root)
-        assert (status, body) == (403, "twinscope serve: the access token is missing; open the address twinscope serve printed (with ?token=...)")
+        assert (status, body) == (
+            403,
+            "twinscope serve: the access token is missing; open the address twinscope serve printed (with ?token=...)",
+        )
         status, body, _ = _get(root + "?token=" + token[:-1] + ("A" if token[-1] != "A" else "B"))
-        assert (status, body) == (403, "twinscope serve: the access token is wrong; open the address twinscope serve printed (with ?token=...)")
+        assert (status, body) == (
+            403,
+            "twinscope serve: the access token is wrong; open the address twinscope serve printed (with ?token=...)",
+        )
         status, body, headers = _get(root + "?token=" + token)
         assert status == 200 and body.lower().startswith("<!doctype html")
         cookie = headers["Set-Cookie"].split(";")[0]
