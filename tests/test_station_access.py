@@ -23,7 +23,7 @@ from twinscope.app.station.headless import CHROMIUM
 from twinscope.app.trials.store import TrialStore
 
 HOST = "127.0.0.2"  # a loopback address that is not one of loopback's names: the station requires the token
-SMALL = {"width": 800, "height": 600}
+SMALL = {"width": 640, "height": 480}  # the second tab: software WebGL costs CPU per pixel
 
 
 class _Serve:
@@ -212,18 +212,23 @@ def test_only_the_tab_that_started_a_persons_trial_drives_it_and_any_tab_stops_i
             until(lambda: ui._snapshot is not None and ui._snapshot.paused, "the driver could not pause")
             assert driver.notes == []
 
-            ui._estop(other, 4, "E-STOP button", quiet=False)  # from the other tab: safety before ownership
-            until(lambda: any(kind == "aborted" for kind, _ in events), "the e-stop did not end the trial")
-            aborted = next(payload for kind, payload in events if kind == "aborted")
-            assert aborted["reason"] == "e-stop (E-STOP button, client 4)"
-            ui._on_event("aborted", aborted)  # the listener order is not ours: make sure the page has seen it
+            ui._estop(other, 4, "E-STOP button", quiet=False)  # from the other tab (paused): safety before ownership
+            until(lambda: any(kind == "finished" for kind, _ in events), "the e-stop did not end the trial")
+            ended = next(payload for kind, payload in events if kind == "finished")
+            summary = ended["summary"]
+            assert summary["outcome"] == "aborted" and summary["abort_reason"] == "e-stop (E-STOP button, client 4)"
+            assert summary["safety"]["cut_reason"] is not None  # the guard cut the force
+            until(lambda: "aborted** (e-stop (E-STOP button, client 4))" in ui.results_md.content, "the page did not show it")
             assert not ui.estop_button.visible and ui._driver is None
         finally:
             station.close()
             server.stop()
     with TrialStore.open(store) as opened:
         (record,) = opened.trials(status=None)
-    assert record.status == "incomplete" and "e-stop (E-STOP button, client 4)" in (record.status_note or "")
+        rows = len(opened.series(record.trial_id, ("t",))["t"])
+    assert (record.status, record.outcome) == ("complete", "aborted")
+    assert record.summary is not None and record.summary["abort_reason"] == "e-stop (E-STOP button, client 4)"
+    assert rows > 100  # stored with its series up to the e-stop
 
 
 def _choose(page: Any, label: str, option: str) -> None:
@@ -248,7 +253,7 @@ def test_the_estop_button_and_the_escape_key_in_a_real_browser_with_the_token(tm
     serve = _Serve("--host", HOST, "--port", "0", "--store", str(store))
     try:
         url = serve.address(rf"open (http://{re.escape(HOST)}:\d+/\?token=[A-Za-z0-9_-]+) in a browser").group(1)
-        with chromium_page(url, viewport={"width": 1100, "height": 760}, timeout_s=120.0) as page:
+        with chromium_page(url, viewport={"width": 900, "height": 640}, timeout_s=120.0) as page:
             wait_for_station(page)  # the page's websocket got through with the cookie
             estop = page.get_by_role("button", name="E-STOP")
             assert not estop.is_visible()
@@ -258,11 +263,11 @@ def test_the_estop_button_and_the_escape_key_in_a_real_browser_with_the_token(tm
             page.get_by_text("running · trial 1").first.wait_for(timeout=60_000)
             estop.click()
             page.get_by_text("e-stop (E-STOP button, client").first.wait_for(timeout=30_000)
-            page.get_by_text("aborted · trial").first.wait_for(timeout=30_000)
+            page.get_by_text("finished · trial 1").first.wait_for(timeout=30_000)
 
             page.get_by_role("button", name="Start").click()
             page.get_by_text("running · trial 2").first.wait_for(timeout=60_000)
-            page.locator("canvas").first.click(position={"x": 200, "y": 200})  # focus on the scene, as while watching
+            page.mouse.click(300, 500)  # on the scene, as while watching
             page.keyboard.press("Escape")
             page.get_by_text("e-stop (Escape key, client").first.wait_for(timeout=30_000)
 
@@ -281,19 +286,20 @@ def test_the_estop_button_and_the_escape_key_in_a_real_browser_with_the_token(tm
             other.get_by_text("another tab runs this person's trial").first.wait_for(timeout=30_000)
             other.get_by_role("button", name="Pause / resume").click()
             time.sleep(2.0)
-            assert page.get_by_text("clutch pressed").count() == 0  # the other tab's clutch reached nothing
+            clutched = re.compile("· clutch pressed")  # in the state panel (the checkbox's label has a capital C)
+            assert page.get_by_text(clutched).count() == 0  # the other tab's clutch reached nothing
             assert page.get_by_text("paused · trial").count() == 0
             page.get_by_text("Clutch pressed", exact=True).click()  # the driver's does
-            page.get_by_text("clutch pressed").first.wait_for(timeout=30_000)
+            page.get_by_text(clutched).first.wait_for(timeout=30_000)
             other.get_by_role("button", name="E-STOP").click()
             page.get_by_text("e-stop (E-STOP button, client").first.wait_for(timeout=30_000)
-            page.get_by_text("aborted · trial 3").first.wait_for(timeout=30_000)
+            page.get_by_text("finished · trial 3").first.wait_for(timeout=30_000)
             other.close()
     finally:
         assert serve.stop() == 0
     with TrialStore.open(store) as opened:
         button, key, person = opened.trials(status=None)
-    assert button.status == key.status == person.status == "incomplete"
-    assert "e-stop (E-STOP button, client" in (button.status_note or "")
-    assert "e-stop (Escape key, client" in (key.status_note or "")
-    assert person.trainee == "Dana" and "e-stop (E-STOP button, client" in (person.status_note or "")
+    for record, source in ((button, "E-STOP button"), (key, "Escape key"), (person, "E-STOP button")):
+        assert (record.status, record.outcome) == ("complete", "aborted")
+        assert re.fullmatch(rf"e-stop \({source}, client \d+\)", (record.summary or {})["abort_reason"]), record.summary
+    assert person.trainee == "Dana"

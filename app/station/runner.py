@@ -576,13 +576,13 @@ class _Simulation:
             if running:
                 self.abort_reason = str(payload.get("reason") or "aborted")
         elif kind == "estop":
-            reason = f"e-stop ({payload['source']})"
-            if running:
-                self.abort_reason = reason
+            if running and self.loop is not None:
+                self.loop.estop(str(payload["source"]))  # the force zero on this tick; stored as aborted with its series
+                self.paused = False  # a held trial ends too
             elif self.pending_start is not None:  # pressed while the trial was starting: it does not start
                 starter = self.pending_start[1]
                 self.pending_start = None
-                self._send("refused", client=starter, message=f"{reason}: the trial was not started")
+                self._send("refused", client=starter, message=f"e-stop ({payload['source']}): the trial was not started")
         elif kind == "pause":
             if running:
                 self.paused = bool(payload["paused"])
@@ -1064,7 +1064,8 @@ class Station:
         self._post("abort", {"reason": reason})
 
     def estop(self, source: str, client: Any = None) -> None:
-        """Emergency stop: the running trial ends now, stored as aborted with the reason ``e-stop (source)``.
+        """Emergency stop: the running trial ends on the simulation's next tick (:meth:`TrialLoop.estop`: the
+        force zero), stored with outcome ``aborted`` and ``abort_reason`` ``e-stop (source)``.
 
         From anyone (no ownership check); a trial still starting does not start.
         """
