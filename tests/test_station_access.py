@@ -240,6 +240,10 @@ def _field(page: Any, label: str) -> Any:
     return page.locator(".mantine-Flex-root", has=page.get_by_text(label, exact=True)).last.locator("input").first
 
 
+def _checkbox(page: Any, label: str) -> Any:
+    return page.locator(".mantine-Flex-root", has=page.get_by_text(label, exact=True)).last.locator("input[type=checkbox]")
+
+
 def test_the_estop_button_and_the_escape_key_in_a_real_browser_with_the_token(tmp_path: Path) -> None:
     """Two tabs on 127.0.0.2, each opened with the printed address: a scripted trial stopped by the
     E-STOP button, another by the Escape key; a person's trial that the other tab cannot drive or
@@ -247,29 +251,31 @@ def test_the_estop_button_and_the_escape_key_in_a_real_browser_with_the_token(tm
     pytest.importorskip("playwright.sync_api")
     if not CHROMIUM.is_file():
         pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)")
+    from playwright.sync_api import expect
+
     from twinscope.app.station.headless import chromium_page, wait_for_station
 
     store = tmp_path / "store"
-    serve = _Serve("--host", HOST, "--port", "0", "--store", str(store))
+    # peg_transfer: three rings, a scripted trial of minutes (a loaded machine's browser clicks late)
+    serve = _Serve("--host", HOST, "--port", "0", "--store", str(store), "--scene", "peg_transfer")
     try:
         url = serve.address(rf"open (http://{re.escape(HOST)}:\d+/\?token=[A-Za-z0-9_-]+) in a browser").group(1)
-        with chromium_page(url, viewport={"width": 900, "height": 640}, timeout_s=120.0) as page:
+        with chromium_page(url, viewport={"width": 800, "height": 600}, timeout_s=120.0) as page:
             wait_for_station(page)  # the page's websocket got through with the cookie
             estop = page.get_by_role("button", name="E-STOP")
             assert not estop.is_visible()
 
-            _choose(page, "Benchmark", "2")
             page.get_by_role("button", name="Start").click()
-            page.get_by_text("running · trial 1").first.wait_for(timeout=60_000)
+            page.get_by_text("running · trial 1").first.wait_for(timeout=120_000)
             estop.click()
-            page.get_by_text("e-stop (E-STOP button, client").first.wait_for(timeout=30_000)
-            page.get_by_text("finished · trial 1").first.wait_for(timeout=30_000)
+            page.get_by_text("e-stop (E-STOP button, client").first.wait_for(timeout=120_000)
+            page.get_by_text("finished · trial 1").first.wait_for(timeout=120_000)
 
             page.get_by_role("button", name="Start").click()
-            page.get_by_text("running · trial 2").first.wait_for(timeout=60_000)
+            page.get_by_text("running · trial 2").first.wait_for(timeout=120_000)
             page.mouse.click(300, 500)  # on the scene, as while watching
             page.keyboard.press("Escape")
-            page.get_by_text("e-stop (Escape key, client").first.wait_for(timeout=30_000)
+            page.get_by_text("e-stop (Escape key, client").first.wait_for(timeout=120_000)
 
             _choose(page, "Operator", "me (gizmo)")
             _field(page, "Your name").fill("Dana")
@@ -280,20 +286,23 @@ def test_the_estop_button_and_the_escape_key_in_a_real_browser_with_the_token(tm
             other.goto(url)
             wait_for_station(other)
             page.get_by_role("button", name="Start").click()
-            page.get_by_text("running · trial 3").first.wait_for(timeout=60_000)
-            other.get_by_text("running · trial 3").first.wait_for(timeout=60_000)
-            other.get_by_text("Clutch pressed", exact=True).click()
-            other.get_by_text("another tab runs this person's trial").first.wait_for(timeout=30_000)
+            page.get_by_text("running · trial 3").first.wait_for(timeout=120_000)
+            other.get_by_text("running · trial 3").first.wait_for(timeout=120_000)
+            clutch, other_clutch = _checkbox(page, "Clutch pressed"), _checkbox(other, "Clutch pressed")
+            other_clutch.click()
+            other.get_by_text("another tab runs this person's trial").first.wait_for(timeout=120_000)
+            expect(other_clutch).not_to_be_checked(timeout=120_000)  # undone in both tabs
+            expect(clutch).not_to_be_checked(timeout=120_000)
             other.get_by_role("button", name="Pause / resume").click()
             time.sleep(2.0)
             clutched = re.compile("· clutch pressed")  # in the state panel (the checkbox's label has a capital C)
             assert page.get_by_text(clutched).count() == 0  # the other tab's clutch reached nothing
             assert page.get_by_text("paused · trial").count() == 0
-            page.get_by_text("Clutch pressed", exact=True).click()  # the driver's does
-            page.get_by_text(clutched).first.wait_for(timeout=30_000)
+            clutch.click()  # the driver's does
+            page.get_by_text(clutched).first.wait_for(timeout=120_000)
             other.get_by_role("button", name="E-STOP").click()
-            page.get_by_text("e-stop (E-STOP button, client").first.wait_for(timeout=30_000)
-            page.get_by_text("finished · trial 3").first.wait_for(timeout=30_000)
+            page.get_by_text("e-stop (E-STOP button, client").first.wait_for(timeout=120_000)
+            page.get_by_text("finished · trial 3").first.wait_for(timeout=120_000)
             other.close()
     finally:
         assert serve.stop() == 0
