@@ -312,3 +312,20 @@ def test_the_estop_button_and_the_escape_key_in_a_real_browser_with_the_token(tm
         assert (record.status, record.outcome) == ("complete", "aborted")
         assert re.fullmatch(rf"e-stop \({source}, client \d+\)", (record.summary or {})["abort_reason"]), record.summary
     assert person.trainee == "Dana"
+
+
+def test_an_estop_while_a_trial_is_starting_keeps_it_from_starting_and_one_while_idle_does_nothing(tmp_path: Path) -> None:
+    from tests.test_station import _in_process, _received
+    from twinscope.app.station.runner import StationSettings
+
+    with TrialStore.open(tmp_path) as store:
+        simulation, events, _server = _in_process(store)
+        simulation._request("estop", {"source": "Escape key, client 2", "client": 2})
+        assert _received(events) == [] and simulation.abort_reason is None
+        simulation._request("start", {"settings": StationSettings(seed=1), "client": 1})
+        simulation._request("estop", {"source": "E-STOP button, client 2", "client": 2})
+        assert simulation.pending_start is None
+        [(kind, refused)] = _received(events)
+        assert store.trials(status=None) == []
+    assert kind == "refused" and refused["client"] == 1  # the tab that pressed start is told
+    assert refused["message"] == "e-stop (E-STOP button, client 2): the trial was not started"
