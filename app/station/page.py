@@ -20,6 +20,12 @@ A stored trial's series has only the pose of the ring of each moment's step (``r
 replay puts every other ring where the series last had it (a ring of an earlier step) or where it
 was when its own step began (a later step's), and a ring no begun step moved at its scene position.
 
+While a trial runs, an E-STOP button above the tabs and the Escape key (a viser command's hotkey)
+stop it from any tab (:meth:`Station.estop`). Only the tab that started a person's trial drives,
+pauses or aborts it; another tab's moves of the shared gizmo and hand controls are put back.
+Off loopback, :func:`start_viser` refuses every HTTP request and websocket handshake without the
+access token (:mod:`twinscope.app.station.access`).
+
 Threads: viser's own; the UI thread (:meth:`StationUi.run`, 30 Hz: reads the newest snapshot, sends
 only what changed, inside ``server.atomic()``); the station's event thread; viser's callback pool.
 Callbacks only send requests to the station; the simulation never waits for any of them.
