@@ -20,6 +20,12 @@ A stored trial's series has only the pose of the ring of each moment's step (``r
 replay puts every other ring where the series last had it (a ring of an earlier step) or where it
 was when its own step began (a later step's), and a ring no begun step moved at its scene position.
 
+While a trial runs, an E-STOP button above the tabs and the Escape key (a viser command's hotkey)
+stop it from any tab (:meth:`Station.estop`). Only the tab that started a person's trial drives,
+pauses or aborts it; another tab's moves of the shared gizmo and hand controls are put back.
+Off loopback, :func:`start_viser` refuses every HTTP request and websocket handshake without the
+access token (:mod:`twinscope.app.station.access`).
+
 Threads: viser's own; the UI thread (:meth:`StationUi.run`, 30 Hz: reads the newest snapshot, sends
 only what changed, inside ``server.atomic()``); the station's event thread; viser's callback pool.
 Callbacks only send requests to the station; the simulation never waits for any of them.
@@ -31,6 +37,7 @@ from __future__ import annotations
 
 import contextlib
 import html
+import inspect
 import io
 import math
 import socket
@@ -39,7 +46,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -52,6 +59,7 @@ from twinscope.app import stops
 from twinscope.app.analysis.report import build_report
 from twinscope.app.devices.choice import DeviceChoice
 from twinscope.app.operator.trainee import trainee_presets
+from twinscope.app.station.access import cookie_name, request_token, station_token, token_matches
 from twinscope.app.station.runner import (
     GizmoMapping,
     Snapshot,
@@ -87,7 +95,6 @@ MIN_ARROW_N = 0.05  # shorter arrows are hidden [N]
 CAMERA_OFFSET = (-0.17, 0.09, 0.15)  # from the pad's centre: the operator's side, a little to the left, above [m]
 MOVED = 1e-5  # [m] and [rad]: smaller changes of a pose are not sent
 ME = "me (gizmo)"
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
 BLUE, YELLOW, RED, GREEN = (40, 110, 230), (240, 200, 30), (220, 40, 40), (30, 170, 60)
 GOAL_PIN, PIN, RING = (200, 60, 60), (150, 150, 150), (255, 120, 30)
 ORANGE, MAGENTA, CYAN, FELT = (255, 140, 0), (200, 0, 200), (0, 170, 200), (230, 30, 30)
@@ -512,6 +519,16 @@ def _frame_of(snapshot: Snapshot) -> _Frame:
     )
 
 
+@dataclass(frozen=True)
+class _HandInput:
+    """The hand a tab sent: the gizmo's pose (world), grip 0 (open) .. 1 (closed), clutch pressed."""
+
+    p_world: tuple[float, float, float]  # [m]
+    wxyz_world: tuple[float, float, float, float]
+    grip: float  # [-]
+    clutch: bool
+
+
 class StationUi:
     """The page: scene, panels, callbacks. ``run()`` is the UI thread."""
 
@@ -535,6 +552,9 @@ class StationUi:
         self._replay_playing = False
         self._last_result: dict[str, Any] | None = None
         self._rated_trial: int | None = None
+        self._driver: int | None = None  # the tab that started the running person's trial (only it drives it)
+        self._told_watching: set[int] = set()  # tabs told, this trial, that their input is ignored
+        self._hand_sent: _HandInput | None = None  # the driver's last hand (or the prepared trial's start)
         self._report_html: Path | None = None
         self._tasks: dict[SceneChoice, dict[int, str]] = {}
         self._view_wanted = scene  # the scene (name or path) the view was last asked for
@@ -727,6 +747,16 @@ class StationUi:
     def _build_gui(self) -> None:
         gui = self.server.gui
         self.status = gui.add_markdown("**twinscope training station**")
+        self.estop_button = gui.add_button(
+            "E-STOP",
+            color="red",
+            icon=viser.Icon.HAND_STOP,
+            hint="emergency stop (any tab; also the Escape key): the trial ends now, stored as aborted",
+            visible=False,
+        )
+        self.estop_key = gui.add_command(
+            "E-STOP", description="emergency stop of the running trial", hotkey="escape", icon=viser.Icon.HAND_STOP
+        )
         tabs = gui.add_tab_group()
         trial = tabs.add_tab("Trial")
         with trial:
@@ -817,6 +847,8 @@ class StationUi:
         self.start_button.on_click(self._on_start)
         self.reset_button.on_click(self._on_reset)
         self.abort_button.on_click(self._on_abort)
+        self.estop_button.on_click(self._on_estop_button)
+        self.estop_key.on_trigger(self._on_estop_key)
         self.pause_button.on_click(self._on_pause)
         self.operator.on_update(self._on_operator)
         self.scene_choice.on_update(self._on_scene)
@@ -895,9 +927,29 @@ class StationUi:
         except TwinscopeError as exc:
             self._tell(event.client, "Cannot reset", str(exc))
 
+    def _on_estop_button(self, event: viser.GuiEvent) -> None:
+        self._estop(event.client, event.client_id, "E-STOP button", quiet=False)
+
+    def _on_estop_key(self, event: viser.CommandEvent) -> None:
+        self._estop(event.client, event.client_id, "Escape key", quiet=True)
+
+    def _estop(self, client: viser.ClientHandle | None, client_id: int | None, what: str, *, quiet: bool) -> None:
+        """From any tab (safety before ownership); with no trial running only the button says so."""
+        if self.station.phase == "idle":
+            if not quiet:
+                self._tell(client, "Nothing to stop", "no trial is running", color="yellow")
+            return
+        try:
+            self.station.estop(f"{what}, client {client_id}", client=client_id)
+        except TwinscopeError as exc:
+            self._tell(client, "E-STOP not sent", str(exc))
+
     def _on_abort(self, event: viser.GuiEvent) -> None:
         if self.station.phase == "idle":
             self._tell(event.client, "Nothing to abort", "no trial is running", color="yellow")
+            return
+        if not self._may_drive(event.client_id):
+            self._watching(event.client, "Abort")
             return
         try:
             self.station.abort(f"aborted from the browser (client {event.client_id})")
@@ -908,6 +960,9 @@ class StationUi:
         snapshot = self._snapshot
         if self.station.phase != "running" or snapshot is None:
             self._tell(event.client, "Nothing to pause", "no trial is running", color="yellow")
+            return
+        if not self._may_drive(event.client_id):
+            self._watching(event.client, "Pause")
             return
         self.station.pause(not snapshot.paused, client=event.client_id)
 
@@ -944,22 +999,56 @@ class StationUi:
             self._tell(event.client, "Not applied", str(exc), color="yellow")
 
     def _may_drive(self, client_id: int | None) -> bool:
-        driver = self.station.running_client
+        """Whether this tab's hand, pause and abort reach the trial: any tab's, unless a person's trial runs (then its starter's)."""
+        driver = self._driver
         return driver is None or driver == client_id
 
+    def _watching(self, client: viser.ClientHandle | None, what: str) -> None:
+        """Tell a tab, once per trial, that its input to the running person's trial is ignored."""
+        if client is None or client.client_id in self._told_watching:
+            return
+        self._told_watching.add(client.client_id)
+        self._tell(
+            client,
+            "Watching",
+            f"{what} ignored: another tab runs this person's trial and only it drives, pauses or aborts it (E-STOP works from every tab)",
+            color="yellow",
+        )
+
     def _send_hand(self) -> None:
+        p, (w, x, y, z) = self.gizmo.position, self.gizmo.wxyz
+        hand = _HandInput(
+            p_world=(float(p[0]), float(p[1]), float(p[2])),
+            wxyz_world=(float(w), float(x), float(y), float(z)),
+            grip=float(self.grip.value),
+            clutch=bool(self.clutch.value),
+        )
+        self._hand_sent = hand
         with contextlib.suppress(StationError):  # the simulation is gone; the status line says so
-            self.station.hand(np.asarray(self.gizmo.position), tuple(self.gizmo.wxyz), float(self.grip.value), bool(self.clutch.value))
+            self.station.hand(np.asarray(hand.p_world), hand.wxyz_world, hand.grip, hand.clutch)
+
+    def _restore_hand(self) -> None:
+        """The shared gizmo and hand controls back where the driver left them (another tab moved them)."""
+        hand = self._hand_sent
+        if hand is None:
+            return
+        self.gizmo.position, self.gizmo.wxyz = hand.p_world, hand.wxyz_world
+        self.grip.value, self.clutch.value = hand.grip, hand.clutch  # their callbacks see no client and send nothing
 
     def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
-        if self._may_drive(event.client.client_id if event.client is not None else None):
-            self._send_hand()
+        self._on_hand(event.client, "Moving the gizmo")
 
     def _on_hand_control(self, event: viser.GuiEvent) -> None:
-        if self._may_drive(event.client_id):
+        self._on_hand(event.client, "The grip and clutch")
+
+    def _on_hand(self, client: viser.ClientHandle | None, what: str) -> None:
+        if client is None:
+            return  # set by the server (a reset, _restore_hand)
+        if self._may_drive(client.client_id):
             self._send_hand()
         else:
-            self._tell(event.client, "Watching", "another browser drives this trial")
+            self._restore_hand()
+            self._watching(client, what)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         self._tell(client, "twinscope", f"session {self.station.session_id}: you see the station live", color="blue")
@@ -1083,8 +1172,14 @@ class StationUi:
 
     # ------------------------------------------------------------------ events (the station's thread)
     def _on_event(self, kind: str, payload: Mapping[str, Any]) -> None:
+        if kind in ("finished", "aborted", "fatal", "gone"):
+            self._driver = None
+            self.estop_button.visible = False
         if kind == "started":
             settings = payload["settings"]
+            self._driver = payload.get("client") if settings.operator == "person" else None
+            self._told_watching.clear()
+            self.estop_button.visible = True
             self._trace.clear()
             self._show_settings(settings)
             self.rating.visible = self.rate_button.visible = False
@@ -1100,6 +1195,13 @@ class StationUi:
             mapping = GizmoMapping.of_spec(settings.spec(), settings.motion_scaling)
             self.gizmo.position = tuple(mapping.p_world_tcp0)
             self.gizmo.wxyz = _wxyz(mapping.R_world_tcp0)
+            p0 = mapping.p_world_tcp0
+            self._hand_sent = _HandInput(
+                p_world=(float(p0[0]), float(p0[1]), float(p0[2])),
+                wxyz_world=_wxyz(mapping.R_world_tcp0),
+                grip=float(self.grip.value),
+                clutch=bool(self.clutch.value),
+            )
         elif kind == "finished":
             summary = payload["summary"]
             self._last_result = summary
@@ -1107,9 +1209,12 @@ class StationUi:
             person = summary.get("operator") == "person"
             self._rated_trial = payload["trial_id"] if person else None
             self.rating.visible = self.rate_button.visible = person
-            self._tell_all(
-                "Trial ended", f"trial {payload['trial_id']}: {summary['outcome']} after {summary['duration_s']:.1f} s", color="green"
-            )
+            if summary["outcome"] == "aborted":
+                self._tell_all("Trial aborted", f"trial {payload['trial_id']}: {summary['abort_reason']}", color="yellow")
+            else:
+                self._tell_all(
+                    "Trial ended", f"trial {payload['trial_id']}: {summary['outcome']} after {summary['duration_s']:.1f} s", color="green"
+                )
             self._refresh_session()
             self._refresh_replay_choices()
         elif kind == "aborted":
@@ -1292,8 +1397,9 @@ def _results_markdown(trial_id: int, summary: Mapping[str, Any]) -> str:
         rated = "rate it below (Overall Workload Scale, 0-20)"
     else:
         rated = f"{workload:.1f} of 20 (modelled, synthetic)" if workload is not None else "-"
+    reason = f" ({html.escape(summary['abort_reason'])})" if summary.get("abort_reason") else ""
     return (
-        f"**Trial {trial_id}: {summary['outcome']}** after {summary['duration_s']:.1f} s, "
+        f"**Trial {trial_id}: {summary['outcome']}**{reason} after {summary['duration_s']:.1f} s, "
         f"{summary['steps_placed']} of {summary['steps_total']} rings placed\n\n"
         f"| skill | duration [s] | deviation force sum [N] | torque sum [N m] |\n|---|---|---|---|\n{rows}\n\n"
         f"Failures: {failures} · clutches {summary['clutch_count']} · largest rendered force {summary['max_rendered_force_N']:.2f} N"
@@ -1341,10 +1447,75 @@ def _session_markdown(session_id: int | None, records: Sequence[Any]) -> str:
 # ---------------------------------------------------------------------------------- serve
 
 
-def start_viser(host: str, port: int) -> viser.ViserServer:
-    """A viser server; its banner goes to stderr (stdout stays for what the command prints, e.g. --json)."""
+def start_viser(host: str, port: int, token: str | None = None) -> viser.ViserServer:
+    """A viser server; its banner goes to stderr (stdout stays for what the command prints, e.g. --json).
+
+    `token`: every HTTP request and websocket handshake must carry it (``?token=`` or the cookie
+    :func:`~twinscope.app.station.access.cookie_name` that the first good request sets); a request
+    without it gets 403. None: no check (loopback).
+    """
     with contextlib.redirect_stdout(sys.stderr):
-        return viser.ViserServer(host=host, port=port, verbose=False)
+        if token is None:
+            return viser.ViserServer(host=host, port=port, verbose=False)
+        return _viser_with_token(host, port, token)
+
+
+_SERVE_LOCK = threading.Lock()
+
+
+def _viser_with_token(host: str, port: int, token: str) -> viser.ViserServer:
+    """viser.ViserServer whose websockets server checks the token before viser sees a request.
+
+    viser (checked with viser 1.1.1 and websockets 16.1.1, both pinned in constraints.txt) has no
+    hook for its HTTP requests or websocket handshakes: ``WebsockServer._background_worker`` passes
+    its own ``process_request`` closure to ``websockets.asyncio.server.serve``. So while the server
+    starts (``ViserServer.__init__`` returns once the socket is bound), that one function is wrapped
+    to put :func:`_token_gate` in front of viser's ``process_request``, then restored. If viser did
+    not call it, the server is stopped and serving refused: it never listens unchecked.
+    """
+    import websockets.asyncio.server as ws_server
+
+    real_serve = ws_server.serve
+    gated = []
+
+    def serve_gated(*args: Any, process_request: Any = None, **kwargs: Any) -> Any:
+        gated.append(process_request)
+        return real_serve(*args, process_request=_token_gate(token, process_request), **kwargs)
+
+    with _SERVE_LOCK:
+        ws_server.serve = serve_gated  # type: ignore[assignment]
+        try:
+            server = viser.ViserServer(host=host, port=port, verbose=False)
+        finally:
+            ws_server.serve = real_serve
+    if not gated:
+        server.stop()
+        raise ServeError(
+            f"this viser ({viser.__version__}) cannot be given the access check; serve on 127.0.0.1 or install the pinned viser"
+        )
+    return server
+
+
+def _token_gate(token: str, inner: Any) -> Any:
+    """A websockets ``process_request``: 403 without the token, else `inner` (viser's), whose page response sets the cookie."""
+    from websockets.http11 import Request, Response
+
+    async def process_request(connection: Any, request: Request) -> Response | None:
+        cookie = cookie_name(connection.local_address[1])
+        given, in_query = request_token(request.path, request.headers.get_all("Cookie"), cookie)
+        if not token_matches(given, token):
+            problem = "missing" if given is None else "wrong"
+            return connection.respond(
+                403, f"twinscope serve: the access token is {problem}; open the address twinscope serve printed (with ?token=...)\n"
+            )
+        response = inner(connection, request) if inner is not None else None
+        if inspect.isawaitable(response):
+            response = await response
+        if response is not None and in_query:
+            response.headers["Set-Cookie"] = f"{cookie}={token}; Path=/; HttpOnly; SameSite=Strict"
+        return response
+
+    return process_request
 
 
 def stop_viser(server: viser.ViserServer) -> None:
@@ -1381,24 +1552,24 @@ def serve(
     scene: str = "dlr",
     sct: str | None = None,
     device: DeviceChoice | None = None,
+    token: str | None = None,
 ) -> int:
     """Run the station until SIGINT (Ctrl-C) or SIGTERM; a trial still running then is stored as aborted.
 
     Returns the exit code: 130 / 143 after the signal (:mod:`twinscope.app.stops`), after one line saying what was stored.
 
     `scene` (a shipped name or a path) and `sct` (an SCT set's name or folder; None: the scene's) are
-    what the station shows first; the panel offers them and the shipped scenes.
+    what the station shows first; the panel offers them and the shipped scenes. `token`: the access
+    token to require (None: a new one on any host but loopback's names, none on those; see
+    :mod:`twinscope.app.station.access`); the address printed carries it.
     """
     store = Path(store)
     first = StationSettings().on_scene(scene, sct)  # a bad scene or SCT set stops here, before anything starts
     check_port(host, port)
+    token = station_token(host, token)  # a bad --token stops here too
     TrialStore.open(store).close()  # StoreError (not writable, not a store) before anything starts
-    if host not in LOOPBACK:
-        print(
-            f"twinscope serve: warning: listening on {host}: anyone who can reach this machine can open the station "
-            "and drive trials (there is no login)",
-            file=sys.stderr,
-        )
+    if device is not None and device.backend == "network" and token is not None:
+        device = replace(device, token=token)  # the network device's datagrams carry the page's token too
     stops.install()
     station = Station(store, realtime=realtime, settings=first, device=device)
     station.open()
@@ -1406,15 +1577,16 @@ def serve(
     ui = None
     running = None  # the trial running when the station stopped
     try:
-        server = start_viser(host, port)
+        server = start_viser(host, port, token)
         bound = server.get_port()
         if port != 0 and bound != port:
             raise ServeError(f"port {port} on {host} is in use; another twinscope serve? choose one with --port")
         ui = StationUi(server, station, store, first.scene, first.sct)
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
         held = f"a person's trials driven by {station.device}, " if station.device else ""
+        query = f"?token={token}" if token is not None else ""
         print(
-            f"twinscope serve: open http://{shown}:{bound}/ in a browser (session {station.session_id}, store {store}, "
+            f"twinscope serve: open http://{shown}:{bound}/{query} in a browser (session {station.session_id}, store {store}, "
             f"scene {assets.shown('scene', first.scene)}, {held}"
             f"simulation: {station.scheduling}); Ctrl-C to stop",
             flush=True,

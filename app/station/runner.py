@@ -576,6 +576,14 @@ class _Simulation:
         elif kind == "abort":
             if running:
                 self.abort_reason = str(payload.get("reason") or "aborted")
+        elif kind == "estop":
+            if running and self.loop is not None:
+                self.loop.estop(str(payload["source"]))  # the force zero on this tick; stored as aborted with its series
+                self.paused = False  # a held trial ends too
+            elif self.pending_start is not None:  # pressed while the trial was starting: it does not start
+                starter = self.pending_start[1]
+                self.pending_start = None
+                self._send("refused", client=starter, message=f"e-stop ({payload['source']}): the trial was not started")
         elif kind == "pause":
             if running:
                 self.paused = bool(payload["paused"])
@@ -1058,6 +1066,14 @@ class Station:
 
     def abort(self, reason: str) -> None:
         self._post("abort", {"reason": reason})
+
+    def estop(self, source: str, client: Any = None) -> None:
+        """Emergency stop: the running trial ends on the simulation's next tick (:meth:`TrialLoop.estop`: the
+        force zero), stored with outcome ``aborted`` and ``abort_reason`` ``e-stop (source)``.
+
+        From anyone (no ownership check); a trial still starting does not start.
+        """
+        self._post("estop", {"source": source, "client": client})
 
     def pause(self, paused: bool, client: Any = None) -> None:
         """Hold (True) or resume (False) the running trial; the simulation clock stops meanwhile."""
