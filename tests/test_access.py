@@ -37,7 +37,7 @@ def test_only_the_exact_token_matches() -> None:
 
 
 def test_a_given_token_must_be_long_and_plain() -> None:
-    with pytest.raises(AccessError, match="16 to 256 characters long, got 5"):
+    with pytest.raises(AccessError, match="16 to 64 characters long, got 5"):
         check_token("short")
     with pytest.raises(AccessError, match=r"letters, digits and - _ \. ~ only, got '&;'"):
         check_token("abcdefghijklmnop;&")

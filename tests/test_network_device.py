@@ -163,9 +163,9 @@ def test_a_device_that_never_connects_gets_one_clear_message() -> None:
 
 
 def test_the_layouts_are_the_documented_sizes() -> None:
-    assert (HANDLE.size, REPLY.size) == (120, 84)
+    assert (HANDLE.size, REPLY.size) == (152, 84)
     doc = (Path(__file__).parents[1] / "docs" / "device-protocol.md").read_text()
-    assert "120 bytes" in doc and "84 bytes" in doc
+    assert "152 bytes" in doc and "84 bytes" in doc
 
 
 # ------------------------------------------------------------------ end to end, through the faults

@@ -16,6 +16,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+import numpy as np
 import pytest
 
 from tests.test_project import _twinscope
@@ -108,7 +109,7 @@ def test_serve_on_a_non_loopback_name_refuses_pages_and_websockets_without_the_t
                 assert client.subprotocol == protocol
                 assert len(client.recv(timeout=30)) > 0  # viser's scene comes
     finally:
-        assert serve.stop() == 0
+        assert serve.stop() == 143  # SIGTERM: 128 + 15
 
 
 def test_serve_on_loopback_needs_no_token_unless_given_one(tmp_path: Path) -> None:
@@ -137,7 +138,7 @@ def test_serve_on_loopback_needs_no_token_unless_given_one(tmp_path: Path) -> No
     )
     assert out.returncode == 2
     assert [line for line in out.stderr.splitlines() if line.startswith("twinscope")] == [
-        "twinscope: error: --token must be 16 to 256 characters long, got 5"
+        "twinscope: error: --token must be 16 to 64 characters long, got 5"
     ]
     assert not (tmp_path / "s").exists()
 
@@ -305,7 +306,7 @@ def test_the_estop_button_and_the_escape_key_in_a_real_browser_with_the_token(tm
             page.get_by_text("finished · trial 3").first.wait_for(timeout=120_000)
             other.close()
     finally:
-        assert serve.stop() == 0
+        assert serve.stop() == 143  # SIGTERM: 128 + 15
     with TrialStore.open(store) as opened:
         button, key, person = opened.trials(status=None)
     for record, source in ((button, "E-STOP button"), (key, "Escape key"), (person, "E-STOP button")):
@@ -329,3 +330,27 @@ def test_an_estop_while_a_trial_is_starting_keeps_it_from_starting_and_one_while
         assert store.trials(status=None) == []
     assert kind == "refused" and refused["client"] == 1  # the tab that pressed start is told
     assert refused["message"] == "e-stop (E-STOP button, client 2): the trial was not started"
+
+
+def test_serve_on_a_non_loopback_name_ignores_device_datagrams_without_the_token(tmp_path: Path) -> None:
+    """The network device's datagrams need the page's token too: without it no reply comes, with it the station answers."""
+    import socket
+
+    from twinscope.app.devices.network import decode_reply, encode_handle, token_field
+
+    serve = _Serve("--host", HOST, "--port", "0", "--store", str(tmp_path / "store"), "--device", "network", "--device-listen", f"{HOST}:0")
+    try:
+        found = serve.address(rf"\?token=([A-Za-z0-9_-]+) in a browser .*the network device on UDP {re.escape(HOST)}:(\d+)")
+        token, port = found.group(1), int(found.group(2))
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as device:
+            device.connect((HOST, port))
+            device.settimeout(0.5)
+            for seq, given in enumerate((None, token[:-1] + "x")):
+                device.send(encode_handle(seq, time.perf_counter(), np.eye(4), 0.3, 0, 0, token_field(given)))
+                with pytest.raises(TimeoutError):
+                    device.recv(4096)  # ignored, and not answered
+            device.send(encode_handle(5, time.perf_counter(), np.eye(4), 0.3, 0, 0, token_field(token)))
+            reply = decode_reply(device.recv(4096))
+            assert reply is not None and reply.state == "idle" and reply.ack_seq == 5 and reply.force == (0.0, 0.0, 0.0)
+    finally:
+        assert serve.stop() == 143

@@ -43,7 +43,7 @@ PROTOCOL_VERSION = 1
 DEFAULT_PORT = 47110
 HANDLE_MAGIC, REPLY_MAGIC, VIEW_MAGIC = b"TSHD", b"TSRP", b"TSVW"
 # magic, version, flags, seq, sender time [s], position (3) [m], quaternion wxyz (4), grip angle [rad], buttons, token
-HANDLE = struct.Struct("<4sHHId3d4ddI32s")
+HANDLE = struct.Struct("<4sHHId3d4ddI64s")
 # magic, version, station state, acknowledged seq, its sender time [s], station time [s], force (3) [N], torque (3) [N m], grip force [N]
 REPLY = struct.Struct("<4sHHIdd3d3dd")
 # magic, version, ring count, station time [s], simulation time [s], TCP position (3) and quaternion (4), gripper angle [rad]
@@ -52,7 +52,7 @@ VIEW_RING = struct.Struct("<7d")  # a ring's position (3) and quaternion (4), in
 FLAG_CLUTCH, FLAG_ESTOP, FLAG_SYNTHETIC, FLAG_VIEW = 1, 2, 4, 8
 STATE_CODES: dict[StationState, int] = {"idle": 0, "running": 1, "faded": 2, "estop": 3, "aborted": 4}
 STATES: dict[int, StationState] = {code: name for name, code in STATE_CODES.items()}
-TOKEN_BYTES = 32
+TOKEN_BYTES = 64
 VIEW_EVERY = 8  # ticks per view (125 Hz: above the trainee's 60 Hz vision)
 START_FRESH_S = 0.1  # a trial starts from a datagram at most this old, else it waits for the device [s]
 PEER_SILENCE_S = 1.0  # another sender may take over a device silent this long [s]

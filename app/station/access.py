@@ -35,7 +35,7 @@ __all__ = [
 LOOPBACK = ("127.0.0.1", "localhost", "::1")  # hosts a station serves without a token
 TOKEN_BYTES = 32  # random bytes of a generated token (43 URL-safe characters)
 MIN_TOKEN_CHARS = 16  # a token given with --token is at least this long
-MAX_TOKEN_CHARS = 256
+MAX_TOKEN_CHARS = 64  # the network device protocol's token field (twinscope.app.devices.network.TOKEN_BYTES)
 TOKEN_CHARS = frozenset(string.ascii_letters + string.digits + "-_.~")  # unreserved in a URL, plain in a cookie
 QUERY_KEY = "token"
 
