@@ -359,7 +359,7 @@ def test_a_browser_leaving_mid_trial_aborts_only_a_persons_own_trial(tmp_path: P
             ui._on_disconnect(SimpleNamespace(client_id=5))  # the person
             aborted = wait_for("aborted")
             assert aborted["reason"] == "the operator's browser disconnected" and aborted["status"] == "complete"
-            assert "the operator's browser disconnected" in ui.results_md.content
+            assert "browser disconnected" in ui.results_md.content  # (the page's text is HTML-escaped)
             events.clear()
             station.start(StationSettings(benchmark=1, trainee="expert", time_limit_s=1.0), client=6)
             wait_for("started")
