@@ -1218,7 +1218,9 @@ class StationUi:
             self._refresh_session()
             self._refresh_replay_choices()
         elif kind == "aborted":
-            if payload["status"] == "incomplete":
+            if payload["status"] == "complete":  # outcome aborted (TrialLoop.abort): the summary and series up to the abort
+                stored = "It is stored as aborted, with this reason and its series up to then."
+            elif payload["status"] == "incomplete":
                 stored = "It is stored as incomplete, with this reason."
             else:
                 stored = (
