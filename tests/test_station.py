@@ -267,7 +267,7 @@ def test_an_aborted_trial_and_a_shutdown_are_stored_as_aborted_with_the_reason_a
         station.abort("the operator's browser disconnected")
         _, aborted = _wait_for(events, ("aborted",))
         events.clear()
-        station.start(StationSettings(seed=1, time_limit_s=60.0))
+        station.start(StationSettings(operator="person", trainee="Ben", seed=1, time_limit_s=60.0))  # Ben runs his trial again
         _, started = _wait_for(events, ("started",))
         time.sleep(0.3)
     assert aborted["status"] == "complete" and aborted["summary"]["outcome"] == "aborted"
@@ -279,6 +279,7 @@ def test_an_aborted_trial_and_a_shutdown_are_stored_as_aborted_with_the_reason_a
         assert record.summary is not None and record.summary["abort_reason"] == reason
         t = series[record.trial_id]
         assert len(t) > 10 and t[-1] == pytest.approx(record.summary["duration_s"], abs=0.005)  # its series up to the abort
+    assert first.trial_index == second.trial_index == 1  # an aborted trial's place in the study is run again
 
 
 def test_a_persons_workload_rating_is_saved_with_the_trial(tmp_path: Path) -> None:

@@ -649,8 +649,9 @@ class _Simulation:
             assert loop is not None
             spec = loop.spec
             done = self.store.trials(session_id=self.session_id, subject_id=subject_id, benchmark=spec.benchmark)
+            index = 1 + sum(record.outcome != "aborted" for record in done)  # an aborted trial's index is run again
             handle = begin_stored_trial(  # as `twinscope trial` does, with the subject and its trial index
-                self.store, self.session_id, subject_id, spec, trial_index=len(done) + 1, synthetic=settings.operator == "scripted"
+                self.store, self.session_id, subject_id, spec, trial_index=index, synthetic=settings.operator == "scripted"
             )
         except StoreError as exc:
             self._send("refused", client=client, message=f"the trial was not started: {exc}")
