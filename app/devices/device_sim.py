@@ -144,6 +144,8 @@ class DeviceSim:
         self.ring_names = [ring.name for ring in self.scene.rings]
         self.trajectory = _Trajectory(*settings.trajectory) if settings.trajectory is not None else None
         self.device = VirtualDevice(self.device_params, PERIOD_S)
+        if self.trajectory is None:
+            self._warm_up()
         self.report = DeviceSimReport()
         self._token = token_field(settings.token)
         host, port = settings.station
@@ -177,6 +179,24 @@ class DeviceSim:
                 return now
             if select.select((self.sock,), (), (), deadline - now)[0]:  # microseconds: poll() would round to milliseconds
                 self._drain(self._clock())
+
+    def _warm_up(self) -> None:
+        """A second of the trainee at the scene's start on a spare device: its kernels load now, not in a trial's first ticks."""
+        scene, device = self.scene, VirtualDevice(self.device_params, PERIOD_S)
+        rings = {}
+        for ring in scene.rings:
+            rings[ring.name] = np.eye(4)
+            rings[ring.name][:3, 3] = ring.center
+        observation = Observation(t=0.0, T_world_tcp=np.array(scene.start.T_world_tcp), gripper_angle=0.5, T_world_rings=rings)
+        trainee = ScriptedTrainee(
+            self.trainee_params, scene, self.benchmark.along_path, np.random.default_rng(0),
+            mapping=self.teleop, device=self.device_params, dt=PERIOD_S,
+        )  # fmt: skip
+        state = device.reset()
+        action = trainee.reset(observation, state)
+        for tick in range(1, 1000):
+            state = device.step(action.hand_wrench, action.hand_grip_force, np.zeros(6), 0.0)
+            action = trainee.step(observation._replace(t=tick * PERIOD_S), state)
 
     def _limits_exceeded(self, force: float, torque: float, grip: float) -> bool:
         p = self.device_params

@@ -134,13 +134,14 @@ def decode_reply(data: bytes | memoryview) -> ReplyMessage | None:
 
 
 def encode_view(station_time_s: float, observation: Observation) -> bytes:
-    T = observation.T_world_tcp
+    # copies: writable C-ordered 4x4s, the one type the quaternion kernel was compiled for before a trial
+    T = np.array(observation.T_world_tcp)
     head = VIEW_HEAD.pack(
         VIEW_MAGIC, PROTOCOL_VERSION, len(observation.T_world_rings), station_time_s, observation.t,
         T[0, 3], T[1, 3], T[2, 3], *quat_wxyz_from_matrix(T), observation.gripper_angle,
     )  # fmt: skip
     rings = b"".join(
-        VIEW_RING.pack(R[0, 3], R[1, 3], R[2, 3], *quat_wxyz_from_matrix(R[:3, :3])) for R in observation.T_world_rings.values()
+        VIEW_RING.pack(R[0, 3], R[1, 3], R[2, 3], *quat_wxyz_from_matrix(R)) for R in map(np.array, observation.T_world_rings.values())
     )
     return head + rings
 
