@@ -189,7 +189,7 @@ def test_only_the_tab_that_started_a_persons_trial_drives_it_and_any_tab_stops_i
             other.notes.clear()
             station.start(StationSettings(operator="person", trainee="Ada", time_limit_s=60.0), client=driver.client_id)
             until(lambda: ui._snapshot is not None and ui._snapshot.phase == "running", "the trial did not start")
-            assert ui.estop_button.visible
+            until(lambda: ui.estop_button.visible, "no E-STOP button")  # shown on the started event (the station's thread)
             start = ui._hand_sent
             assert start is not None
 
