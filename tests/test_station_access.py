@@ -214,12 +214,13 @@ def test_only_the_tab_that_started_a_persons_trial_drives_it_and_any_tab_stops_i
             assert driver.notes == []
 
             ui._estop(other, 4, "E-STOP button", quiet=False)  # from the other tab (paused): safety before ownership
-            until(lambda: any(kind == "finished" for kind, _ in events), "the e-stop did not end the trial")
-            ended = next(payload for kind, payload in events if kind == "finished")
+            until(lambda: any(kind == "aborted" for kind, _ in events), "the e-stop did not end the trial")
+            ended = next(payload for kind, payload in events if kind == "aborted")
             summary = ended["summary"]
-            assert summary["outcome"] == "aborted" and summary["abort_reason"] == "e-stop (E-STOP button, client 4)"
+            assert ended["reason"] == "e-stop (E-STOP button, client 4)" and ended["status"] == "complete"
+            assert summary["outcome"] == "aborted" and summary["abort_reason"] == ended["reason"]
             assert summary["safety"]["cut_reason"] is not None  # the guard cut the force
-            until(lambda: "aborted** (e-stop (E-STOP button, client 4))" in ui.results_md.content, "the page did not show it")
+            until(lambda: "e-stop (E-STOP button, client 4). It is stored as aborted" in ui.results_md.content, "not shown")
             assert not ui.estop_button.visible and ui._driver is None
         finally:
             station.close()
@@ -270,7 +271,7 @@ def test_the_estop_button_and_the_escape_key_in_a_real_browser_with_the_token(tm
             page.get_by_text("running · trial 1").first.wait_for(timeout=120_000)
             estop.click()
             page.get_by_text("e-stop (E-STOP button, client").first.wait_for(timeout=120_000)
-            page.get_by_text("finished · trial 1").first.wait_for(timeout=120_000)
+            page.get_by_text("aborted · trial 1").first.wait_for(timeout=120_000)
 
             page.get_by_role("button", name="Start").click()
             page.get_by_text("running · trial 2").first.wait_for(timeout=120_000)
@@ -303,7 +304,7 @@ def test_the_estop_button_and_the_escape_key_in_a_real_browser_with_the_token(tm
             page.get_by_text(clutched).first.wait_for(timeout=120_000)
             other.get_by_role("button", name="E-STOP").click()
             page.get_by_text("e-stop (E-STOP button, client").first.wait_for(timeout=120_000)
-            page.get_by_text("finished · trial 3").first.wait_for(timeout=120_000)
+            page.get_by_text("aborted · trial 3").first.wait_for(timeout=120_000)
             other.close()
     finally:
         assert serve.stop() == 143  # SIGTERM: 128 + 15

@@ -1209,12 +1209,9 @@ class StationUi:
             person = summary.get("operator") == "person"
             self._rated_trial = payload["trial_id"] if person else None
             self.rating.visible = self.rate_button.visible = person
-            if summary["outcome"] == "aborted":
-                self._tell_all("Trial aborted", f"trial {payload['trial_id']}: {summary['abort_reason']}", color="yellow")
-            else:
-                self._tell_all(
-                    "Trial ended", f"trial {payload['trial_id']}: {summary['outcome']} after {summary['duration_s']:.1f} s", color="green"
-                )
+            self._tell_all(
+                "Trial ended", f"trial {payload['trial_id']}: {summary['outcome']} after {summary['duration_s']:.1f} s", color="green"
+            )
             self._refresh_session()
             self._refresh_replay_choices()
         elif kind == "aborted":
@@ -1399,9 +1396,8 @@ def _results_markdown(trial_id: int, summary: Mapping[str, Any]) -> str:
         rated = "rate it below (Overall Workload Scale, 0-20)"
     else:
         rated = f"{workload:.1f} of 20 (modelled, synthetic)" if workload is not None else "-"
-    reason = f" ({html.escape(summary['abort_reason'])})" if summary.get("abort_reason") else ""
     return (
-        f"**Trial {trial_id}: {summary['outcome']}**{reason} after {summary['duration_s']:.1f} s, "
+        f"**Trial {trial_id}: {summary['outcome']}** after {summary['duration_s']:.1f} s, "
         f"{summary['steps_placed']} of {summary['steps_total']} rings placed\n\n"
         f"| skill | duration [s] | deviation force sum [N] | torque sum [N m] |\n|---|---|---|---|\n{rows}\n\n"
         f"Failures: {failures} · clutches {summary['clutch_count']} · largest rendered force {summary['max_rendered_force_N']:.2f} N"
