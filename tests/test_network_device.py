@@ -217,8 +217,7 @@ def test_through_loss_delay_bursts_and_bad_datagrams_the_force_stays_bounded_and
     report = json.loads((tmp_path / "sim.json").read_text())
     c = relay.counts
     assert summary["duration_s"] > 5.0, summary["abort_reason"]  # long enough for every fault to come several times
-    sent = c.forwarded + c.lost
-    assert 0.05 < c.lost / sent < 0.15 and 0.05 < c.replies_lost / c.replies < 0.15 and c.bursts >= 5
+    assert 0.05 < c.lost / c.from_device < 0.15 and 0.05 < c.replies_lost / c.replies < 0.15 and c.bursts >= 5
     assert c.duplicated and c.reordered and c.truncated and c.oversized and c.nan
     # what reached the hand (the device's end): bounded, finite
     assert report["force_max_N"] <= 12.0 and report["torque_max_Nm"] <= 0.2 and report["grip_force_max_N"] <= 8.0

@@ -35,6 +35,7 @@ class Faults:
 
 @dataclass
 class FaultCounts:
+    from_device: int = 0
     forwarded: int = 0
     lost: int = 0
     duplicated: int = 0
@@ -124,6 +125,7 @@ class FaultyRelay:
                     continue
                 if sock is self.device_side:
                     self.device = sender
+                    self.counts.from_device += 1
                     self._to_station(data, now)
                 elif self.device is not None:
                     self.counts.replies += 1
