@@ -95,7 +95,7 @@ def _trials_until(
         station.start(settings(counts["seed"], min(TRIAL_LIMIT_S, max(1.0, remaining))))
         if not done.wait(remaining + 120.0):
             raise StationError("a bench trial did not end in time")
-        if result["kind"] != "finished":
+        if result["kind"] != "finished" and not (result["kind"] == "aborted" and result.get("status") == "complete"):
             raise StationError(f"a bench trial ended with {result['kind']}: {result.get('message') or result.get('reason')}")
         periods.add(result["periods_us"])
         ticks.add(result["ticks_us"])

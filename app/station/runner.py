@@ -760,20 +760,19 @@ class _Simulation:
             summary["workload_synthetic"] = False
         metrics = skill_metrics(summary)
         handle.finish(summary["outcome"], summary, metrics)
+        timing = {
+            "periods_us": np.frombuffer(self.pacer.periods, dtype=float).astype(np.float32) * 1e6,
+            "ticks_us": np.frombuffer(self.pacer.works, dtype=float).astype(np.float32) * 1e6,
+        }
         if summary["outcome"] == "aborted":  # stored whole, with its series up to the abort
             self.phase = "aborted"
             reason = summary["abort_reason"]
-            self._send("aborted", trial_id=handle.trial_id, reason=reason, t=loop.t, client=client, status="complete", summary=summary)
+            self._send(
+                "aborted", trial_id=handle.trial_id, reason=reason, t=loop.t, client=client, status="complete", summary=summary, **timing
+            )
             return
         self.phase = "finished"
-        self._send(
-            "finished",
-            trial_id=handle.trial_id,
-            summary=summary,
-            client=client,
-            periods_us=np.frombuffer(self.pacer.periods, dtype=float).astype(np.float32) * 1e6,
-            ticks_us=np.frombuffer(self.pacer.works, dtype=float).astype(np.float32) * 1e6,
-        )
+        self._send("finished", trial_id=handle.trial_id, summary=summary, client=client, **timing)
 
     # -------------------------------------------------------------- snapshots
     def publish(self) -> None:
