@@ -11,7 +11,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 from twinscope.app import stops
 from twinscope.app.station.access import MIN_TOKEN_CHARS
@@ -20,6 +20,7 @@ from twinscope.twin.errors import ParameterError, TwinscopeError
 
 if TYPE_CHECKING:
     from twinscope.app.devices.choice import DeviceChoice
+    from twinscope.app.trials.trial import TrialSpec
 
 # Benchmark name -> module with `run() -> dict` (figures) and a module docstring (what it measures).
 BENCHMARKS = {
@@ -113,32 +114,47 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _trial(args: argparse.Namespace) -> int:
-    from twinscope.app import stops
-    from twinscope.app.trials.store import TrialStore
-    from twinscope.app.trials.trial import TrialSpec, run_and_store
+def _trial_spec(args: argparse.Namespace, operator: Literal["scripted", "person"]) -> TrialSpec:
+    """The trial spec of ``trial``'s options (a person: --trainee is the name)."""
+    from twinscope.app.trials.trial import TrialSpec
 
-    if args.device != "scripted":
-        return _live_trial(args)
-    spec = TrialSpec(
+    return TrialSpec(
         benchmark=args.benchmark,
         assist=args.assist == "on",
         trainee=args.trainee,
         seed=args.seed,
+        operator=operator,
         scene=args.scene,
         sct=args.sct,
         time_limit_s=args.time_limit,
     )
+
+
+def _stopped_trial(summary: dict[str, Any]) -> int | None:
+    """After a stop signal: the one line saying how the trial was stored, and the exit code (None: no signal came)."""
+    stop = stops.received()
+    if stop is None:
+        return None
+    print(
+        f"twinscope trial: stopped ({stop.name}); trial {summary['trial_id']} stored as {summary['outcome']} "
+        f"at {summary['duration_s']:.1f} s",
+        file=sys.stderr,
+    )
+    return stop.exit_code
+
+
+def _trial(args: argparse.Namespace) -> int:
+    from twinscope.app.trials.store import TrialStore
+    from twinscope.app.trials.trial import run_and_store
+
+    if args.device != "scripted":
+        return _live_trial(args)
+    spec = _trial_spec(args, "scripted")
     with TrialStore.open(Path(args.store)) as store:
         summary = run_and_store(store, store.create_session("twinscope trial", "simulated"), None, spec, stop=stops.reason)
-    stop = stops.received()
-    if stop is not None:
-        print(
-            f"twinscope trial: stopped ({stop.name}); trial {summary['trial_id']} stored as {summary['outcome']} "
-            f"at {summary['duration_s']:.1f} s",
-            file=sys.stderr,
-        )
-        return stop.exit_code
+    stopped = _stopped_trial(summary)
+    if stopped is not None:
+        return stopped
     if args.json:
         print(json.dumps(summary))
     else:
@@ -175,19 +191,10 @@ def _live_trial(args: argparse.Namespace) -> int:
     from twinscope.app.trials.live import TrialStopped, run_live_trial
     from twinscope.app.trials.pacing import raise_priority
     from twinscope.app.trials.store import TrialStore
-    from twinscope.app.trials.trial import TrialSpec, warm_up
+    from twinscope.app.trials.trial import warm_up
     from twinscope.twin.device import load_device
 
-    spec = TrialSpec(
-        benchmark=args.benchmark,
-        assist=args.assist == "on",
-        trainee=args.trainee,
-        seed=args.seed,
-        operator="person",
-        scene=args.scene,
-        sct=args.sct,
-        time_limit_s=args.time_limit,
-    )
+    spec = _trial_spec(args, "person")
     choice = _device_choice(args, args.token)
     with TrialStore.open(Path(args.store)) as store:
         device = choice.open(load_device(spec.device), connect_timeout_s=args.connect_timeout, stop=lambda: stops.received() is not None)
@@ -205,14 +212,9 @@ def _live_trial(args: argparse.Namespace) -> int:
             return stop.exit_code if stop is not None else 1
         finally:
             device.close()
-    stop = stops.received()
-    if stop is not None:
-        print(
-            f"twinscope trial: stopped ({stop.name}); trial {summary['trial_id']} stored as {summary['outcome']} "
-            f"at {summary['duration_s']:.1f} s",
-            file=sys.stderr,
-        )
-        return stop.exit_code
+    stopped = _stopped_trial(summary)
+    if stopped is not None:
+        return stopped
     if args.json:
         print(json.dumps(summary))
     else:

@@ -191,6 +191,12 @@ def _device_sim(port: int, report: Path, *extra: str) -> subprocess.Popen[str]:
     )  # fmt: skip
 
 
+def _kill(*processes: subprocess.Popen[str]) -> None:
+    for process in processes:
+        if process.poll() is None:
+            process.kill()
+
+
 def _stored(store: Path) -> dict[str, object]:
     with TrialStore.open(store) as trials:
         (record,) = trials.trials()
@@ -208,9 +214,7 @@ def test_through_loss_delay_bursts_and_bad_datagrams_the_force_stays_bounded_and
         out, err = station.communicate(timeout=30)
         sim.communicate(timeout=30)
     finally:
-        for process in (station, sim):
-            if process.poll() is None:
-                process.kill()
+        _kill(station, sim)
         relay.close()
     assert station.returncode == 0, err
     summary = json.loads(out.strip().splitlines()[-1])
@@ -249,9 +253,7 @@ def test_the_sender_dying_mid_trial_fades_the_force_out_and_the_trial_ends_store
         out, err = station.communicate(timeout=60)
         ended_after = time.monotonic() - killed
     finally:
-        for process in (station, sim):
-            if process.poll() is None:
-                process.kill()
+        _kill(station, sim)
     assert station.returncode == 0, err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["outcome"] == "aborted" and "the device went silent" in summary["abort_reason"]
@@ -281,9 +283,7 @@ def test_device_sim_follows_a_recorded_handle_and_the_instrument_retraces_it(tmp
         out, err = station.communicate(timeout=240)
         sim.communicate(timeout=30)
     finally:
-        for process in (station, sim):
-            if process.poll() is None:
-                process.kill()
+        _kill(station, sim)
     assert station.returncode == 0, err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["synthetic"] is True and summary["outcome"] == "timeout"  # the scripted trainee's handle played back
