@@ -228,7 +228,9 @@ def test_through_loss_delay_bursts_and_bad_datagrams_the_force_stays_bounded_and
     assert report["nonfinite_replies"] == 0 and report["force_limit_violations"] == 0 and report["replies"] > 1000
     # what the station made of it
     link = summary["device_counters"]
-    assert link["malformed"].get("size", 0) >= c.truncated + c.oversized - 5 and link["malformed"].get("non-finite", 0) >= 1
+    # the station reads only while its trial runs, so it sees a share of what the relay sent, the bad ones in proportion
+    bad_size, expected = link["malformed"].get("size", 0), (c.truncated + c.oversized) * link["received"] / c.forwarded
+    assert 0.7 * expected <= bad_size <= c.truncated + c.oversized and link["malformed"].get("non-finite", 0) >= 1
     assert link["out_of_order"] >= 1
     safety = summary["safety"]
     assert safety["nonfinite"] == 0 and summary["max_rendered_force_N"] <= 12.0
