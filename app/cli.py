@@ -35,11 +35,12 @@ BENCHMARKS = {
     "workspace": "twinscope.app.bench.workspace",
     "device": "twinscope.app.bench.device",
     "soak": "twinscope.app.bench.soak",
+    "sweep": "twinscope.app.bench.sweep",
 }
 
 # Commands that end on SIGINT / SIGTERM within 2 s with one line, the running trial stored as aborted,
 # exit code 130 / 143 (twinscope.app.stops).
-STOPPABLE = frozenset({"trial", "study", "serve", "replay", "device-sim"})
+STOPPABLE = frozenset({"trial", "study", "sweep", "serve", "replay", "device-sim"})
 
 
 def _scene_options(parser: argparse.ArgumentParser) -> None:
@@ -75,6 +76,16 @@ WORKERS_MAX = 256
 def _time_limit(parser: argparse.ArgumentParser, default_help: str) -> None:
     check = _number("--time-limit", float, 0.0, TIME_LIMIT_MAX_S, unit="s", low_open=True)
     parser.add_argument("--time-limit", type=check, default=None, help=f"[s], at most {TIME_LIMIT_MAX_S:g} ({default_help})")
+
+
+def _cluster_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--workers", type=_number("--workers", int, 1, WORKERS_MAX), default=None,
+        help="worker processes of the embedded local cluster (default: the number of cores)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on the Dask cluster of this scheduler (README: clusters)"
+    )
 
 
 def _seed_range(text: str) -> range:
@@ -270,29 +281,52 @@ def _device_sim(args: argparse.Namespace) -> int:
     return stop.exit_code if stop is not None else 0
 
 
+def _executor(args: argparse.Namespace) -> Any:
+    from twinscope.app.trials.executor import Executor
+
+    return Executor(scheduler=args.scheduler, workers=args.workers)
+
+
+def _ran(command: str, result: Any, store: str, what: str) -> int:
+    """The end of a study or sweep in words; its exit code (1 when a trial failed)."""
+    if result.stopped is not None:
+        stored = sum(result.outcomes.values()) + len(result.failed)
+        print(
+            f"twinscope {command}: stopped ({result.stopped.name}); session {result.session_id} in {store}: "
+            f"{result.aborted_by_stop} running trials stored as aborted, {stored - result.aborted_by_stop} stored before the stop, "
+            f"{result.not_started} left: the same command resumes",
+            file=sys.stderr,
+        )
+        return int(result.stopped.exit_code)
+    outcomes = ", ".join(f"{count} {outcome}" for outcome, count in sorted(result.outcomes.items())) or "none run"
+    resumed = f", {result.skipped} stored before" if result.skipped else ""
+    print(
+        f"{command} session {result.session_id} in {store}: {result.trials} trials of {what} ({outcomes}{resumed}) in {result.wall_time_s:.0f} s wall"
+    )
+    for failure in result.failed:
+        print(f"twinscope: trial failed, stored as failed: {failure}", file=sys.stderr)
+    print(f"report: twinscope report {store} --session {result.session_id} --out DIR")
+    return 1 if result.failed else 0
+
+
 def _study(args: argparse.Namespace) -> int:
     from twinscope.app.trials.study import plan_study, run_study
 
     plan = plan_study(args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit, scene=args.scene, sct=args.sct)
-    result = run_study(plan, Path(args.store), workers=args.workers, progress=sys.stderr)
-    if result.stopped is not None:
-        stored = sum(result.outcomes.values())
-        print(
-            f"twinscope study: stopped ({result.stopped.name}); session {result.session_id} in {args.store}: "
-            f"{result.aborted_by_stop} running trials stored as aborted, {stored - result.aborted_by_stop} stored before, "
-            f"{result.not_started} not started",
-            file=sys.stderr,
-        )
-        return result.stopped.exit_code
-    outcomes = ", ".join(f"{count} {outcome}" for outcome, count in sorted(result.outcomes.items())) or "none stored"
-    print(
-        f"study session {result.session_id} in {args.store}: {result.trials} trials of {len(plan.subjects)} subjects "
-        f"({outcomes}) in {result.wall_time_s:.0f} s wall"
-    )
-    for failure in result.failed:
-        print(f"twinscope: trial failed: {failure}", file=sys.stderr)
-    print(f"report: twinscope report {args.store} --out DIR")
-    return 1 if result.failed else 0
+    with _executor(args) as executor:
+        print(f"twinscope study: {len(plan.trials)} trials on {executor.describe()}", file=sys.stderr, flush=True)
+        result = run_study(plan, Path(args.store), executor, progress=sys.stderr)
+    return _ran("study", result, args.store, f"{len(plan.subjects)} subjects")
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from twinscope.app.trials.sweep import load_sweep, run_sweep
+
+    plan = load_sweep(args.spec)
+    with _executor(args) as executor:
+        print(f"twinscope sweep {plan.name}: {len(plan.jobs)} trials on {executor.describe()}", file=sys.stderr, flush=True)
+        result = run_sweep(plan, Path(args.store), executor, progress=sys.stderr)
+    return _ran("sweep", result, args.store, f"{len(plan.cells)} cells")
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -441,12 +475,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     study.add_argument("--seed", type=_number("--seed", int, 0, SEED_MAX), default=0, help=f"study seed, 0 to {SEED_MAX} (default 0)")
     study.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
-    study.add_argument(
-        "--workers", type=_number("--workers", int, 1, WORKERS_MAX), default=None, help="worker processes (default: the number of cores)"
-    )
+    _cluster_options(study)
     _time_limit(study, "per trial; default 180 per ring the task moves")
     _scene_options(study)
     study.set_defaults(handler=_study)
+
+    sweep = commands.add_parser(
+        "sweep", help="run a parameter sweep (a TOML spec: fixture parameters x trainees x seeds) and store every trial"
+    )
+    sweep.add_argument(
+        "spec", type=Path, metavar="SPEC.toml", help="the sweep spec (docs/guide.md#sweeps, examples/path_stiffness_sweep.toml)"
+    )
+    sweep.add_argument("--store", default="twinscope-data", help="trial store folder (default ./twinscope-data)")
+    _cluster_options(sweep)
+    sweep.set_defaults(handler=_sweep)
 
     report = commands.add_parser("report", help="figures, CSV tables and t-tests of a study (trial store or human logs)")
     report.add_argument("source", help="a trial store folder, or a folder of the original study's logs")

@@ -150,23 +150,28 @@ def test_trial_stops_on_sigint_and_sigterm_stored_as_aborted_and_runs_again(tmp_
     assert done.stdout.startswith("trial 3: timeout after 0.3 s")
 
 
-def test_study_stops_on_sigint_and_sigterm_running_trials_aborted_queued_ones_not_started(tmp_path: Path) -> None:
+def _running_on_workers(command: _Command, count: int) -> Callable[[], bool]:
+    """The study's or sweep's progress line says `count` trials run on the workers."""
+    return lambda: f", {count} running, " in command.output()
+
+
+def test_study_stops_on_sigint_and_sigterm_running_trials_aborted_queued_ones_left_for_the_resume(tmp_path: Path) -> None:
     store = tmp_path / "store"
     study = ["study", "--protocol", "paper", "--subjects", "2", "--workers", "2", "--store", str(store)]
     for signum in (signal.SIGINT, signal.SIGTERM):
         command = _Command(*study, "--time-limit", "60")
-        command.wait_for(lambda: _running_trials(store) == 2, "two running trials")
+        command.wait_for(_running_on_workers(command, 2), "two running trials")
         time.sleep(1.0)
-        line = _stopped_cleanly(
+        _stopped_cleanly(
             command,
             signum,
             rf"twinscope study: stopped \({signum.name}\); session \d+ in .*: 2 running trials stored as aborted, "
-            r"0 stored before, 18 not started",
+            r"0 stored before the stop, 18 left: the same command resumes",
         )
         _stored_aborted(store, signum, 2)
-        with TrialStore.open(store) as opened:
-            session = int(line.split("session ")[1].split()[0])
-            assert len(opened.trials(session_id=session, status=None)) == 2  # the 18 queued trials were not begun
+    with TrialStore.open(store) as opened:
+        (session,) = opened.sessions()  # the second run resumed the first's session
+        assert len(opened.trials(session_id=session.session_id, status=None)) == 4  # the queued trials were not begun
     done = subprocess.run([*_twinscope(), *study, "--time-limit", "0.1"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert "20 trials of 2 subjects (20 timeout)" in done.stdout
@@ -223,12 +228,13 @@ def test_replay_and_replay_all_stop_on_sigint_and_sigterm_stored_as_aborted(tmp_
         assert len(opened.trials(status=None)) == 2  # --all began no replay after the stopped one
 
 
-def test_study_workers_end_with_their_parent_killed_and_store_their_trials_as_aborted(tmp_path: Path) -> None:
-    """SIGKILL to the study: the kernel sends its workers SIGTERM (PR_SET_PDEATHSIG); each stores its trial and ends."""
+def test_a_study_killed_outright_takes_its_workers_with_it_and_the_same_command_resumes_it(tmp_path: Path) -> None:
+    """SIGKILL to the study: the kernel sends its workers SIGTERM (PR_SET_PDEATHSIG); the running trials are lost, nothing
+    stored is damaged, and the same command runs what is missing, each trial once."""
     store = tmp_path / "store"
-    command = _Command("study", "--protocol", "paper", "--subjects", "2", "--workers", "2", "--store", str(store), "--time-limit", "60")
-    command.wait_for(lambda: _running_trials(store) == 2, "two running trials")
-    time.sleep(1.0)
+    study = ["study", "--protocol", "paper", "--subjects", "2", "--workers", "2", "--store", str(store), "--time-limit", "2"]
+    command = _Command(*study)
+    command.wait_for(lambda: re.search(r"\] ([2-9]|1\d)/20 trials", command.output()) is not None, "two stored trials")
     workers = _descendants(command.process.pid)
     killed = time.monotonic()
     command.process.kill()
@@ -237,7 +243,16 @@ def test_study_workers_end_with_their_parent_killed_and_store_their_trials_as_ab
         time.sleep(0.02)
     assert not [pid for pid in workers if _alive(pid)]
     assert time.monotonic() - killed < STOP_WITHIN_S
-    _stored_aborted(store, signal.SIGTERM, 2)
+    with TrialStore.open(store) as opened:
+        assert opened.integrity_check()
+        before = len(opened.trials(status=None))
+    assert 0 < before < 20
+    done = subprocess.run([*_twinscope(), *study], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert f"{20 - before} timeout, {before} stored before" in done.stdout
+    with TrialStore.open(store) as opened:
+        records = opened.trials(status=None)
+        assert len(records) == 20 and len({record.trial_key for record in records}) == 20
 
 
 # --- range checks ------------------------------------------------------------------------------

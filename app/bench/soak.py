@@ -34,7 +34,7 @@ from twinscope.app.station.runner import Station, StationSettings
 FIRST_TRIAL_S = 20.0  # the trial after which memory is first measured [s]
 
 
-def _rss_mib(pid: int) -> float:
+def rss_mib(pid: int) -> float:
     """The resident set of a process [MiB] (Linux /proc)."""
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
@@ -45,7 +45,7 @@ def _rss_mib(pid: int) -> float:
 def _sample(sim_pid: int, samples: list[tuple[float, float]], done: threading.Event) -> None:
     """The simulation's and this process's resident sets [MiB], once a minute, until `done`."""
     while not done.wait(60.0):
-        samples.append((round(_rss_mib(sim_pid), 1), round(_rss_mib(os.getpid()), 1)))
+        samples.append((round(rss_mib(sim_pid), 1), round(rss_mib(os.getpid()), 1)))
 
 
 def _person(seed: int, time_limit_s: float) -> StationSettings:
@@ -77,7 +77,7 @@ def run(minutes: float = 1.0) -> dict[str, Any]:
             with chromium_page(f"http://127.0.0.1:{server.get_port()}/") as page:
                 wait_for_station(page)
                 first_periods, _, first = run_trials(station, FIRST_TRIAL_S, 0, _person)
-                rss_start = (_rss_mib(station.sim_pid), _rss_mib(os.getpid()))
+                rss_start = (rss_mib(station.sim_pid), rss_mib(os.getpid()))
                 sampling = threading.Event()
                 samples: list[tuple[float, float]] = []
                 sampler = threading.Thread(target=_sample, args=(station.sim_pid, samples, sampling), daemon=True)
@@ -85,7 +85,7 @@ def run(minutes: float = 1.0) -> dict[str, Any]:
                 periods, ticks, counts = run_trials(station, minutes * 60.0, first["seed"], _person)
                 sampling.set()
                 sampler.join()
-                rss_end = (_rss_mib(station.sim_pid), _rss_mib(os.getpid()))
+                rss_end = (rss_mib(station.sim_pid), rss_mib(os.getpid()))
                 clients = len(server.get_clients())
                 page.screenshot()  # the page still draws at the end
         finally:

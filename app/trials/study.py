@@ -1,7 +1,7 @@
 """Study protocols with a synthetic cohort: `twinscope study --protocol paper`.
 
 Use: :func:`plan_study` makes a :class:`StudyPlan` (subjects, their parameters and every trial's
-spec), :func:`run_study` runs it in worker processes into a trial store.
+spec), :func:`run_study` runs it on an :class:`~twinscope.app.trials.executor.Executor` into a trial store.
 
 The ``paper`` protocol is paper 001's pilot study (Section 4.1): the subjects are split into a test
 and a control group, half each (S01, S03, ... test; S02, S04, ... control); every subject does five
@@ -18,33 +18,28 @@ the trials, applied through ``TrialSpec.trainee_overrides``.
 Reproducibility: every random choice comes from a ``numpy.random.Generator`` seeded from the study
 seed (a subject's from ``SeedSequence([seed, 0, subject])``), and each trial's seed from
 ``SeedSequence([seed, 1, subject, benchmark, trial_index])``, so the trials do not depend on how many
-worker processes run them or in which order. Each worker opens its own trial store and commits each
-trial in one transaction when it ends, so a crash loses only the trials in progress.
+workers run them or in which order. They run on the executor (:mod:`twinscope.app.trials.executor`,
+Dask), which stores each trial as it comes back, so a crash loses only the trials in progress and
+the same command resumes the study in its session.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
-import multiprocessing
-import os
-import sys
-import time
-from collections import deque
 from collections.abc import Mapping
-from contextlib import suppress
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from functools import cache
-from multiprocessing.connection import Connection
-from multiprocessing.connection import wait as connection_wait
 from pathlib import Path
 from typing import Any, Literal, TextIO
 
 import numpy as np
 
-from twinscope.app import stops
 from twinscope.app.operator.trainee import TraineeParameters, trainee_presets
+from twinscope.app.trials.executor import Executor, RunResult, TrialJob, job_key
 from twinscope.app.trials.store import TrialStore
-from twinscope.app.trials.trial import TrialSpec, run_and_store
+from twinscope.app.trials.trial import TrialSpec
 from twinscope.scope.sct import load_benchmarks
 from twinscope.twin.config import check_ranges, declaration, field_names, parameter, read_asset
 from twinscope.twin.errors import ParameterError, TwinscopeError, UnknownNameError
@@ -56,14 +51,14 @@ __all__ = [
     "CohortModel",
     "CohortSubjects",
     "PlannedTrial",
-    "ProgressBar",
     "StudyError",
     "StudyPlan",
-    "StudyResult",
     "SyntheticSubject",
+    "draw_subject",
     "load_cohort",
     "plan_study",
     "run_study",
+    "study_jobs",
     "trial_seed",
 ]
 
@@ -179,6 +174,10 @@ class SyntheticSubject:
     jitter_factors: dict[str, float]
     parameters: dict[str, float]  # the subject's own values of the jittered and learned parameters, before practice
 
+    def as_table(self) -> dict[str, Any]:
+        """What the store keeps with the subject."""
+        return {"preset": self.preset, "jitter_factors": self.jitter_factors, "parameters": self.parameters}
+
 
 @dataclass(frozen=True, kw_only=True)
 class PlannedTrial:
@@ -211,7 +210,8 @@ def _clip(value: float, bounds: tuple[float | None, float | None]) -> float:
     return value
 
 
-def _draw_subject(index: int, seed: int, cohort: CohortModel) -> SyntheticSubject:
+def draw_subject(index: int, seed: int, cohort: CohortModel) -> SyntheticSubject:
+    """Subject `index` of a cohort drawn with `seed`: its preset and jittered parameters (the same whatever else is drawn)."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0, index]))
     weights = np.asarray(cohort.subjects.weights, dtype=float)
     preset = cohort.subjects.presets[int(rng.choice(len(cohort.subjects.presets), p=weights / weights.sum()))]
@@ -261,7 +261,7 @@ def plan_study(
     cohort = cohort or load_cohort()
     benchmarks = sorted(load_benchmarks(sct if sct is not None else load_scene(scene).info.sct))
     ranges = _parameter_ranges()
-    people = tuple(_draw_subject(i, seed, cohort) for i in range(subjects))
+    people = tuple(draw_subject(i, seed, cohort) for i in range(subjects))
     trials = []
     for subject in people:
         practice = 0.0
@@ -290,267 +290,52 @@ def plan_study(
 # --- running -------------------------------------------------------------------------------------
 
 
-def _run_planned(store_folder: Path, session_id: int, subject_id: int, trial: PlannedTrial) -> dict[str, Any]:
-    """Worker: one planned trial into the store (each worker process opens its own)."""
-    extra = {
-        "subject": trial.subject.name,
-        "group": trial.subject.group,
-        "trial_index": trial.trial_index,
-        "practice": trial.practice,
-        "trainee_overrides": dict(trial.spec.trainee_overrides),
+def study_jobs(plan: StudyPlan) -> tuple[str, tuple[TrialJob, ...]]:
+    """The study's run key and its trials as jobs, benchmark two's longer trials first (so no worker is left with a long one at the end)."""
+    head = {
+        "protocol": plan.protocol,
+        "seed": plan.seed,
+        "subjects": len(plan.subjects),
+        "cohort": plan.cohort.as_table(),
+        "trials": [asdict(trial.spec) for trial in plan.trials],
     }
-    with TrialStore.open(store_folder) as store:
-        summary = run_and_store(store, session_id, subject_id, trial.spec, trial_index=trial.trial_index, extra=extra, stop=stops.reason)
-    return {key: summary[key] for key in ("trial_id", "outcome", "duration_s", "wall_time_s")}
+    run_key = "study-" + hashlib.sha256(json.dumps(head, sort_keys=True, default=str).encode()).hexdigest()[:40]
+    jobs = [
+        TrialJob(
+            key=job_key(run_key, trial.spec, subject=trial.subject.name, trial_index=trial.trial_index),
+            spec=trial.spec,
+            subject=trial.subject.name,
+            trial_index=trial.trial_index,
+            extra={
+                "subject": trial.subject.name,
+                "group": trial.subject.group,
+                "trial_index": trial.trial_index,
+                "practice": trial.practice,
+                "trainee_overrides": dict(trial.spec.trainee_overrides),
+            },
+        )
+        for trial in sorted(plan.trials, key=lambda trial: -trial.spec.benchmark)
+    ]
+    return run_key, tuple(jobs)
 
 
-class ProgressBar:
-    """Plain-text progress on a terminal stream: trials done / total, elapsed time, ETA."""
+def run_study(plan: StudyPlan, store_folder: Path, executor: Executor, *, progress: TextIO | None = None) -> RunResult:
+    """Run every trial of `plan` not yet stored on `executor` into its session of the store (found by the plan's key, else new).
 
-    def __init__(self, total: int, stream: TextIO, width: int = 30) -> None:
-        self.total = total
-        self.stream = stream
-        self.width = width
-        self.start = time.monotonic()
-        self._redraw = stream.isatty()
-        self.update(0)
-
-    @staticmethod
-    def _clock(seconds: float) -> str:
-        minutes, secs = divmod(round(seconds), 60)
-        return f"{minutes}m{secs:02d}s"
-
-    def update(self, done: int) -> None:
-        elapsed = time.monotonic() - self.start
-        filled = self.width * done // max(self.total, 1)
-        eta = self._clock(elapsed / done * (self.total - done)) if done else "?"
-        line = f"[{'#' * filled}{'.' * (self.width - filled)}] {done}/{self.total} trials, {self._clock(elapsed)} elapsed, ETA {eta}"
-        if self._redraw:
-            self.stream.write("\r" + line)
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self._redraw:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-@dataclass(frozen=True, kw_only=True)
-class StudyResult:
-    session_id: int
-    trials: int
-    outcomes: dict[str, int]  # outcome -> count of stored trials
-    failed: tuple[str, ...]  # trials that raised, in words
-    wall_time_s: float
-    stopped: stops.Stop | None = None  # the stop signal that ended the study early (None: it ran to its end)
-    aborted_by_stop: int = 0  # trials running at the stop, stored as aborted
-    not_started: int = 0  # trials the stop left unrun (or, killed after STOP_GRACE_S, unstored)
-
-
-POLL_S = 0.05  # [s] the parent's wait for a result between checks of the stop flag and the workers
-STOP_GRACE_S = 1.5  # [s] after a stop, the workers' time to store their aborted trials and end before they are killed
-
-_Task = tuple[int, int, PlannedTrial]  # (index in the plan, subject id, trial)
-_Result = tuple[int, dict[str, Any] | None, str | None]  # (index, what _run_planned returned, or the error in words)
-
-
-def _work(store_folder: Path, session_id: int, channel: Connection) -> None:
-    """Worker process: a planned trial from `channel`, its result back, until None, the parent's end or a stop signal.
-
-    It ends with its parent (:func:`stops.end_with_parent`). A stop signal while it waits ends it; during
-    a trial it aborts the trial, which is stored as aborted, and the worker ends without taking another.
+    A progress line goes to `progress` (e.g. ``sys.stderr``) when given; a stop signal ends the run as
+    :meth:`Executor.run` says, and the same command later resumes it.
     """
-    stops.end_with_parent()
-    stops.install()
-    while stops.received() is None:
-        try:
-            task: _Task | None = channel.recv()
-        except EOFError:  # the parent is gone
-            break
-        if task is None:
-            break
-        index, subject_id, trial = task
-        try:
-            result = _run_planned(store_folder, session_id, subject_id, trial)
-        except Exception as exc:  # one broken trial does not stop the study; it is named at the end
-            reply: _Result = (index, None, f"{type(exc).__name__}: {exc}")
-        else:
-            reply = (index, result, None)
-        try:
-            channel.send(reply)
-        except OSError:  # the parent is gone; the trial is stored
-            break
-    channel.close()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)  # without the interpreter's teardown (numba, PyBullet: about a second); nothing is left to clean up
-
-
-class _Workers:
-    """The study's worker processes (spawned: no forked PyBullet / BLAS state), one trial in flight per worker."""
-
-    def __init__(self, count: int, store_folder: Path, session_id: int) -> None:
-        context = multiprocessing.get_context("spawn")
-        self.processes: list[multiprocessing.process.BaseProcess] = []
-        self.process_of: dict[Connection, multiprocessing.process.BaseProcess] = {}
-        self.idle: list[Connection] = []
-        self.busy: dict[Connection, int] = {}  # channel -> the index of the trial it runs
-        with stops.blocked():  # a worker holds the stop signals back until its handlers are in
-            for n in range(count):
-                ours, theirs = context.Pipe()
-                process = context.Process(
-                    target=_work, args=(store_folder, session_id, theirs), name=f"twinscope-study-{n + 1}", daemon=True
-                )
-                process.start()
-                theirs.close()
-                self.processes.append(process)
-                self.process_of[ours] = process
-                self.idle.append(ours)
-
-    def give(self, task: _Task) -> bool:
-        """`task` to an idle worker; False if none is idle."""
-        while self.idle:
-            channel = self.idle.pop()
-            try:
-                channel.send(task)
-            except OSError:  # it died idle: its end shows in wait()
-                continue
-            self.busy[channel] = task[0]
-            return True
-        return False
-
-    def wait(self, timeout_s: float) -> list[tuple[int, _Result | None]]:
-        """(trial index, result) of the workers that answered within `timeout_s`; None: the worker ended without one."""
-        answers: list[tuple[int, _Result | None]] = []
-        for channel in connection_wait(list(self.busy), timeout=timeout_s):
-            assert isinstance(channel, Connection)
-            index = self.busy.pop(channel)
-            try:
-                answers.append((index, channel.recv()))
-                self.idle.append(channel)
-            except (EOFError, OSError):
-                answers.append((index, None))
-        return answers
-
-    def forward(self, stop: stops.Stop) -> None:
-        """The stop signal on to the workers still running (a Ctrl-C at a terminal reached them already; once more is harmless)."""
-        for process in self.processes:
-            if process.pid is not None and process.is_alive():
-                with suppress(ProcessLookupError):
-                    os.kill(process.pid, stop.signal)
-
-    def end(self, deadline: float) -> None:
-        """Every worker ended: an idle one told to (None), a busy one sent SIGTERM (its trial is stored as aborted),
-        each joined if it ends before `deadline` (time.monotonic), else killed."""
-        for channel in self.idle:
-            with suppress(OSError):
-                channel.send(None)
-        for channel in self.busy:
-            self.process_of[channel].terminate()
-        for process in self.processes:
-            process.join(timeout=max(0.0, deadline - time.monotonic()))
-        for process in self.processes:
-            if process.is_alive():
-                process.kill()
-                process.join(timeout=5.0)
-        for channel in (*self.idle, *self.busy):
-            channel.close()
-
-
-def run_study(plan: StudyPlan, store_folder: Path, *, workers: int | None = None, progress: TextIO | None = None) -> StudyResult:
-    """Run every trial of `plan` in `workers` processes (default: one per core) into the trial store.
-
-    A progress bar goes to `progress` (e.g. ``sys.stderr``) when given. On SIGINT or SIGTERM (with
-    :func:`stops.install` in this process) the signal goes on to the workers: their running trials
-    end aborted and are stored so, queued trials do not start, and the result says so (``stopped``);
-    the bar is closed and not drawn again. A worker still running STOP_GRACE_S after the stop is killed.
-    """
-    workers = workers if workers is not None else (os.cpu_count() or 1)
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise StudyError(f"--workers must be a positive integer, got {workers!r}")
-    start = time.monotonic()
+    run_key, jobs = study_jobs(plan)
     with TrialStore.open(store_folder) as store:
-        session_id = store.create_session(f"study {plan.protocol}: {len(plan.subjects)} subjects, seed {plan.seed}", "simulated")
+        session_id = store.session_of_run(run_key)
+        if session_id is None:
+            session_id = store.create_session(
+                f"study {plan.protocol}: {len(plan.subjects)} subjects, seed {plan.seed}", "simulated", run_key=run_key,
+                spec={"protocol": plan.protocol, "subjects": len(plan.subjects), "seed": plan.seed},
+            )  # fmt: skip
         subject_ids = {}
         for subject in plan.subjects:
-            subject_ids[subject.name] = store.add_subject(
-                session_id,
-                subject.name,
-                subject.group,
-                {
-                    "protocol": plan.protocol,
-                    "study_seed": plan.seed,
-                    "preset": subject.preset,
-                    "jitter_factors": subject.jitter_factors,
-                    "parameters": subject.parameters,
-                    "cohort_model": plan.cohort.as_table(),
-                },
-            )
-    # Benchmark two's longer trials first, so that no worker is left with a long one at the end.
-    queue = deque(
-        (index, subject_ids[trial.subject.name], trial)
-        for index, trial in sorted(enumerate(plan.trials), key=lambda item: -item[1].spec.benchmark)
-    )
-    bar = ProgressBar(len(plan.trials), progress) if progress is not None else None
-    outcomes: dict[str, int] = {}
-    failed: list[str] = []
-    answered = aborted_by_stop = 0
-    stop: stops.Stop | None = None
-    deadline = math.inf  # after a stop: when the workers still running are killed
-
-    def take(index: int, result: _Result | None) -> None:
-        nonlocal answered, aborted_by_stop
-        if result is None:
-            if stop is None:
-                raise StudyError(
-                    f"a worker process died; {sum(outcomes.values())} of {len(plan.trials)} trials were stored in session "
-                    f"{session_id} of {store_folder}; the next opening of the store marks the trials in progress incomplete"
-                )
-            return  # killed after the stop: its trial is lost, counted as not started
-        answered += 1
-        _, summary, error = result
-        if summary is None:
-            trial = plan.trials[index]
-            failed.append(f"{trial.subject.name} benchmark {trial.spec.benchmark} trial {trial.trial_index}: {error}")
-            return
-        outcomes[summary["outcome"]] = outcomes.get(summary["outcome"], 0) + 1
-        if stop is not None and summary["outcome"] == "aborted":
-            aborted_by_stop += 1
-
-    with stops.polled():
-        pool = _Workers(min(workers, len(plan.trials)), Path(store_folder), session_id)
-        try:
-            while queue and pool.give(queue[0]):
-                queue.popleft()
-            while pool.busy and stops.received() is None:
-                for index, result in pool.wait(POLL_S):
-                    take(index, result)
-                    if bar is not None and stops.received() is None:
-                        bar.update(answered)
-                while queue and stops.received() is None and pool.give(queue[0]):
-                    queue.popleft()
-            stop = stops.received()
-            if stop is None and queue:
-                raise StudyError(f"every worker process died; {sum(outcomes.values())} of {len(plan.trials)} trials were stored")
-            if stop is not None:
-                pool.forward(stop)
-                deadline = time.monotonic() + STOP_GRACE_S
-                while pool.busy and time.monotonic() < deadline:
-                    for index, result in pool.wait(POLL_S):
-                        take(index, result)
-        finally:
-            if bar is not None:
-                bar.close()
-            pool.end(deadline if stop is not None else time.monotonic() + STOP_GRACE_S)
-    return StudyResult(
-        session_id=session_id,
-        trials=len(plan.trials),
-        outcomes=outcomes,
-        failed=tuple(failed),
-        wall_time_s=time.monotonic() - start,
-        stopped=stop,
-        aborted_by_stop=aborted_by_stop,
-        not_started=len(plan.trials) - answered,
-    )
+            known = store.subject_id(session_id, subject.name)
+            table = {"protocol": plan.protocol, "study_seed": plan.seed, **subject.as_table(), "cohort_model": plan.cohort.as_table()}
+            subject_ids[subject.name] = known if known is not None else store.add_subject(session_id, subject.name, subject.group, table)
+        return executor.run(jobs, store, session_id, subject_ids=subject_ids, progress=progress)

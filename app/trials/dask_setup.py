@@ -1,0 +1,14 @@
+"""Run in each worker process of the embedded cluster at its start (Dask's worker preload)."""
+
+from __future__ import annotations
+
+import signal
+
+from twinscope.app import stops
+
+
+def dask_setup(worker: object) -> None:
+    """The terminal's Ctrl-C reaches the whole process group, but only the driver acts on it (its trials end aborted);
+    a driver killed outright takes its workers with it (SIGTERM from the kernel)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    stops.end_with_parent()
