@@ -23,6 +23,12 @@ An attractive or path fixture may give its force scale s_f(d) as a table, ``s_f_
 between (:class:`~twinscope.fixtures.TableScale`); without them the fixture library's default
 scale applies.
 
+A trial may set a fixture's numbers other than its file does (a parameter sweep): the keys are
+``"<sct>.<fixture>.<parameter>"``; :func:`fixture_parameters` lists a benchmark's, each with its value
+and declared range, :func:`check_fixture_overrides` checks a mapping of them and
+:func:`with_fixture_overrides` gives the benchmark with them applied (new objects, the loaded ones
+untouched).
+
 Use :func:`load_benchmark` for a benchmark's SCT sequence, :func:`load_sct` for one file; the keys
 of both files are described in docs/guide.md#sct.
 """
@@ -33,6 +39,7 @@ import dataclasses
 import math
 import re
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, get_args
@@ -41,8 +48,8 @@ from twinscope.fixtures.kernel import FixtureCapacityError
 from twinscope.fixtures.params import AttractiveParams, FixtureParameterError, GripperWallParams, RepulsiveParams, TableScale
 from twinscope.fixtures.paths import PathParams
 from twinscope.twin import assets
-from twinscope.twin.config import declared_as, parameter, read_file, where
-from twinscope.twin.errors import AssetError, ParameterError
+from twinscope.twin.config import Declaration, check_value, declaration, declared_as, did_you_mean, parameter, read_file, where
+from twinscope.twin.errors import AssetError, ParameterError, UnknownNameError
 
 
 class SctError(AssetError):
@@ -513,3 +520,131 @@ def load_benchmark(number: int, name_or_path: str | Path = "dlr") -> Benchmark:
     if number not in benchmarks:
         raise SctError(f"unknown benchmark {number!r}; benchmarks are: {', '.join(str(n) for n in benchmarks)}")
     return benchmarks[number]
+
+
+# ------------------------------------------------------------------ fixture overrides
+_TABLES: dict[FixtureKind, type] = {
+    "attractive": _AttractiveTable,
+    "repulsive": _RepulsiveTable,
+    "path": _PathTable,
+    "gripper_wall": _GripperWallTable,
+}
+_PARAMS: dict[FixtureKind, type] = {  # the fixture library's class each kind builds: the defaults of what a file leaves out
+    "attractive": AttractiveParams,
+    "repulsive": RepulsiveParams,
+    "path": PathParams,
+    "gripper_wall": GripperWallParams,
+}
+OVERRIDE_KEY = "<sct>.<fixture>.<parameter>"
+
+
+@dataclass(frozen=True, kw_only=True)
+class FixtureParameter:
+    """A number of a benchmark's fixture that a trial may override, with the value it has and its declared range."""
+
+    key: str  # "<sct>.<fixture>.<parameter>", e.g. "follow_path.path_guide.stiffness"
+    value: float  # the SCT file's value, else the fixture library's default [unit]
+    unit: str  # "-": dimensionless
+    low: float | None  # the declared range [unit]; None: unbounded
+    high: float | None
+    low_open: bool  # the range is (low, high], not [low, high]
+    declaration: Declaration = dataclasses.field(repr=False)  # the one declaration the value is checked against
+
+    def check(self, value: object) -> float:
+        """`value` as a float, or a ParameterError naming the key, the range, its unit and where a bound comes from."""
+        try:
+            check_value(value, self.declaration)
+        except ParameterError as exc:
+            raise ParameterError(f"fixture override {self.key!r} {exc.detail}") from None
+        return float(value)  # type: ignore[arg-type]
+
+
+def _fixture_parameters(sct: Sct, spec: FixtureSpec) -> dict[str, FixtureParameter]:
+    """The numbers of a fixture table of this kind (fixtures/params.py declares them) that have a value for this spec."""
+    defaults = {f.name: f.default for f in dataclasses.fields(_PARAMS[spec.kind])}
+    found: dict[str, FixtureParameter] = {}
+    for f in dataclasses.fields(_TABLES[spec.kind]):
+        spec_of = declaration(_TABLES[spec.kind], f.name)
+        if f.name in _NOT_PARAMETERS or spec_of.unit is None:
+            continue
+        value = spec.parameters.get(f.name, f.default)
+        if value is None or value is dataclasses.MISSING:
+            value = defaults.get(f.name)
+        if value is None or value is dataclasses.MISSING:  # e.g. a path's height on the scene's curve: it sets nothing
+            continue
+        low, high = spec_of.limits()
+        key = f"{sct.name}.{spec.name}.{f.name}"
+        found[f.name] = FixtureParameter(
+            key=key, value=float(value), unit=spec_of.unit, low=low, high=high, low_open=spec_of.low_open, declaration=spec_of
+        )
+    return found
+
+
+def fixture_parameters(sct_set: str | Path, benchmark: int) -> dict[str, FixtureParameter]:
+    """Every fixture number of a benchmark that a trial may override, by key, in the sequence's and the files' order."""
+    chosen = load_benchmark(benchmark, sct_set)
+    return {
+        parameter.key: parameter
+        for sct in chosen.sequence
+        for spec in sct.fixtures.values()
+        for parameter in _fixture_parameters(sct, spec).values()
+    }
+
+
+def check_fixture_overrides(benchmark: Benchmark, overrides: Mapping[str, object]) -> dict[str, float]:
+    """The overrides as a plain dict of float, sorted by key; or one error naming the bad key or value and what is valid.
+
+    Keys are ``"<sct>.<fixture>.<parameter>"``: an SCT of the benchmark's sequence, a fixture of that
+    SCT, a number its kind takes (:func:`fixture_parameters`); a value must lie in the parameter's
+    declared range.
+    """
+    checked: dict[str, float] = {}
+    scts = {sct.name: sct for sct in benchmark.sequence}
+    for key, value in overrides.items():
+        parts = key.split(".") if isinstance(key, str) else []
+        if len(parts) != 3 or not all(parts):
+            raise ParameterError(
+                f"fixture override key {key!r} is not {OVERRIDE_KEY!r} (three names joined by dots, e.g. 'follow_path.path_guide.stiffness')"
+            )
+        sct_name, fixture, name = parts
+        if sct_name not in scts:
+            hint = f" (the sequence of benchmark {benchmark.number}; fixture override {key!r}){did_you_mean(sct_name, scts)}"
+            raise UnknownNameError("SCT", sct_name, list(scts), hint=hint)
+        sct = scts[sct_name]
+        if fixture not in sct.fixtures:
+            hint = f" (of SCT {sct_name}; fixture override {key!r}){did_you_mean(fixture, sct.fixtures)}"
+            raise UnknownNameError("fixture", fixture, list(sct.fixtures), hint=hint)
+        spec = sct.fixtures[fixture]
+        parameters = _fixture_parameters(sct, spec)
+        if name not in parameters:
+            hint = f" (of {spec.kind} fixture {fixture} in SCT {sct_name}; fixture override {key!r}){did_you_mean(name, parameters)}"
+            raise UnknownNameError("parameter", name, list(parameters), hint=hint)
+        checked[key] = parameters[name].check(value)
+    return dict(sorted(checked.items()))
+
+
+def with_fixture_overrides(benchmark: Benchmark, overrides: Mapping[str, float]) -> Benchmark:
+    """The benchmark with the overrides (checked: :func:`check_fixture_overrides`) in its fixture specs; the same object when there are none.
+
+    New frozen objects throughout (``dataclasses.replace``): the benchmark given and its SCTs and specs are left as they were.
+    """
+    checked = check_fixture_overrides(benchmark, overrides)
+    if not checked:
+        return benchmark
+    by_fixture: dict[tuple[str, str], dict[str, float]] = {}
+    for key, value in checked.items():
+        sct_name, fixture, name = key.split(".")
+        by_fixture.setdefault((sct_name, fixture), {})[name] = value
+
+    def overridden(sct: Sct) -> Sct:
+        if not any(sct_name == sct.name for sct_name, _ in by_fixture):
+            return sct
+        fixtures = {
+            name: dataclasses.replace(spec, parameters={**spec.parameters, **by_fixture[sct.name, name]})
+            if (sct.name, name) in by_fixture
+            else spec
+            for name, spec in sct.fixtures.items()
+        }
+        return dataclasses.replace(sct, fixtures=fixtures)
+
+    return dataclasses.replace(benchmark, sequence=tuple(overridden(sct) for sct in benchmark.sequence))
