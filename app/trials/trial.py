@@ -51,7 +51,7 @@ from twinscope.app.trials.workload import workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
 from twinscope.scope.engine import ContextView, ScopeEngine
 from twinscope.scope.parametrize import FixtureFactory, workspace_limit
-from twinscope.scope.sct import FixtureSpec, Sct, load_benchmarks
+from twinscope.scope.sct import FixtureSpec, Sct, SctError, check_fixture_overrides, load_benchmarks, with_fixture_overrides
 from twinscope.twin import assets
 from twinscope.twin.digital_twin import DigitalTwin
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
@@ -99,6 +99,9 @@ class TrialSpec:
     ``scene`` is a shipped scene's name or a scene file's path, ``sct`` an SCT set's name or folder
     (None: the one the scene names in ``[scene] sct``); a path is kept absolute, so the spec means the
     same in any working folder and worker process. ``benchmark`` is a benchmark of that SCT set.
+    ``fixture_overrides`` set fixture numbers other than the SCT files do, by key
+    ``"<sct>.<fixture>.<parameter>"`` (:func:`twinscope.scope.sct.fixture_parameters` lists them), each
+    in its declared range; they are kept as a plain dict of float sorted by key.
     """
 
     benchmark: int
@@ -110,6 +113,7 @@ class TrialSpec:
     sct: str | None = None
     time_limit_s: float | None = None  # None: TIME_LIMIT_PER_STEP_S per step of the scene's task
     trainee_overrides: Mapping[str, float] = field(default_factory=dict)
+    fixture_overrides: Mapping[str, float] = field(default_factory=dict)
     device: str = "sigma7"
     teleop: str = "dlr"
 
@@ -130,6 +134,13 @@ class TrialSpec:
                 [str(n) for n in benchmarks],
                 hint=f" (of SCT set {assets.shown('sct_set', self.sct_set)})",
             )
+        overrides = check_fixture_overrides(benchmarks[self.benchmark], self.fixture_overrides)
+        object.__setattr__(self, "fixture_overrides", overrides)
+        if overrides:  # what the scene makes invalid (a penetration depth deeper than half the pad) fails now, not in the trial
+            try:
+                FixtureFactory(load_scene(self.scene), with_fixture_overrides(benchmarks[self.benchmark], overrides))
+            except SctError as exc:
+                raise TrialSpecError(f"with fixture overrides {overrides}: {exc}") from None
         if self.time_limit_s is None:
             object.__setattr__(self, "time_limit_s", TIME_LIMIT_PER_STEP_S * len(load_scene(self.scene).roles.steps))
         elif not (math.isfinite(self.time_limit_s) and 0.0 < self.time_limit_s <= TIME_LIMIT_MAX_S):
@@ -201,7 +212,8 @@ class TrialLoop:
         """The device defaults to the spec's scripted trainee on the virtual device; a tcp_source replaces device and operator."""
         self.spec = spec
         scene = self.scene = load_scene(spec.scene)
-        self.benchmark = load_benchmarks(spec.sct if spec.sct is not None else scene.info.sct)[spec.benchmark]
+        benchmark = load_benchmarks(spec.sct if spec.sct is not None else scene.info.sct)[spec.benchmark]
+        self.benchmark = with_fixture_overrides(benchmark, spec.fixture_overrides)
         self.step_index = 0  # the task's step under way (scene.roles.steps)
         self.ring, self.goal_pin = scene.roles.steps[0].ring, scene.roles.steps[0].goal_pin  # the objects it moves and aims at
         self.twin = DigitalTwin(scene)
@@ -581,6 +593,7 @@ class TrialLoop:
             "seed": spec.seed,
             "scene": spec.scene,
             "sct": assets.shown("sct_set", spec.sct_set),
+            "fixture_overrides": dict(spec.fixture_overrides),
             "outcome": self.outcome,
             "success": self.outcome == "placed",
             "invalid_reason": self.invalid_reason,
