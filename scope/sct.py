@@ -564,18 +564,18 @@ def _fixture_parameters(sct: Sct, spec: FixtureSpec) -> dict[str, FixtureParamet
     defaults = {f.name: f.default for f in dataclasses.fields(_PARAMS[spec.kind])}
     found: dict[str, FixtureParameter] = {}
     for f in dataclasses.fields(_TABLES[spec.kind]):
-        spec_of = declaration(_TABLES[spec.kind], f.name)
-        if f.name in _NOT_PARAMETERS or spec_of.unit is None:
+        declared = declaration(_TABLES[spec.kind], f.name)
+        if f.name in _NOT_PARAMETERS or declared.unit is None:
             continue
         value = spec.parameters.get(f.name, f.default)
         if value is None or value is dataclasses.MISSING:
             value = defaults.get(f.name)
         if value is None or value is dataclasses.MISSING:  # e.g. a path's height on the scene's curve: it sets nothing
             continue
-        low, high = spec_of.limits()
+        low, high = declared.limits()
         key = f"{sct.name}.{spec.name}.{f.name}"
         found[f.name] = FixtureParameter(
-            key=key, value=float(value), unit=spec_of.unit, low=low, high=high, low_open=spec_of.low_open, declaration=spec_of
+            key=key, value=float(value), unit=declared.unit, low=low, high=high, low_open=declared.low_open, declaration=declared
         )
     return found
 
