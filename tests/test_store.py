@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import pickle
 import shutil
 import signal
 import sqlite3
@@ -17,12 +18,16 @@ import numpy as np
 import pytest
 
 from twinscope.app.trials.store import (
+    APPLICATION_ID,
     DATABASE_NAME,
     SCHEMA_VERSION,
+    FinishedTrial,
     SeriesColumn,
     SeriesRecorder,
     StoreError,
     TrialHandle,
+    TrialRecording,
+    TrialRow,
     TrialStore,
 )
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
@@ -583,42 +588,380 @@ def test_store_errors_are_twinscope_errors() -> None:
     assert issubclass(StoreError, TwinscopeError)
 
 
-def test_a_version_1_store_is_migrated_keeping_every_trial(tmp_path: Path) -> None:
-    """A store written before the outcome 'aborted' existed opens, keeps its trials, and then takes aborted ones."""
-    from twinscope.app.trials import store as store_module
+# --- trials recorded away from the store (a worker), added by the driver -----------------------
 
-    v1_schema = store_module._SCHEMA.replace(", 'aborted'", "").replace("user_version = 2", "user_version = 1")
-    assert v1_schema != store_module._SCHEMA and "'aborted'" not in v1_schema
-    database = tmp_path / "trials.sqlite"
-    with closing(sqlite3.connect(database, isolation_level=None)) as db:
-        for statement in v1_schema.split(";"):
-            if statement.strip():
-                db.execute(statement)
-        db.execute("INSERT INTO sessions VALUES (1, 'old', 'simulated', 0.0)")
-        db.execute("INSERT INTO subjects VALUES (1, 1, 'Ann', 'test', '{}')")
-        db.execute(
-            "INSERT INTO trials VALUES (1, 1, 1, 2, 1, 'novice', 3, 'dlr', 1, 1, 'complete', NULL, 'placed', 0, '{\"duration_s\": 12.5}',"
-            " 0.0, 1.0, 'elsewhere', 1, NULL)"
+ROW = TrialRow(benchmark=2, assist=True, trainee="novice", seed=0, scene="dlr", trial_index=None, synthetic=True)
+
+
+def record_trial(seed: int, n_rows: int, outcome: Any = "placed") -> FinishedTrial:
+    """A trial recorded in memory like `write_trial` records into the store, sealed."""
+    recording = TrialRecording(COLUMNS, initial_rows=64)
+    for row in make_rows(seed, n_rows):
+        recording.series.record(**row)
+    recording.event(0.001, "state", {"to": "start_state"})
+    recording.event(n_rows * 1e-3, "outcome", {"seed": seed})
+    return recording.seal(outcome, {"seed": seed, "duration_s": n_rows * 1e-3}, {"force_integral_Ns": seed + 0.5})
+
+
+def _record_in_a_worker(seed: int, n_rows: int, results: Any) -> None:
+    results.put(record_trial(seed, n_rows))  # pickled through the queue's pipe
+
+
+def test_a_trial_recorded_in_another_process_is_added_bit_exact(store: TrialStore) -> None:
+    spawn = multiprocessing.get_context("spawn")
+    results = spawn.Queue()
+    worker = spawn.Process(target=_record_in_a_worker, args=(7, 3000, results))
+    worker.start()
+    finished = results.get(timeout=120)
+    worker.join(timeout=60)
+    assert worker.exitcode == 0
+    assert finished.writer_pid == worker.pid and finished.started_unix_s <= finished.ended_unix_s
+    assert all(isinstance(column[5], bytes) for column in finished.columns)
+    session = store.create_session("sweep", "simulated")
+    subject = store.add_subject(session, "S1", "test", {})
+    trial_id = store.add_finished(session, subject, ROW, pickle.loads(pickle.dumps(finished)), key="k7")
+    assert trial_id is not None
+    record = store.trial(trial_id)
+    assert (record.status, record.outcome, record.n_rows, record.trial_key, record.subject_name) == ("complete", "placed", 3000, "k7", "S1")
+    assert (record.started_unix_s, record.ended_unix_s) == (finished.started_unix_s, finished.ended_unix_s)
+    assert record.summary == {"seed": 7, "duration_s": 3.0}
+    assert_series_equal(store.series(trial_id), expected_series(make_rows(7, 3000)))
+    assert [(e.t_s, e.kind, e.data) for e in store.events(trial_id)] == [
+        (0.001, "state", {"to": "start_state"}),
+        (3.0, "outcome", {"seed": 7}),
+    ]
+    assert store.metrics(trial_id) == {"force_integral_Ns": 7.5}
+    writer = store._db.execute("SELECT writer_host, writer_pid FROM trials WHERE trial_id = ?", (trial_id,)).fetchone()
+    assert tuple(writer) == (finished.writer_host, worker.pid) and worker.pid != os.getpid()
+    assert store.integrity_check()
+
+
+def test_a_recording_refuses_bad_input_and_stays_open() -> None:
+    recording = TrialRecording(COLUMNS)
+    recording.series.record(**make_rows(0, 1)[0])
+    with pytest.raises(StoreError, match="an event needs a non-empty kind"):
+        recording.event(0.0, "")
+    with pytest.raises(StoreError, match="outcome 'done' is not valid; valid values are: 'placed', 'timeout', 'invalid', 'aborted'"):
+        recording.seal("done", {}, {})  # type: ignore[arg-type]
+    with pytest.raises(StoreError, match="metric 'force' is not a number"):
+        recording.seal("placed", {}, {"force": "big"})  # type: ignore[dict-item]
+    finished = recording.seal("timeout", {}, {"rcm_error_max_mm": float("nan"), "pick.duration_s": np.float32(2.5)})
+    assert (finished.outcome, finished.n_rows, finished.metrics) == ("timeout", 1, (("rcm_error_max_mm", None), ("pick.duration_s", 2.5)))
+    with pytest.raises(StoreError, match="already sealed or discarded"):
+        recording.seal("placed", {}, {})
+    with pytest.raises(StoreError, match="series is closed"):
+        recording.series.record(**make_rows(0, 1)[0])
+
+
+def test_a_key_is_stored_once_and_the_database_holds_it(store: TrialStore) -> None:
+    session = store.create_session("sweep", "simulated")
+    first = store.add_finished(session, None, ROW, record_trial(1, 50), key="stiffness=300/seed=1")
+    assert first is not None
+    assert store.add_finished(session, None, ROW, record_trial(2, 60), key="stiffness=300/seed=1") is None
+    assert store.add_finished(session, None, ROW, record_trial(3, 70, "aborted"), key="stiffness=300/seed=1") is None
+    (only,) = store.trials(status=None)
+    assert (only.trial_id, only.summary, only.n_rows) == (first, {"seed": 1, "duration_s": 0.05}, 50)
+    assert store._db.execute("SELECT count(*) FROM series").fetchone()[0] == len(COLUMNS)  # nothing of the refused ones
+    assert store._db.execute("SELECT count(*) FROM events").fetchone()[0] == 2
+    with pytest.raises(sqlite3.IntegrityError, match=r"UNIQUE constraint failed: trials\.trial_key"):
+        store._db.execute(  # a writer that does not ask first: the unique index refuses a second final trial
+            "INSERT INTO trials (session_id, benchmark, assist, trainee, scene, synthetic, status, outcome, started_unix_s,"
+            " writer_host, writer_pid, trial_key) VALUES (?, 2, 1, 'novice', 'dlr', 1, 'complete', 'timeout', 0, 'h', 1, ?)",
+            (session, "stiffness=300/seed=1"),
         )
-        db.execute("INSERT INTO metrics VALUES (1, 'pick.duration_s', 4.0)")
-        with pytest.raises(sqlite3.IntegrityError):  # version 1 refuses the new outcome
-            db.execute(
-                "INSERT INTO trials VALUES (2, 1, 1, 2, 1, 'novice', 3, 'dlr', 2, 1, 'complete', NULL, 'aborted', 0, '{}',"
-                " 0.0, 1.0, 'elsewhere', 1, NULL)"
-            )
-    with TrialStore.open(tmp_path) as store:
-        (old,) = store.trials(session_id=1)
-        assert (old.trial_id, old.outcome, old.summary, old.subject_name) == (1, "placed", {"duration_s": 12.5}, "Ann")
-        assert store.metrics(1) == {"pick.duration_s": 4.0}
-        with store.begin_trial(
-            1, 1, benchmark=2, assist=True, trainee="novice", seed=4, scene="dlr", trial_index=2, synthetic=True, columns=COLUMNS
-        ) as handle:
-            handle.finish("aborted", {"abort_reason": "e-stop (test)"}, {})
-        assert store.trial(handle.trial_id).outcome == "aborted"
+    unkeyed = [store.add_finished(session, None, ROW, record_trial(4, 10)) for _ in range(2)]
+    assert None not in unkeyed and len(store.trials()) == 3  # trials outside a keyed run are never refused
+
+
+def test_aborted_and_failed_trials_of_a_key_are_kept_until_a_final_one(store: TrialStore) -> None:
+    session = store.create_session("sweep", "simulated")
+    other = store.create_session("another sweep", "simulated")
+    aborted = [store.add_finished(session, None, ROW, record_trial(k, 20, "aborted"), key="a") for k in (1, 2)]
+    failed = store.add_failed(session, None, ROW, key="a", reason="worker died: KilledWorker")
+    final = store.add_finished(session, None, ROW, record_trial(3, 20, "timeout"), key="a")  # a timeout is final
+    late = store.add_failed(session, None, ROW, key="a", reason="a rerun of a lost worker's task failed")  # final still wins
+    assert None not in aborted and final is not None
+    store.add_finished(session, None, ROW, record_trial(4, 20, "aborted"), key="b")
+    store.add_failed(session, None, ROW, key="c", reason="ValueError: bad stiffness")
+    store.add_failed(session, None, ROW, key="d", reason="ValueError: bad stiffness")
+    store.add_finished(session, None, ROW, record_trial(5, 20, "aborted"), key="d")  # the latest attempt counts
+    store.add_finished(other, None, ROW, record_trial(6, 20), key="e")
+    assert store.keyed(session) == {"a": "final", "b": "aborted", "c": "failed", "d": "aborted"}
+    assert store.keyed(other) == {"e": "final"}
+    assert [t.trial_id for t in store.trials(session_id=session, status=None) if t.trial_key == "a"] == [*aborted, failed, final, late]
+    assert store.keyed(store.create_session("empty", "simulated")) == {}
+
+
+def test_a_failed_trial_is_listed_with_its_reason(store: TrialStore) -> None:
+    session = store.create_session("sweep", "simulated")
+    subject = store.add_subject(session, "S1", "control", {})
+    row = TrialRow(benchmark=1, assist=False, trainee="intermediate", seed=9, scene="peg_transfer", trial_index=3, synthetic=True)
+    trial_id = store.add_failed(session, subject, row, key="k9", reason="RuntimeError: physics exploded")
+    (failed,) = store.trials(status="failed")
+    assert (failed.trial_id, failed.status, failed.status_note, failed.trial_key) == (
+        trial_id,
+        "failed",
+        "RuntimeError: physics exploded",
+        "k9",
+    )
+    assert (failed.outcome, failed.summary, failed.n_rows, failed.subject_name, failed.group) == (None, None, None, "S1", "control")
+    assert (failed.benchmark, failed.assist, failed.trainee, failed.seed, failed.scene, failed.trial_index) == (
+        1,
+        False,
+        "intermediate",
+        9,
+        "peg_transfer",
+        3,
+    )
+    assert store.trials() == [] and store.trials(status="incomplete") == []
+    with pytest.raises(StoreError, match=f"trial {trial_id} is failed; only complete trials have a series"):
+        store.series(trial_id)
+    with pytest.raises(StoreError, match="a failed trial needs a reason"):
+        store.add_failed(session, subject, row, key="k9", reason="")
+    with TrialStore.open(store.folder) as reopened:
+        assert reopened.recovered == () and reopened.trial(trial_id).status == "failed"  # no writer to judge
+
+
+def test_trial_rows_and_added_trials_refuse_bad_input(store: TrialStore) -> None:
+    with pytest.raises(StoreError, match="benchmark 3 is not valid; valid values are: 1, 2"):
+        TrialRow(benchmark=3, assist=True, trainee="novice", seed=0, scene="dlr", trial_index=None, synthetic=True)
+    with pytest.raises(StoreError, match="trial_index 0 must be at least 1"):
+        TrialRow(benchmark=1, assist=True, trainee="novice", seed=0, scene="dlr", trial_index=0, synthetic=True)
+    one = store.create_session("one", "simulated")
+    two = store.create_session("two", "simulated")
+    subject = store.add_subject(one, "S1", "test", {})
+    finished = record_trial(0, 5)
+    with pytest.raises(StoreError, match=f"subject {subject} belongs to session {one}, not {two}"):
+        store.add_finished(two, subject, ROW, finished, key="k")
+    with pytest.raises(StoreError, match="no session 9 in the trial store"):
+        store.add_failed(9, None, ROW, key="k", reason="x")
+    assert store.trials(status=None) == []
+
+
+def _race_for_keys(folder: Path, worker: int, keys: list[str], start: Any, results: Any) -> None:
+    with TrialStore.open(folder) as store:
+        (session,) = (s.session_id for s in store.sessions())
+        finished = [record_trial(100 * worker + k, 500) for k in range(len(keys))]
+        for key, trial in zip(keys, finished, strict=True):
+            start.wait(timeout=60)  # both processes add this key's trial at the same moment
+            results.put((worker, key, store.add_finished(session, None, ROW, trial, key=key)))
+
+
+def test_two_processes_racing_to_add_one_key_store_it_once(tmp_path: Path) -> None:
+    folder = tmp_path / "store"
+    with TrialStore.open(folder) as store:
+        store.create_session("sweep", "simulated", run_key="race")
+    keys = [f"seed={k}" for k in range(8)]
+    spawn = multiprocessing.get_context("spawn")
+    start, results = spawn.Barrier(2), spawn.Queue()
+    workers = [spawn.Process(target=_race_for_keys, args=(folder, w, keys, start, results)) for w in (1, 2)]
+    for process in workers:
+        process.start()
+    try:
+        outcomes = [results.get(timeout=60) for _ in range(2 * len(keys))]
+        for process in workers:
+            process.join(timeout=60)
+    finally:
+        for process in workers:
+            process.kill()  # no-op for one that ended; ends one stuck after the other failed
+    assert [process.exitcode for process in workers] == [0, 0]
+    with TrialStore.open(folder) as store:
+        trials = store.trials(status=None)
+        assert sorted(t.trial_key or "" for t in trials) == keys  # one trial per key
+        for key in keys:
+            won = [(worker, trial_id) for worker, k, trial_id in outcomes if k == key and trial_id is not None]
+            assert len(won) == 1, key
+            ((worker, trial_id),) = won
+            seed = 100 * worker + keys.index(key)
+            assert store.trial(trial_id).summary == {"seed": seed, "duration_s": 0.5}
+            assert_series_equal(store.series(trial_id), expected_series(make_rows(seed, 500)))
+        assert store.integrity_check()
+
+
+# --- sessions of keyed runs ----------------------------------------------------------------------
+
+
+def test_a_keyed_run_finds_its_session_and_subjects_again(store: TrialStore) -> None:
+    plain = store.create_session("twinscope trial", "simulated")
+    spec = {"scene": "dlr", "stiffness_N_m": [0.0, 300.0], "seeds": 20, "presets": ["novice"]}
+    sweep = store.create_session("sweep", "simulated", run_key="3f2a", spec=spec | {"ratio": np.float64(0.5)})
+    assert (store.session_of_run("3f2a"), store.session_of_run("other")) == (sweep, None)
+    with pytest.raises(StoreError, match=f"already has session {sweep} for run key '3f2a'"):
+        store.create_session("sweep again", "simulated", run_key="3f2a")
+    with pytest.raises(StoreError, match=r"spec of session 'bad': .* is not JSON serialisable"):
+        store.create_session("bad", "simulated", run_key="bad", spec={"twin": object()})
+    records = store.sessions()
+    assert [(r.session_id, r.run_key, r.spec) for r in records] == [(plain, None, None), (sweep, "3f2a", spec | {"ratio": 0.5})]
+    subject = store.add_subject(sweep, "novice-01", None, {})
+    assert (store.subject_id(sweep, "novice-01"), store.subject_id(sweep, "novice-02"), store.subject_id(plain, "novice-01")) == (
+        subject,
+        None,
+        None,
+    )
+    with pytest.raises(StoreError, match="no session 9 in the trial store"):
+        store.subject_id(9, "novice-01")
+
+
+# --- migrations ----------------------------------------------------------------------------------
+
+# The schema of version 2 as it shipped (git show a001154:app/trials/store.py).
+V2_SCHEMA = f"""
+CREATE TABLE sessions (
+    session_id INTEGER PRIMARY KEY,
+    label TEXT NOT NULL,
+    source TEXT NOT NULL CHECK (source IN ('simulated', 'human_log', 'browser')),
+    created_unix_s REAL NOT NULL
+);
+CREATE TABLE subjects (
+    subject_id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions (session_id),
+    name TEXT NOT NULL,
+    group_name TEXT CHECK (group_name IN ('test', 'control')),
+    parameters_json TEXT NOT NULL,
+    UNIQUE (session_id, name),
+    UNIQUE (session_id, subject_id)
+);
+CREATE TABLE trials (
+    trial_id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions (session_id),
+    subject_id INTEGER,
+    benchmark INTEGER NOT NULL CHECK (benchmark IN (1, 2)),
+    assist INTEGER NOT NULL CHECK (assist IN (0, 1)),
+    trainee TEXT NOT NULL,
+    seed INTEGER,
+    scene TEXT NOT NULL,
+    trial_index INTEGER CHECK (trial_index >= 1),
+    synthetic INTEGER NOT NULL CHECK (synthetic IN (0, 1)),
+    status TEXT NOT NULL CHECK (status IN ('running', 'complete', 'incomplete')),
+    status_note TEXT,
+    outcome TEXT CHECK (outcome IN ('placed', 'timeout', 'invalid', 'aborted')),
+    n_rows INTEGER,
+    summary_json TEXT,
+    started_unix_s REAL NOT NULL,
+    ended_unix_s REAL,
+    writer_host TEXT NOT NULL,
+    writer_pid INTEGER NOT NULL,
+    writer_identity TEXT,
+    CHECK ((status = 'complete') = (outcome IS NOT NULL)),
+    FOREIGN KEY (session_id, subject_id) REFERENCES subjects (session_id, subject_id)
+);
+CREATE INDEX trials_by_status ON trials (status);
+CREATE INDEX trials_by_session ON trials (session_id, subject_id);
+CREATE TABLE events (
+    trial_id INTEGER NOT NULL REFERENCES trials (trial_id),
+    seq INTEGER NOT NULL,
+    t_s REAL NOT NULL,
+    kind TEXT NOT NULL,
+    data_json TEXT NOT NULL,
+    PRIMARY KEY (trial_id, seq)
+);
+CREATE TABLE metrics (
+    trial_id INTEGER NOT NULL REFERENCES trials (trial_id),
+    name TEXT NOT NULL,
+    value REAL,
+    PRIMARY KEY (trial_id, name)
+);
+CREATE TABLE series (
+    trial_id INTEGER NOT NULL REFERENCES trials (trial_id),
+    position INTEGER NOT NULL,
+    name TEXT NOT NULL,
+    kind TEXT NOT NULL CHECK (kind IN ('float32', 'float64', 'label')),
+    width INTEGER NOT NULL CHECK (width >= 1),
+    labels_json TEXT,
+    data BLOB NOT NULL,
+    UNIQUE (trial_id, name)
+);
+PRAGMA application_id = {APPLICATION_ID};
+PRAGMA user_version = 2;
+"""
+V1_SCHEMA = V2_SCHEMA.replace(", 'aborted'", "").replace("user_version = 2", "user_version = 1")
+
+
+def _old_store(folder: Path, schema: str) -> list[Any]:
+    """A store of an old `schema` in `folder` holding real trials (written by today's code, copied column by column).
+
+    Returns the trials as today's store reads them from where they were written.
+    """
+    source = folder.parent / f"{folder.name}-source"
+    with TrialStore.open(source) as store:
+        session = store.create_session("old study", "simulated")
+        ann = store.add_subject(session, "Ann", "test", {"speed_m_s": 0.02})
+        for index, seed in enumerate((3, 4), start=1):
+            write_trial(store, session, ann, seed=seed, n_rows=400, trial_index=index)
+        with begin(store, session, ann, trial_index=3) as broken:
+            broken.abandon("ring fell off the table")
+        if "'aborted'" in schema:
+            with begin(store, session, ann, trial_index=4) as stopped:
+                stopped.series.record(**make_rows(5, 1)[0])
+                stopped.finish("aborted", {"abort_reason": "e-stop"}, {})
+        written = store.trials(status=None)
+    folder.mkdir()
+    with closing(sqlite3.connect(folder / DATABASE_NAME, isolation_level=None)) as db:
+        db.executescript(schema)
+        db.execute("ATTACH DATABASE ? AS source", (str(source / DATABASE_NAME),))
+        for (table,) in db.execute("SELECT name FROM main.sqlite_schema WHERE type = 'table'").fetchall():
+            columns = ", ".join(row[1] for row in db.execute(f"PRAGMA main.table_info({table})"))
+            db.execute(f"INSERT INTO main.{table} ({columns}) SELECT {columns} FROM source.{table}")
+        db.execute("DETACH DATABASE source")
+    return written
+
+
+def _schema_of(database: Path) -> dict[str, Any]:
+    """Every table's columns (name, type, not null, default, primary key) and every index's definition."""
     with closing(sqlite3.connect(database)) as db:
-        assert db.execute("PRAGMA user_version").fetchone()[0] == 2
-        assert db.execute("PRAGMA foreign_key_check").fetchall() == []
-        assert {row[0] for row in db.execute("SELECT name FROM sqlite_schema WHERE type = 'index' AND tbl_name = 'trials'")} >= {
-            "trials_by_status",
-            "trials_by_session",
+        tables = [row[0] for row in db.execute("SELECT name FROM sqlite_schema WHERE type = 'table' ORDER BY name")]
+        indexes = db.execute("SELECT name, tbl_name, sql FROM sqlite_schema WHERE type = 'index' ORDER BY name").fetchall()
+        return {
+            "tables": {table: [row[1:] for row in db.execute(f"PRAGMA table_info({table})")] for table in tables},
+            "indexes": indexes,
+            "version": db.execute("PRAGMA user_version").fetchone()[0],
         }
+
+
+@pytest.mark.parametrize("schema", [V1_SCHEMA, V2_SCHEMA], ids=["version 1", "version 2"])
+def test_an_old_store_is_migrated_keeping_every_trial(tmp_path: Path, schema: str) -> None:
+    folder = tmp_path / "old"
+    written = _old_store(folder, schema)
+    with closing(sqlite3.connect(folder / DATABASE_NAME)) as db:
+        assert db.execute("PRAGMA user_version").fetchone()[0] == (2 if "'aborted'" in schema else 1)
+        with pytest.raises(sqlite3.IntegrityError):  # the old schema refuses the new status
+            db.execute(
+                "INSERT INTO trials (session_id, benchmark, assist, trainee, scene, synthetic, status, started_unix_s, writer_host,"
+                " writer_pid) VALUES (1, 2, 1, 'novice', 'dlr', 1, 'failed', 0, 'h', 1)"
+            )
+    with TrialStore.open(folder) as store:
+        assert store.trials(status=None) == written  # every field, trial_key None
+        assert [(s.label, s.run_key, s.spec) for s in store.sessions()] == [("old study", None, None)]
+        for trial, seed in zip(store.trials(), (3, 4), strict=False):
+            assert_trial_whole(store, trial.trial_id, seed=seed, n_rows=400)
+        assert store.integrity_check()
+        ann = store.subject_id(1, "Ann")
+        assert ann is not None
+        assert store.add_finished(1, ann, ROW, record_trial(6, 10), key="k") is not None
+        assert store.add_finished(1, ann, ROW, record_trial(7, 10), key="k") is None
+        store.add_failed(1, ann, ROW, key="j", reason="KilledWorker")
+        store.add_finished(1, ann, ROW, record_trial(8, 10, "aborted"), key="j")
+        assert store.keyed(1) == {"k": "final", "j": "aborted"}
+        store.create_session("sweep", "simulated", run_key="r1", spec={"seeds": 2})
+        assert store.session_of_run("r1") == 2
+    with TrialStore.open(tmp_path / "fresh"):
+        pass
+    assert _schema_of(folder / DATABASE_NAME) == _schema_of(tmp_path / "fresh" / DATABASE_NAME)  # as if created today
+
+
+def test_a_migration_that_fails_leaves_the_old_store_as_it_was(tmp_path: Path) -> None:
+    """The migration's foreign-key check fails (a trial of a subject that is not there): nothing of it stays."""
+    folder = tmp_path / "old"
+    _old_store(folder, V2_SCHEMA)
+    database = folder / DATABASE_NAME
+    with closing(sqlite3.connect(database, isolation_level=None)) as db:  # foreign keys are off by default
+        db.execute("UPDATE trials SET subject_id = 99 WHERE trial_id = 1")
+        before = db.execute("SELECT * FROM trials ORDER BY trial_id").fetchall(), db.execute("SELECT * FROM sessions").fetchall()
+    schema = _schema_of(database)
+    with pytest.raises(StoreError, match=f"cannot set up the trial store {database}: the migrated store fails its foreign-key check"):
+        TrialStore.open(folder)
+    assert _schema_of(database) == schema and schema["version"] == 2
+    with closing(sqlite3.connect(database)) as db:
+        assert (db.execute("SELECT * FROM trials ORDER BY trial_id").fetchall(), db.execute("SELECT * FROM sessions").fetchall()) == before
+        assert {row[0] for row in db.execute("SELECT name FROM sqlite_schema")} >= {"trials", "trials_by_status"}
+        assert "trials_new" not in {row[0] for row in db.execute("SELECT name FROM sqlite_schema")}

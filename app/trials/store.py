@@ -44,13 +44,12 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 import socket
 import sqlite3
 import time
 import zlib
 from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -65,6 +64,7 @@ __all__ = [
     "DEFAULT_STORE_DIR",
     "SCHEMA_VERSION",
     "ColumnKind",
+    "FinishedTrial",
     "SeriesColumn",
     "SeriesRecorder",
     "SessionRecord",
@@ -76,11 +76,13 @@ __all__ = [
     "TrialHandle",
     "TrialOutcome",
     "TrialRecord",
+    "TrialRecording",
+    "TrialRow",
     "TrialStatus",
     "TrialStore",
 ]
 
-SCHEMA_VERSION = 2  # 2: the outcome 'aborted' (an e-stop, a stall, a stop signal)
+SCHEMA_VERSION = 3  # 2: the outcome 'aborted' (an e-stop, a stall, a stop signal); 3: keyed runs, the status 'failed'
 APPLICATION_ID = 0x54574E53  # "TWNS"
 DEFAULT_STORE_DIR = Path("twinscope-data")
 DATABASE_NAME = "trials.sqlite"
@@ -89,7 +91,8 @@ ZLIB_LEVEL = 1  # level 6 saves about 5 % more for twice the time
 
 SessionSource = Literal["simulated", "human_log", "browser"]
 SubjectGroup = Literal["test", "control"]
-TrialStatus = Literal["running", "complete", "incomplete"]
+TrialStatus = Literal["running", "complete", "incomplete", "failed"]
+KeyState = Literal["final", "aborted", "failed"]
 TrialOutcome = Literal["placed", "timeout", "invalid", "aborted"]
 ColumnKind = Literal["float32", "float64", "label"]
 BENCHMARKS = (1, 2)
@@ -100,14 +103,19 @@ _DTYPES: dict[str, np.dtype[Any]] = {
     "label": np.dtype("<u2"),
 }
 _MAX_LABELS = int(np.iinfo(np.uint16).max) + 1
+SealedColumn = tuple[int, str, ColumnKind, int, str | None, bytes]  # position, name, kind, width, labels_json, blob
 
+_FINAL = "status = 'complete' AND outcome != 'aborted'"  # a key's final trial (at most one: trials_final_by_key)
 _SCHEMA = f"""
 CREATE TABLE sessions (
     session_id INTEGER PRIMARY KEY,
     label TEXT NOT NULL,
     source TEXT NOT NULL CHECK (source IN ('simulated', 'human_log', 'browser')),
-    created_unix_s REAL NOT NULL
+    created_unix_s REAL NOT NULL,
+    run_key TEXT,
+    spec_json TEXT
 );
+CREATE UNIQUE INDEX sessions_by_run_key ON sessions (run_key) WHERE run_key IS NOT NULL;
 CREATE TABLE subjects (
     subject_id INTEGER PRIMARY KEY,
     session_id INTEGER NOT NULL REFERENCES sessions (session_id),
@@ -128,7 +136,7 @@ CREATE TABLE trials (
     scene TEXT NOT NULL,
     trial_index INTEGER CHECK (trial_index >= 1),
     synthetic INTEGER NOT NULL CHECK (synthetic IN (0, 1)),
-    status TEXT NOT NULL CHECK (status IN ('running', 'complete', 'incomplete')),
+    status TEXT NOT NULL CHECK (status IN ('running', 'complete', 'incomplete', 'failed')),
     status_note TEXT,
     outcome TEXT CHECK (outcome IN ('placed', 'timeout', 'invalid', 'aborted')),
     n_rows INTEGER,
@@ -138,11 +146,13 @@ CREATE TABLE trials (
     writer_host TEXT NOT NULL,
     writer_pid INTEGER NOT NULL,
     writer_identity TEXT,
+    trial_key TEXT,
     CHECK ((status = 'complete') = (outcome IS NOT NULL)),
     FOREIGN KEY (session_id, subject_id) REFERENCES subjects (session_id, subject_id)
 );
 CREATE INDEX trials_by_status ON trials (status);
 CREATE INDEX trials_by_session ON trials (session_id, subject_id);
+CREATE UNIQUE INDEX trials_final_by_key ON trials (trial_key) WHERE trial_key IS NOT NULL AND {_FINAL};
 CREATE TABLE events (
     trial_id INTEGER NOT NULL REFERENCES trials (trial_id),
     seq INTEGER NOT NULL,
@@ -367,9 +377,9 @@ class SeriesRecorder:
         labels = self._labels.get(name)
         return values if labels is None else np.array(list(labels), dtype=str)[values]
 
-    def _seal(self) -> list[tuple[int, str, ColumnKind, int, str | None, bytes]]:
+    def _seal(self) -> tuple[SealedColumn, ...]:
         """Close the series and return its encoded columns (position, name, kind, width, labels, blob)."""
-        encoded = [
+        encoded = tuple(
             (
                 position,
                 column.name,
@@ -379,7 +389,7 @@ class SeriesRecorder:
                 _encode_column(self._buffers[column.name][: self._n_rows], column.width),
             )
             for position, column in enumerate(self.columns)
-        ]
+        )
         self._release()
         return encoded
 
@@ -389,15 +399,123 @@ class SeriesRecorder:
         self._slots = {}
 
 
+# --- a trial in memory ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class FinishedTrial:
+    """A sealed trial, away from any store: plain data (the series already compressed), small to pickle.
+
+    What a worker returns for the driver's :meth:`TrialStore.add_finished`; the writer is the process
+    that recorded it.
+    """
+
+    outcome: TrialOutcome
+    summary_json: str
+    metrics: tuple[tuple[str, float | None], ...]  # NaN as None (NULL)
+    n_rows: int
+    columns: tuple[SealedColumn, ...]
+    events: tuple[tuple[int, float, str, str], ...]  # seq, t_s [s], kind, data_json
+    started_unix_s: float
+    ended_unix_s: float
+    writer_host: str
+    writer_pid: int
+
+
+class TrialRecording:
+    """A trial recorded in memory: fill `series` and call :meth:`event`, then :meth:`seal`.
+
+    The recording interface of the trial loop, with or without a store (a :class:`TrialHandle` holds one).
+    """
+
+    def __init__(self, columns: Sequence[SeriesColumn], *, initial_rows: int = 65_536) -> None:
+        self.series = SeriesRecorder(columns, initial_rows=initial_rows)
+        self.started_unix_s = time.time()
+        self._events: list[tuple[int, float, str, str]] = []
+        self._open = True
+
+    def event(self, t_s: float, kind: str, data: Mapping[str, Any] | None = None) -> None:
+        """Note an event at sim time `t_s` [s]."""
+        self._require_open()
+        if not kind:
+            raise StoreError("an event needs a non-empty kind")
+        data_json = _to_json(dict(data or {}), f"data of event {kind!r}")
+        self._events.append((len(self._events), float(t_s), kind, data_json))
+
+    def seal(self, outcome: TrialOutcome, summary: Mapping[str, Any], metrics: Mapping[str, float]) -> FinishedTrial:
+        """Check outcome, summary and metrics, compress the series and close the recording.
+
+        Bad input raises :class:`StoreError` and leaves the recording open.
+        """
+        self._require_open()
+        _require_choice("trial outcome", outcome, get_args(TrialOutcome))
+        summary_json = _to_json(dict(summary), "trial summary")
+        metric_rows = []
+        for name, value in metrics.items():
+            try:
+                number = float(value)
+            except (TypeError, ValueError) as exc:
+                raise StoreError(f"metric {name!r} is not a number: {value!r}") from exc
+            metric_rows.append((name, None if math.isnan(number) else number))
+        n_rows = self.series.n_rows
+        columns = self.series._seal()
+        self._open = False
+        return FinishedTrial(
+            outcome=outcome,
+            summary_json=summary_json,
+            metrics=tuple(metric_rows),
+            n_rows=n_rows,
+            columns=columns,
+            events=tuple(self._events),
+            started_unix_s=self.started_unix_s,
+            ended_unix_s=time.time(),
+            writer_host=socket.gethostname(),
+            writer_pid=os.getpid(),
+        )
+
+    def discard(self) -> None:
+        """Close the recording and drop what it holds."""
+        self._require_open()
+        self.series._release()
+        self._events = []
+        self._open = False
+
+    def _require_open(self) -> None:
+        if not self._open:
+            raise StoreError("this trial recording was already sealed or discarded")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrialRow:
+    """What describes a trial in its row: `trial_index` is the 1-based position in a protocol (None outside one)."""
+
+    benchmark: int
+    assist: bool
+    trainee: str
+    seed: int | None
+    scene: str
+    trial_index: int | None
+    synthetic: bool
+
+    def __post_init__(self) -> None:
+        _require_choice("benchmark", self.benchmark, BENCHMARKS)
+        if self.trial_index is not None and self.trial_index < 1:
+            raise StoreError(f"trial_index {self.trial_index} must be at least 1")
+
+
 # --- records -------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True, kw_only=True)
 class SessionRecord:
+    """A session; `run_key` and `spec` are set for a keyed run (a study or sweep that can be resumed)."""
+
     session_id: int
     label: str
     source: SessionSource
     created_unix_s: float
+    run_key: str | None
+    spec: dict[str, Any] | None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -411,7 +529,10 @@ class SubjectRecord:
 
 @dataclass(frozen=True, kw_only=True)
 class TrialRecord:
-    """One trial with its session and subject; `outcome` and `summary` are None unless complete."""
+    """One trial with its session and subject; `outcome` and `summary` are None unless complete.
+
+    `trial_key` is set for a trial of a keyed run; a failed trial's reason is its `status_note`.
+    """
 
     trial_id: int
     session_id: int
@@ -434,6 +555,7 @@ class TrialRecord:
     summary: dict[str, Any] | None
     started_unix_s: float
     ended_unix_s: float | None
+    trial_key: str | None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -475,64 +597,69 @@ def _trial_record(row: sqlite3.Row) -> TrialRecord:
         summary=None if summary is None else json.loads(summary),
         started_unix_s=row["started_unix_s"],
         ended_unix_s=row["ended_unix_s"],
+        trial_key=row["trial_key"],
     )
+
+
+def _session_record(row: sqlite3.Row) -> SessionRecord:
+    spec = row["spec_json"]
+    return SessionRecord(
+        session_id=row["session_id"],
+        label=row["label"],
+        source=row["source"],
+        created_unix_s=row["created_unix_s"],
+        run_key=row["run_key"],
+        spec=None if spec is None else json.loads(spec),
+    )
+
+
+def _insert_contents(db: sqlite3.Connection, trial_id: int, finished: FinishedTrial) -> None:
+    """A finished trial's series, events and metrics under `trial_id` (inside the caller's transaction)."""
+    db.executemany(
+        "INSERT INTO series (trial_id, position, name, kind, width, labels_json, data) VALUES (?, ?, ?, ?, ?, ?, ?)",
+        [(trial_id, *column) for column in finished.columns],
+    )
+    db.executemany("INSERT INTO events VALUES (?, ?, ?, ?, ?)", [(trial_id, *event) for event in finished.events])
+    db.executemany("INSERT INTO metrics VALUES (?, ?, ?)", [(trial_id, *metric) for metric in finished.metrics])
 
 
 # --- the store -----------------------------------------------------------------------------------
 
 
 class TrialHandle:
-    """A trial being recorded: fill `series` and call :meth:`event`, then :meth:`finish`.
+    """A trial being recorded into a store: its committed row and a :class:`TrialRecording`.
 
-    Used as a context manager, a trial left without :meth:`finish` (an exception, a return) is
-    abandoned, i.e. marked incomplete with the reason.
+    Fill `series` and call :meth:`event`, then :meth:`finish`. Used as a context manager, a trial left
+    without :meth:`finish` (an exception, a return) is abandoned, i.e. marked incomplete with the reason.
     """
 
-    def __init__(self, store: TrialStore, trial_id: int, series: SeriesRecorder) -> None:
+    def __init__(self, store: TrialStore, trial_id: int, recording: TrialRecording) -> None:
         self.trial_id = trial_id
-        self.series = series
+        self.recording = recording
+        self.series = recording.series
         self._store = store
-        self._events: list[tuple[int, int, float, str, str]] = []
         self._open = True
 
     def event(self, t_s: float, kind: str, data: Mapping[str, Any] | None = None) -> None:
         """Note an event at sim time `t_s` [s]; kept in memory until :meth:`finish`."""
         self._require_open()
-        if not kind:
-            raise StoreError("an event needs a non-empty kind")
-        data_json = _to_json(dict(data or {}), f"data of event {kind!r}")
-        self._events.append((self.trial_id, len(self._events), float(t_s), kind, data_json))
+        self.recording.event(t_s, kind, data)
 
     def finish(self, outcome: TrialOutcome, summary: Mapping[str, Any], metrics: Mapping[str, float]) -> None:
         """Write series, events, metrics and summary and mark the trial complete, in one transaction."""
         self._require_open()
-        _require_choice("trial outcome", outcome, get_args(TrialOutcome))
-        summary_json = _to_json(dict(summary), "trial summary")
-        metric_rows = []
-        for name, value in metrics.items():
-            try:
-                number = float(value)
-            except (TypeError, ValueError) as exc:
-                raise StoreError(f"metric {name!r} is not a number: {value!r}") from exc
-            metric_rows.append((self.trial_id, name, None if math.isnan(number) else number))
-        n_rows = self.series.n_rows
-        columns = self.series._seal()
+        finished = self.recording.seal(outcome, summary, metrics)
         self._open = False
         try:
             with self._store._write() as db:
                 updated = db.execute(
                     "UPDATE trials SET status = 'complete', outcome = ?, summary_json = ?, n_rows = ?,"
                     " ended_unix_s = ? WHERE trial_id = ? AND status = 'running'",
-                    (outcome, summary_json, n_rows, time.time(), self.trial_id),
+                    (finished.outcome, finished.summary_json, finished.n_rows, finished.ended_unix_s, self.trial_id),
                 )
                 if updated.rowcount != 1:
                     raise StoreError(f"trial {self.trial_id} is no longer running; another process marked it incomplete")
-                db.executemany(
-                    "INSERT INTO series (trial_id, position, name, kind, width, labels_json, data) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                    [(self.trial_id, *column) for column in columns],
-                )
-                db.executemany("INSERT INTO events VALUES (?, ?, ?, ?, ?)", self._events)
-                db.executemany("INSERT INTO metrics VALUES (?, ?, ?)", metric_rows)
+                _insert_contents(db, self.trial_id, finished)
         except BaseException as exc:
             self._store._mark_incomplete(self.trial_id, f"finish failed: {exc!r}", time.time())
             raise
@@ -540,7 +667,7 @@ class TrialHandle:
     def abandon(self, reason: str) -> None:
         """Mark the trial incomplete with `reason`; nothing of it but its row is kept."""
         self._require_open()
-        self.series._release()
+        self.recording.discard()
         self._open = False
         self._store._mark_incomplete(self.trial_id, reason, time.time())
 
@@ -610,19 +737,36 @@ class TrialStore:
 
     # --- writing ---------------------------------------------------------------------------------
 
-    def create_session(self, label: str, source: SessionSource) -> int:
-        """A new session (a study run, an import of human logs, a browser sitting); its id."""
+    def create_session(
+        self, label: str, source: SessionSource, *, run_key: str | None = None, spec: Mapping[str, Any] | None = None
+    ) -> int:
+        """A new session (a study run, an import of human logs, a browser sitting); its id.
+
+        A keyed run (a study or sweep that a re-run resumes) gives its `run_key`, unique in the store,
+        and its `spec`; :meth:`session_of_run` finds the session again.
+        """
         _require_choice("session source", source, get_args(SessionSource))
+        spec_json = None if spec is None else _to_json(dict(spec), f"spec of session {label!r}")
         with self._write() as db:
-            cursor = db.execute("INSERT INTO sessions (label, source, created_unix_s) VALUES (?, ?, ?)", (label, source, time.time()))
+            if run_key is not None and (taken := db.execute("SELECT session_id FROM sessions WHERE run_key = ?", (run_key,)).fetchone()):
+                raise StoreError(f"the trial store {self.folder} already has session {taken['session_id']} for run key {run_key!r}")
+            cursor = db.execute(
+                "INSERT INTO sessions (label, source, created_unix_s, run_key, spec_json) VALUES (?, ?, ?, ?, ?)",
+                (label, source, time.time(), run_key, spec_json),
+            )
         return _row_id(cursor)
+
+    def session_of_run(self, run_key: str) -> int | None:
+        """The session of a keyed run, None if the store has none for `run_key`."""
+        rows = self._read("SELECT session_id FROM sessions WHERE run_key = ?", (run_key,))
+        return rows[0]["session_id"] if rows else None
 
     def add_subject(self, session_id: int, name: str, group: SubjectGroup | None, parameters: Mapping[str, Any]) -> int:
         """A subject (synthetic trainee or person) of a session, with its parameters; its id."""
         _require_choice("subject group", group, (*get_args(SubjectGroup), None))
         self._require_session(session_id)
         parameters_json = _to_json(dict(parameters), f"parameters of subject {name!r}")
-        if self._read("SELECT 1 FROM subjects WHERE session_id = ? AND name = ?", (session_id, name)):
+        if self.subject_id(session_id, name) is not None:
             raise StoreError(f"session {session_id} already has a subject named {name!r}")
         with self._write() as db:
             cursor = db.execute(
@@ -630,6 +774,12 @@ class TrialStore:
                 (session_id, name, group, parameters_json),
             )
         return _row_id(cursor)
+
+    def subject_id(self, session_id: int, name: str) -> int | None:
+        """The id of the session's subject called `name`, None if it has none."""
+        self._require_session(session_id)
+        rows = self._read("SELECT subject_id FROM subjects WHERE session_id = ? AND name = ?", (session_id, name))
+        return rows[0]["subject_id"] if rows else None
 
     def begin_trial(
         self,
@@ -651,45 +801,90 @@ class TrialStore:
         `trial_index` is the 1-based position in a protocol (None outside one); `initial_rows`
         presizes the series buffers (they grow when needed).
         """
-        _require_choice("benchmark", benchmark, BENCHMARKS)
-        if trial_index is not None and trial_index < 1:
-            raise StoreError(f"trial_index {trial_index} must be at least 1")
-        self._require_session(session_id)
-        if subject_id is not None:
-            owner = self._read("SELECT session_id FROM subjects WHERE subject_id = ?", (subject_id,))
-            if not owner:
-                raise StoreError(f"no subject {subject_id} in the trial store {self.folder}")
-            if owner[0]["session_id"] != session_id:
-                raise StoreError(f"subject {subject_id} belongs to session {owner[0]['session_id']}, not {session_id}")
-        series = SeriesRecorder(columns, initial_rows=initial_rows)
+        row = TrialRow(
+            benchmark=benchmark, assist=assist, trainee=trainee, seed=seed, scene=scene, trial_index=trial_index, synthetic=synthetic
+        )
+        self._require_subject(session_id, subject_id)
+        recording = TrialRecording(columns, initial_rows=initial_rows)
         with self._write() as db:
             cursor = db.execute(
-                "INSERT INTO trials (session_id, subject_id, benchmark, assist, trainee, seed, scene, trial_index,"
-                " synthetic, status, started_unix_s, writer_host, writer_pid, writer_identity)"
+                f"INSERT INTO trials ({_ROW_COLUMNS}, status, started_unix_s, writer_host, writer_pid, writer_identity)"
                 " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 'running', ?, ?, ?, ?)",
+                (*_row_values(session_id, subject_id, row), recording.started_unix_s, self._host, os.getpid(), self._identity),
+            )
+        return TrialHandle(self, _row_id(cursor), recording)
+
+    def add_finished(
+        self, session_id: int, subject_id: int | None, row: TrialRow, finished: FinishedTrial, *, key: str | None = None
+    ) -> int | None:
+        """Store a trial finished elsewhere (a worker) whole, in one transaction; its id.
+
+        The writer is the process that recorded it. None, and nothing written, when `key` already has
+        a final trial in the store (complete, not aborted): a trial of a key is stored at most once
+        as final, also when two drivers race (a unique index holds it).
+        """
+        self._require_subject(session_id, subject_id)
+        with self._write() as db:
+            cursor = db.execute(
+                f"INSERT INTO trials ({_ROW_COLUMNS}, status, outcome, summary_json, n_rows, started_unix_s, ended_unix_s,"
+                " writer_host, writer_pid, trial_key)"
+                " SELECT ?, ?, ?, ?, ?, ?, ?, ?, ?, 'complete', ?, ?, ?, ?, ?, ?, ?, ?"
+                f" WHERE NOT EXISTS (SELECT 1 FROM trials WHERE trial_key = ? AND {_FINAL})",
                 (
-                    session_id,
-                    subject_id,
-                    benchmark,
-                    bool(assist),
-                    trainee,
-                    seed,
-                    scene,
-                    trial_index,
-                    bool(synthetic),
-                    time.time(),
-                    self._host,
-                    os.getpid(),
-                    self._identity,
+                    *_row_values(session_id, subject_id, row),
+                    finished.outcome,
+                    finished.summary_json,
+                    finished.n_rows,
+                    finished.started_unix_s,
+                    finished.ended_unix_s,
+                    finished.writer_host,
+                    finished.writer_pid,
+                    key,
+                    key,
                 ),
             )
-        return TrialHandle(self, _row_id(cursor), series)
+            if cursor.rowcount == 0:
+                return None
+            trial_id = _row_id(cursor)
+            _insert_contents(db, trial_id, finished)
+        return trial_id
+
+    def add_failed(self, session_id: int, subject_id: int | None, row: TrialRow, *, key: str | None, reason: str) -> int:
+        """Store a trial that could not be run (an exception in a worker): status ``failed``, `reason` its note; its id."""
+        if not reason:
+            raise StoreError("a failed trial needs a reason")
+        self._require_subject(session_id, subject_id)
+        now = time.time()
+        with self._write() as db:
+            cursor = db.execute(
+                f"INSERT INTO trials ({_ROW_COLUMNS}, status, status_note, started_unix_s, ended_unix_s, writer_host, writer_pid,"
+                " trial_key) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 'failed', ?, ?, ?, ?, ?, ?)",
+                (*_row_values(session_id, subject_id, row), reason, now, now, self._host, os.getpid(), key),
+            )
+        return _row_id(cursor)
+
+    def keyed(self, session_id: int) -> dict[str, KeyState]:
+        """The session's keyed trials: key -> ``final``, else the state of its latest trial (``aborted``, ``failed``).
+
+        A key missing here has no trial yet; one that is not ``final`` is run again by a resume.
+        """
+        self._require_session(session_id)
+        rows = self._read(
+            "SELECT trial_key, status, outcome FROM trials"
+            " WHERE session_id = ? AND trial_key IS NOT NULL AND status IN ('complete', 'failed') ORDER BY trial_id",
+            (session_id,),
+        )
+        states: dict[str, KeyState] = {}
+        for row in rows:
+            if states.get(row["trial_key"]) != "final":
+                states[row["trial_key"]] = "failed" if row["status"] == "failed" else "aborted" if row["outcome"] == "aborted" else "final"
+        return states
 
     # --- reading ---------------------------------------------------------------------------------
 
     def sessions(self) -> list[SessionRecord]:
         rows = self._read("SELECT * FROM sessions ORDER BY session_id")
-        return [SessionRecord(**dict(row)) for row in rows]
+        return [_session_record(row) for row in rows]
 
     def subjects(self, session_id: int) -> list[SubjectRecord]:
         self._require_session(session_id)
@@ -829,6 +1024,17 @@ class TrialStore:
         if not self._read("SELECT 1 FROM sessions WHERE session_id = ?", (session_id,)):
             raise StoreError(f"no session {session_id} in the trial store {self.folder}")
 
+    def _require_subject(self, session_id: int, subject_id: int | None) -> None:
+        """The session exists, and the subject (if any) is one of its subjects."""
+        self._require_session(session_id)
+        if subject_id is None:
+            return
+        owner = self._read("SELECT session_id FROM subjects WHERE subject_id = ?", (subject_id,))
+        if not owner:
+            raise StoreError(f"no subject {subject_id} in the trial store {self.folder}")
+        if owner[0]["session_id"] != session_id:
+            raise StoreError(f"subject {subject_id} belongs to session {owner[0]['session_id']}, not {session_id}")
+
     def _mark_incomplete(self, trial_id: int, note: str, ended_unix_s: float | None) -> None:
         """A running trial becomes incomplete (a trial that is no longer running is left as it is)."""
         with self._write() as db:
@@ -847,6 +1053,14 @@ class TrialStore:
             note = f"writer process {row['writer_pid']} on {self._host} ended before the trial finished"
             self._mark_incomplete(row["trial_id"], note, ended_unix_s=None)
         return tuple(row["trial_id"] for row in dead)
+
+
+_ROW_COLUMNS = "session_id, subject_id, benchmark, assist, trainee, seed, scene, trial_index, synthetic"
+
+
+def _row_values(session_id: int, subject_id: int | None, row: TrialRow) -> tuple[Any, ...]:
+    """The values of :data:`_ROW_COLUMNS`."""
+    return (session_id, subject_id, row.benchmark, bool(row.assist), row.trainee, row.seed, row.scene, row.trial_index, bool(row.synthetic))
 
 
 def _row_id(cursor: sqlite3.Cursor) -> int:
@@ -878,8 +1092,8 @@ def _prepare_database(db: sqlite3.Connection, database: Path) -> None:
         _switch_to_wal(db)
         db.execute("PRAGMA synchronous = FULL")
         db.execute("PRAGMA foreign_keys = ON")
-        if version == 1:
-            _migrate_from_v1(db)
+        if 0 < version < SCHEMA_VERSION:
+            _migrate(db)
         if version == 0:
             db.execute("BEGIN IMMEDIATE")
             try:
@@ -895,25 +1109,43 @@ def _prepare_database(db: sqlite3.Connection, database: Path) -> None:
         raise StoreError(f"cannot set up the trial store {database}: {exc}") from exc
 
 
-def _migrate_from_v1(db: sqlite3.Connection) -> None:
-    """Version 1 -> 2: the trials table's outcome check admits 'aborted'.
+_REBUILT_TABLES = ("trials",)  # their CHECKs changed since version 1 ('aborted', 'failed')
 
-    SQLite cannot change a CHECK in place, so the table is rebuilt (copied, dropped, renamed) in one
-    transaction with foreign keys off while it runs: a crash leaves the version-1 store as it was.
+
+def _migrate(db: sqlite3.Connection) -> None:
+    """An older store -> :data:`SCHEMA_VERSION`, in one transaction: a crash leaves the old store as it was.
+
+    The target is ``_SCHEMA`` itself (built in memory to read it). SQLite cannot change a CHECK in
+    place, so each table of :data:`_REBUILT_TABLES` is rebuilt (created anew, its rows copied, the old
+    one dropped, the new one renamed) with foreign keys off while it runs; every other table gains
+    the columns it lacks (``ALTER TABLE ADD COLUMN``, NULL in the old rows); then the missing indexes
+    are created and the foreign keys checked.
     """
-    table = re.search(r"CREATE TABLE trials \(.*?\n\);", _SCHEMA, re.DOTALL)
-    indexes = re.findall(r"CREATE INDEX trials_by_\w+ ON trials \([^)]*\);", _SCHEMA)
-    assert table is not None and indexes
+    with closing(sqlite3.connect(":memory:")) as target:
+        target.executescript(_SCHEMA)
+        tables = dict(target.execute("SELECT name, sql FROM sqlite_schema WHERE type = 'table'").fetchall())
+        indexes = dict(target.execute("SELECT name, sql FROM sqlite_schema WHERE type = 'index' AND sql IS NOT NULL").fetchall())
+        columns = {table: target.execute(f"PRAGMA table_info({table})").fetchall() for table in tables}
     db.execute("PRAGMA foreign_keys = OFF")  # a no-op inside a transaction: set before it begins
     db.execute("BEGIN IMMEDIATE")
     try:
-        if db.execute("PRAGMA user_version").fetchone()[0] == 1:  # not migrated meanwhile by another process
-            db.execute(table.group(0).replace("CREATE TABLE trials", "CREATE TABLE trials_v2", 1))
-            db.execute("INSERT INTO trials_v2 SELECT * FROM trials")
-            db.execute("DROP TABLE trials")
-            db.execute("ALTER TABLE trials_v2 RENAME TO trials")
-            for index in indexes:
-                db.execute(index)
+        if db.execute("PRAGMA user_version").fetchone()[0] < SCHEMA_VERSION:  # not migrated meanwhile by another process
+            for table, sql in tables.items():
+                have = [row[1] for row in db.execute(f"PRAGMA table_info({table})")]
+                if table in _REBUILT_TABLES:
+                    kept = ", ".join(have)
+                    db.execute(sql.replace(f"CREATE TABLE {table}", f"CREATE TABLE {table}_new", 1))
+                    db.execute(f"INSERT INTO {table}_new ({kept}) SELECT {kept} FROM {table}")
+                    db.execute(f"DROP TABLE {table}")
+                    db.execute(f"ALTER TABLE {table}_new RENAME TO {table}")
+                else:
+                    for _, name, kind, *_ in columns[table]:
+                        if name not in have:
+                            db.execute(f"ALTER TABLE {table} ADD COLUMN {name} {kind}")
+            present = {row[0] for row in db.execute("SELECT name FROM sqlite_schema WHERE type = 'index'")}
+            for name, sql in indexes.items():
+                if name not in present:
+                    db.execute(sql)
             if db.execute("PRAGMA foreign_key_check").fetchall():
                 raise sqlite3.IntegrityError("the migrated store fails its foreign-key check")
             db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
