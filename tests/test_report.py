@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import importlib
 import io
 import math
@@ -250,3 +251,23 @@ def test_an_aborted_trial_is_left_out_and_the_one_run_again_fills_its_cell(tmp_p
     assert {row.duration_s for row in data.rows if row.subject == "Ann"} == {20.0}
     assert any(f"trial {trials[0]} " in p and "was aborted (e-stop (page button)); left out" in p for p in data.problems)
     assert not any("second complete trial" in p for p in data.problems)
+
+
+def test_a_failed_trial_is_left_out_with_its_reason(tmp_path: Path) -> None:
+    """A trial that could not run (a sweep worker's error) has no results; the report names it and its reason."""
+    from twinscope.app.analysis.report_data import load_source
+    from twinscope.app.trials.store import SeriesColumn, TrialRecording, TrialRow, TrialStore
+
+    skills = {skill: {"duration_s": 20.0, "force_sum": 200.0, "torque_sum": 20.0} for skill in ("pick", "follow_path", "place")}
+    with TrialStore.open(tmp_path) as store:
+        session = store.create_session("study", "simulated", run_key="r")
+        subject = store.add_subject(session, "Ann", "test", {})
+        row = TrialRow(benchmark=2, assist=True, trainee="novice", seed=0, scene="dlr", trial_index=1, synthetic=True)
+        failed = store.add_failed(session, subject, row, key="Ann/2/1", reason="RuntimeError: physics exploded")
+        recording = TrialRecording((SeriesColumn(name="t", kind="float64"),))
+        recording.series.record(t=0.0)
+        finished = recording.seal("placed", {"skills": skills, "workload": 40.0, "steps": []}, {})
+        store.add_finished(session, subject, dataclasses.replace(row, trial_index=2), finished, key="Ann/2/2")
+    data = load_source(tmp_path)
+    assert {(row.subject, row.trial_index, row.duration_s) for row in data.rows} == {("Ann", 2, 20.0)}
+    assert any(f"trial {failed} " in p and "failed (RuntimeError: physics exploded); left out" in p for p in data.problems)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
 import signal
 import subprocess
 import time
@@ -12,8 +13,8 @@ import numpy as np
 import pytest
 
 from tests.test_project import _twinscope
-from twinscope.app.trials.store import TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec
+from twinscope.app.trials.store import FinishedTrial, TrialRecording, TrialRow, TrialStore
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, run_and_store, skill_metrics
 from twinscope.twin.errors import UnknownNameError
 from twinscope.twin.spatial import rotation_from_quat_wxyz
 
@@ -81,6 +82,44 @@ def test_the_same_spec_gives_the_same_trial() -> None:
     for volatile in ("wall_time_s", "tick_us_p50", "tick_us_p99"):
         first.pop(volatile), second.pop(volatile)
     assert first == second
+
+
+def _run_in_memory(spec: TrialSpec) -> FinishedTrial:
+    """A trial as a worker runs it: recorded away from any store, sealed, returned (pickled to the caller)."""
+    recording = TrialRecording(SERIES_COLUMNS)
+    summary = TrialLoop(spec).run(recording)
+    return recording.seal(summary["outcome"], summary, skill_metrics(summary))
+
+
+def test_a_trial_run_in_another_process_and_added_equals_one_run_and_stored_here(tmp_path: Path) -> None:
+    spec = TrialSpec(benchmark=1, assist=True, trainee="novice", seed=2, time_limit_s=2.0)
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        finished = pool.apply(_run_in_memory, (spec,))
+    with TrialStore.open(tmp_path) as store:
+        session = store.create_session("test", "simulated")
+        here = run_and_store(store, session, None, spec)["trial_id"]
+        row = TrialRow(
+            benchmark=spec.benchmark,
+            assist=spec.assist,
+            trainee=spec.trainee,
+            seed=spec.seed,
+            scene=spec.scene,
+            trial_index=None,
+            synthetic=True,
+        )
+        there = store.add_finished(session, None, row, finished, key="novice/2")
+        assert there is not None
+        local, remote = store.trial(here), store.trial(there)
+        assert remote.outcome == local.outcome and remote.n_rows == local.n_rows == 500
+        assert local.summary is not None and remote.summary is not None
+        for volatile in ("wall_time_s", "tick_us_p50", "tick_us_p99"):
+            local.summary.pop(volatile), remote.summary.pop(volatile)
+        assert remote.summary == local.summary
+        local_series, remote_series = store.series(here), store.series(there)
+        assert list(remote_series) == [column.name for column in SERIES_COLUMNS]
+        for name, values in local_series.items():
+            assert remote_series[name].tobytes() == values.tobytes(), name
+        assert store.events(there) == store.events(here) and store.metrics(there) == store.metrics(here)
 
 
 def test_unknown_names_list_the_valid_choices() -> None:

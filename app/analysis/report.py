@@ -13,7 +13,7 @@ into DIR:
   step's failures (:class:`~twinscope.app.analysis.report_data.StepRow` fields).
 
 Empty numbers (NaN) are written as empty CSV fields. Problems with the input (missing, truncated or
-empty log files, incomplete trials) are listed in the report; everything whole is still reported.
+empty log files, incomplete or failed trials) are listed in the report; everything whole is still reported.
 """
 
 from __future__ import annotations

@@ -222,6 +222,9 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
         if record.group is None:
             problems.append(f"{where}: subject {record.subject_name} has no group; left out")
             continue
+        if record.status == "failed":  # a trial that could not run (an error in a sweep's worker): no results
+            problems.append(f"{where} failed ({record.status_note}); left out")
+            continue
         if record.status != "complete":
             problems.append(f"{where} is {record.status}: {record.status_note or 'no note'}; left out")
             continue

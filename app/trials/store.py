@@ -9,7 +9,17 @@ readers (reports) keep reading. Use: ``with TrialStore.open(folder) as store:``,
 :meth:`TrialStore.series`, :meth:`TrialStore.events` and :meth:`TrialStore.metrics` to read. The
 tables are in ``_SCHEMA`` below (version :data:`SCHEMA_VERSION` in ``PRAGMA user_version``;
 ``PRAGMA application_id`` marks the file as a twinscope store); docs/guide.md#trial-store describes
-them for users.
+them for users. An older store is migrated when opened, in one transaction.
+
+A driver that alone writes (a Dask sweep). A worker records a trial into a :class:`TrialRecording`
+(the same ``series`` and ``event`` as a handle) and seals it into a :class:`FinishedTrial`, plain
+data that pickles small; the driver stores it whole with :meth:`TrialStore.add_finished`, or a trial
+that could not run with :meth:`TrialStore.add_failed` (status ``failed``, the reason its note). Such
+a run is keyed: its session has a ``run_key`` (:meth:`TrialStore.session_of_run` finds it again)
+and each trial a ``trial_key``. A key's final trial is a complete one whose outcome is not
+``aborted``; a unique index holds at most one per key, so ``add_finished`` of a key that has one
+writes nothing and returns None, whoever asks. Aborted and failed trials of a key may be several
+(each resume runs the key again); :meth:`TrialStore.keyed` says what a resume must run again.
 
 Time series. A trial's columns are fixed when it begins (:class:`SeriesColumn`: a name, a width such
 as 7 for a ``tcp_pose`` and a kind). Rows go into preallocated numpy buffers that double when full;
@@ -19,8 +29,8 @@ select samples by state with one comparison. Each column is one BLOB row of ``se
 reads only the columns it needs. Encoding of a BLOB, lossless to the bit: the column as a
 (width, n_rows) array of its little-endian bit patterns, each component delta-coded along time
 (unsigned, wrapping), split into byte planes, then zlib level 1. The series, events, metrics,
-summary and the status flip to ``complete`` are written in ONE transaction, so a trial is either
-whole or absent.
+summary and the status flip to ``complete`` (or, for ``add_finished``, the whole row) are written
+in ONE transaction, so a trial is either whole or absent.
 
 Crash and concurrency rules.
 

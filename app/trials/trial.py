@@ -46,7 +46,7 @@ from twinscope.app.operator.device import DeviceState, VirtualDevice, load_devic
 from twinscope.app.operator.teleop import Teleoperation, load_teleop
 from twinscope.app.operator.trainee import Observation, ScriptedTrainee, TraineeParameters, trainee_presets
 from twinscope.app.trials import TIME_LIMIT_MAX_S
-from twinscope.app.trials.store import SeriesColumn, TrialHandle, TrialStore
+from twinscope.app.trials.store import SeriesColumn, TrialHandle, TrialRecording, TrialStore
 from twinscope.app.trials.workload import workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
 from twinscope.scope.engine import ContextView, ScopeEngine
@@ -235,7 +235,7 @@ class TrialLoop:
         )
         self.pipeline.assistance = spec.assist
         self.factory = FixtureFactory(scene, self.benchmark)
-        self._recorder: TrialHandle | None = None
+        self._recorder: TrialRecording | TrialHandle | None = None
         self.engine = ScopeEngine(self.benchmark, self.twin, objects=scene.roles.objects(0), parametrize=self._parametrize)
 
         self.t = 0.0
@@ -519,8 +519,8 @@ class TrialLoop:
         """The fixture pipeline's output of the last tick (None before the first)."""
         return self._output
 
-    def attach(self, recorder: TrialHandle | None) -> None:
-        """Record the ticks from now on into a stored trial (None: record nothing)."""
+    def attach(self, recorder: TrialRecording | TrialHandle | None) -> None:
+        """Record the ticks from now on into a stored trial or an in-memory :class:`TrialRecording` (None: record nothing)."""
         self._recorder = recorder
 
     def advance(self) -> bool:
@@ -535,7 +535,7 @@ class TrialLoop:
         self.tick()
         return self.outcome is None
 
-    def run(self, recorder: TrialHandle | None = None, *, stop: StopCheck | None = None) -> dict[str, Any]:
+    def run(self, recorder: TrialRecording | TrialHandle | None = None, *, stop: StopCheck | None = None) -> dict[str, Any]:
         """Run to the end (placed, time limit, invalid, or aborted when `stop` gives a reason); returns the summary."""
         self.attach(recorder)
         wall_start = time.perf_counter()
