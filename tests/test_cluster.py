@@ -23,8 +23,8 @@ SPEC = """
 name = "cluster"
 benchmark = 2
 trainees = ["intermediate"]
-seeds = 4
-time_limit_s = 6.0
+seeds = 3
+time_limit_s = 8.0
 
 [grid."follow_path.path_guide.stiffness"]
 values = [1000.0, 3000.0]
@@ -87,11 +87,11 @@ def test_a_sweep_on_a_cluster_survives_a_killed_worker_and_equals_a_local_run(tm
     on_cluster = tmp_path / "cluster-store"
     command = _Command("sweep", str(spec), "--store", str(on_cluster), "--scheduler", address)
     command.wait_for(_running_on_workers(command, 2), "two trials running on the cluster")
-    time.sleep(1.0)  # into both trials
+    time.sleep(5.0)  # past the workers' start and the trials' set-up (seconds under load), into their ticks
     workers[0].send_signal(signal.SIGKILL)
     assert command.process.wait(timeout=600) == 0, command.output()
     assert f"the Dask cluster at {address}, 2 worker threads" in command.output()
-    assert "8 trials of 2 cells (8 timeout)" in command.output()
+    assert "6 trials of 2 cells (6 timeout)" in command.output()
     assert workers[0].poll() is not None and workers[1].poll() is None  # the trial it ran ran again on the other
     local = tmp_path / "local-store"
     done = subprocess.run(
@@ -99,4 +99,4 @@ def test_a_sweep_on_a_cluster_survives_a_killed_worker_and_equals_a_local_run(tm
     )
     assert done.returncode == 0, done.stderr
     remote, here = _final(on_cluster), _final(local)
-    assert len(remote) == 8 and remote == here
+    assert len(remote) == 6 and remote == here

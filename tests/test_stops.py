@@ -161,7 +161,7 @@ def test_study_stops_on_sigint_and_sigterm_running_trials_aborted_queued_ones_le
     for signum in (signal.SIGINT, signal.SIGTERM):
         command = _Command(*study, "--time-limit", "60")
         command.wait_for(_running_on_workers(command, 2), "two running trials")
-        time.sleep(1.0)
+        time.sleep(5.0)  # past the workers' start and the trials' set-up (seconds under load), into their ticks
         _stopped_cleanly(
             command,
             signum,

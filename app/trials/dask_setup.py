@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 
 from twinscope.app import stops
+from twinscope.app.trials import trial  # noqa: F401  (imported now, while the cluster starts, not in the first trial)
 
 
 def dask_setup(worker: object) -> None:

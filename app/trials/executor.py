@@ -107,34 +107,38 @@ class JobResult:
 
 
 def _stop_event_name(run_id: str) -> str:
+    """The name of a run's stop event; a Dask variable of the same name holds the stop's reason (``stopped by SIGINT``)."""
     return f"twinscope-stop-{run_id}"
 
 
 class _StopWatch:
-    """In a worker: watches the run's stop event from a thread, so the trial's loop reads only a local flag."""
+    """In a worker: watches the run's stop event from a thread, so the trial's loop reads only a local value."""
 
     def __init__(self, event_name: str) -> None:
-        from distributed import Event
+        from distributed import Event, Variable, get_client
 
-        self._event = Event(event_name)
-        self._stopped = threading.Event()
+        client = get_client()  # the worker's client: usable from the watching thread
+        self._event = Event(event_name, client=client)
+        self._reason_variable = Variable(event_name, client=client)
+        self._reason: str | None = None
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._watch, name="twinscope-stop-watch", daemon=True)
 
     def _watch(self) -> None:
         while not self._done.is_set():
-            with suppress(Exception):  # the scheduler briefly unreachable: look again
+            try:
                 if self._event.wait(timeout=STOP_CHECK_S):
-                    self._stopped.set()
+                    self._reason = str(self._reason_variable.get(timeout=STOP_CHECK_S))
                     return
-            self._done.wait(STOP_CHECK_S)
+            except (OSError, TimeoutError):  # the scheduler briefly unreachable: look again
+                self._done.wait(STOP_CHECK_S)
 
-    def set_now(self) -> bool:
+    def stopped_now(self) -> bool:
         """Whether the run is stopped, asked of the scheduler now."""
         return bool(self._event.is_set())
 
     def reason(self) -> str | None:
-        return "the run was stopped (SIGINT or SIGTERM at the driver)" if self._stopped.is_set() else None
+        return self._reason
 
     def __enter__(self) -> _StopWatch:
         self._thread.start()
@@ -155,11 +159,12 @@ def run_job(job: TrialJob, stop_event: str | None = None) -> JobResult:
         worker = f"local-{os.getpid()}"
     started = time.time()
     clock = time.perf_counter()
+    finished: FinishedTrial | None
     if stop_event is None:
         finished = _run_trial(job, None)
     else:
         with _StopWatch(stop_event) as watch:
-            finished = None if watch.set_now() else _run_trial(job, watch.reason)
+            finished = None if watch.stopped_now() else _run_trial(job, watch.reason)
     return JobResult(key=job.key, finished=finished, worker=worker, started_unix_s=started, compute_s=time.perf_counter() - clock)
 
 
@@ -231,6 +236,23 @@ class RunResult:
         return sum(self.outcomes.values()) + len(self.failed)
 
 
+def _start_quiet_resource_tracker() -> None:
+    """multiprocessing's resource tracker started with its stderr on /dev/null. A stopped command ends at once
+    (os._exit, the workers end with it), and the tracker then unlinks the embedded cluster's queues, which is right,
+    and warns of each on the user's terminal, which is noise after a Ctrl-C."""
+    from multiprocessing import resource_tracker
+
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        resource_tracker.ensure_running()  # a no-op when it runs already
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
 class Executor:
     """A Dask client on an embedded LocalCluster (``scheduler=None``) or on the cluster at `scheduler`."""
 
@@ -252,6 +274,7 @@ class Executor:
         dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES, "distributed.admin.system-monitor.gil.enabled": False})
         quiet = logging.ERROR
         if self.scheduler is None:
+            _start_quiet_resource_tracker()
             self._cluster = LocalCluster(
                 n_workers=self.workers,
                 threads_per_worker=1,
@@ -312,7 +335,7 @@ class Executor:
         progress: TextIO | None = None,
     ) -> RunResult:
         """Run the jobs not yet final in `session_id` and store each as it comes back (see the module's guarantees)."""
-        from distributed import Event
+        from distributed import Event, Variable
 
         start = time.monotonic()
         keys = [job.key for job in jobs]
@@ -327,6 +350,7 @@ class Executor:
         client = self.client
         run_id = hashlib.sha256(f"{session_id}-{os.getpid()}-{time.time_ns()}".encode()).hexdigest()[:16]
         stop_event = Event(_stop_event_name(run_id), client=client)
+        stop_reason = Variable(_stop_event_name(run_id), client=client)
         outcomes: dict[str, int] = {}
         failed: list[str] = []
         results: list[JobResult] = []
@@ -378,6 +402,7 @@ class Executor:
                         bar.update(len(results) + len(failed) + duplicates, running=running(), failed=len(failed))
                     stop = stops.received()
                 if stop is not None:
+                    stop_reason.set(stops.reason())
                     stop_event.set()
                     deadline = time.monotonic() + STOP_GRACE_S
                     while in_flight and time.monotonic() < deadline:
@@ -391,6 +416,7 @@ class Executor:
                     client.cancel(list(in_flight))
             with suppress(Exception):
                 stop_event.clear()
+                stop_reason.delete()
         stored = sum(outcomes.values()) + len(failed) + duplicates
         return RunResult(
             session_id=session_id,

@@ -166,11 +166,11 @@ def load_sweep(path: Path | str) -> SweepPlan:
     cells: list[dict[str, Any]]
     if spec.cells:
         cells = []
-        for n, cell in enumerate(spec.cells):
-            for name, value in cell.parameters.items():
+        for n, given in enumerate(spec.cells):
+            for name, value in given.parameters.items():
                 check(f"cells.{n}.parameters", name, value)
-            cells.append({**cell.parameters, ASSIST: cell.assist or spec.assist[0]})
-        fixture_keys = tuple(dict.fromkeys(name for cell in spec.cells for name in cell.parameters))
+            cells.append({**given.parameters, ASSIST: given.assist or spec.assist[0]})
+        fixture_keys = tuple(dict.fromkeys(name for given in spec.cells for name in given.parameters))
         if len(spec.assist) > 1:
             raise _fail(path, "assist", "with [[cells]], give each cell's assist in the cell")
     else:
@@ -206,20 +206,21 @@ def load_sweep(path: Path | str) -> SweepPlan:
                     trainee_overrides=dict(subject.parameters) if subject is not None else {},
                     fixture_overrides=overrides,
                 )
+                subject_name = subject.name if subject is not None else None
                 labels = {
                     "name": spec.name,
                     "swept": list(swept),
                     "parameters": {name: cell[name] if name != ASSIST else cell[ASSIST] == "on" for name in swept},
                     "preset": preset,
-                    "subject": subject.name if subject is not None else None,
+                    "subject": subject_name,
                     "seed_index": seed_index,
                     "cell": index,
                 }
                 jobs.append(
                     TrialJob(
-                        key=job_key(run_key, trial, cell=index, subject=labels["subject"]),
+                        key=job_key(run_key, trial, cell=index, subject=subject_name),
                         spec=trial,
-                        subject=labels["subject"],
+                        subject=subject_name,
                         extra={"sweep": labels},
                     )
                 )
