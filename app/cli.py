@@ -333,10 +333,17 @@ def _report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from twinscope.app.analysis.report import build_report
+    from twinscope.app.analysis.sweep_report import SweepReportFiles
 
     written = build_report(Path(args.source), Path(args.out), session_id=args.session)
     for problem in written.problems:
         print(f"twinscope: report: {problem}", file=sys.stderr)
+    if isinstance(written, SweepReportFiles):
+        print(
+            f"sweep report written to {written.html} ({len(written.figures)} figures, {written.cell_rows} cell x preset rows, "
+            f"{written.trial_rows} trials, {len(written.problems)} trials left out)"
+        )
+        return 0
     print(
         f"report written to {written.html} ({len(written.figures)} figures, {written.trial_rows} trial x skill rows, "
         f"{len(written.problems)} problems named)"
@@ -490,11 +497,20 @@ def build_parser() -> argparse.ArgumentParser:
     _cluster_options(sweep)
     sweep.set_defaults(handler=_sweep)
 
-    report = commands.add_parser("report", help="figures, CSV tables and t-tests of a study (trial store or human logs)")
+    report = commands.add_parser(
+        "report", help="figures, CSV tables and t-tests of a study (trial store or human logs), or a sweep's metrics with intervals"
+    )
     report.add_argument("source", help="a trial store folder, or a folder of the original study's logs")
-    report.add_argument("--out", required=True, help="output folder (report.html, figures, trials.csv, ttests.csv)")
     report.add_argument(
-        "--session", type=_number("--session", int, 1, 2**63 - 1), default=None, help="store session to report (default: the latest study)"
+        "--out",
+        required=True,
+        help="output folder (report.html, figures, trials.csv, ttests.csv; a sweep's sweep_cells.csv, sweep_trials.csv)",
+    )
+    report.add_argument(
+        "--session",
+        type=_number("--session", int, 1, 2**63 - 1),
+        default=None,
+        help="store session to report, a study or a sweep (default: the latest session holding a study's or a sweep's trials)",
     )
     report.set_defaults(handler=_report)
 

@@ -1,8 +1,9 @@
-"""`twinscope report SOURCE --out DIR`: the paper's figures and statistics of a study.
+"""`twinscope report SOURCE --out DIR`: the paper's figures and statistics of a study, or a sweep's.
 
 SOURCE is a trial store (a simulated study, :mod:`twinscope.app.trials.study`) or a folder of the original
-study's logs; what is read and how it is computed is in :mod:`twinscope.app.analysis.report_data`. Written
-into DIR:
+study's logs; what is read and how it is computed is in :mod:`twinscope.app.analysis.report_data`. A store
+session that is a sweep (``twinscope sweep``) gets the sweep report instead
+(:mod:`twinscope.app.analysis.sweep_report`). A study's report, written into DIR:
 
 - ``report.html``: self-contained (figures embedded as PNG data, no external address), opens offline;
 - every figure as ``<name>.png`` and ``<name>.svg``;
@@ -18,10 +19,7 @@ empty log files, incomplete or failed trials) are listed in the report; everythi
 
 from __future__ import annotations
 
-import base64
-import csv
 import dataclasses
-import html
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -32,15 +30,18 @@ from twinscope.app.analysis.report_data import (
     GROUPS,
     GroupStatistic,
     ReportData,
-    ReportError,
     SkillRow,
     StepRow,
     TTest,
+    choose_session,
     group_statistics,
     load_source,
     ttests,
 )
 from twinscope.app.analysis.report_figures import FigureFile, make_figures, save_figure
+from twinscope.app.analysis.report_page import STYLE, escape, figures_html, make_folder, number, table, write_csv
+from twinscope.app.analysis.sweep_report import SweepReportFiles, build_sweep_report
+from twinscope.app.trials.store import DATABASE_NAME, TrialStore
 
 __all__ = ["TRIAL_COLUMNS", "TTEST_COLUMNS", "ReportFiles", "build_report"]
 
@@ -63,37 +64,34 @@ class ReportFiles:
     problems: tuple[str, ...]
 
 
-def _cell(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return "" if math.isnan(value) else repr(value)
-    return str(value)
+def _write_records(path: Path, columns: Sequence[str], records: Iterable[Any]) -> None:
+    write_csv(path, columns, ([getattr(record, column) for column in columns] for record in records))
 
 
-def _write_csv(path: Path, columns: Sequence[str], records: Iterable[Any]) -> None:
-    with path.open("w", newline="") as stream:
-        writer = csv.writer(stream, lineterminator="\n")
-        writer.writerow(columns)
-        for record in records:
-            writer.writerow([_cell(getattr(record, column)) for column in columns])
+def build_report(source: Path, out: Path, *, session_id: int | None = None) -> ReportFiles | SweepReportFiles:
+    """Read SOURCE and write the report files into `out` (created if needed).
 
-
-def build_report(source: Path, out: Path, *, session_id: int | None = None) -> ReportFiles:
-    """Read SOURCE and write the report files into `out` (created if needed)."""
+    In a trial store, the session `session_id`, else the latest session holding a study's or a sweep's
+    trials (:func:`~twinscope.app.analysis.report_data.choose_session`); a sweep's report is
+    :func:`~twinscope.app.analysis.sweep_report.build_sweep_report`'s.
+    """
+    source = Path(source)
+    if (source / DATABASE_NAME).is_file():
+        with TrialStore.open(source) as store:
+            choice = choose_session(store, session_id)
+        if choice.kind == "sweep":
+            return build_sweep_report(source, out, session_id=choice.session_id)
+        session_id = choice.session_id
     data = load_source(source, session_id=session_id)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ReportError(f"cannot create the report folder {out}: {exc.strerror}") from exc
+    make_folder(out)
     tests = ttests(data.rows)
     statistics = group_statistics(data)
     trials_csv, ttests_csv, stats_csv = out / "trials.csv", out / "ttests.csv", out / "group_stats.csv"
-    _write_csv(trials_csv, TRIAL_COLUMNS, data.rows)
-    _write_csv(ttests_csv, TTEST_COLUMNS, tests)
-    _write_csv(stats_csv, STAT_COLUMNS, statistics)
+    _write_records(trials_csv, TRIAL_COLUMNS, data.rows)
+    _write_records(ttests_csv, TTEST_COLUMNS, tests)
+    _write_records(stats_csv, STAT_COLUMNS, statistics)
     steps_csv = out / "steps.csv"
-    _write_csv(steps_csv, STEP_COLUMNS, data.steps)
+    _write_records(steps_csv, STEP_COLUMNS, data.steps)
     figures = tuple(save_figure(stem, caption, figure, out) for stem, caption, figure in make_figures(data))
     page = out / "report.html"
     page.write_text(_html(data, tests, statistics, figures))
@@ -111,40 +109,9 @@ def build_report(source: Path, out: Path, *, session_id: int | None = None) -> R
 
 # --- HTML ----------------------------------------------------------------------------------------
 
-_STYLE = """
-body { font-family: system-ui, sans-serif; max-width: 72em; margin: 1em auto; padding: 0 1em; color: #222; }
-h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 1.6em; border-bottom: 1px solid #ccc; }
-table { border-collapse: collapse; font-size: 0.85em; margin: 0.5em 0; }
-th, td { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: left; vertical-align: top; }
-td.num { text-align: right; font-variant-numeric: tabular-nums; }
-figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #eee; }
-figcaption { font-size: 0.9em; color: #444; }
-.synthetic { background: #fff3cd; border: 1px solid #e0c060; padding: 0.5em 0.8em; }
-.problems li { color: #8a1c1c; }
-code { font-size: 0.9em; }
-"""
-
-
-def _e(value: object) -> str:
-    return html.escape(str(value))
-
-
-def _number(value: float, digits: int = 4) -> str:
-    return "" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}g}"
-
-
-def _table(header: Sequence[str], rows: Iterable[Sequence[str]], numeric: Sequence[bool] | None = None) -> str:
-    numeric = numeric or [False] * len(header)
-    head = "".join(f"<th>{_e(h)}</th>" for h in header)
-    body = "".join(
-        "<tr>" + "".join(f'<td class="num">{c}</td>' if num else f"<td>{c}</td>" for c, num in zip(row, numeric, strict=True)) + "</tr>"
-        for row in rows
-    )
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
 
 def _what_it_is(data: ReportData) -> str:
-    parts = [f"<p>Source: <code>{_e(data.source)}</code> ({_e(data.title)}).</p>"]
+    parts = [f"<p>Source: <code>{escape(data.source)}</code> ({escape(data.title)}).</p>"]
     if data.kind == "simulated" and data.synthetic:
         parts.append(
             '<p class="synthetic"><strong>SYNTHETIC results.</strong> These trials are simulated trainees (scripted, '
@@ -158,12 +125,12 @@ def _what_it_is(data: ReportData) -> str:
     counts = {g: sorted({r.subject for r in data.rows if r.group == g}) for g in GROUPS}
     parts.append(
         "<p>Subjects: "
-        + "; ".join(f"{g} group {len(names)} ({_e(', '.join(names)) or 'none'})" for g, names in counts.items())
+        + "; ".join(f"{g} group {len(names)} ({escape(', '.join(names)) or 'none'})" for g, names in counts.items())
         + f". Trials: {len({(r.subject, r.benchmark, r.trial_index) for r in data.rows})}, "
         f"rows (trial x skill): {len(data.rows)}.</p>"
     )
     if data.notes:
-        parts.append("<ul>" + "".join(f"<li>{_e(note)}</li>" for note in data.notes) + "</ul>")
+        parts.append("<ul>" + "".join(f"<li>{escape(note)}</li>" for note in data.notes) + "</ul>")
     return "\n".join(parts)
 
 
@@ -172,7 +139,7 @@ def _problems(data: ReportData) -> str:
         return "<p>None: every input was whole.</p>"
     return (
         f"<p>{len(data.problems)} problems; everything else is reported.</p>"
-        '<ul class="problems">' + "".join(f"<li>{_e(p)}</li>" for p in data.problems) + "</ul>"
+        '<ul class="problems">' + "".join(f"<li>{escape(p)}</li>" for p in data.problems) + "</ul>"
     )
 
 
@@ -184,11 +151,11 @@ def _normalisation(data: ReportData) -> str:
         )
     else:
         how = "Human logs: the paper's fixed maxima (its published evaluation script)."
-    rows = [(_e(skill), _number(force, 6), _number(torque, 6)) for skill, (force, torque) in data.maxima.items()]
+    rows = [(escape(skill), number(force, 6), number(torque, 6)) for skill, (force, torque) in data.maxima.items()]
     return (
-        f"<p>{_e(how)} A maximum of 0 leaves the normalised value empty. Accumulated deviation = sum of the per-sample "
+        f"<p>{escape(how)} A maximum of 0 leaves the normalised value empty. Accumulated deviation = sum of the per-sample "
         "norms of the computed fixture force (translational) or torque (rotational) over the samples of a skill.</p>"
-        + _table(("skill", "force maximum [N]", "torque maximum [N m]"), rows, (False, True, True))
+        + table(("skill", "force maximum [N]", "torque maximum [N m]"), rows, (False, True, True))
     )
 
 
@@ -199,53 +166,41 @@ def _learning_model(data: ReportData) -> str:
     if model is None:
         return "<h2>Learning model</h2><p>No learning model is stored with this session.</p>"
     gain, sigma = model.get("gain", {}), model.get("jitter_sigma", {})
-    gains = [(_e(name), _number(value), _number(sigma.get(name, 0.0))) for name, value in sorted(gain.items())]
-    gains += [(_e(name), "0", _number(value)) for name, value in sorted(sigma.items()) if name not in gain]
+    gains = [(escape(name), number(value), number(sigma.get(name, 0.0))) for name, value in sorted(gain.items())]
+    gains += [(escape(name), "0", number(value)) for name, value in sorted(sigma.items()) if name not in gain]
     subjects = [
         (
-            _e(s["name"]),
-            _e(s["group"]),
-            _e(s.get("preset", "")),
-            _e(", ".join(f"{k} = {v:.4g}" for k, v in sorted(s.get("parameters", {}).items()))),
+            escape(s["name"]),
+            escape(s["group"]),
+            escape(s.get("preset", "")),
+            escape(", ".join(f"{k} = {v:.4g}" for k, v in sorted(s.get("parameters", {}).items()))),
         )
         for s in data.subjects
     ]
     return (
         "<h2>Cohort and learning model (an assumption)</h2>"
-        f"<p>Subjects: {_e(model.get('subject_model', 'model not stored'))}; presets "
-        f"{_e(', '.join(model.get('presets', [])))} with weights {_e(', '.join(_number(w) for w in model.get('weights', [])))}.</p>"
-        f"<p>Learning: {_e(model.get('learning_model', 'model not stored.'))} tau_trials = {_number(model.get('tau_trials', math.nan))}, "
-        f"assisted_bonus = {_number(model.get('assisted_bonus', math.nan))}.</p>"
-        + _table(("trainee parameter", "gain at full practice [-]", "jitter sigma [-]"), gains, (False, True, True))
+        f"<p>Subjects: {escape(model.get('subject_model', 'model not stored'))}; presets "
+        f"{escape(', '.join(model.get('presets', [])))} with weights {escape(', '.join(number(w) for w in model.get('weights', [])))}.</p>"
+        f"<p>Learning: {escape(model.get('learning_model', 'model not stored.'))} tau_trials = {number(model.get('tau_trials', math.nan))}, "
+        f"assisted_bonus = {number(model.get('assisted_bonus', math.nan))}.</p>"
+        + table(("trainee parameter", "gain at full practice [-]", "jitter sigma [-]"), gains, (False, True, True))
         + "<p>Each subject's own parameter values before practice (SI units):</p>"
-        + _table(("subject", "group", "preset", "parameters"), subjects)
+        + table(("subject", "group", "preset", "parameters"), subjects)
     )
-
-
-def _figures(figures: Sequence[FigureFile]) -> str:
-    blocks = []
-    for f in figures:
-        data_uri = "data:image/png;base64," + base64.b64encode(f.png_bytes).decode("ascii")
-        blocks.append(
-            f'<figure id="{_e(f.stem)}"><img src="{data_uri}" alt="{_e(f.caption)}">'
-            f'<figcaption>{_e(f.caption)} Files: <a href="{_e(f.png.name)}">{_e(f.png.name)}</a>, '
-            f'<a href="{_e(f.svg.name)}">{_e(f.svg.name)}</a>.</figcaption></figure>'
-        )
-    return "\n".join(blocks)
 
 
 def _ttests(tests: Sequence[TTest]) -> str:
     rows = [
         (
             str(t.benchmark),
-            _e(t.group),
-            _e(t.skill),
-            _e(t.quantity),
-            _number(t.t),
-            _number(t.p, 3),
+            escape(t.group),
+            escape(t.skill),
+            escape(t.quantity),
+            number(t.t),
+            number(t.p, 3),
             str(t.n),
-            _number(t.p_paper, 3) or "-",
-            _e(t.note),
+            number(t.p_paper, 3) or "-",
+            escape(t.note),
         )
         for t in tests
     ]
@@ -254,7 +209,7 @@ def _ttests(tests: Sequence[TTest]) -> str:
         "group and skill; translational on the force sums, rotational on the torque sums (normalising does not change "
         "t). p &lt; 0.05 counts as significant in the paper. The last columns are the paper's p-values (all six "
         "participants) and why a cell is empty.</p>"
-        + _table(
+        + table(
             ("benchmark", "group", "skill", "quantity", "t", "p", "n", "p (paper)", "note"),
             rows,
             (True, False, False, False, True, True, True, True, False),
@@ -264,12 +219,12 @@ def _ttests(tests: Sequence[TTest]) -> str:
 
 def _statistics(statistics: Sequence[GroupStatistic]) -> str:
     rows = [
-        (str(s.benchmark), _e(s.group), str(s.trial_index), _e(s.skill), _e(s.quantity), _number(s.mean), _number(s.sd), str(s.n))
+        (str(s.benchmark), escape(s.group), str(s.trial_index), escape(s.skill), escape(s.quantity), number(s.mean), number(s.sd), str(s.n))
         for s in statistics
     ]
     return (
         "<details><summary>Group mean and population standard deviation per trial (also in group_stats.csv)</summary>"
-        + _table(
+        + table(
             ("benchmark", "group", "trial", "skill", "quantity", "mean", "sd", "n"),
             rows,
             (True, False, True, False, False, True, True, True),
@@ -292,14 +247,14 @@ def _per_ring(data: ReportData) -> str:
         for skill in skills:
             durations = [r.duration_s for r in chosen if r.skill == skill and math.isfinite(r.duration_s)]
             forces = [r.force_sum for r in chosen if r.skill == skill and math.isfinite(r.force_sum)]
-            cells += [_number(sum(durations) / len(durations)) if durations else "-", _number(sum(forces) / len(forces)) if forces else "-"]
+            cells += [number(sum(durations) / len(durations)) if durations else "-", number(sum(forces) / len(forces)) if forces else "-"]
         cells += [str(sum(getattr(r, kind) for r in once)) for kind in FAILURES]
         rows.append(cells)
     header = ["benchmark", "step", "ring", "goal pin", "assistance", "trials", "placed"]
     header += [f"{skill} {what}" for skill in skills for what in ("mean duration [s]", "mean force sum [N]")]
     header += list(FAILURES)
     numeric = [False] * 5 + [True] * (len(header) - 5)
-    return "<p>One row per ring moved (step of the task) and assistance; failures summed over the trials (also in steps.csv).</p>" + _table(
+    return "<p>One row per ring moved (step of the task) and assistance; failures summed over the trials (also in steps.csv).</p>" + table(
         header, rows, numeric
     )
 
@@ -308,9 +263,9 @@ def _html(data: ReportData, tests: Sequence[TTest], statistics: Sequence[GroupSt
     title = "twinscope report" + (" (SYNTHETIC)" if data.synthetic else " (human logs)" if data.kind == "human_log" else "")
     files = ", ".join(f'<a href="{name}">{name}</a>' for name in ("trials.csv", "steps.csv", "ttests.csv", "group_stats.csv"))
     return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>{_e(title)}</title><style>{_STYLE}</style></head>
+<html lang="en"><head><meta charset="utf-8"><title>{escape(title)}</title><style>{STYLE}</style></head>
 <body>
-<h1>{_e(title)}</h1>
+<h1>{escape(title)}</h1>
 {_what_it_is(data)}
 <h2>Problems with the input</h2>
 {_problems(data)}
@@ -318,7 +273,7 @@ def _html(data: ReportData, tests: Sequence[TTest], statistics: Sequence[GroupSt
 {_normalisation(data)}
 {_learning_model(data)}
 <h2>Figures</h2>
-{_figures(figures)}
+{figures_html(figures)}
 <h2>Learning effect: t-tests</h2>
 {_ttests(tests)}
 <h2>Group statistics</h2>

@@ -43,11 +43,15 @@ __all__ = [
     "PublishedTTest",
     "ReportData",
     "ReportError",
+    "SessionChoice",
+    "SessionKind",
     "SkillRow",
     "StepRow",
     "TTest",
     "WorkloadRating",
+    "choose_session",
     "group_statistics",
+    "is_sweep_trial",
     "load_source",
     "mean_sd",
     "published_ttests",
@@ -55,6 +59,7 @@ __all__ = [
 ]
 
 Group = Literal["test", "control"]
+SessionKind = Literal["study", "sweep"]
 Quantity = Literal["translational", "rotational"]
 GROUPS: tuple[Group, ...] = ("test", "control")
 BENCHMARK_SKILLS = {1: ("pick", "place"), 2: ("pick", "follow_path", "place")}
@@ -191,24 +196,47 @@ def _data_maxima(raw: list[dict[str, Any]]) -> dict[str, tuple[float, float]]:
     return {"pick": pick_place, "place": pick_place, "follow_path": path}
 
 
-def _choose_session(store: TrialStore, session_id: int | None) -> int:
+@dataclass(frozen=True, kw_only=True)
+class SessionChoice:
+    session_id: int
+    kind: SessionKind
+
+
+def is_sweep_trial(record: TrialRecord) -> bool:
+    """A trial of a sweep (``twinscope sweep``): its summary carries ``sweep``."""
+    return "sweep" in (record.summary or {})
+
+
+def choose_session(store: TrialStore, session_id: int | None) -> SessionChoice:
+    """The store session to report and what it is.
+
+    `session_id` if given, else the latest session holding a study's or a sweep's trials. A session is a
+    sweep when any of its trials is (:func:`is_sweep_trial`), else a study (its trials with a subject
+    and a trial index are the study's).
+    """
     if session_id is not None:
         store.subjects(session_id)  # raises StoreError naming a session that does not exist
-        return session_id
-    studies = [
-        record.session_id for record in store.trials(status=None) if record.subject_id is not None and record.trial_index is not None
-    ]
-    if not studies:
+        sweep = any(is_sweep_trial(record) for record in store.trials(session_id=session_id, status=None))
+        return SessionChoice(session_id=session_id, kind="sweep" if sweep else "study")
+    records = store.trials(status=None)
+    sweeps = {record.session_id for record in records if is_sweep_trial(record)}
+    studies = {record.session_id for record in records if record.subject_id is not None and record.trial_index is not None}
+    if not sweeps | studies:
         raise ReportError(
-            f"the trial store {store.folder} holds no study trials (trials with a subject and a trial index); run `twinscope study` first"
+            f"the trial store {store.folder} holds no study trials (trials with a subject and a trial index) and no sweep "
+            "trials; run `twinscope study` or `twinscope sweep` first"
         )
-    return max(studies)
+    latest = max(sweeps | studies)
+    return SessionChoice(session_id=latest, kind="sweep" if latest in sweeps else "study")
 
 
 def _from_store(folder: Path, session_id: int | None) -> ReportData:
     problems: list[str] = []
     with TrialStore.open(folder) as store:
-        session_id = _choose_session(store, session_id)
+        choice = choose_session(store, session_id)
+        if choice.kind == "sweep":
+            raise ReportError(f"session {choice.session_id} of {folder} is a sweep; its report is sweep_report.build_sweep_report's")
+        session_id = choice.session_id
         session = next(s for s in store.sessions() if s.session_id == session_id)
         subjects = store.subjects(session_id)
         records = store.trials(session_id=session_id, status=None)
