@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 import statistics
 import subprocess
 from collections.abc import Mapping
@@ -18,6 +19,7 @@ from typing import Any
 import pytest
 
 from tests.test_project import _twinscope
+from tests.test_study import CHROMIUM, CHROMIUM_ARGS
 from twinscope.app.analysis.report import build_report
 from twinscope.app.analysis.report_data import ReportError, choose_session, load_source
 from twinscope.app.analysis.sweep_report import SweepReportFiles, t_interval, wilson_interval
@@ -192,6 +194,32 @@ def test_a_figure_per_metric_against_the_numeric_parameter_embedded_in_the_page(
     assert page.count('<img src="data:image/png;base64,') == len(METRICS)
     caption = next(f.caption for f in sweep_report.figures if f.stem.startswith("sweep_pick_force_sum"))
     assert "a panel per value of assist, one line per preset" in caption and "Averaged over" not in caption
+
+
+def test_the_sweep_report_renders_offline_in_headless_chromium(sweep_report: SweepReportFiles) -> None:
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if not CHROMIUM.is_file():
+        pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)")
+    assert not re.search(r"""(src|href)=["']?(https?:)?//""", sweep_report.html.read_text())  # nothing to fetch
+    requests: list[str] = []
+    with sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page()
+            page.on("request", lambda request: requests.append(request.url))
+            page.goto(sweep_report.html.as_uri())
+            page.wait_for_load_state("load")
+            images = page.evaluate(
+                "Array.from(document.images).map(i => ({id: i.closest('figure').id, complete: i.complete,"
+                " w: i.naturalWidth, h: i.naturalHeight}))"
+            )
+            left_out = page.evaluate("document.querySelectorAll('ul.problems li').length")
+        finally:
+            browser.close()
+    assert sorted(i["id"] for i in images) == sorted(f.stem for f in sweep_report.figures)
+    assert all(i["complete"] and i["w"] > 100 and i["h"] > 100 for i in images), images
+    assert all(url.startswith(("file:", "data:")) for url in requests), requests
+    assert left_out == 2
 
 
 def test_the_command_line_reports_the_latest_session_a_sweep(sweep_store: tuple[Path, dict[str, int]], tmp_path: Path) -> None:
