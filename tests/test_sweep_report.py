@@ -315,3 +315,34 @@ def test_two_numeric_parameters_each_averaged_over_the_other_and_placed_duration
     assert len(captions) == 2 * len(METRICS)
     assert "Averaged over ring_attractor.stiffness" in captions[f"sweep_duration_s_vs_{STIFFNESS}"]
     assert f"Averaged over {STIFFNESS}" in captions["sweep_duration_s_vs_ring_attractor.stiffness"]
+
+
+def test_only_a_non_numeric_parameter_swept_gives_the_cells_and_no_figure(tmp_path: Path) -> None:
+    with TrialStore.open(tmp_path) as store:
+        session = store.create_session("sweep", "simulated")
+        for cell, assist in enumerate((False, True)):
+            sweep = {"name": "assist", "swept": ["assist"], "parameters": {"assist": assist}, "preset": "novice", "subject": None}
+            _store_trial(store, session, _summary({**sweep, "seed_index": 0, "cell": cell}))
+    written = build_report(tmp_path, tmp_path / "out")
+    assert isinstance(written, SweepReportFiles) and written.figures == () and written.cell_rows == 2
+    assert "No numeric swept parameter" in written.html.read_text()
+
+
+def test_a_swept_parameter_named_like_a_column_is_refused_naming_it(tmp_path: Path) -> None:
+    with TrialStore.open(tmp_path) as store:
+        session = store.create_session("sweep", "simulated")
+        sweep = {
+            "name": "odd",
+            "swept": ["seed"],
+            "parameters": {"seed": 3.0},
+            "preset": "novice",
+            "subject": None,
+            "seed_index": 0,
+            "cell": 0,
+        }
+        _store_trial(store, session, _summary(sweep))
+    with pytest.raises(
+        ReportError, match=re.escape("swept parameter 'seed' has the name of a column of sweep_trials.csv; its columns are: trial_id, cell")
+    ):
+        build_report(tmp_path, tmp_path / "out")
+    assert not (tmp_path / "out").exists()  # refused before anything is written

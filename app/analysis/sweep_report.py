@@ -64,8 +64,6 @@ __all__ = [
 
 CONFIDENCE = 0.95
 SKILL_ORDER = ("pick", "follow_path", "place")
-TRIAL_COLUMNS = ("trial_id", "cell", "preset", "subject", "seed_index", "seed", "outcome", "success", "duration_s")
-CELL_COLUMNS = ("cell", "preset", "n")
 Interval = Literal["wilson", "t"]
 ParameterValue = bool | int | float | str
 PRESET_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
@@ -98,8 +96,6 @@ def t_interval(values: Sequence[float], confidence: float = CONFIDENCE) -> Estim
 
 def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> Estimate:
     """Success rate `successes` / `n` and its Wilson score interval (z the normal quantile of 1 - alpha/2)."""
-    if not 0 <= successes <= n:
-        raise ValueError(f"successes must be in [0, n = {n}], got {successes}")
     rate = successes / n if n else math.nan
     if n < 2:
         return Estimate(mean=rate, ci_low=math.nan, ci_high=math.nan, n=n)
@@ -401,19 +397,30 @@ def _cells(data: SweepData) -> list[tuple[SweepTrial, list[SweepTrial]]]:
     return [(trials[0], trials) for _, trials in sorted(groups.items())]
 
 
+def _unique(columns: list[str], what: str) -> list[str]:
+    """`columns`, refused when a swept parameter has the name of another column."""
+    twice = sorted({c for c in columns if columns.count(c) > 1})
+    if twice:
+        raise ReportError(f"swept parameter {twice[0]!r} has the name of a column of {what}; its columns are: {', '.join(columns)}")
+    return columns
+
+
 def build_sweep_report(source: Path, out: Path, *, session_id: int) -> SweepReportFiles:
     """Read the sweep in session `session_id` of the trial store `source` and write its report into `out`."""
     data = load_sweep(Path(source), session_id)
-    clash = set(data.swept) & {*TRIAL_COLUMNS, *CELL_COLUMNS}
-    if clash:
-        raise ReportError(f"swept parameter {sorted(clash)[0]!r} has the name of a report column; columns are: {', '.join(TRIAL_COLUMNS)}")
-    make_folder(out)
     metrics = sweep_metrics(data.skills)
+    cell_columns = _unique(
+        ["cell", *data.swept, "preset", "n", *(f"{m.name}_{part}" for m in metrics for part in ("mean", "ci_low", "ci_high", "n"))],
+        "sweep_cells.csv",
+    )
+    trial_columns = _unique(
+        ["trial_id", "cell", *data.swept, "preset", "subject", "seed_index", "seed", "outcome", "success", "duration_s"]
+        + [*(f"{s}_force_sum" for s in data.skills), "workload", "max_rendered_force_N"],
+        "sweep_trials.csv",
+    )
+    make_folder(out)
     cells = _cells(data)
     cells_csv, trials_csv = out / "sweep_cells.csv", out / "sweep_trials.csv"
-    cell_columns = ["cell", *data.swept, "preset", "n"] + [
-        f"{m.name}_{part}" for m in metrics for part in ("mean", "ci_low", "ci_high", "n")
-    ]
     cell_rows = []
     for first, trials in cells:
         row: list[Any] = [first.cell, *(first.parameters[p] for p in data.swept), first.preset, len(trials)]
@@ -422,8 +429,6 @@ def build_sweep_report(source: Path, out: Path, *, session_id: int) -> SweepRepo
             row += [found.mean, found.ci_low, found.ci_high, found.n]
         cell_rows.append(row)
     write_csv(cells_csv, cell_columns, cell_rows)
-    trial_columns = ["trial_id", "cell", *data.swept, *TRIAL_COLUMNS[2:]] + [f"{s}_force_sum" for s in data.skills]
-    trial_columns += ["workload", "max_rendered_force_N"]
     write_csv(
         trials_csv,
         trial_columns,
