@@ -346,3 +346,31 @@ def test_a_swept_parameter_named_like_a_column_is_refused_naming_it(tmp_path: Pa
     ):
         build_report(tmp_path, tmp_path / "out")
     assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+def test_a_failed_and_an_aborted_trial_are_named_with_the_trial_the_resume_ran_again(tmp_path: Path) -> None:
+    from twinscope.app.trials.store import FinishedTrial, TrialOutcome, TrialRecording, TrialRow
+
+    def finished(outcome: TrialOutcome, summary: dict[str, Any]) -> FinishedTrial:
+        recording = TrialRecording((SeriesColumn(name="t", kind="float64"),))
+        recording.series.record(t=0.0)
+        return recording.seal(outcome, summary, {})
+
+    row = TrialRow(benchmark=2, assist=True, trainee="novice", seed=0, scene="dlr", trial_index=None, synthetic=True)
+    labels = {**SWEEP, "parameters": CELLS[1], "preset": "novice", "subject": None, "cell": 1}
+    with TrialStore.open(tmp_path) as store:
+        session = store.create_session("sweep", "simulated", run_key="sweep-test")
+        failed = store.add_failed(session, None, row, key="k0", reason="RuntimeError: physics exploded")
+        aborted_summary = {**_summary({**labels, "seed_index": 1}), "abort_reason": "stop signal (SIGINT)"}
+        aborted = store.add_finished(session, None, row, finished("aborted", aborted_summary), key="k1")
+        again = [
+            store.add_finished(session, None, row, finished("timeout", _summary({**labels, "seed_index": k})), key=f"k{k}") for k in (0, 1)
+        ]
+        store.add_failed(session, None, row, key="k2", reason="MemoryError")  # never run again
+    written = build_report(tmp_path, tmp_path / "out")
+    assert isinstance(written, SweepReportFiles) and written.trial_rows == 2
+    assert written.problems == (
+        f"trial {failed} (novice, seed 0) failed (RuntimeError: physics exploded); left out, run again as trial {again[0]}",
+        f"trial {aborted} (cell 1, novice, seed index 1, seed 0) was aborted (stop signal (SIGINT)); left out, run again as trial {again[1]}",
+        f"trial {again[1] + 1} (novice, seed 0) failed (MemoryError); left out",
+    )

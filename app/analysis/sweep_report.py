@@ -273,26 +273,33 @@ def load_sweep(folder: Path, session_id: int) -> SweepData:
         raise ReportError(f"session {session_id} of {folder} holds no sweep trials (none carries 'sweep' in its summary)")
     name, swept = str(first.summary["sweep"]["name"]), tuple(first.summary["sweep"]["swept"])  # type: ignore[index]
     kept: list[TrialRecord] = []
-    left_out: list[str] = []
+    dropped: list[tuple[TrialRecord, str]] = []  # (trial, why it is left out)
     seen: dict[tuple[Any, ...], int] = {}
     for record in records:
         where = _where(record)
         sweep = (record.summary or {}).get("sweep")
-        if record.status != "complete":
-            left_out.append(f"{where} is {record.status}: {record.status_note or 'no note'}; left out")
+        if record.status == "failed":  # could not run (an error in a worker): no results
+            dropped.append((record, f"{where} failed ({record.status_note})"))
+        elif record.status != "complete":
+            dropped.append((record, f"{where} is {record.status}: {record.status_note or 'no note'}"))
         elif record.outcome == "aborted":
-            left_out.append(f"{where} was aborted ({(record.summary or {}).get('abort_reason') or 'no reason'}); left out")
+            dropped.append((record, f"{where} was aborted ({(record.summary or {}).get('abort_reason') or 'no reason'})"))
         elif not isinstance(sweep, dict):
-            left_out.append(f"{where} carries no sweep record: not a trial of the sweep; left out")
+            dropped.append((record, f"{where} carries no sweep record: not a trial of the sweep"))
         elif (sweep.get("name"), tuple(sweep.get("swept", ()))) != (name, swept):
-            left_out.append(
-                f"{where} is of sweep {sweep.get('name')!r} over {sweep.get('swept')}, not {name!r} over {list(swept)}; left out"
+            dropped.append(
+                (record, f"{where} is of sweep {sweep.get('name')!r} over {sweep.get('swept')}, not {name!r} over {list(swept)}")
             )
         elif (key := (sweep.get("cell"), sweep.get("preset"), sweep.get("subject"), sweep.get("seed_index"))) in seen:
-            left_out.append(f"{where}: a second complete trial of this cell, preset and seed (trial {seen[key]} is used); left out")
+            dropped.append((record, f"{where}: a second complete trial of this cell, preset and seed (trial {seen[key]} is used)"))
         else:
             seen[key] = record.trial_id
             kept.append(record)
+    run_again = {record.trial_key: record.trial_id for record in kept if record.trial_key is not None}  # a resume ran the key again
+    left_out = [
+        f"{why}; left out" + (f", run again as trial {run_again[record.trial_key]}" if record.trial_key in run_again else "")
+        for record, why in dropped
+    ]
     benchmarks = {record.benchmark for record in kept}
     skills = tuple(s for s in SKILL_ORDER if any(s in BENCHMARK_SKILLS.get(b, SKILL_ORDER) for b in benchmarks))
     trials = sorted((_trial(record, swept, skills) for record in kept), key=lambda t: (t.cell, t.preset, t.subject or "", t.seed_index))
