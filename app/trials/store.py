@@ -75,6 +75,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "ColumnKind",
     "FinishedTrial",
+    "KeyState",
     "SeriesColumn",
     "SeriesRecorder",
     "SessionRecord",
