@@ -38,7 +38,7 @@ from typing import Any, TextIO
 
 from twinscope.app import stops
 from twinscope.app.trials.store import FinishedTrial, TrialRecording, TrialRow, TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, skill_metrics
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, skill_metrics, trial_row
 from twinscope.twin.errors import TwinscopeError
 
 __all__ = [
@@ -77,16 +77,7 @@ class TrialJob:
 
     @property
     def row(self) -> TrialRow:
-        spec = self.spec
-        return TrialRow(
-            benchmark=spec.benchmark,
-            assist=spec.assist,
-            trainee=spec.trainee,
-            seed=spec.seed,
-            scene=spec.scene,
-            trial_index=self.trial_index,
-            synthetic=True,
-        )
+        return trial_row(self.spec, trial_index=self.trial_index, synthetic=True)
 
 
 def job_key(run_key: str, spec: TrialSpec, **labels: object) -> str:
@@ -271,7 +262,13 @@ class Executor:
         import dask
         from distributed import Client, LocalCluster
 
-        dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES, "distributed.admin.system-monitor.gil.enabled": False})
+        dask.config.set(
+            {
+                "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                "distributed.worker.profile.enabled": False,  # its sampling of the trial thread every 10 ms costs the trial
+                "distributed.admin.system-monitor.gil.enabled": False,
+            }
+        )
         quiet = logging.ERROR
         if self.scheduler is None:
             _start_quiet_resource_tracker()

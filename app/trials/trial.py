@@ -46,7 +46,7 @@ from twinscope.app.operator.device import DeviceState, VirtualDevice, load_devic
 from twinscope.app.operator.teleop import Teleoperation, load_teleop
 from twinscope.app.operator.trainee import Observation, ScriptedTrainee, TraineeParameters, trainee_presets
 from twinscope.app.trials import TIME_LIMIT_MAX_S
-from twinscope.app.trials.store import SeriesColumn, TrialHandle, TrialRecording, TrialStore
+from twinscope.app.trials.store import SeriesColumn, TrialHandle, TrialRecording, TrialRow, TrialStore
 from twinscope.app.trials.workload import workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
 from twinscope.scope.engine import ContextView, ScopeEngine
@@ -661,13 +661,9 @@ def skill_metrics(summary: Mapping[str, Any]) -> dict[str, float]:
     return {f"{skill}.{key}": value for skill, values in summary["skills"].items() for key, value in values.items()}
 
 
-def begin_stored_trial(
-    store: TrialStore, session_id: int, subject_id: int | None, spec: TrialSpec, *, trial_index: int | None, synthetic: bool
-) -> TrialHandle:
-    """The store's row for a trial of this spec (:meth:`TrialStore.begin_trial`), its series the trial loop's columns."""
-    return store.begin_trial(
-        session_id,
-        subject_id,
+def trial_row(spec: TrialSpec, *, trial_index: int | None, synthetic: bool) -> TrialRow:
+    """The store's description of a trial of this spec."""
+    return TrialRow(
         benchmark=spec.benchmark,
         assist=spec.assist,
         trainee=spec.trainee,
@@ -675,8 +671,15 @@ def begin_stored_trial(
         scene=spec.scene,
         trial_index=trial_index,
         synthetic=synthetic,
-        columns=SERIES_COLUMNS,
     )
+
+
+def begin_stored_trial(
+    store: TrialStore, session_id: int, subject_id: int | None, spec: TrialSpec, *, trial_index: int | None, synthetic: bool
+) -> TrialHandle:
+    """The store's row for a trial of this spec (:meth:`TrialStore.begin_trial`), its series the trial loop's columns."""
+    row = trial_row(spec, trial_index=trial_index, synthetic=synthetic)
+    return store.begin_trial(session_id, subject_id, **asdict(row), columns=SERIES_COLUMNS)
 
 
 def run_and_store(
