@@ -2,7 +2,7 @@
 
 Three runs of short scripted trials (benchmark two, intermediate, assistance on, ``TRIAL_S`` of
 simulated time each, seeds 0, 1, ...) into throwaway stores, each after a warm-up trial per worker
-(numba's kernels loaded; not counted):
+(a whole trial: every numba kernel compiled or loaded; not counted):
 
 1. one worker, ``TRIALS_1`` trials: ``trials_per_s_1_worker``;
 2. two workers, ``TRIALS_2`` trials: ``trials_per_s_2_workers``, ``scaling_efficiency`` (the rate on
@@ -23,13 +23,14 @@ import signal
 import tempfile
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from twinscope.app.bench.soak import rss_mib
 from twinscope.app.trials.executor import Executor, RunResult, TrialJob, job_key, overhead_fraction
 from twinscope.app.trials.store import TrialStore
-from twinscope.app.trials.trial import TrialSpec
+from twinscope.app.trials.trial import WARM_UP, TrialSpec
 
 TRIAL_S = 4.0  # simulated time per trial [s]
 TRIALS_1 = 60
@@ -48,8 +49,9 @@ def _jobs(count: int, first_seed: int = 0) -> list[TrialJob]:
 
 
 def _warm(executor: Executor, store: TrialStore, session_id: int) -> None:
-    """A trial per worker before the clock starts (numba's cache loaded in each)."""
-    executor.run(_jobs(executor.threads, first_seed=10**6), store, session_id)
+    """A whole trial per worker before the clock starts: every kernel compiled or loaded from numba's cache in each."""
+    specs = [replace(WARM_UP, seed=10**6 + n) for n in range(executor.threads)]
+    executor.run([TrialJob(key=job_key("bench-sweep-warm-up", spec), spec=spec) for spec in specs], store, session_id)
 
 
 def _timed(
