@@ -112,6 +112,8 @@ def run() -> dict[str, Any]:
     one, _, _, _, _ = _timed(1, _jobs(TRIALS_1))
     two, start, growth, stored, _ = _timed(2, _jobs(TRIALS_2), watch_memory=True)
     killed, _, _, again, was_killed = _timed(2, _jobs(TRIALS_KILL), kill_after=KILL_AFTER)
+    first = {job.key for job in _jobs(TRIALS_1)}  # the seeds both runs ran: their trials' time on a worker, alone and side by side
+    compute_1, compute_2 = ([r.compute_s for r in run.results if r.key in first] for run in (one, two))
     rate_1 = TRIALS_1 / one.wall_time_s
     rate_2 = TRIALS_2 / two.wall_time_s
     once = (
@@ -130,6 +132,8 @@ def run() -> dict[str, Any]:
         "trials_per_s_1_worker": rate_1,
         "trials_per_s_2_workers": rate_2,
         "scaling_efficiency": rate_2 / (2.0 * rate_1),
+        "trial_s_1_worker": sum(compute_1) / len(compute_1),  # the same seeds' mean time on a worker
+        "trial_s_2_workers": sum(compute_2) / len(compute_2),
         "driver_rss_growth_mib": growth,
         "overhead_fraction": overhead_fraction(two.results, start),
         "exactly_once": once,
