@@ -10,7 +10,8 @@ their declared range, unknown presets each give one message naming the key and w
 
 Each trial of the plan runs one cell for one trainee (a preset, or a cohort's subject) and one seed.
 The seeds are shared by every cell and trainee (common random numbers: a seed's trainee draws the
-same noise whatever the fixture does), so two cells differ only by what was swept.
+same noise whatever the fixture does), so two cells differ only by what was swept. The trials run
+seed by seed over the whole grid, so a stopped sweep's trials cover every cell.
 """
 
 from __future__ import annotations
@@ -224,6 +225,7 @@ def load_sweep(path: Path | str) -> SweepPlan:
                         extra={"sweep": labels},
                     )
                 )
+    jobs.sort(key=lambda job: job.extra["sweep"]["seed_index"])  # seed by seed over every cell: a partial run covers the whole grid
     return SweepPlan(source=path, spec=plain, run_key=run_key, swept=swept, cells=tuple(cells), subjects=subjects, jobs=tuple(jobs))
 
 
