@@ -229,8 +229,9 @@ def test_through_loss_delay_bursts_and_bad_datagrams_the_force_stays_bounded_and
     # what the station made of it
     link = summary["device_counters"]
     # the station reads only while its trial runs, so it sees a share of what the relay sent, the bad ones in proportion
+    # (a bad datagram the relay duplicated arrives twice)
     bad_size, expected = link["malformed"].get("size", 0), (c.truncated + c.oversized) * link["received"] / c.forwarded
-    assert 0.7 * expected <= bad_size <= c.truncated + c.oversized and link["malformed"].get("non-finite", 0) >= 1
+    assert 0.7 * expected <= bad_size <= c.truncated + c.oversized + c.duplicated and link["malformed"].get("non-finite", 0) >= 1
     assert link["out_of_order"] >= 1
     safety = summary["safety"]
     assert safety["nonfinite"] == 0 and summary["max_rendered_force_N"] <= 12.0
