@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from tests.test_project import _twinscope
-from twinscope.app.trials.store import FinishedTrial, TrialRecording, TrialRow, TrialStore
-from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, run_and_store, skill_metrics
+from twinscope.app.trials.store import FinishedTrial, TrialRecording, TrialStore
+from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, TrialSpec, run_and_store, skill_metrics, trial_row
 from twinscope.twin.errors import UnknownNameError
 from twinscope.twin.spatial import rotation_from_quat_wxyz
 
@@ -98,15 +98,7 @@ def test_a_trial_run_in_another_process_and_added_equals_one_run_and_stored_here
     with TrialStore.open(tmp_path) as store:
         session = store.create_session("test", "simulated")
         here = run_and_store(store, session, None, spec)["trial_id"]
-        row = TrialRow(
-            benchmark=spec.benchmark,
-            assist=spec.assist,
-            trainee=spec.trainee,
-            seed=spec.seed,
-            scene=spec.scene,
-            trial_index=None,
-            synthetic=True,
-        )
+        row = trial_row(spec, trial_index=None, synthetic=True)
         there = store.add_finished(session, None, row, finished, key="novice/2")
         assert there is not None
         local, remote = store.trial(here), store.trial(there)

@@ -39,7 +39,7 @@ from twinscope.app.analysis.report_data import (
     ttests,
 )
 from twinscope.app.analysis.report_figures import FigureFile, make_figures, save_figure
-from twinscope.app.analysis.report_page import STYLE, escape, figures_html, make_folder, number, table, write_csv
+from twinscope.app.analysis.report_page import STYLE, escape, figures_html, listed, make_folder, number, table, write_csv
 from twinscope.app.analysis.sweep_report import SweepReportFiles, build_sweep_report
 from twinscope.app.trials.store import DATABASE_NAME, TrialStore
 
@@ -135,12 +135,7 @@ def _what_it_is(data: ReportData) -> str:
 
 
 def _problems(data: ReportData) -> str:
-    if not data.problems:
-        return "<p>None: every input was whole.</p>"
-    return (
-        f"<p>{len(data.problems)} problems; everything else is reported.</p>"
-        '<ul class="problems">' + "".join(f"<li>{escape(p)}</li>" for p in data.problems) + "</ul>"
-    )
+    return listed(data.problems, f"{len(data.problems)} problems; everything else is reported.", "None: every input was whole.")
 
 
 def _normalisation(data: ReportData) -> str:

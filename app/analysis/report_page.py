@@ -18,7 +18,7 @@ from typing import Any
 from twinscope.app.analysis.report_data import ReportError
 from twinscope.app.analysis.report_figures import FigureFile
 
-__all__ = ["STYLE", "csv_cell", "escape", "figures_html", "make_folder", "number", "table", "write_csv"]
+__all__ = ["STYLE", "csv_cell", "escape", "figures_html", "listed", "make_folder", "number", "table", "write_csv"]
 
 STYLE = """
 body { font-family: system-ui, sans-serif; max-width: 72em; margin: 1em auto; padding: 0 1em; color: #222; }
@@ -62,6 +62,13 @@ def write_csv(path: Path, columns: Sequence[str], rows: Iterable[Sequence[Any]])
 
 def escape(value: object) -> str:
     return html.escape(str(value))
+
+
+def listed(items: Sequence[str], lead: str, none: str) -> str:
+    """A lead paragraph and the items as an HTML list (escaped); `none` alone when there are none."""
+    if not items:
+        return f"<p>{none}</p>"
+    return f'<p>{lead}</p><ul class="problems">' + "".join(f"<li>{escape(item)}</li>" for item in items) + "</ul>"
 
 
 def number(value: float | None, digits: int = 4) -> str:

@@ -44,7 +44,7 @@ from scipy import stats
 
 from twinscope.app.analysis.report_data import BENCHMARK_SKILLS, ReportError, is_sweep_trial
 from twinscope.app.analysis.report_figures import FigureFile, save_figure
-from twinscope.app.analysis.report_page import STYLE, escape, figures_html, make_folder, number, table, write_csv
+from twinscope.app.analysis.report_page import STYLE, escape, figures_html, listed, make_folder, number, table, write_csv
 from twinscope.app.trials.store import TrialRecord, TrialStore
 
 __all__ = [
@@ -490,11 +490,8 @@ def _what_it_is(data: SweepData) -> str:
 
 
 def _left_out(data: SweepData) -> str:
-    if not data.left_out:
-        return "<p>None: every trial of the session is reported.</p>"
-    return (
-        f"<p>{len(data.left_out)} trials are not in the figures and tables:</p>"
-        '<ul class="problems">' + "".join(f"<li>{escape(p)}</li>" for p in data.left_out) + "</ul>"
+    return listed(
+        data.left_out, f"{len(data.left_out)} trials are not in the figures and tables:", "None: every trial of the session is reported."
     )
 
 
