@@ -120,11 +120,15 @@ def _stopped_cleanly(command: _Command, signum: signal.Signals, line: str) -> st
 
 
 def _stored_aborted(store: Path, signum: signal.Signals, count: int) -> list[int]:
-    """The store opens; its last `count` trials are complete, aborted by the signal, with their series; their ids."""
+    """The store opens; its last `count` aborted trials are complete, aborted by the signal, with their series; their ids.
+
+    (Only the aborted: a study's trial that ends as the stop comes is stored with its own outcome, perhaps after them.)
+    """
     with TrialStore.open(store) as opened:
-        records = opened.trials(status=None)[-count:]
+        records = [record for record in opened.trials(status=None) if record.outcome == "aborted"][-count:]
+        assert len(records) == count, records
         for record in records:
-            assert (record.status, record.outcome) == ("complete", "aborted"), record
+            assert record.status == "complete", record
             assert record.summary is not None and record.summary["abort_reason"] == f"stopped by {signum.name}"
             t = opened.series(record.trial_id)["t"]
             assert len(t) > 0 and t[-1] <= record.summary["duration_s"] + 1e-9
@@ -155,26 +159,39 @@ def _running_on_workers(command: _Command, count: int) -> Callable[[], bool]:
     return lambda: f", {count} running, " in command.output()
 
 
+def stopped_on_workers(command: _Command, signum: signal.Signals, name: str, jobs: int, store: Path) -> tuple[int, int]:
+    """Stop a study or sweep of `jobs` jobs while trials run: those stored aborted with their series, the rest counted.
+
+    Returns (aborted, finished before the stop). A fast machine may finish a trial before the stop, and
+    the stop may fall between a worker's two trials: both are counted, neither is lost.
+    """
+    command.wait_for(_running_on_workers(command, 2), "two running trials")
+    time.sleep(5.0)  # past the workers' start and the trials' set-up (seconds under load), into their ticks
+    line = _stopped_cleanly(
+        command,
+        signum,
+        rf"twinscope {name}: stopped \({signum.name}\); session \d+ in .*: [12] running trials stored as aborted, "
+        r"\d+ stored before the stop, \d+ left: the same command resumes",
+    )
+    aborted, finished, left = (int(n) for n in re.findall(r"(\d+) (?:running trials|stored before the stop|left)", line))
+    assert aborted + finished + left == jobs, line
+    _stored_aborted(store, signum, aborted)
+    return aborted, finished
+
+
 def test_study_stops_on_sigint_and_sigterm_running_trials_aborted_queued_ones_left_for_the_resume(tmp_path: Path) -> None:
     store = tmp_path / "store"
     study = ["study", "--protocol", "paper", "--subjects", "2", "--workers", "2", "--store", str(store)]
+    aborted = finished = 0
     for signum in (signal.SIGINT, signal.SIGTERM):
-        command = _Command(*study, "--time-limit", "60")
-        command.wait_for(_running_on_workers(command, 2), "two running trials")
-        time.sleep(5.0)  # past the workers' start and the trials' set-up (seconds under load), into their ticks
-        _stopped_cleanly(
-            command,
-            signum,
-            rf"twinscope study: stopped \({signum.name}\); session \d+ in .*: 2 running trials stored as aborted, "
-            r"0 stored before the stop, 18 left: the same command resumes",
-        )
-        _stored_aborted(store, signum, 2)
+        counts = stopped_on_workers(_Command(*study, "--time-limit", "60"), signum, "study", 20 - finished, store)
+        aborted, finished = aborted + counts[0], finished + counts[1]
     with TrialStore.open(store) as opened:
         (session,) = opened.sessions()  # the second run resumed the first's session
-        assert len(opened.trials(session_id=session.session_id, status=None)) == 4  # the queued trials were not begun
+        assert len(opened.trials(session_id=session.session_id, status=None)) == aborted + finished  # the queued trials were not begun
     done = subprocess.run([*_twinscope(), *study, "--time-limit", "0.1"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
-    assert "20 trials of 2 subjects (20 timeout)" in done.stdout
+    assert "20 trials of 2 subjects (20 timeout)" in done.stdout  # another time limit: a session of its own
 
 
 def test_serve_stops_on_sigint_with_a_running_trial_stored_as_aborted_and_on_sigterm(tmp_path: Path) -> None:

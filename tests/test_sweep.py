@@ -7,13 +7,12 @@ import json
 import re
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 
 from tests.test_project import _twinscope
-from tests.test_stops import EXIT_CODES, _Command, _running_on_workers, _stopped_cleanly
+from tests.test_stops import EXIT_CODES, _Command, stopped_on_workers
 from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.sweep import ASSIST, SweepError, load_sweep
 from twinscope.twin.errors import TwinscopeError
@@ -121,16 +120,12 @@ def test_a_stopped_sweep_stores_its_running_trials_as_aborted_and_the_same_comma
         .replace('assist = ["on", "off"]', 'assist = ["on"]'),
     )
     command = _Command("sweep", str(spec), "--store", str(store), "--workers", "2")
-    command.wait_for(_running_on_workers(command, 2), "two running trials")
-    time.sleep(5.0)  # past the workers' start and the trials' set-up (seconds under load), into their ticks
-    _stopped_cleanly(
-        command, signal.SIGINT,
-        r"twinscope sweep: stopped \(SIGINT\); session \d+ in .*: 2 running trials stored as aborted, 0 stored before the stop, 2 left: the same command resumes",
-    )  # fmt: skip
+    aborted, finished = stopped_on_workers(command, signal.SIGINT, "sweep", 4, store)
     assert command.process.returncode == EXIT_CODES[signal.SIGINT]
     done = subprocess.run([*_twinscope(), "sweep", str(spec), "--store", str(store)], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
-    assert re.search(r"sweep session \d+ in .*: 4 trials of 2 cells \(4 timeout\)", done.stdout), done.stdout
+    before = f", {finished} stored before" if finished else ""
+    assert re.search(rf"sweep session \d+ in .*: 4 trials of 2 cells \({4 - finished} timeout{before}\)", done.stdout), done.stdout
     assert "dashboard http://" in done.stderr
     again = subprocess.run([*_twinscope(), "sweep", str(spec), "--store", str(store)], capture_output=True, text=True, timeout=600)
     assert "(none run, 4 stored before)" in again.stdout, again.stdout
@@ -138,7 +133,7 @@ def test_a_stopped_sweep_stores_its_running_trials_as_aborted_and_the_same_comma
         (session,) = opened.sessions()
         records = opened.trials(session_id=session.session_id, status=None)
         final = [r for r in records if r.outcome == "timeout"]
-        assert len(records) == 6 and len(final) == 4 and len({r.trial_key for r in final}) == 4
+        assert len(records) == 4 + aborted and len(final) == 4 and len({r.trial_key for r in final}) == 4
         for record in final:
             assert record.summary is not None and record.summary["sweep"]["name"] == "test"
             assert json.dumps(record.summary["fixture_overrides"]) in (
