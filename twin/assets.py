@@ -37,6 +37,7 @@ KINDS: dict[str, AssetKind] = {
     "cohort": AssetKind("cohort model", "cohorts", ".toml"),
     "workload": AssetKind("workload model", "workload", ".toml"),
     "study": AssetKind("study facts file", "studies", ".toml"),
+    "path": AssetKind("learned path", "paths", ".toml"),
 }
 _NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 
