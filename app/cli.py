@@ -310,13 +310,70 @@ def _ran(command: str, result: Any, store: str, what: str) -> int:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from twinscope.app.trials.study import plan_study, run_study
+    from twinscope.app.trials.study import StudyError, load_cohort, plan_study, run_study
 
-    plan = plan_study(args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit, scene=args.scene, sct=args.sct)
+    if args.protocol == "policies":
+        return _policy_study(args)
+    for option in ("trials", "policies", "learned_sct"):
+        if getattr(args, option) is not None:
+            raise StudyError(f"--{option.replace('_', '-')} is an option of --protocol policies, not of {args.protocol}")
+    plan = plan_study(
+        args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit, scene=args.scene, sct=args.sct,
+        cohort=load_cohort(args.cohort),
+    )  # fmt: skip
     with _executor(args) as executor:
         print(f"twinscope study: {len(plan.trials)} trials on {executor.describe()}", file=sys.stderr, flush=True)
         result = run_study(plan, Path(args.store), executor, progress=sys.stderr)
     return _ran("study", result, args.store, f"{len(plan.subjects)} subjects")
+
+
+def _guidance_evidence(args: argparse.Namespace) -> int:
+    import json
+    from dataclasses import asdict
+
+    from twinscope.app.analysis.guidance import guidance_evidence
+    from twinscope.app.trials.study import load_cohort
+
+    evidence = guidance_evidence(Path(args.logs))
+    if args.json:
+        print(json.dumps(asdict(evidence), indent=2))
+        return 0
+    print(
+        f"participants: test {', '.join(evidence.participants['test']) or 'none'}; control {', '.join(evidence.participants['control']) or 'none'}"
+    )
+    for cell in evidence.cells:
+        bound = " (at the model's bound)" if cell.at_bound else ""
+        print(
+            f"benchmark {cell.benchmark} {cell.skill}: trial-5 deviation test / control {cell.ratio:.3f} "
+            f"({len(cell.test)} vs {len(cell.control)} participants): guidance_transfer {cell.transfer:+.2f}{bound}"
+        )
+    shipped = load_cohort().learning.guidance_transfer
+    print(
+        f"median guidance_transfer {evidence.median_transfer:+.2f}; the shipped cohort model's is {shipped:+.2f} (docs/calibration.md#guidance)"
+    )
+    return 0
+
+
+def _policy_study(args: argparse.Namespace) -> int:
+    from twinscope.app.trials.policy_study import POLICIES, plan_policy_study, run_policy_study
+    from twinscope.app.trials.study import load_cohort
+
+    plan = plan_policy_study(
+        subjects=args.subjects,
+        seed=args.seed,
+        trials=args.trials if args.trials is not None else 6,
+        policies=tuple(args.policies.split(",")) if args.policies is not None else POLICIES,
+        time_limit_s=args.time_limit,
+        scene=args.scene,
+        sct=args.sct,
+        learned_sct=args.learned_sct if args.learned_sct is not None else "dlr_learned",
+        cohort=load_cohort(args.cohort),
+    )
+    count = len(plan.subjects) * len(plan.policies) * plan.trials
+    with _executor(args) as executor:
+        print(f"twinscope study: {count} trials in {plan.trials} rounds on {executor.describe()}", file=sys.stderr, flush=True)
+        result = run_policy_study(plan, Path(args.store), executor, progress=sys.stderr)
+    return _ran("study", result, args.store, f"{len(plan.subjects)} subjects x {len(plan.policies)} policies")
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -332,6 +389,7 @@ def _sweep(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from twinscope.app.analysis.policy_report import PolicyReportFiles
     from twinscope.app.analysis.report import build_report
     from twinscope.app.analysis.sweep_report import SweepReportFiles
 
@@ -341,6 +399,12 @@ def _report(args: argparse.Namespace) -> int:
     if isinstance(written, SweepReportFiles):
         print(
             f"sweep report written to {written.html} ({len(written.figures)} figures, {written.cell_rows} cell x preset rows, "
+            f"{written.trial_rows} trials, {len(written.problems)} trials left out)"
+        )
+        return 0
+    if isinstance(written, PolicyReportFiles):
+        print(
+            f"policy comparison report written to {written.html} ({len(written.figures)} figures, {len(written.rows)} policies, "
             f"{written.trial_rows} trials, {len(written.problems)} trials left out)"
         )
         return 0
@@ -476,7 +540,17 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(handler=_device_sim)
 
     study = commands.add_parser("study", help="run a study protocol with synthetic subjects in parallel and store every trial")
-    study.add_argument("--protocol", required=True, help="study protocol (paper: paper 001's pilot study)")
+    study.add_argument(
+        "--protocol", required=True, help="study protocol (paper: paper 001's pilot study; policies: assistance policies compared)"
+    )
+    study.add_argument(
+        "--trials", type=_number("--trials", int, 3, 100), default=None, help="policies: trials per subject and policy (default 6)"
+    )
+    study.add_argument(
+        "--policies", default=None, help="policies: a comma-separated list of none, fixed, fading, bo, learned (default all)"
+    )
+    study.add_argument("--learned-sct", default=None, help="policies: the SCT set of the learned policy (default dlr_learned)")
+    study.add_argument("--cohort", default="dlr", help="the cohort model: a shipped one's name (dlr) or a file's path (default dlr)")
     study.add_argument(
         "--subjects", type=_number("--subjects", int, 2, 1000), default=6, help="synthetic subjects, an even number, 2 to 1000 (default 6)"
     )
@@ -486,6 +560,13 @@ def build_parser() -> argparse.ArgumentParser:
     _time_limit(study, "per trial; default 180 per ring the task moves")
     _scene_options(study)
     study.set_defaults(handler=_study)
+
+    guidance = commands.add_parser(
+        "guidance-evidence", help="what logs in the DLR layout say about the cohort model's guidance hypothesis (trial 5, test vs control)"
+    )
+    guidance.add_argument("logs", help="a folder of the original study's logs (the DLR layout)")
+    guidance.add_argument("--json", action="store_true", help="print the cells as JSON")
+    guidance.set_defaults(handler=_guidance_evidence)
 
     sweep = commands.add_parser(
         "sweep", help="run a parameter sweep (a TOML spec: fixture parameters x trainees x seeds) and store every trial"

@@ -120,9 +120,9 @@ BAD_FILES = [
      "FILE: [novice.tremor_frequency] must be a finite number in [1.0, 30.0] Hz, got 45.0"),
     # cohort model
     ("cohort", "unknown key", "tau_trials = 3.0", "tau_trials = 3.0\ntau = 3.0",
-     "FILE: [learning.tau] is not a known key; valid keys are: tau_trials, assisted_bonus, gain"),
+     "FILE: [learning.tau] is not a known key; valid keys are: tau_trials, guidance_transfer, gain"),
     ("cohort", "misspelt table", "\n[learning.gain]", "\n[learning.gains]",
-     "FILE: [learning.gains] is not a known key; valid keys are: tau_trials, assisted_bonus, gain"),
+     "FILE: [learning.gains] is not a known key; valid keys are: tau_trials, guidance_transfer, gain"),
     ("cohort", "wrong type", "weights = [0.5, 0.5]", "weights = 0.5", "FILE: [subjects.weights] must be a list of finite numbers >= 0.0, got 0.5"),
     ("cohort", "out of range", "start_delay = 0.25", "start_delay = 2.5", "FILE: [jitter.start_delay] must be a finite number in [0.0, 1.0], got 2.5"),
     ("cohort", "unknown parameter", "peak_speed = 0.10", "peak_sped = 0.10",

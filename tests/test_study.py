@@ -73,17 +73,17 @@ def test_the_plan_depends_only_on_the_seed_and_each_subject_only_on_its_own_draw
     assert plan_study("paper", subjects=2, seed=6, time_limit_s=60.0).trials != small.trials
 
 
-def test_assisted_practice_counts_a_little_more() -> None:
+def test_assisted_practice_counts_after_the_guidance_hypothesis() -> None:
     plan = plan_study("paper", subjects=2, seed=0, time_limit_s=60.0)
     test_trials = [t for t in plan.trials if t.subject.group == "test"]
     control_trials = [t for t in plan.trials if t.subject.group == "control"]
-    bonus = load_cohort().learning.assisted_bonus
+    bonus = load_cohort().learning.guidance_transfer
     assert test_trials[5].practice == pytest.approx(5 + 3 * bonus)
     assert control_trials[5].practice == 5.0
 
 
 def test_bad_study_values_are_refused() -> None:
-    with pytest.raises(UnknownNameError, match="unknown protocol 'pilot'; valid protocols are: paper"):
+    with pytest.raises(UnknownNameError, match="unknown protocol 'pilot'; valid protocols are: paper, policies"):
         plan_study("pilot", subjects=6, seed=0, time_limit_s=60.0)
     with pytest.raises(StudyError, match="even number"):
         plan_study("paper", subjects=3, seed=0, time_limit_s=60.0)
@@ -94,7 +94,7 @@ def test_an_unknown_protocol_is_one_clear_error(tmp_path: Path) -> None:
         [*_twinscope(), "study", "--protocol", "pilot", "--store", str(tmp_path / "store")], capture_output=True, text=True, timeout=120
     )
     assert out.returncode == 2
-    assert out.stderr.strip().splitlines()[-1] == "twinscope: error: unknown protocol 'pilot'; valid protocols are: paper"
+    assert out.stderr.strip().splitlines()[-1] == "twinscope: error: unknown protocol 'pilot'; valid protocols are: paper, policies"
     assert not (tmp_path / "store").exists()
 
 

@@ -3,7 +3,8 @@
 SOURCE is a trial store (a simulated study, :mod:`twinscope.app.trials.study`) or a folder of the original
 study's logs; what is read and how it is computed is in :mod:`twinscope.app.analysis.report_data`. A store
 session that is a sweep (``twinscope sweep``) gets the sweep report instead
-(:mod:`twinscope.app.analysis.sweep_report`). A study's report, written into DIR:
+(:mod:`twinscope.app.analysis.sweep_report`), a policy comparison (``twinscope study --protocol policies``)
+the policy report (:mod:`twinscope.app.analysis.policy_report`). A study's report, written into DIR:
 
 - ``report.html``: self-contained (figures embedded as PNG data, no external address), opens offline;
 - every figure as ``<name>.png`` and ``<name>.svg``;
@@ -26,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from twinscope.app.analysis.policy_report import PolicyReportFiles, build_policy_report
 from twinscope.app.analysis.report_data import (
     GROUPS,
     GroupStatistic,
@@ -68,7 +70,7 @@ def _write_records(path: Path, columns: Sequence[str], records: Iterable[Any]) -
     write_csv(path, columns, ([getattr(record, column) for column in columns] for record in records))
 
 
-def build_report(source: Path, out: Path, *, session_id: int | None = None) -> ReportFiles | SweepReportFiles:
+def build_report(source: Path, out: Path, *, session_id: int | None = None) -> ReportFiles | SweepReportFiles | PolicyReportFiles:
     """Read SOURCE and write the report files into `out` (created if needed).
 
     In a trial store, the session `session_id`, else the latest session holding a study's or a sweep's
@@ -81,6 +83,8 @@ def build_report(source: Path, out: Path, *, session_id: int | None = None) -> R
             choice = choose_session(store, session_id)
         if choice.kind == "sweep":
             return build_sweep_report(source, out, session_id=choice.session_id)
+        if choice.kind == "policies":
+            return build_policy_report(source, out, session_id=choice.session_id)
         session_id = choice.session_id
     data = load_source(source, session_id=session_id)
     make_folder(out)
@@ -177,7 +181,7 @@ def _learning_model(data: ReportData) -> str:
         f"<p>Subjects: {escape(model.get('subject_model', 'model not stored'))}; presets "
         f"{escape(', '.join(model.get('presets', [])))} with weights {escape(', '.join(number(w) for w in model.get('weights', [])))}.</p>"
         f"<p>Learning: {escape(model.get('learning_model', 'model not stored.'))} tau_trials = {number(model.get('tau_trials', math.nan))}, "
-        f"assisted_bonus = {number(model.get('assisted_bonus', math.nan))}.</p>"
+        f"guidance_transfer = {number(model.get('guidance_transfer', model.get('assisted_bonus', math.nan)))}.</p>"
         + table(("trainee parameter", "gain at full practice [-]", "jitter sigma [-]"), gains, (False, True, True))
         + "<p>Each subject's own parameter values before practice (SI units):</p>"
         + table(("subject", "group", "preset", "parameters"), subjects)

@@ -59,7 +59,7 @@ __all__ = [
 ]
 
 Group = Literal["test", "control"]
-SessionKind = Literal["study", "sweep"]
+SessionKind = Literal["study", "sweep", "policies"]
 Quantity = Literal["translational", "rotational"]
 GROUPS: tuple[Group, ...] = ("test", "control")
 BENCHMARK_SKILLS = {1: ("pick", "place"), 2: ("pick", "follow_path", "place")}
@@ -214,10 +214,11 @@ def choose_session(store: TrialStore, session_id: int | None) -> SessionChoice:
     sweep when any of its trials is (:func:`is_sweep_trial`), else a study (its trials with a subject
     and a trial index are the study's).
     """
+    policies = {session.session_id for session in store.sessions() if (session.spec or {}).get("protocol") == "policies"}
     if session_id is not None:
         store.subjects(session_id)  # raises StoreError naming a session that does not exist
         sweep = any(is_sweep_trial(record) for record in store.trials(session_id=session_id, status=None))
-        return SessionChoice(session_id=session_id, kind="sweep" if sweep else "study")
+        return SessionChoice(session_id=session_id, kind="sweep" if sweep else "policies" if session_id in policies else "study")
     records = store.trials(status=None)
     sweeps = {record.session_id for record in records if is_sweep_trial(record)}
     studies = {record.session_id for record in records if record.subject_id is not None and record.trial_index is not None}
@@ -227,7 +228,7 @@ def choose_session(store: TrialStore, session_id: int | None) -> SessionChoice:
             "trials; run `twinscope study` or `twinscope sweep` first"
         )
     latest = max(sweeps | studies)
-    return SessionChoice(session_id=latest, kind="sweep" if latest in sweeps else "study")
+    return SessionChoice(session_id=latest, kind="sweep" if latest in sweeps else "policies" if latest in policies else "study")
 
 
 def _from_store(folder: Path, session_id: int | None) -> ReportData:

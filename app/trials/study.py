@@ -62,13 +62,16 @@ __all__ = [
     "trial_seed",
 ]
 
-PROTOCOLS = ("paper",)
+PROTOCOLS = ("paper", "policies")  # policies: app/trials/policy_study.py
 TRIALS_PER_BENCHMARK = 5
 ASSISTED_TRIALS = (2, 3, 4)  # test group only
 LEARNING_MODEL = (
     "p = p_subject * (1 + gain * (1 - exp(-P / tau_trials))), P = trials done before this one in the protocol "
-    "(benchmark one's five, then benchmark two's), an assisted trial counting 1 + assisted_bonus; values clipped "
-    "to the parameter's valid range. An assumption, not a measurement."
+    "(benchmark one's five, then benchmark two's), a trial under assistance of level a counting 1 + guidance_transfer * a "
+    "(a: the rendered path stiffness over the paper's; 0 unassisted); values clipped to the parameter's valid range. "
+    "The guidance hypothesis: assistance lowers deviation while it is on (the fixtures do that, in the physics), and "
+    "practice under it transfers to unassisted trials by guidance_transfer (negative: reliance on the guidance slows the "
+    "learning that transfers). An assumption, not a measurement."
 )
 SUBJECT_MODEL = "a trainee preset drawn with the given weights; each jittered parameter times exp(sigma * z), z ~ N(0, 1), once per subject"
 
@@ -109,7 +112,7 @@ class CohortLearning:
     """``[learning]``: how practice changes a subject (LEARNING_MODEL)."""
 
     tau_trials: float = parameter("trials", 0.0, low_open=True)  # practice for 63 % of the gain
-    assisted_bonus: float = parameter("-", 0.0)  # extra practice credited for an assisted trial
+    guidance_transfer: float = parameter("-", -1.0, 1.0)  # practice an assisted trial adds per unit of assistance level
     gain: dict[str, float] = parameter("-", -0.95, 5.0)  # trainee parameter -> relative change at full practice
 
     def __post_init__(self) -> None:
@@ -142,6 +145,17 @@ class CohortModel:
         """Multiplier of parameter `name` after `practice` trials' worth of practice [-]."""
         return 1.0 + self.learning.gain.get(name, 0.0) * (1.0 - math.exp(-practice / self.learning.tau_trials))
 
+    def practice_of(self, assistance: float) -> float:
+        """Trials' worth of practice one trial under assistance of level `assistance` (0: none, 1: the paper's) gives."""
+        return 1.0 + self.learning.guidance_transfer * assistance
+
+    def trainee_overrides(self, subject: SyntheticSubject, practice: float) -> dict[str, float]:
+        """The subject's trainee parameters after `practice` trials' worth of practice, each within its valid range."""
+        ranges = _parameter_ranges()
+        overrides = {name: _clip(value * self.learning_factor(name, practice), ranges[name]) for name, value in subject.parameters.items()}
+        TraineeParameters.from_preset(subject.preset, overrides)  # every value valid before anything runs
+        return overrides
+
     def as_table(self) -> dict[str, Any]:
         """The model as plain data (stored with each subject, printed in reports)."""
         return {
@@ -151,7 +165,7 @@ class CohortModel:
             "weights": list(self.subjects.weights),
             "jitter_sigma": dict(self.jitter),
             "tau_trials": self.learning.tau_trials,
-            "assisted_bonus": self.learning.assisted_bonus,
+            "guidance_transfer": self.learning.guidance_transfer,
             "gain": dict(self.learning.gain),
         }
 
@@ -252,6 +266,8 @@ def plan_study(
     """
     if protocol not in PROTOCOLS:
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
+    if protocol == "policies":
+        raise StudyError("the policies protocol is planned round by round: twinscope.app.trials.policy_study.plan_policy_study")
     if isinstance(subjects, bool) or not isinstance(subjects, int) or subjects < 2 or subjects % 2:
         raise StudyError(
             f"the paper protocol splits subjects into two equal groups: --subjects must be an even number >= 2, got {subjects!r}"
@@ -260,7 +276,6 @@ def plan_study(
         raise StudyError(f"seed must be a non-negative integer, got {seed!r}")
     cohort = cohort or load_cohort()
     benchmarks = sorted(load_benchmarks(sct if sct is not None else load_scene(scene).info.sct))
-    ranges = _parameter_ranges()
     people = tuple(draw_subject(i, seed, cohort) for i in range(subjects))
     trials = []
     for subject in people:
@@ -268,10 +283,7 @@ def plan_study(
         for benchmark in benchmarks:
             for trial_index in range(1, TRIALS_PER_BENCHMARK + 1):
                 assist = subject.group == "test" and trial_index in ASSISTED_TRIALS
-                overrides = {
-                    name: _clip(value * cohort.learning_factor(name, practice), ranges[name]) for name, value in subject.parameters.items()
-                }
-                TraineeParameters.from_preset(subject.preset, overrides)  # every value valid before anything runs
+                overrides = cohort.trainee_overrides(subject, practice)
                 spec = TrialSpec(
                     benchmark=benchmark,
                     assist=assist,
@@ -283,7 +295,7 @@ def plan_study(
                     sct=sct,
                 )
                 trials.append(PlannedTrial(subject=subject, trial_index=trial_index, practice=practice, spec=spec))
-                practice += 1.0 + (cohort.learning.assisted_bonus if assist else 0.0)
+                practice += cohort.practice_of(1.0 if assist else 0.0)
     return StudyPlan(protocol=protocol, seed=seed, cohort=cohort, subjects=people, trials=tuple(trials))
 
 

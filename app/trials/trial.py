@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from twinscope.app import stops
 from twinscope.app.analysis.paper_metrics import SKILLS
@@ -50,7 +51,7 @@ from twinscope.app.trials.store import SeriesColumn, TrialHandle, TrialRecording
 from twinscope.app.trials.workload import workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
 from twinscope.scope.engine import ContextView, ScopeEngine
-from twinscope.scope.parametrize import FixtureFactory, workspace_limit
+from twinscope.scope.parametrize import FixtureFactory, fixture_curve, workspace_limit
 from twinscope.scope.sct import FixtureSpec, Sct, SctError, check_fixture_overrides, load_benchmarks, with_fixture_overrides
 from twinscope.twin import assets
 from twinscope.twin.digital_twin import DigitalTwin
@@ -63,6 +64,7 @@ Outcome = Literal["placed", "timeout", "invalid", "aborted"]
 OperatorKind = Literal["scripted", "person", "replay"]  # who moves the instrument
 LOG_RATE_HZ = 122.0  # the human logs' sampling rate: force_sum / torque_sum are sampled at it
 RECORD_EVERY = 4  # ticks per time-series row (250 Hz)
+PATH_SAMPLES = 4001  # points of the path fixture's curve the path deviation measures against (about 20 um apart on dlr's)
 SCOPE_EVERY = 4  # ticks per SCOPE pass (250 Hz, twice the logged SCOPE's rate; the fixtures render every tick)
 SEMANTIC_EVERY = 10  # ticks between semantic-state checks (100 Hz)
 PLACED_HOLD_S = 0.5  # the ring must rest on the goal pin, released, this long
@@ -262,6 +264,13 @@ class TrialLoop:
         self._tick_ns: list[int] = []
         self._rcm_max = self._tcp_error_max = self._rendered_max = 0.0
         self._path_length = 0.0
+        self._path_states = {  # where a fixture pulls toward the scene's path (rendered or not): the path deviation's states
+            state
+            for sct in self.benchmark.sequence
+            for state, names in sct.states.items()
+            if any(sct.fixtures[name].kind == "path" and sct.fixtures[name].anchor != "reference_to_target" for name in names)
+        }
+        self._path_tcp: list[tuple[float, float, float]] = []  # the TCP in those states at the log rate, world [m]
         self._tcp_low = self.twin.state.T_world_tcp[:3, 3].tolist()  # the TCP's bounding box [m], world
         self._tcp_high = list(self._tcp_low)
         self._hand_force_sum = 0.0
@@ -441,6 +450,8 @@ class TrialLoop:
         qx, qy, qz = self._p_tcp_prev
         self._path_length += math.sqrt((px - qx) * (px - qx) + (py - qy) * (py - qy) + (pz - qz) * (pz - qz))
         self._p_tcp_prev = (px, py, pz)
+        if log_sample and self.engine.state in self._path_states:
+            self._path_tcp.append((px, py, pz))
         if self.ticks % RECORD_EVERY == 0:
             low, high = self._tcp_low, self._tcp_high
             for axis, value in enumerate((px, py, pz)):
@@ -609,6 +620,7 @@ class TrialLoop:
             "tcp_error_max_mm": self._tcp_error_max * 1e3,
             "max_rendered_force_N": self._rendered_max,
             "tcp_path_length_m": self._path_length,
+            "path_deviation_rms_mm": self._path_deviation_rms_mm(),
             "tcp_box_m": [list(self._tcp_low), list(self._tcp_high)],  # lowest and highest x, y, z
             "workload": workload,
             "workload_synthetic": True,
@@ -627,6 +639,19 @@ class TrialLoop:
             "tick_us_p50": float(np.percentile(ticks, 50)),
             "tick_us_p99": float(np.percentile(ticks, 99)),
         }
+
+    def _path_deviation_rms_mm(self) -> float | None:
+        """The rms distance [mm] of the TCP from the curve the scene's path fixture pulls toward, while that fixture
+        acts (is rendered, or computed only in an unassisted trial). None when it never did.
+
+        Geometric, so it compares trials whatever the fixtures rendered (the skills' force sums scale with
+        their stiffness).
+        """
+        if not self._path_tcp:
+            return None
+        curve = fixture_curve(self.scene).points(np.linspace(0.0, 1.0, PATH_SAMPLES))
+        distances = cKDTree(curve).query(np.asarray(self._path_tcp))[0]
+        return float(np.sqrt(np.mean(distances**2)) * 1e3)
 
     def _direct_length(self) -> float:
         """Reach, carry and place of each step as straight lines (along the drawn path on a path task) [m]."""
