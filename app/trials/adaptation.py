@@ -330,7 +330,8 @@ class BayesianTuner:
         self.n_initial = self.settings.n_initial if self.settings.n_initial is not None else 2 * dims + 2
         self.seed = int(rng.integers(0, 2**62))
         self._design = qmc.Halton(d=dims, scramble=True, rng=np.random.default_rng([self.seed, 0])).random(self.n_initial)
-        self._x: list[np.ndarray] = []  # observed points, normalised
+        self._observed: list[dict[str, float]] = []  # as given, so a stored table observes the same numbers again
+        self._x: list[np.ndarray] = []  # the same points, normalised
         self._y: list[float] = []
         self._fit_cache: tuple[int, _Fit] | None = None
 
@@ -379,6 +380,7 @@ class BayesianTuner:
             x.append((value - t.low) / (t.high - t.low))
         if isinstance(cost, bool) or not isinstance(cost, (int, float)) or not math.isfinite(cost):
             raise ParameterError(f"observed cost must be a finite number, got {cost!r}", owner="BayesianTuner")
+        self._observed.append({key: float(values[key]) for key in self.keys})
         self._x.append(np.asarray(x, dtype=float))
         self._y.append(float(cost))
 
@@ -454,9 +456,9 @@ class BayesianTuner:
             return None
         fit = self._fit()
         if fit is None:
-            return Incumbent(values=self._values(self._x[0]), posterior_mean=self._y[0], cost=self._y[0])
+            return Incumbent(values=dict(self._observed[0]), posterior_mean=self._y[0], cost=self._y[0])
         i = fit.incumbent
-        return Incumbent(values=self._values(self._x[i]), posterior_mean=float(fit.mean_at_observed[i]), cost=self._y[i])
+        return Incumbent(values=dict(self._observed[i]), posterior_mean=float(fit.mean_at_observed[i]), cost=self._y[i])
 
     def as_table(self) -> dict[str, Any]:
         """The model as plain JSON-able data, to store with the trials: search space, observations, fitted kernel, incumbent."""
@@ -482,7 +484,7 @@ class BayesianTuner:
             "settings": asdict(self.settings),
             "weights": asdict(self.weights),
             "cost_model": COST_MODEL,
-            "observations": [{"values": self._values(x), "cost": y} for x, y in zip(self._x, self._y, strict=True)],
+            "observations": [{"values": dict(values), "cost": y} for values, y in zip(self._observed, self._y, strict=True)],
             "kernel": kernel,
             "incumbent": None if incumbent is None else asdict(incumbent),
         }
@@ -501,12 +503,14 @@ def _check_bounds(parameters: Mapping[str, FixtureParameter], bounds: Mapping[st
                 "fixture parameter", key, list(parameters), hint=f" (BayesianTuner bounds){did_you_mean(key, parameters)}"
             )
         declared = parameters[key]
-        interval = declared.declaration.interval() or "unbounded"
+        interval = declared.declaration.interval().removeprefix("in ") or "unbounded"
         ok = isinstance(bound, (tuple, list)) and len(bound) == 2
         ok = ok and all(not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in bound)
         if not ok:
             raise ParameterError(
-                f"must be (low, high), two finite numbers {interval}, got {bound!r}", owner="BayesianTuner", field=f"bounds[{key!r}]"
+                f"must be (low, high), two finite numbers in the declared range {interval}, got {bound!r}",
+                owner="BayesianTuner",
+                field=f"bounds[{key!r}]",
             )
         low, high = float(bound[0]), float(bound[1])
         if not low < high:
