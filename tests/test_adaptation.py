@@ -300,7 +300,7 @@ def test_the_gain_stays_in_its_bounds(deviations: list[float | None], step: floa
     [
         ({"gain_low": 0.8, "gain_high": 0.5, "start_gain": 0.6}, r"gain_low 0.8 must be below gain_high 0.5"),
         ({"start_gain": 0.1}, r"start_gain 0.1 must lie in \[gain_low, gain_high\] = \[0.2, 1.0\]"),
-        ({"reliance": 0.95}, r"FadingRule.reliance must be a finite number in \[0.0, 0.9\], got 0.95"),
+        ({"reliance": 0.95}, r"FadingRule.reliance must be a finite number in \[-1.0, 0.9\], got 0.95"),
         ({"gain_high": 1.2}, r"FadingRule.gain_high must be a finite number in \(0.0, 1.0\], got 1.2"),
     ],
 )
