@@ -68,19 +68,25 @@ FADING_RULE = (
 )
 
 
-def _require_number(summary: Mapping[str, Any], key: str, *, optional: bool = False) -> float | None:
-    """summary[key] as a finite number >= 0 (None for a missing path deviation: no samples), or one ParameterError."""
+_DEVIATION = "path_deviation_rms_mm"  # the TCP's rms distance from the drawn path in follow_path states [mm]; None: none
+_SUMMARY_KEYS = (_DEVIATION, "duration_s", "workload", "success")  # what trial_cost reads of a summary
+
+
+def _summary_number(summary: Mapping[str, Any], key: str) -> float:
+    """summary[key] as a finite number >= 0, or one ParameterError naming the key."""
     if key not in summary:
         raise ParameterError(f"trial summary has no {key!r}; trial_cost reads {', '.join(_SUMMARY_KEYS)}")
     value = summary[key]
-    if value is None and optional:
-        return None
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0.0:
-        raise ParameterError(f"trial summary {key!r} must be a finite number >= 0{' or None' if optional else ''}, got {value!r}")
+        raise ParameterError(f"trial summary {key!r} must be a finite number >= 0{' or None' if key == _DEVIATION else ''}, got {value!r}")
     return float(value)
 
 
-_SUMMARY_KEYS = ("path_deviation_rms_mm", "duration_s", "workload", "success")
+def _path_deviation(summary: Mapping[str, Any]) -> float | None:
+    """The summary's path deviation [mm]; None: the trial had no follow_path samples."""
+    if summary.get(_DEVIATION, 0.0) is None:
+        return None
+    return _summary_number(summary, _DEVIATION)
 
 
 # --- the cost of a trial ---------------------------------------------------------------------------
@@ -115,13 +121,12 @@ def trial_cost(summary: Mapping[str, Any], weights: CostWeights | None = None) -
     trial without path samples (a benchmark without a path) needs the deviation weight 0.
     """
     w = CostWeights() if weights is None else weights
-    deviation = _require_number(summary, "path_deviation_rms_mm", optional=True)
-    duration = _require_number(summary, "duration_s")
-    workload = _require_number(summary, "workload")
+    deviation = _path_deviation(summary)
+    duration = _summary_number(summary, "duration_s")
+    workload = _summary_number(summary, "workload")
     success = summary.get("success")
     if not isinstance(success, bool):
         raise ParameterError(f"trial summary 'success' must be true or false, got {success!r}; trial_cost reads {', '.join(_SUMMARY_KEYS)}")
-    assert duration is not None and workload is not None
     if deviation is None and success and w.deviation > 0.0:
         raise ParameterError(
             "a placed trial without path samples (path_deviation_rms_mm None: no follow_path state) has no deviation to weigh; "
@@ -175,7 +180,7 @@ class FadingTrial:
     @classmethod
     def of(cls, gain: float, summary: Mapping[str, Any]) -> FadingTrial:
         """The trial of a summary (its ``path_deviation_rms_mm``) that ran with `gain`."""
-        return cls(gain=gain, deviation_mm=_require_number(summary, "path_deviation_rms_mm", optional=True))
+        return cls(gain=gain, deviation_mm=_path_deviation(summary))
 
 
 FadingReason = Literal["start", "improved", "worsened", "steady", "no path samples"]
