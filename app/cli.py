@@ -405,6 +405,42 @@ def _add_replay_commands(commands: Any) -> None:
     estimate.set_defaults(handler=_estimate_scene)
 
 
+def _learn_path(args: argparse.Namespace) -> int:
+    from twinscope.app.analysis.learn_path import run_command
+
+    return run_command(args)
+
+
+def _add_learn_path_command(commands: Any) -> None:
+    """`learn-path`: a path fixture learned from demonstrations (issue 23)."""
+    from twinscope.fixtures.kernel import MAX_WAYPOINTS
+    from twinscope.fixtures.params import SIGMA7
+
+    k_ceiling = SIGMA7.bound("max_linear_stiffness").value
+    learn = commands.add_parser("learn-path", help="learn a path fixture (mean path, stiffness per waypoint) from demonstrations")
+    learn.add_argument(
+        "sources",
+        nargs="+",
+        metavar="SOURCE",
+        help="a trial store folder or a folder of the DLR logs' layout (whole, a participant's or a trial's)",
+    )
+    learn.add_argument("--out", required=True, help="the learned path file to write (TOML; assets/paths/NAME.toml ships it as NAME)")
+    learn.add_argument("--scene", default="dlr", help="the scene whose frame and path the demonstrations are in (default dlr)")
+    learn.add_argument("--session", type=_number("--session", int, 1, 2**62), default=None, help="from a store: only this session's trials")
+    learn.add_argument("--trainee", default=None, help="from a store: only this trainee's trials (a preset or a person's name)")
+    learn.add_argument("--k-max", type=_number("--k-max", float, 0.0, k_ceiling, unit="N/m", low_open=True), default=None,
+                       help="stiffness where the demonstrations agree [N/m] (default: the scene's shipped path fixture's)")  # fmt: skip
+    learn.add_argument("--k-min", type=_number("--k-min", float, 0.0, k_ceiling, unit="N/m"), default=300.0,
+                       help="the softest stiffness, where they differ most [N/m] (default 300: a tenth of the shipped 3000)")  # fmt: skip
+    learn.add_argument("--spread-floor", type=_number("--spread-floor", float, 0.0, 0.1, unit="m", low_open=True), default=0.002,
+                       help="spreads at or below it get k-max [m] (default 0.002, the path fixture's dead zone)")  # fmt: skip
+    learn.add_argument("--waypoints", type=_number("--waypoints", int, 2, MAX_WAYPOINTS), default=48,
+                       help=f"waypoints of the learned path, at most {MAX_WAYPOINTS} (default 48)")  # fmt: skip
+    learn.add_argument("--seed", type=_number("--seed", int, 0, 2**32 - 1), default=0, help="seed of the GMM's initialisation (default 0)")
+    learn.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    learn.set_defaults(handler=_learn_path)
+
+
 def _demo(args: argparse.Namespace) -> int:
     from twinscope.app.demo import run_demo
 
@@ -569,6 +605,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     bench.set_defaults(handler=_bench)
     _add_replay_commands(commands)
+    _add_learn_path_command(commands)
     return parser
 
 
