@@ -7,10 +7,10 @@ the learned mean path lies from the scene's (:func:`distance_to_scene_path`).
 
 The comparison window, for any scene: along the world axis on which the scene's path-fixture curve
 extends furthest (x for ``dlr``), that curve's span less :data:`WINDOW_END_MARGIN` at each end
-(``dlr``: x 0.3349-0.3929 m). Over it, the learned path (a natural cubic spline through its
-waypoints, as the scene's ``[path_fixture]``) is sampled densely and each sample's distance to the
-scene's curve taken in x, y (``rms_to_scene_path_mm``; the people's TCP rides above the fixture's
-curve, so the 3-D figure, ``rms_to_scene_path_3d_mm``, mixes in that height).
+(``dlr``: x 0.3349-0.3929 m). Over it, the scene's curve is sampled densely and each sample's
+distance to the learned path (a natural cubic spline through its waypoints, as the scene's
+``[path_fixture]``) taken in x, y (``rms_to_scene_path_mm``; the people's TCP rides above the
+fixture's curve, so the 3-D figure, ``rms_to_scene_path_3d_mm``, mixes in that height).
 """
 
 from __future__ import annotations
@@ -54,27 +54,38 @@ def _dense(curve: Curve, samples: int = 20001) -> np.ndarray:
 
 
 def distance_to_scene_path(learned: LearnedPath, scene: Scene) -> dict[str, Any]:
-    """rms distances [mm] of the learned mean path from the scene's path-fixture curve (and its drawn path) over the window."""
+    """rms distances [mm] between the learned mean path and the scene's path-fixture curve (and its drawn path) over the window.
+
+    ``rms_to_scene_path_mm``: each point of the scene's curve in the window to the closest point of the
+    learned path, in x, y (the lift at the start and the approach to the pin at the end, which the
+    demonstrations hold and the scene's curve does not, do not count); ``rms_learned_to_scene_path_mm``:
+    the other way, each point of the learned path in the window to the scene's curve (they do).
+    """
     target = _dense(fixture_curve(scene))
     axis = int(np.argmax(np.ptp(target, axis=0)))
     low, high = float(target[:, axis].min()) + WINDOW_END_MARGIN, float(target[:, axis].max()) - WINDOW_END_MARGIN
-    ours = _dense(SplineCurve(waypoints=learned.points), 4001)
-    inside = ours[(ours[:, axis] >= low) & (ours[:, axis] <= high)]
-    if len(inside) < 2:
-        raise LearningError(f"the learned path does not reach the comparison window ({'xyz'[axis]} {low:.4f}-{high:.4f} m)")
+    ours = _dense(SplineCurve(waypoints=learned.points), 20001)
 
-    def rms(curve_points: np.ndarray, dims: slice) -> float:
-        return float(np.sqrt(np.mean(cKDTree(curve_points[:, dims]).query(inside[:, dims])[0] ** 2)) * 1e3)
+    def within(points: np.ndarray) -> np.ndarray:
+        return points[(points[:, axis] >= low) & (points[:, axis] <= high)]
 
+    def rms(a: np.ndarray, b: np.ndarray, dims: slice) -> float:
+        """Each point of a (in the window) to the closest of b."""
+        inside = within(a)
+        if len(inside) < 2:
+            raise LearningError(f"the learned path does not reach the comparison window ({'xyz'[axis]} {low:.4f}-{high:.4f} m)")
+        return float(np.sqrt(np.mean(cKDTree(b[:, dims]).query(inside[:, dims])[0] ** 2)) * 1e3)
+
+    xy, xyz = slice(0, 2), slice(0, 3)
     out: dict[str, Any] = {
-        "rms_to_scene_path_mm": rms(target, slice(0, 2)),
-        "rms_to_scene_path_3d_mm": rms(target, slice(0, 3)),
-        "max_to_scene_path_mm": float(cKDTree(target[:, :2]).query(inside[:, :2])[0].max() * 1e3),
+        "rms_to_scene_path_mm": rms(target, ours, xy),
+        "rms_to_scene_path_3d_mm": rms(target, ours, xyz),
+        "rms_learned_to_scene_path_mm": rms(ours, target, xy),
         "window": {"axis": "xyz"[axis], "from_m": low, "to_m": high},
     }
-    if scene.path is not None and scene.path_fixture is not None:
-        drawn = _dense(SineCurve.from_scene(scene.path)) if scene.path.kind == "sine" else _dense(fixture_curve(scene))
-        out["rms_to_drawn_path_mm"] = rms(drawn, slice(0, 2))
+    if scene.path is not None and scene.path_fixture is not None and scene.path.kind == "sine":
+        drawn = _dense(SineCurve.from_scene(scene.path))
+        out["rms_to_drawn_path_mm"] = rms(drawn, ours, xy)
     return out
 
 
