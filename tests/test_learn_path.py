@@ -75,7 +75,7 @@ def test_learn_path_from_a_store(synthetic_store: Path, tmp_path: Path) -> None:
     result = json.loads(done.stdout)
     assert result["demonstrations"] == 4 and result["synthetic"] is True
     assert [s["reason"] for s in result["skipped"]] == ["benchmark 1 has no follow_path segment (no SCT with a path fixture)"]
-    assert result["rms_to_scene_path_mm"] < 0.5  # the demonstrations lie on the scene's curve, 0.5 mm (1 sd) across it at most
+    assert result["rms_to_fixture_path_mm"] < 0.5  # the demonstrations lie on the fixture's curve, 0.5 mm (1 sd) across it at most
     assert result["stiffness_N_per_m"]["max"] == pytest.approx(3000.0)  # the shipped path fixture's
     learned = load_learned_path(out)
     assert learned.demonstrations == 4 and len(learned.points) <= 64
@@ -137,7 +137,7 @@ def test_learn_path_from_the_logs(dlr_dataset: Path, tmp_path: Path) -> None:
     assert "before the end of the scene's path" in reasons["logs:VP3_spline_with_2"]  # the truncated log ends half-way
     assert "no follow_path segment" in reasons["logs:VP9_with_1"]
     # The people's mean path (docs/calibration.md#learned-path): 4-5 mm from the drawn line, further from the fixture's curve.
-    assert result["rms_to_drawn_path_mm"] < result["rms_to_scene_path_mm"] < 8.0
+    assert result["rms_to_scene_path_mm"] < result["rms_to_fixture_path_mm"] < 8.0
     assert result["spread_mm"]["max"] > 3.0 * result["spread_mm"]["min"]
 
 

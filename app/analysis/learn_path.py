@@ -5,12 +5,14 @@ learns the path (:func:`~twinscope.fixtures.learning.learn_path`) with the stiff
 defaulting to the stiffness of the scene's shipped path fixture, writes the file and says how far
 the learned mean path lies from the scene's (:func:`distance_to_scene_path`).
 
-The comparison window, for any scene: along the world axis on which the scene's path-fixture curve
-extends furthest (x for ``dlr``), that curve's span less :data:`WINDOW_END_MARGIN` at each end
-(``dlr``: x 0.3349-0.3929 m). Over it, the scene's curve is sampled densely and each sample's
-distance to the learned path (a natural cubic spline through its waypoints, as the scene's
-``[path_fixture]``) taken in x, y (``rms_to_scene_path_mm``; the people's TCP rides above the
-fixture's curve, so the 3-D figure, ``rms_to_scene_path_3d_mm``, mixes in that height).
+The scene's path the learned one is measured against is its drawn ``[path]``: the curve the scene
+fitted to a person's TCP (dlr: a sine fitted to one logged trial) and the one scripted trainees follow.
+The comparison window, for any scene: along the world axis on which that curve extends furthest (x for
+``dlr``), its span less :data:`WINDOW_END_MARGIN` at each end (``dlr``: x 0.3278-0.3888 m). Over it, the
+curve is sampled densely and each sample's distance to the learned path (a natural cubic spline
+through its waypoints) taken in x, y (``rms_to_scene_path_mm``; ``rms_to_scene_path_3d_mm`` in 3-D).
+The same against the path fixture's curve (``[path_fixture]``, where the fixture pulls the TCP) is
+``rms_to_fixture_path_mm``.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from scipy.spatial import cKDTree
 from twinscope.app.analysis.demonstrations import DemonstrationSet, path_states, read_demonstrations
 from twinscope.fixtures.learned import LearnedPath, StiffnessRule
 from twinscope.fixtures.learning import MIN_DEMONSTRATIONS, LearningError, LearningSettings, learn_path
-from twinscope.fixtures.paths import Curve, SineCurve, SplineCurve
+from twinscope.fixtures.paths import Curve, SplineCurve
 from twinscope.scope.parametrize import fixture_curve
 from twinscope.scope.sct import load_benchmarks
 from twinscope.twin.errors import TwinscopeError
@@ -54,14 +56,15 @@ def _dense(curve: Curve, samples: int = 20001) -> np.ndarray:
 
 
 def distance_to_scene_path(learned: LearnedPath, scene: Scene) -> dict[str, Any]:
-    """rms distances [mm] between the learned mean path and the scene's path-fixture curve (and its drawn path) over the window.
+    """rms distances [mm] between the learned mean path and the scene's drawn path (and its path fixture's curve) over the window.
 
-    ``rms_to_scene_path_mm``: each point of the scene's curve in the window to the closest point of the
-    learned path, in x, y (the lift at the start and the approach to the pin at the end, which the
-    demonstrations hold and the scene's curve does not, do not count); ``rms_learned_to_scene_path_mm``:
-    the other way, each point of the learned path in the window to the scene's curve (they do).
+    ``rms_to_scene_path_mm``: each point of the scene's drawn path in the window to the closest point of
+    the learned path, in x, y (the lift at the start and the approach to the pin at the end, which the
+    demonstrations hold and the scene's path does not, do not count); ``rms_learned_to_scene_path_mm``:
+    the other way, each point of the learned path in the window to the scene's path (they do).
     """
-    target = _dense(fixture_curve(scene))
+    drawn = scene.drawn_path("comparing a learned path with the scene's")
+    target = drawn.point(np.linspace(0.0, 1.0, 20001))
     axis = int(np.argmax(np.ptp(target, axis=0)))
     low, high = float(target[:, axis].min()) + WINDOW_END_MARGIN, float(target[:, axis].max()) - WINDOW_END_MARGIN
     ours = _dense(SplineCurve(waypoints=learned.points), 20001)
@@ -77,16 +80,13 @@ def distance_to_scene_path(learned: LearnedPath, scene: Scene) -> dict[str, Any]
         return float(np.sqrt(np.mean(cKDTree(b[:, dims]).query(inside[:, dims])[0] ** 2)) * 1e3)
 
     xy, xyz = slice(0, 2), slice(0, 3)
-    out: dict[str, Any] = {
+    return {
         "rms_to_scene_path_mm": rms(target, ours, xy),
         "rms_to_scene_path_3d_mm": rms(target, ours, xyz),
         "rms_learned_to_scene_path_mm": rms(ours, target, xy),
+        "rms_to_fixture_path_mm": rms(_dense(fixture_curve(scene)), ours, xy),
         "window": {"axis": "xyz"[axis], "from_m": low, "to_m": high},
     }
-    if scene.path is not None and scene.path_fixture is not None and scene.path.kind == "sine":
-        drawn = _dense(SineCurve.from_scene(scene.path))
-        out["rms_to_drawn_path_mm"] = rms(drawn, ours, xy)
-    return out
 
 
 def _too_few(found: DemonstrationSet) -> LearningError:
@@ -133,7 +133,7 @@ def run_command(args: argparse.Namespace) -> int:
     learned.write(
         out,
         note=f"Made by: {command}\n{len(demos)} demonstrations, {len(found.skipped)} trials skipped; the mean path lies "
-        f"{distances['rms_to_scene_path_mm']:.2f} mm rms (x, y) from the scene's path-fixture curve over "
+        f"{distances['rms_to_scene_path_mm']:.2f} mm rms (x, y) from the scene's drawn path over "
         f"{distances['window']['axis']} {distances['window']['from_m']:.4f}-{distances['window']['to_m']:.4f} m.",
     )
     result = {
