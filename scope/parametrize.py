@@ -13,6 +13,10 @@ scene and from the context C at the moment the state is entered:
 - ``path`` at ``scene_path``: the scene's ``[path_fixture]`` curve (without one, its drawn ``[path]``);
 - ``path`` at ``reference_to_target`` (a transport): the straight line ``height`` above the target,
   from over where the TCP is at the state's entry to over the target (the goal pin);
+- ``path`` at ``learned_path``: a :class:`~twinscope.fixtures.SplineCurve` through the learned path
+  file's waypoints (:mod:`twinscope.fixtures.learned`), its stiffness profile the file's stiffness
+  over its largest at each waypoint's s, its ``stiffness`` the peak (the file's largest unless the
+  SCT gives one); the file must have been learned in the trial's scene;
 - ``gripper_wall``: a detent on the gripper angle.
 
 An attractive or path fixture takes the SCT's s_f table when it gives one, else the fixture
@@ -29,6 +33,7 @@ fails when the trial is set up, not when the state is entered.
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 from typing import Any, assert_never
 
 import numpy as np
@@ -45,9 +50,11 @@ from twinscope.fixtures import (
     SplineCurve,
     WorkspaceLimitParams,
 )
+from twinscope.fixtures.learned import LearnedPath
 from twinscope.fixtures.paths import Curve
 from twinscope.scope.engine import ContextView
 from twinscope.scope.sct import Benchmark, FixtureSpec, Sct, SctError
+from twinscope.twin import assets
 from twinscope.twin.config import where
 from twinscope.twin.errors import AssetError, ParameterError
 from twinscope.twin.scene import Scene, SinePath, SplinePath
@@ -74,6 +81,26 @@ def fixture_curve(scene: Scene, offset_xy: tuple[float, float] = (0.0, 0.0)) -> 
         return SplineCurve(waypoints=path.points)
     except (FixtureCapacityError, FixtureParameterError) as exc:  # e.g. more waypoints than the kernel holds
         raise AssetError(f"{where(scene.source, ('path_fixture', 'points'))} {exc}") from None
+
+
+def learned_curve(learned: LearnedPath, scene: Scene) -> tuple[SplineCurve, tuple[tuple[float, float], ...]]:
+    """A learned path's curve (a spline through its waypoints) and stiffness profile (its stiffness over the largest, at each
+    waypoint's s); an :class:`AssetError` naming both scenes when it was learned in another scene than `scene`."""
+    assert learned.source is not None  # read from a file (an SCT names it)
+    learned_in, trial_in = _scene_shown(learned.scene, learned.source.parent), assets.shown("scene", scene.source)
+    if learned_in != trial_in:
+        raise AssetError(
+            f"{learned.source.name} is a path learned in scene {learned_in!r}, but the trial's scene is {trial_in!r}: "
+            "its waypoints are in that scene's world; learn the path in this scene (twinscope learn-path) or run that scene"
+        )
+    curve = SplineCurve(waypoints=learned.points)
+    peak = max(learned.stiffness)
+    return curve, tuple((s, k / peak) for s, k in zip(curve.breaks, learned.stiffness, strict=True))
+
+
+def _scene_shown(name_or_path: str, folder: Path) -> str:
+    """How messages name a scene a file names: a shipped one by name, a path (relative to the file's folder) absolute."""
+    return name_or_path if assets.is_name(name_or_path) else assets.shown("scene", (folder / name_or_path).resolve())
 
 
 def tube_point(T_world_ring: np.ndarray, major_radius: float, T_world_tcp: np.ndarray) -> np.ndarray:
@@ -132,6 +159,10 @@ class FixtureFactory:
                     except ParameterError as exc:
                         keys = ("fixtures", spec.name, *((exc.field,) if exc.field in spec.parameters else ()))
                         raise SctError(f"{where(sct.source, keys)} {exc.detail} (in scene {scene.name!r})") from None
+                    except AssetError as exc:
+                        if spec.learned is None:
+                            raise
+                        raise SctError(f"{where(sct.source, ('fixtures', spec.name, 'learned_path'))}: {exc}") from None
 
     def build(
         self, sct: Sct, specs: tuple[FixtureSpec, ...], context: ContextView, T_world_tcp: np.ndarray, kept: tuple[str, ...] = ()
@@ -171,17 +202,21 @@ class FixtureFactory:
         return self._build_static(spec)
 
     def path(self, spec: FixtureSpec, curve: Curve | None = None) -> PathParams:
-        """A path fixture's parameters, on the scene's fixture curve or on `curve`."""
+        """A path fixture's parameters, on the scene's fixture curve, on `curve`, or on the spec's learned path."""
+        profile: tuple[tuple[float, float], ...] = ()
+        if spec.learned is not None:
+            curve, profile = learned_curve(spec.learned, self.scene)
         return PathParams(
             curve=curve or self._curve or fixture_curve(self.scene),
             td_af=spec.parameters["td_af"],
             poi=self._tcp,
+            stiffness_profile=profile,
             **_given(spec, "stiffness", "damping", "axial_scale", "s_f"),
         )
 
     def _build_static(self, spec: FixtureSpec) -> FixtureParams:
         p = spec.parameters
-        key = (spec.kind, spec.anchor, spec.pois, tuple(sorted(p.items())), spec.s_f)
+        key = (spec.kind, spec.anchor, spec.pois, tuple(sorted(p.items())), spec.s_f, spec.learned)
         if key in self._static:
             return self._static[key]
         built: FixtureParams

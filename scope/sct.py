@@ -18,6 +18,11 @@ Conditions are short strings:
 - ``"SEMANTIC"`` or ``"not SEMANTIC"`` with SEMANTIC one of :data:`SEMANTIC_STATES`, about the SCT's
   ring; ``"ring_on_pin == ROLE"`` for the pin playing a role (``goal_pin``).
 
+A path fixture with ``anchor = "learned_path"`` names a learned path file in ``learned_path`` (a
+shipped asset of kind ``path`` or a file relative to the SCT file): it is read and checked with the
+SCT, and must be learned for the skill of the states the fixture acts in; its largest stiffness is the
+fixture's ``stiffness`` (its peak) unless the SCT gives one (:mod:`twinscope.scope.parametrize` builds it).
+
 An attractive or path fixture may give its force scale s_f(d) as a table, ``s_f_distances`` [m]
 (strictly increasing, from 0) and ``s_f_scales`` (in [0, 1]), one scale per distance, linear in
 between (:class:`~twinscope.fixtures.TableScale`); without them the fixture library's default
@@ -45,6 +50,7 @@ from pathlib import Path
 from typing import Literal, get_args
 
 from twinscope.fixtures.kernel import FixtureCapacityError
+from twinscope.fixtures.learned import LearnedPath, load_learned_path
 from twinscope.fixtures.params import AttractiveParams, FixtureParameterError, GripperWallParams, RepulsiveParams, TableScale
 from twinscope.fixtures.paths import PathParams
 from twinscope.twin import assets
@@ -116,6 +122,7 @@ class FixtureSpec:
     pois: tuple[str, ...]
     parameters: dict[str, float]
     s_f: TableScale | None = None  # the force scale's table; None: the fixture library's default
+    learned: LearnedPath | None = None  # a path fixture's learned path (anchor learned_path)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -281,16 +288,25 @@ class _RepulsiveTable:
 class _PathTable(_ScaleTable):
     kind: Literal["path"]
     # scene_path: the scene's path fixture curve; reference_to_target: the straight line, `height` above the
-    # target, from over where the reference is at the state's entry to over the target
-    anchor: Literal["scene_path", "reference_to_target"] = "scene_path"
+    # target, from over where the reference is at the state's entry to over the target; learned_path: the
+    # curve and stiffness profile of the learned path file `learned_path`
+    anchor: Literal["scene_path", "reference_to_target", "learned_path"] = "scene_path"
     height: float | None = parameter("m", -0.1, 0.1, default=None)  # reference_to_target: the line's height above the target
+    learned_path: Path | None = parameter(asset="path", default=None)  # learned_path: a shipped learned path or a file
     td_af: float = declared_as(PathParams, "td_af")
-    stiffness: float | None = declared_as(PathParams, "stiffness", default=None)
+    stiffness: float | None = declared_as(PathParams, "stiffness", default=None)  # learned_path: the peak (default the file's)
     damping: float | None = declared_as(PathParams, "damping", default=None)
     axial_scale: float | None = declared_as(PathParams, "axial_scale", default=None)
 
     def __post_init__(self) -> None:
         self._scale()
+        if self.anchor == "learned_path" and self.learned_path is None:
+            raise ParameterError(
+                "is missing; anchor 'learned_path' needs it: a shipped learned path's name or a file's path relative to this file",
+                field="learned_path",
+            )
+        if self.anchor != "learned_path" and self.learned_path is not None:
+            raise ParameterError(f"is given, but the anchor is {self.anchor!r}; only anchor 'learned_path' takes it", field="learned_path")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -303,7 +319,7 @@ class _GripperWallTable:
 
 
 _FixtureTable = _AttractiveTable | _RepulsiveTable | _PathTable | _GripperWallTable
-_NOT_PARAMETERS = ("kind", "anchor", "pois", "s_f_distances", "s_f_scales", "s_f")
+_NOT_PARAMETERS = ("kind", "anchor", "pois", "s_f_distances", "s_f_scales", "s_f", "learned_path")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -388,6 +404,10 @@ def load_sct(path: Path, known_scts: tuple[str, ...] = ()) -> Sct:
             for f in dataclasses.fields(table)
             if f.name not in _NOT_PARAMETERS and getattr(table, f.name) is not None
         }
+        learned = None
+        if isinstance(table, _PathTable) and table.learned_path is not None:
+            learned = _learned_path(path, name, table.learned_path, data)
+            parameters.setdefault("stiffness", max(learned.stiffness))  # the peak: an override of it scales the whole profile
         fixtures[name] = FixtureSpec(
             name=name,
             kind=table.kind,
@@ -395,6 +415,7 @@ def load_sct(path: Path, known_scts: tuple[str, ...] = ()) -> Sct:
             pois=getattr(table, "pois", ("tcp",)),
             parameters=parameters,
             s_f=getattr(table, "s_f", None),
+            learned=learned,
         )
 
     if not data.states:
@@ -458,6 +479,27 @@ def load_sct(path: Path, known_scts: tuple[str, ...] = ()) -> Sct:
         transitions=transitions,
         exits=tuple(exits),
     )
+
+
+def _learned_path(path: Path, fixture: str, file: Path, data: _SctFile) -> LearnedPath:
+    """The learned path file a path fixture names, checked whole and against the skills of the states the fixture acts in."""
+    keys = ("fixtures", fixture, "learned_path")
+    try:
+        learned = load_learned_path(file)
+    except AssetError as exc:
+        raise SctError(f"{where(path, keys)} names {file}: {exc}") from None
+    acting = [(f"in state {state!r}", table.skill or data.sct.skill) for state, table in data.states.items() if fixture in table.fixtures]
+    for place, skill in acting or [(f"in SCT {data.sct.name!r}", data.sct.skill)]:
+        if skill != learned.task:
+            raise SctError(
+                f"{where(path, keys)} names {file.name}, a path learned for task {learned.task!r}, but the fixture acts {place}, of skill {skill!r}; "
+                f"name a path learned for {skill!r} or use the fixture in a {learned.task!r} state"
+            )
+    if max(learned.stiffness) <= 0.0:
+        raise SctError(
+            f"{where(path, keys)} names {file.name}, whose stiffness is 0 N/m at every waypoint: the fixture would render nothing"
+        )
+    return learned
 
 
 def _check_goal_reachable(path: Path, start: str, goal: str, transitions: tuple[Transition, ...]) -> None:

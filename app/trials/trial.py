@@ -136,11 +136,13 @@ class TrialSpec:
             )
         overrides = check_fixture_overrides(benchmarks[self.benchmark], self.fixture_overrides)
         object.__setattr__(self, "fixture_overrides", overrides)
-        if overrides:  # what the scene makes invalid (a penetration depth deeper than half the pad) fails now, not in the trial
-            try:
-                FixtureFactory(load_scene(self.scene), with_fixture_overrides(benchmarks[self.benchmark], overrides))
-            except SctError as exc:
-                raise TrialSpecError(f"with fixture overrides {overrides}: {exc}") from None
+        # what the scene makes invalid (a penetration depth deeper than half the pad, a path learned in another scene) fails now
+        try:
+            FixtureFactory(load_scene(self.scene), with_fixture_overrides(benchmarks[self.benchmark], overrides))
+        except SctError as exc:
+            if not overrides:
+                raise
+            raise TrialSpecError(f"with fixture overrides {overrides}: {exc}") from None
         if self.time_limit_s is None:
             object.__setattr__(self, "time_limit_s", TIME_LIMIT_PER_STEP_S * len(load_scene(self.scene).roles.steps))
         elif not (math.isfinite(self.time_limit_s) and 0.0 < self.time_limit_s <= TIME_LIMIT_MAX_S):
