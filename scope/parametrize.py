@@ -86,11 +86,11 @@ def fixture_curve(scene: Scene, offset_xy: tuple[float, float] = (0.0, 0.0)) -> 
 def learned_curve(learned: LearnedPath, scene: Scene) -> tuple[SplineCurve, tuple[tuple[float, float], ...]]:
     """A learned path's curve (a spline through its waypoints) and stiffness profile (its stiffness over the largest, at each
     waypoint's s); an :class:`AssetError` naming both scenes when it was learned in another scene than `scene`."""
-    assert learned.source is not None  # read from a file (an SCT names it)
-    learned_in, trial_in = _scene_shown(learned.scene, learned.source.parent), assets.shown("scene", scene.source)
+    file, folder = (learned.source.name, learned.source.parent) if learned.source is not None else ("the learned path", Path.cwd())
+    learned_in, trial_in = _scene_shown(learned.scene, folder), assets.shown("scene", scene.source)
     if learned_in != trial_in:
         raise AssetError(
-            f"{learned.source.name} is a path learned in scene {learned_in!r}, but the trial's scene is {trial_in!r}: "
+            f"{file} is a path learned in scene {learned_in!r}, but the trial's scene is {trial_in!r}: "
             "its waypoints are in that scene's world; learn the path in this scene (twinscope learn-path) or run that scene"
         )
     curve = SplineCurve(waypoints=learned.points)
