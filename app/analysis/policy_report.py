@@ -48,7 +48,7 @@ class PolicyRow:
     """One policy's figures over the subjects that finished its last trial."""
 
     policy: str
-    subjects: int
+    subjects: int  # with a path deviation in the last trial
     first: Estimate  # the first trial's deviation [mm]
     last: Estimate  # the last trial's [mm]
     versus_none: Estimate  # last trial, this policy minus none, paired by subject [mm]
@@ -79,7 +79,7 @@ def _trials(folder: Path, session_id: int) -> tuple[dict[str, Any], list[dict[st
                 f"trial {record.trial_id} ({record.subject_name}, trial {record.trial_index}): {record.outcome or record.status}, left out"
             )
             continue
-        trials.append({"trial_id": record.trial_id, "policy": summary["policy_name"], "subject": summary["subject"], **summary})
+        trials.append({**summary, "trial_id": record.trial_id, "policy": summary["policy_name"], "subject": summary["subject"]})
     cohort = subjects[0].parameters.get("cohort_model", {}) if subjects else {}
     return {**(session.spec or {}), "cohort_model": cohort}, trials, problems
 
@@ -103,7 +103,7 @@ def policy_rows(trials: Sequence[dict[str, Any]], last_index: int) -> tuple[Poli
         rows.append(
             PolicyRow(
                 policy=policy,
-                subjects=len(last),
+                subjects=sum(1 for value in last.values() if math.isfinite(value)),
                 first=t_interval(list(deviation(policy, 1).values())),
                 last=t_interval(list(last.values())),
                 versus_none=t_interval(paired),
