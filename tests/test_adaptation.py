@@ -127,6 +127,8 @@ def test_bo_reaches_within_10_percent_of_the_optimal_cost_in_15_trials(parameter
 
 def test_proposals_start_with_the_initial_design_then_follow_ei(parameters: dict) -> None:
     tuner = BayesianTuner(parameters, BOUNDS, np.random.default_rng(0))
+    empty = json.loads(json.dumps(tuner.as_table()))
+    assert empty["observations"] == [] and empty["kernel"] is None and empty["incumbent"] is None and tuner.best() is None
     noise = np.random.default_rng(0)
     reasons = []
     for _ in range(8):
