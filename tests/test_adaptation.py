@@ -75,8 +75,6 @@ def test_trial_cost_names_a_missing_key() -> None:
 def test_trial_cost_reads_a_real_trial_summary() -> None:
     # A 4 s benchmark-two trial (it times out in the pick SCT, so it has no path samples).
     summary = TrialLoop(TrialSpec(benchmark=2, assist=True, trainee="intermediate", seed=3, time_limit_s=4.0)).run()
-    if "path_deviation_rms_mm" not in summary:
-        pytest.xfail("the trial summary gains path_deviation_rms_mm in the study's change (issue 23)")
     assert summary["outcome"] == "timeout" and summary["path_deviation_rms_mm"] is None
     expected = summary["duration_s"] / 40.0 + summary["workload"] / 20.0 + 2.0
     assert trial_cost(summary) == pytest.approx(expected)

@@ -155,9 +155,9 @@ class FadingRule:
     step: float = parameter("-", 0.0, 0.5, low_open=True, default=0.15)  # relative change of the gain in one trial
     band: float = parameter("-", 0.0, 0.5, default=0.10)  # dead band on e_k / EMA for trial-to-trial noise
     smoothing: float = parameter("-", 0.0, 1.0, low_open=True, default=0.3)  # the EMA's weight of the newest error
-    # rho: the fraction of the deviation the full fixture removes; negative when it pulls off the drawn path
-    # (the twin's path fixture on its identified curve, docs/calibration.md#trainee-results)
-    reliance: float = parameter("-", -1.0, 0.9, default=0.5)
+    # rho: the fraction of the path deviation the full fixture removes: 0.37-0.63, median 0.61, over six paired
+    # scripted trials of the twin (docs/calibration.md#adaptation); negative would mean it pulls off the path
+    reliance: float = parameter("-", -1.0, 0.9, default=0.6)
 
     def __post_init__(self) -> None:
         check_ranges(self)
