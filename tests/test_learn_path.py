@@ -149,3 +149,22 @@ def test_a_benchmark_one_log_folder_is_a_different_task(dlr_dataset: Path, tmp_p
 def test_the_shipped_learned_path_loads() -> None:
     learned = load_learned_path("dlr_benchmark_2")
     assert learned.task == "follow_path" and learned.synthetic is False and learned.demonstrations >= 2
+
+
+def test_ten_scripted_expert_demonstrations_learn_the_scene_path_within_1_mm(tmp_path: Path) -> None:
+    """Ten real unassisted expert trials of benchmark two (seeds 0-9): their mean path within 1 mm rms of the drawn path."""
+    from twinscope.app.trials.trial import TrialSpec, run_and_store
+
+    store_folder = tmp_path / "experts"
+    with TrialStore.open(store_folder) as store:
+        session = store.create_session("expert demonstrations", "simulated")
+        for seed in range(10):
+            summary = run_and_store(store, session, None, TrialSpec(benchmark=2, assist=False, trainee="expert", seed=seed))
+            assert summary["outcome"] == "placed", summary["outcome"]
+    out = tmp_path / "expert.toml"
+    done = run("learn-path", str(store_folder), "--out", str(out), "--json")
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    assert result["demonstrations"] == 10 and result["skipped"] == [] and result["synthetic"] is True
+    assert result["rms_to_scene_path_mm"] < 1.0
+    assert load_learned_path(out).synthetic is True

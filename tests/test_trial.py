@@ -262,3 +262,27 @@ def test_a_tcp_source_drives_the_twin_without_device_or_operator(tmp_path: Path)
     assert not replayed["synthetic"] and replayed["clutch_count"] == 0
     assert [state for state, _ in replayed["states"]] == [state for state, _ in scripted["states"]]
     assert replayed["tcp_path_length_m"] == pytest.approx(scripted["tcp_path_length_m"], rel=0.05)
+
+
+def test_the_path_deviation_is_the_tcp_from_the_fixture_curve_while_a_path_fixture_acts(tmp_path: Path) -> None:
+    """Recomputed from the stored series (TCP in transition_with_spline, every log-rate sample's nearest point on a
+    densely sampled fixture curve), and smaller when the fixture is rendered; none on benchmark one."""
+    from scipy.spatial import cKDTree
+
+    from twinscope.scope.parametrize import fixture_curve
+    from twinscope.twin.scene import load_scene
+
+    curve = fixture_curve(load_scene("dlr")).points(np.linspace(0.0, 1.0, 40001))
+    deviations = {}
+    with TrialStore.open(tmp_path / "store") as store:
+        session = store.create_session("pair", "simulated")
+        for assist in (False, True):
+            summary = run_and_store(store, session, None, TrialSpec(benchmark=2, assist=assist, trainee="novice", seed=0))
+            series = store.series(summary["trial_id"])
+            inside = np.array([state == "transition_with_spline" for state in series["sct_state"]])
+            distance = cKDTree(curve).query(np.asarray(series["tcp_pose"])[inside, :3])[0]
+            recomputed = float(np.sqrt(np.mean(distance**2)) * 1e3)  # the series' 250 Hz rows, not the log rate: close, not equal
+            assert summary["path_deviation_rms_mm"] == pytest.approx(recomputed, rel=0.05)
+            deviations[assist] = summary["path_deviation_rms_mm"]
+    assert deviations[True] < 0.7 * deviations[False]
+    assert TrialLoop(TrialSpec(benchmark=1, assist=True, trainee="novice", seed=0, time_limit_s=5.0)).run()["path_deviation_rms_mm"] is None

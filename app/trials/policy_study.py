@@ -103,7 +103,7 @@ def plan_policy_study(
     """The study's subjects and set-up, every name and number checked; its trials are made round by round when it runs."""
     for policy in policies:
         if policy not in POLICIES:
-            raise UnknownNameError("policy", policy, POLICIES)
+            raise UnknownNameError("assistance policy name", policy, POLICIES)
     if len(set(policies)) != len(policies) or not policies:
         raise StudyError(f"--policies must name each policy once, at least one; got {', '.join(policies) or 'none'}")
     if isinstance(subjects, bool) or not isinstance(subjects, int) or subjects < 1:
