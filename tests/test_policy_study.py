@@ -18,7 +18,10 @@ from twinscope.twin.errors import UnknownNameError
 
 
 def test_bad_plans_are_refused_with_one_message() -> None:
-    with pytest.raises(UnknownNameError, match="unknown assistance policy name 'faded'; valid assistance policy names are: none, fixed, fading, bo, learned"):
+    with pytest.raises(
+        UnknownNameError,
+        match="unknown assistance policy name 'faded'; valid assistance policy names are: none, fixed, fading, bo, learned",
+    ):
         plan_policy_study(subjects=2, seed=0, policies=("fixed", "faded"))
     with pytest.raises(StudyError, match="at least 3"):
         plan_policy_study(subjects=2, seed=0, trials=2)
