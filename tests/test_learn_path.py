@@ -168,3 +168,16 @@ def test_ten_scripted_expert_demonstrations_learn_the_scene_path_within_1_mm(tmp
     assert result["demonstrations"] == 10 and result["skipped"] == [] and result["synthetic"] is True
     assert result["rms_to_scene_path_mm"] < 1.0
     assert load_learned_path(out).synthetic is True
+
+
+def test_a_demonstration_keeps_its_transport_not_the_lift_or_the_descent() -> None:
+    from twinscope.app.analysis.demonstrations import Demonstration, transport
+
+    lift = np.column_stack([np.full(20, 0.33), np.full(20, -0.38), np.linspace(0.187, 0.205, 20)])
+    carry = np.column_stack([np.linspace(0.33, 0.39, 60), np.full(60, -0.38), np.full(60, 0.206)])
+    descent = np.column_stack([np.full(20, 0.39), np.full(20, -0.38), np.linspace(0.205, 0.186, 20)])
+    positions = np.concatenate([lift, carry, descent])
+    kept = transport(Demonstration(source="test", t=np.arange(len(positions)) * 0.01, positions=positions, synthetic=True))
+    assert not isinstance(kept, str)
+    assert kept.positions[:, 2].min() >= 0.206 - 0.005 and len(kept.positions) >= 60
+    assert kept.positions[0, 0] == pytest.approx(0.33) and kept.positions[-1, 0] == pytest.approx(0.39)

@@ -16,6 +16,10 @@ follow_path segment. :func:`read_demonstrations` reads them from
   session's path-fixture curve from the scene's (:func:`~twinscope.app.analysis.session_estimate.session_path`,
   from the closest points the session's other trials logged: the pad stood elsewhere on some days).
 
+Of the segment, a demonstration keeps the transport (:func:`transport`): from the first to the last
+sample at the carrying height, so the lift off the pad and the descent onto the pin, which the path
+fixture does not guide (it acts from ``transition_with_spline``, at the path's height), stay out.
+
 A trial that gives no demonstration is skipped with its reason (:class:`Skipped`), never an error:
 missing or unpairable files, no follow_path segment, one cut short, another scene.
 """
@@ -50,6 +54,7 @@ __all__ = [
 ]
 
 
+TRANSPORT_BAND = 0.005  # [m] a sample within this of the carrying height (the middle third's median height) is transport
 END_REACH = 0.005  # [m] a segment the recording ends inside is kept when it ends this close to the scene path's end (along its main axis)
 
 
@@ -249,13 +254,32 @@ def from_logs(root: Path, scene: str) -> tuple[list[Demonstration], list[Skipped
     return demos, skipped
 
 
+def transport(demo: Demonstration) -> Demonstration | str:
+    """The demonstration from its first to its last sample within TRANSPORT_BAND of its carrying height (world z), or why it has none."""
+    z = demo.positions[:, 2]
+    third = len(z) // 3
+    height = float(np.median(z[third : len(z) - third])) if third else float(np.median(z))
+    carried = np.flatnonzero(np.abs(z - height) <= TRANSPORT_BAND)
+    if carried.size < 10:
+        return f"fewer than 10 samples at the carrying height ({height:.4f} m +- {TRANSPORT_BAND * 1e3:.0f} mm)"
+    keep = slice(int(carried[0]), int(carried[-1]) + 1)
+    return Demonstration(
+        source=demo.source, t=demo.t[keep], positions=demo.positions[keep], synthetic=demo.synthetic, offset_xy=demo.offset_xy
+    )
+
+
 def read_demonstrations(sources: Sequence[Path], scene: str, *, session: int | None = None, trainee: str | None = None) -> DemonstrationSet:
-    """The demonstrations of every source (a store or a logs folder each; :func:`source_kind`)."""
+    """The demonstrations of every source (a store or a logs folder each; :func:`source_kind`), each its transport."""
     demos: list[Demonstration] = []
     skipped: list[Skipped] = []
     for folder in sources:
         kind = source_kind(Path(folder))
         found = from_store(Path(folder), scene, session=session, trainee=trainee) if kind == "store" else from_logs(Path(folder), scene)
-        demos += found[0]
+        for demo in found[0]:
+            carried = transport(demo)
+            if isinstance(carried, str):
+                skipped.append(Skipped(source=demo.source, reason=carried))
+            else:
+                demos.append(carried)
         skipped += found[1]
     return DemonstrationSet(demonstrations=tuple(demos), skipped=tuple(skipped), sources=tuple(str(s) for s in sources))
