@@ -56,6 +56,7 @@ def test_a_small_policy_study_stores_every_policys_proposals_and_resumes(tmp_pat
             assert low <= proposal["values"][key] <= high
         assert bo["assistance_level"] == pytest.approx(proposal["values"][PATH_STIFFNESS] / 3000.0)
         assert learned["sct"] == "dlr_learned"
+        assert 0.3 < learned["assistance_level"] < 0.8  # the learned stiffness averaged along the path: soft where people differ
         # the guidance hypothesis: practice under assistance counts less (guidance_transfer < 0) in the probe's parameters
         assert by[("fixed", subject, 3)]["trainee_overrides"] != by[("none", subject, 3)]["trainee_overrides"]
     again = subprocess.run(command, capture_output=True, text=True, timeout=600)

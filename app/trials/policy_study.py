@@ -13,7 +13,8 @@ policies are compared by: :data:`COMPARED_BY`). The policies:
 - ``bo``: the fixture parameters of :data:`BO_PARAMETERS` proposed per trainee by Bayesian
   optimisation of :func:`~twinscope.app.trials.adaptation.trial_cost`
   (:class:`~twinscope.app.trials.adaptation.BayesianTuner`);
-- ``learned``: the path fixture learned from demonstrations (the SCT set ``learned_sct``).
+- ``learned``: the path fixture learned from demonstrations (the SCT set ``learned_sct``); its assistance
+  level is its stiffness averaged along the path over the paper's (softer where the demonstrations differ).
 
 A policy sees what an instructor could measure of the trials before (their summaries), never the
 trainee model. The subjects learn after the cohort model, whose guidance hypothesis makes practice
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -41,6 +43,7 @@ from twinscope.app.trials.executor import Executor, RunResult, TrialJob, job_key
 from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.study import CohortModel, StudyError, SyntheticSubject, draw_subject, load_cohort, trial_seed
 from twinscope.app.trials.trial import TrialSpec
+from twinscope.fixtures.paths import SplineCurve
 from twinscope.scope.sct import fixture_parameters, load_benchmark
 from twinscope.twin.errors import UnknownNameError
 from twinscope.twin.scene import load_scene
@@ -55,7 +58,6 @@ PATH_STIFFNESS = "follow_path.path_guide.stiffness"
 # attractor's dead zone, in bounds inside their declared ranges.
 BO_PARAMETERS = {PATH_STIFFNESS: (300.0, 4000.0), "pick.ring_attractor.td_af": (0.0, 0.01)}
 BO_INITIAL = 3  # seeded design points before EI: a trainee has few trials (the tuner's own default, 2 d + 2, suits longer series)
-LEARNED_ASSISTANCE = 1.0  # the learned fixture's assistance level: its peak stiffness is the paper's path stiffness
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,6 +73,9 @@ class PolicyStudyPlan:
     learned_sct: str
     gains: tuple[str, ...]  # the fixture parameters fading scales: the attractive and path fixtures' stiffness
     reference: dict[str, float]  # those parameters' values in the SCT set (gain 1)
+    learned_assistance: (
+        float  # the learned path fixture's mean stiffness along s over the SCT set's path stiffness (nan: no learned policy)
+    )
 
     def head(self) -> dict[str, Any]:
         """What identifies the study (its run key)."""
@@ -114,10 +119,7 @@ def plan_policy_study(
     sct_set = str(sct if sct is not None else load_scene(scene).info.sct)
     parameters = fixture_parameters(sct_set, BENCHMARK)
     BayesianTuner(parameters, BO_PARAMETERS, np.random.default_rng(0))  # the bounds checked against the SCT set's parameters
-    if "learned" in policies:
-        learned = fixture_parameters(learned_sct, BENCHMARK)
-        if PATH_STIFFNESS not in learned:
-            raise StudyError(f"the learned policy's SCT set {learned_sct} has no {PATH_STIFFNESS}")
+    learned_assistance = _learned_assistance(learned_sct, parameters[PATH_STIFFNESS].value) if "learned" in policies else math.nan
     benchmark = load_benchmark(BENCHMARK, sct_set)
     gains = tuple(
         f"{one.name}.{name}.stiffness"
@@ -137,7 +139,19 @@ def plan_policy_study(
         learned_sct=learned_sct,
         gains=gains,
         reference={key: parameters[key].value for key in gains},
+        learned_assistance=learned_assistance,
     )
+
+
+def _learned_assistance(learned_sct: str, reference_stiffness: float) -> float:
+    """The assistance level of the learned policy: its path fixture's stiffness averaged along s, over the paper's."""
+    (spec,) = [spec for spec in load_benchmark(BENCHMARK, learned_sct).sct("follow_path").fixtures.values() if spec.kind == "path"]
+    if spec.learned is None:
+        raise StudyError(f"the learned policy's SCT set {learned_sct} has no path fixture on a learned path (anchor learned_path)")
+    stiffness = np.asarray(spec.learned.stiffness)
+    breaks = np.asarray(SplineCurve(waypoints=spec.learned.points).breaks)
+    peak = float(spec.parameters.get("stiffness", stiffness.max()))
+    return float(np.trapezoid(stiffness / stiffness.max(), breaks)) * peak / reference_stiffness
 
 
 # --- one trial of a chain (a subject under a policy), from the chain's trials before -----------------------
@@ -172,7 +186,7 @@ def _next_trial(
         return _NextTrial(spec=replace(spec, assist=True), assistance=1.0, policy_state={"phase": "fixed"})
     if policy == "learned":
         return _NextTrial(
-            spec=replace(spec, assist=True, sct=plan.learned_sct), assistance=LEARNED_ASSISTANCE, policy_state={"phase": "learned"}
+            spec=replace(spec, assist=True, sct=plan.learned_sct), assistance=plan.learned_assistance, policy_state={"phase": "learned"}
         )
     if policy == "fading":
         step = FadingPolicy().next_gain([FadingTrial.of(float(summary["policy"]["gain"]), summary) for summary in assisted])
