@@ -95,7 +95,9 @@ def learned_curve(learned: LearnedPath, scene: Scene) -> tuple[SplineCurve, tupl
         )
     curve = SplineCurve(waypoints=learned.points)
     peak = max(learned.stiffness)
-    return curve, tuple((s, k / peak) for s, k in zip(curve.breaks, learned.stiffness, strict=True))
+    return curve, tuple(
+        (min(s, 1.0), k / peak) for s, k in zip(curve.breaks, learned.stiffness, strict=True)
+    )  # the last break may be 1 + 1 ulp
 
 
 def _scene_shown(name_or_path: str, folder: Path) -> str:

@@ -270,7 +270,7 @@ def test_a_worsening_trainee_gets_more_assistance() -> None:
 def test_the_gain_correction_separates_the_trainee_from_the_fixture() -> None:
     # Same unassisted error 5 mm at gain 1.0 and 0.5: measured 2.5 mm, then 3.75 mm (reliance 0.5).
     history = [FadingTrial(gain=1.0, deviation_mm=2.5), FadingTrial(gain=0.5, deviation_mm=3.75)]
-    step = FadingPolicy(FadingRule(start_gain=1.0)).next_gain(history)
+    step = FadingPolicy(FadingRule(start_gain=1.0, reliance=0.5)).next_gain(history)
     assert step.unassisted_error_mm == pytest.approx(5.0) and step.reference_mm == pytest.approx(5.0)
     assert step.reason == "steady" and step.gain == 0.5
     assert FadingPolicy(FadingRule(reliance=0.0)).next_gain(history).reason == "worsened"  # read uncorrected: 50 % worse

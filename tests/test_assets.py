@@ -196,7 +196,8 @@ def test_the_shipped_names_are_the_files_in_the_asset_folders() -> None:
     assert assets.names("robot") == stems("robots", ".urdf") == ["mirosurge"]
     assert assets.names("device") == ["sigma7"] and assets.names("teleop") == ["dlr"] and assets.names("trainees") == ["dlr"]
     assert assets.names("cohort") == assets.names("workload") == assets.names("study") == ["dlr"]
-    assert sct_set_names() == ["dlr", "peg_transfer"] and (sct_folder() / "benchmarks.toml").is_file()
+    assert sct_set_names() == ["dlr", "dlr_learned", "peg_transfer"] and (sct_folder() / "benchmarks.toml").is_file()
+    assert assets.names("path") == stems("paths", ".toml") == ["dlr_benchmark_2"]
 
 
 @pytest.mark.parametrize(
@@ -208,7 +209,7 @@ def test_the_shipped_names_are_the_files_in_the_asset_folders() -> None:
         (load_cohort, "cohort model", "dlr"),
         (workload_model, "workload model", "dlr"),
         (study_file, "study facts file", "dlr"),
-        (lambda name: load_benchmark(1, name), "SCT set", "dlr, peg_transfer"),
+        (lambda name: load_benchmark(1, name), "SCT set", "dlr, dlr_learned, peg_transfer"),
         (trainee_presets, "trainee preset file", "dlr"),
     ],
 )
