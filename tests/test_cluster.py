@@ -92,7 +92,9 @@ def test_a_sweep_on_a_cluster_survives_a_killed_worker_and_equals_a_local_run(tm
     assert command.process.wait(timeout=600) == 0, command.output()
     assert f"the Dask cluster at {address}, 2 worker threads" in command.output()
     assert "6 trials of 2 cells (6 timeout)" in command.output()
-    assert workers[0].poll() is not None and workers[1].poll() is None  # the trial it ran ran again on the other
+    assert (
+        workers[0].wait(timeout=30) is not None and workers[1].poll() is None
+    )  # killed (on a fast machine, perhaps after the sweep's end)
     local = tmp_path / "local-store"
     done = subprocess.run(
         [*_twinscope(), "sweep", str(spec), "--store", str(local), "--workers", "1"], capture_output=True, text=True, timeout=600

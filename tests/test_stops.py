@@ -131,7 +131,8 @@ def _stored_aborted(store: Path, signum: signal.Signals, count: int) -> list[int
             assert record.status == "complete", record
             assert record.summary is not None and record.summary["abort_reason"] == f"stopped by {signum.name}"
             t = opened.series(record.trial_id)["t"]
-            assert len(t) > 0 and t[-1] <= record.summary["duration_s"] + 1e-9
+            # a trial the stop reached in its first ticks (its set-up ran as the signal came) may hold no series row yet
+            assert (len(t) > 0 or record.summary["duration_s"] < 0.02) and (len(t) == 0 or t[-1] <= record.summary["duration_s"] + 1e-9)
     return [record.trial_id for record in records]
 
 
