@@ -24,12 +24,12 @@ import numpy as np
 
 from twinscope.app.analysis.dlr_logs import find_trial_folders, read_trial
 from twinscope.app.analysis.paper_metrics import human_trial_metrics
+from twinscope.app.analysis.report_data import BENCHMARK_SKILLS
 from twinscope.app.trials.study import ASSISTED_TRIALS, TRIALS_PER_BENCHMARK, CohortModel, load_cohort
 
 __all__ = ["GuidanceCell", "GuidanceEvidence", "guidance_evidence"]
 
 PROBE_TRIAL = 5  # unassisted in both groups
-SKILLS = {1: ("pick", "place"), 2: ("pick", "follow_path", "place")}  # the paper's skills per benchmark
 SPATIAL_GAIN = "drift_amplitude"  # the learning gain the model's path error follows
 
 
@@ -99,7 +99,7 @@ def guidance_evidence(root: Path, cohort: CohortModel | None = None) -> Guidance
         metrics = human_trial_metrics(trial)
         problems += [f"{folder.name}: {problem}" for problem in metrics.problems]
         for skill, figures in metrics.skills.items():
-            if skill in SKILLS[trial.benchmark] and figures.duration_s > 0.0 and math.isfinite(figures.force_sum):
+            if skill in BENCHMARK_SKILLS[trial.benchmark] and figures.duration_s > 0.0 and math.isfinite(figures.force_sum):
                 deviations.setdefault((trial.benchmark, skill, trial.group), {})[trial.participant] = figures.force_sum
     cells = []
     for benchmark, skill in sorted({(b, s) for b, s, _ in deviations}):

@@ -268,7 +268,6 @@ def run_policy_study(plan: PolicyStudyPlan, store_folder: Path, executor: Execut
                             "assistance_level": nxt.assistance,
                             "policy": nxt.policy_state,
                             "trainee_overrides": dict(nxt.spec.trainee_overrides),
-                            "cohort_synthetic": True,
                         },
                     )
                 )
