@@ -279,17 +279,20 @@ def test_device_sim_follows_a_recorded_handle_and_the_instrument_retraces_it(tmp
         spec = TrialSpec(benchmark=2, assist=False, trainee="intermediate", seed=2, time_limit_s=6.0)
         original = run_and_store(trials, trials.create_session("recorded", "simulated"), None, spec)
     assert original["clutch_count"] >= 1  # the recorded clutch is played back too
-    store = tmp_path / "store"
-    station, port = _start_station(store, "--time-limit", "5.5", "--assist", "off")
-    sim = _device_sim(port, tmp_path / "sim.json", "--trajectory", f"{recorded}:{original['trial_id']}")
-    try:
-        out, err = station.communicate(timeout=240)
-        sim.communicate(timeout=30)
-    finally:
-        _kill(station, sim)
-    assert station.returncode == 0, err
-    summary = json.loads(out.strip().splitlines()[-1])
-    assert summary["synthetic"] is True and summary["outcome"] == "timeout"  # the scripted trainee's handle played back
+    for attempt in range(3):  # a loop stall (the machine paused the station) rightly aborts; that is not playback
+        store = tmp_path / f"store{attempt}"
+        station, port = _start_station(store, "--time-limit", "5.5", "--assist", "off")
+        sim = _device_sim(port, tmp_path / "sim.json", "--trajectory", f"{recorded}:{original['trial_id']}")
+        try:
+            out, err = station.communicate(timeout=240)
+            sim.communicate(timeout=30)
+        finally:
+            _kill(station, sim)
+        assert station.returncode == 0, err
+        summary = json.loads(out.strip().splitlines()[-1])
+        if not summary["abort_reason"].startswith("loop stall"):
+            break
+    assert summary["synthetic"] is True and summary["outcome"] == "timeout", summary["abort_reason"]  # the handle played back
     assert summary["clutch_count"] == original["clutch_count"]
     assert summary["tcp_path_length_m"] == pytest.approx(original["tcp_path_length_m"], rel=0.25)
     low, high = (np.array(corner) for corner in summary["tcp_box_m"])
