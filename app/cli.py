@@ -408,6 +408,12 @@ def _report(args: argparse.Namespace) -> int:
             f"{written.trial_rows} trials, {len(written.problems)} trials left out)"
         )
         return 0
+    if written.holdings:
+        print(f"session {args.session}: no study trials, so no figures or statistics; it holds:")
+        for line in written.holdings:
+            print(f"  {line}")
+        print(f"report written to {written.html} (motion and failures per trial; {len(written.problems)} problems named)")
+        return 0
     print(
         f"report written to {written.html} ({len(written.figures)} figures, {written.trial_rows} trial x skill rows, "
         f"{len(written.problems)} problems named)"

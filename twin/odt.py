@@ -69,7 +69,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from twinscope.twin.errors import AssetError, InvalidCommandError, TwinscopeError, UnknownNameError
 from twinscope.twin.odt_kernel import bullet_quaternion, carried_pose, clevis_twist, command_pose, hold_slip, pose_from_bullet, tcp_offset
-from twinscope.twin.scene import Ring, Scene, homogeneous, rpy_to_matrix
+from twinscope.twin.scene import Pin, Ring, Scene, homogeneous, rpy_to_matrix
 from twinscope.twin.scene_checks import CONTACT_TOLERANCE
 from twinscope.twin.spatial import clamp, transform_point
 
@@ -171,6 +171,22 @@ class OdtSettings:
 
 
 # ---------------------------------------------------------------------------------- PyBullet boundary
+def pin_through(T_world_ring: np.ndarray, ring: Ring, pins: Sequence[Pin]) -> str | None:
+    """The pin that passes through the ring's hole within the pin's height (ring pose T_world_ring), or None."""
+    nx, ny, nz = T_world_ring[:3, 2].tolist()  # the ring's axis (its z), world
+    cx, cy, cz = T_world_ring[:3, 3].tolist()
+    if abs(nz) < 0.5:
+        return None  # a ring standing on edge is on no pin
+    for pin in pins:
+        bx, by, bz = pin.base
+        height = (nx * (cx - bx) + ny * (cy - by) + nz * (cz - bz)) / nz  # where the pin's axis crosses the ring's plane
+        dx, dy, dz = bx - cx, by - cy, bz + height - cz  # from the centre to that crossing
+        clearance = ring.major_radius - ring.tube_radius - pin.radius / abs(nz)
+        if 0.0 <= height <= pin.height and math.sqrt(dx * dx + dy * dy + dz * dz) < clearance:
+            return pin.name
+    return None
+
+
 def _connect() -> BulletClient:
     """A DIRECT-mode client of its own. PyBullet's C core prints "argv[0]=" to the process's stdout on
     every connection, which would corrupt machine-readable output (``--json``), so file descriptor 1
@@ -1202,20 +1218,7 @@ class ObjectTwin:
 
     def _pin_through(self, state: _RingState) -> str | None:
         """The pin that passes through the ring's hole within its height, or None."""
-        T_world_ring = _from_bullet(*self._base_pose(state.body))
-        nx, ny, nz = T_world_ring[:3, 2].tolist()  # the ring's axis (its z), world
-        cx, cy, cz = T_world_ring[:3, 3].tolist()
-        if abs(nz) < 0.5:
-            return None  # a ring standing on edge is on no pin
-        ring = state.ring
-        for pin in self.scene.pins:
-            bx, by, bz = pin.base
-            height = (nx * (cx - bx) + ny * (cy - by) + nz * (cz - bz)) / nz  # where the pin's axis crosses the ring's plane
-            dx, dy, dz = bx - cx, by - cy, bz + height - cz  # from the centre to that crossing
-            clearance = ring.major_radius - ring.tube_radius - pin.radius / abs(nz)
-            if 0.0 <= height <= pin.height and math.sqrt(dx * dx + dy * dy + dz * dz) < clearance:
-                return pin.name
-        return None
+        return pin_through(_from_bullet(*self._base_pose(state.body)), state.ring, self.scene.pins)
 
     def semantic(self, state: str, obj: str) -> bool | str | None:
         """A semantic state by name, derived from the physics; see SEMANTIC_STATES for the object kind.

@@ -12,7 +12,14 @@ the policy report (:mod:`twinscope.app.analysis.policy_report`). A study's repor
 - ``ttests.csv``: the first-vs-last related t-tests, one row per cell of the paper's table;
 - ``group_stats.csv``: group mean and sd per benchmark, trial, skill and quantity;
 - ``steps.csv``: simulated trials, one row per ring moved (step of the task) and skill, with the
-  step's failures (:class:`~twinscope.app.analysis.report_data.StepRow` fields).
+  step's failures (:class:`~twinscope.app.analysis.report_data.StepRow` fields);
+- ``motion.csv``: paper 003's motion metrics, one row per trial and segment (the whole trial, each skill;
+  :class:`~twinscope.app.analysis.report_data.MotionRow` fields);
+- ``failures.csv``: paper 004's failure taxonomy, one row per trial
+  (:class:`~twinscope.app.analysis.report_data.FailureRow` fields).
+
+A store session without study trials (``twinscope trial`` runs, a served station's) gets a page that
+says what the session holds and its motion and failure tables, no figures and no statistics.
 
 Empty numbers (NaN) are written as empty CSV fields. Problems with the input (missing, truncated or
 empty log files, incomplete or failed trials) are listed in the report; everything whole is still reported.
@@ -27,10 +34,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from twinscope.app.analysis.failures import FAILURE_KINDS
 from twinscope.app.analysis.policy_report import PolicyReportFiles, build_policy_report
 from twinscope.app.analysis.report_data import (
     GROUPS,
+    FailureRow,
     GroupStatistic,
+    MotionRow,
     ReportData,
     SkillRow,
     StepRow,
@@ -51,6 +61,8 @@ TRIAL_COLUMNS = tuple(f.name for f in dataclasses.fields(SkillRow))
 TTEST_COLUMNS = ("benchmark", "group", "skill", "quantity", "t", "p", "n", "p_paper", "note")
 STAT_COLUMNS = tuple(f.name for f in dataclasses.fields(GroupStatistic))
 STEP_COLUMNS = tuple(f.name for f in dataclasses.fields(StepRow))
+MOTION_COLUMNS = tuple(f.name for f in dataclasses.fields(MotionRow))
+FAILURE_COLUMNS = tuple(f.name for f in dataclasses.fields(FailureRow))
 FAILURES = ("grasp_failure", "drop_en_route", "dropoff_failure", "pad_collisions")  # paper 004's taxonomy, plus pad touches
 
 
@@ -61,9 +73,12 @@ class ReportFiles:
     ttests_csv: Path
     group_stats_csv: Path
     steps_csv: Path
+    motion_csv: Path
+    failures_csv: Path
     figures: tuple[FigureFile, ...]
     trial_rows: int
     problems: tuple[str, ...]
+    holdings: tuple[str, ...] = ()  # a session without study trials: what it holds
 
 
 def _write_records(path: Path, columns: Sequence[str], records: Iterable[Any]) -> None:
@@ -96,18 +111,24 @@ def build_report(source: Path, out: Path, *, session_id: int | None = None) -> R
     _write_records(stats_csv, STAT_COLUMNS, statistics)
     steps_csv = out / "steps.csv"
     _write_records(steps_csv, STEP_COLUMNS, data.steps)
-    figures = tuple(save_figure(stem, caption, figure, out) for stem, caption, figure in make_figures(data))
+    motion_csv, failures_csv = out / "motion.csv", out / "failures.csv"
+    _write_records(motion_csv, MOTION_COLUMNS, data.motion)
+    _write_records(failures_csv, FAILURE_COLUMNS, data.failures)
+    figures = tuple(save_figure(stem, caption, figure, out) for stem, caption, figure in make_figures(data)) if data.study else ()
     page = out / "report.html"
-    page.write_text(_html(data, tests, statistics, figures))
+    page.write_text(_html(data, tests, statistics, figures) if data.study else _holdings_html(data))
     return ReportFiles(
         html=page,
         trials_csv=trials_csv,
         ttests_csv=ttests_csv,
         group_stats_csv=stats_csv,
         steps_csv=steps_csv,
+        motion_csv=motion_csv,
+        failures_csv=failures_csv,
         figures=figures,
         trial_rows=len(data.rows),
         problems=data.problems,
+        holdings=data.holdings,
     )
 
 
@@ -258,9 +279,146 @@ def _per_ring(data: ReportData) -> str:
     )
 
 
+def _mean(values: Iterable[float | int | None]) -> str:
+    finite = [float(v) for v in values if v is not None and math.isfinite(v)]
+    return number(sum(finite) / len(finite)) if finite else ""
+
+
+def _motion(data: ReportData) -> str:
+    """Paper 003's metrics: group means per benchmark, assistance and segment; every trial's in a table below."""
+    if not data.motion:
+        return "<p>No trial with a series (or logged TCP and states) to measure.</p>"
+    absent = "not in the logs" if data.kind == "human_log" else "not recorded"
+    keys = sorted(
+        {(r.benchmark, r.group, r.assist, r.segment) for r in data.motion}, key=lambda k: (k[0], k[1], k[2], _SEGMENTS.index(k[3]))
+    )
+    rows = []
+    for benchmark, group, assist, segment in keys:
+        chosen = [r for r in data.motion if (r.benchmark, r.group, r.assist, r.segment) == (benchmark, group, assist, segment)]
+        handle = [r.handle_path_m for r in chosen]
+        clutches = [r.clutch_count for r in chosen]
+        rows.append(
+            (
+                str(benchmark),
+                escape(group or "-"),
+                "on" if assist else "off",
+                escape(segment),
+                str(len(chosen)),
+                _mean(r.duration_s for r in chosen),
+                _mean(handle) if any(h is not None for h in handle) else absent,
+                _mean(r.handle_speed_mps for r in chosen) if any(h is not None for h in handle) else absent,
+                _mean(r.tcp_path_m for r in chosen),
+                _mean(r.tcp_speed_mps for r in chosen),
+                _mean(clutches) if any(c is not None for c in clutches) else absent,
+            )
+        )
+    header = (
+        "benchmark",
+        "group",
+        "assistance",
+        "segment",
+        "trials",
+        "mean time [s]",
+        "mean handle path [m]",
+        "mean handle speed [m/s]",
+        "mean TCP path [m]",
+        "mean TCP speed [m/s]",
+        "mean clutch count",
+    )
+    per_trial = [
+        (
+            escape(r.trial),
+            escape(r.subject),
+            str(r.benchmark),
+            str(r.trial_index or "-"),
+            escape(r.segment),
+            number(r.duration_s),
+            number(r.handle_path_m) if r.handle_path_m is not None else absent,
+            number(r.handle_speed_mps) if r.handle_speed_mps is not None else absent,
+            number(r.tcp_path_m),
+            number(r.tcp_speed_mps),
+            str(r.clutch_count) if r.clutch_count is not None else absent,
+        )
+        for r in data.motion
+    ]
+    return (
+        "<p>Paper 003's metrics (Section III-D): handle (master) path length M, time T, mean speed (paper 003's A is the "
+        "instrument's, the TCP's), clutch count C; per skill (the samples in its SCT states) and the whole trial. "
+        "Means over the trials of a group (also in motion.csv).</p>"
+        + table(header, rows, (False,) * 4 + (True,) * 7)
+        + "<details><summary>Every trial (also in motion.csv)</summary>"
+        + table(("trial", "subject / operator", "benchmark", "trial index", "segment") + header[5:], per_trial, (False,) * 5 + (True,) * 6)
+        + "</details>"
+    )
+
+
+_SEGMENTS = ("trial", "pick", "follow_path", "place")
+
+
+def _failures(data: ReportData) -> str:
+    """Paper 004's taxonomy: counts per trial and rates per attempt per group."""
+    if not data.failures:
+        return "<p>No trial with a series (or logged jaws, TCP and states) to classify.</p>"
+    keys = sorted({(r.benchmark, r.group, r.assist) for r in data.failures})
+    rows = []
+    for benchmark, group, assist in keys:
+        chosen = [r for r in data.failures if (r.benchmark, r.group, r.assist) == (benchmark, group, assist)]
+        attempts = sum(r.attempts for r in chosen)
+        cells = [str(benchmark), escape(group or "-"), "on" if assist else "off", str(len(chosen)), str(attempts)]
+        for kind in FAILURE_KINDS:
+            count = sum(getattr(r, kind) for r in chosen)
+            cells.append(f"{count} ({number(count / attempts, 2)})" if attempts else str(count))
+        rows.append(cells)
+    per_trial = [
+        [escape(r.trial), escape(r.subject), str(r.benchmark), str(r.trial_index or "-"), escape(r.outcome), str(r.attempts)]
+        + [str(getattr(r, kind)) for kind in FAILURE_KINDS]
+        + [escape(r.failure_times_s)]
+        for r in data.failures
+    ]
+    kinds = [kind.replace("_", " ") for kind in FAILURE_KINDS]
+    return (
+        "<p>Paper 004's failure modes (Section III-B) for a ring and its goal pin: grasp failure (the jaws closed on no "
+        "ring), pickup failure (held, lost before it was lifted clear), drop en route (lost after lifting, before the goal "
+        "region), dropoff failure (released at the goal, not on the goal pin). Per group: count (failures per grasp "
+        "attempt). How each is detected: <code>twinscope.app.analysis.failures</code>.</p>"
+        + table(["benchmark", "group", "assistance", "trials", "attempts", *kinds], rows, [False] * 3 + [True] * 6)
+        + table(
+            ["trial", "subject / operator", "benchmark", "trial index", "outcome", "attempts", *kinds, "when [s]"],
+            per_trial,
+            [False] * 3 + [True] + [False] + [True] * 5 + [False],
+        )
+    )
+
+
+def _holdings_html(data: ReportData) -> str:
+    """The page of a session without study trials: what it holds, its motion and failures."""
+    title = "twinscope report: a session without study trials"
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{escape(title)}</title><style>{STYLE}</style></head>
+<body>
+<h1>{escape(title)}</h1>
+<p>Source: <code>{escape(data.source)}</code> ({escape(data.title)}). The paper's figures and statistics need study
+trials (subjects in a group, trial indices 1..5): this session has none, so none are drawn.</p>
+<h2>What the session holds</h2>
+<ul>{"".join(f"<li>{escape(line)}</li>" for line in data.holdings)}</ul>
+<h2>Problems with the input</h2>
+{_problems(data)}
+<h2>Motion per skill</h2>
+{_motion(data)}
+<h2>Failures</h2>
+{_failures(data)}
+<h2>Files</h2>
+<p><a href="motion.csv">motion.csv</a>, <a href="failures.csv">failures.csv</a>.</p>
+</body></html>
+"""
+
+
 def _html(data: ReportData, tests: Sequence[TTest], statistics: Sequence[GroupStatistic], figures: Sequence[FigureFile]) -> str:
     title = "twinscope report" + (" (SYNTHETIC)" if data.synthetic else " (human logs)" if data.kind == "human_log" else "")
-    files = ", ".join(f'<a href="{name}">{name}</a>' for name in ("trials.csv", "steps.csv", "ttests.csv", "group_stats.csv"))
+    files = ", ".join(
+        f'<a href="{name}">{name}</a>'
+        for name in ("trials.csv", "steps.csv", "ttests.csv", "group_stats.csv", "motion.csv", "failures.csv")
+    )
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{escape(title)}</title><style>{STYLE}</style></head>
 <body>
@@ -279,6 +437,10 @@ def _html(data: ReportData, tests: Sequence[TTest], statistics: Sequence[GroupSt
 {_statistics(statistics)}
 <h2>Per ring moved</h2>
 {_per_ring(data)}
+<h2>Motion per skill</h2>
+{_motion(data)}
+<h2>Failures</h2>
+{_failures(data)}
 <h2>Files</h2>
 <p>{files}; every figure as PNG and SVG.</p>
 </body></html>

@@ -31,15 +31,20 @@ from typing import Any, Literal
 import numpy as np
 from scipy import stats
 
-from twinscope.app.analysis.dlr_logs import LogFormatError, find_trial_folders, read_trial, study_facts, study_file
+from twinscope.app.analysis.dlr_logs import LogFormatError, LoggedTrial, find_trial_folders, read_trial, study_facts, study_file
+from twinscope.app.analysis.failures import FailureCounts, logged_failures, stored_failures
+from twinscope.app.analysis.motion import MotionMetrics, logged_motion, stored_motion
 from twinscope.app.analysis.paper_metrics import human_trial_metrics
 from twinscope.app.trials.store import DATABASE_NAME, TrialRecord, TrialStore
 from twinscope.twin.errors import TwinscopeError
+from twinscope.twin.scene import load_scene
 
 __all__ = [
     "BENCHMARK_SKILLS",
     "GROUPS",
+    "FailureRow",
     "GroupStatistic",
+    "MotionRow",
     "PublishedTTest",
     "ReportData",
     "ReportError",
@@ -66,6 +71,7 @@ BENCHMARK_SKILLS = {1: ("pick", "place"), 2: ("pick", "follow_path", "place")}
 QUANTITIES: tuple[Quantity, ...] = ("translational", "rotational")
 FIRST_TRIAL, LAST_TRIAL = 1, 5
 WORKLOAD_FILE = "workload.csv"
+LOG_SCENE = "dlr"  # the scene in the logs' robot frame: its goal pin is the logs' goal region
 
 
 class ReportError(TwinscopeError):
@@ -117,6 +123,44 @@ class StepRow:
 
 
 @dataclass(frozen=True, kw_only=True)
+class MotionRow:
+    """One trial's motion (paper 003) over one segment: the whole trial or a skill; None: not recorded."""
+
+    trial: str  # trial id (store) or log folder
+    subject: str  # the subject, or the trial's operator outside a study
+    group: str  # test | control; "" outside a study
+    benchmark: int
+    trial_index: int | None
+    assist: bool
+    segment: str  # trial | pick | follow_path | place
+    duration_s: float
+    handle_path_m: float | None
+    handle_speed_mps: float | None
+    tcp_path_m: float
+    tcp_speed_mps: float
+    clutch_count: int | None
+
+
+@dataclass(frozen=True, kw_only=True)
+class FailureRow:
+    """One trial's grasp attempts and failures after paper 004 (:mod:`twinscope.app.analysis.failures`)."""
+
+    trial: str
+    subject: str
+    group: str
+    benchmark: int
+    trial_index: int | None
+    assist: bool
+    outcome: str
+    attempts: int
+    grasp_failure: int
+    pickup_failure: int
+    drop_en_route: int
+    dropoff_failure: int
+    failure_times_s: str  # "kind@t" of each, t from the trial's first sample
+
+
+@dataclass(frozen=True, kw_only=True)
 class WorkloadRating:
     subject: str
     group: Group
@@ -140,6 +184,10 @@ class ReportData:
     cohort_model: dict[str, Any] | None = None  # the learning model of a simulated study
     synthetic: bool = False  # every trial is a scripted trainee's, every workload rating a model's
     steps: tuple[StepRow, ...] = ()  # simulated trials: per ring moved and skill
+    motion: tuple[MotionRow, ...] = ()  # per trial and segment
+    failures: tuple[FailureRow, ...] = ()  # per trial
+    study: bool = True  # False: a session without study trials; `holdings` says what it holds
+    holdings: tuple[str, ...] = ()
 
 
 # --- reading -------------------------------------------------------------------------------------
@@ -330,6 +378,10 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
     if outside:
         notes.append(f"{outside} trials of this session without subject or trial index are not part of the study and left out")
     cohort = next((s.parameters.get("cohort_model") for s in subjects if "cohort_model" in s.parameters), None)
+    study = bool(by_cell) or any(s.group is not None for s in subjects)
+    tabled = sorted(by_cell.values(), key=lambda r: r.trial_id) if study else [r for r in records if r.status == "complete"]
+    with TrialStore.open(folder) as store:
+        motion, failures = _store_tables(store, tabled)
     return ReportData(
         kind="simulated",
         source=folder,
@@ -347,7 +399,92 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
         cohort_model=cohort,
         synthetic=synthetic,
         steps=step_rows,
+        motion=motion,
+        failures=failures,
+        study=study,
+        holdings=() if study else _holdings(records),
     )
+
+
+def _holdings(records: Sequence[TrialRecord]) -> tuple[str, ...]:
+    """What a session without study trials holds, in words: its trials, operators, benchmarks, outcomes."""
+
+    def counted(values: Iterable[object]) -> str:
+        tally: dict[str, int] = {}
+        for value in values:
+            tally[str(value)] = tally.get(str(value), 0) + 1
+        return ", ".join(f"{name} ({count})" for name, count in sorted(tally.items())) or "none"
+
+    return (
+        f"{len(records)} trials, none of a study (no subject in a group with a trial index)",
+        "operators / trainees: " + counted(r.subject_name or r.trainee for r in records),
+        "benchmarks: " + counted(r.benchmark for r in records),
+        "status: " + counted(r.status for r in records),
+        "outcomes: " + counted(r.outcome or "none" for r in records if r.status == "complete"),
+    )
+
+
+def _motion_rows(where: dict[str, Any], metrics: dict[str, MotionMetrics]) -> list[MotionRow]:
+    return [
+        MotionRow(
+            **where,
+            segment=segment,
+            duration_s=m.duration_s,
+            handle_path_m=m.handle_path_m,
+            handle_speed_mps=m.handle_speed_mps,
+            tcp_path_m=m.tcp_path_m,
+            tcp_speed_mps=m.tcp_speed_mps,
+            clutch_count=m.clutch_count,
+        )
+        for segment, m in metrics.items()
+    ]
+
+
+def _failure_row(where: dict[str, Any], outcome: str, counts: FailureCounts) -> FailureRow:
+    return FailureRow(
+        **where,
+        outcome=outcome,
+        attempts=counts.attempts,
+        grasp_failure=counts.grasp_failure,
+        pickup_failure=counts.pickup_failure,
+        drop_en_route=counts.drop_en_route,
+        dropoff_failure=counts.dropoff_failure,
+        failure_times_s=" ".join(f"{kind}@{t:.2f}" for kind, t in counts.times_s),
+    )
+
+
+def _store_tables(store: TrialStore, records: Sequence[TrialRecord]) -> tuple[tuple[MotionRow, ...], tuple[FailureRow, ...]]:
+    """Motion per trial and segment, failures per trial, of complete stored trials."""
+    motion: list[MotionRow] = []
+    failures: list[FailureRow] = []
+    for record in records:
+        where = {
+            "trial": str(record.trial_id),
+            "subject": record.subject_name or record.trainee,
+            "group": record.group or "",
+            "benchmark": record.benchmark,
+            "trial_index": record.trial_index,
+            "assist": record.assist,
+        }
+        motion += _motion_rows(where, stored_motion(store, record.trial_id))
+        failures.append(_failure_row(where, record.outcome or "", stored_failures(store, record.trial_id)))
+    return tuple(motion), tuple(failures)
+
+
+def _log_tables(trial: LoggedTrial, where: str) -> tuple[list[MotionRow], list[FailureRow]]:
+    """Motion and failures of a human log with states, TCP and jaws; none without them."""
+    if not trial.has("sct_data", "gripper_pos", "gripper_angle"):
+        return [], []
+    row = {
+        "trial": where,
+        "subject": trial.participant,
+        "group": trial.group or "",
+        "benchmark": trial.benchmark,
+        "trial_index": trial.trial_index,
+        "assist": trial.assist,
+    }
+    scene = load_scene(LOG_SCENE)
+    return _motion_rows(row, logged_motion(trial)), [_failure_row(row, "logged", logged_failures(trial, scene))]
 
 
 def _step_rows(key: tuple[str, int, int], record: TrialRecord) -> list[StepRow]:
@@ -405,6 +542,8 @@ def _from_logs(root: Path, folders: Sequence[Path]) -> ReportData:
     problems: list[str] = []
     workload = _read_workload_csv(root / WORKLOAD_FILE, problems)
     raw: list[dict[str, Any]] = []
+    motion: list[MotionRow] = []
+    failures: list[FailureRow] = []
     seen: dict[str, str] = {}
     for folder in folders:
         where = folder.relative_to(root).as_posix() if folder != root else folder.name
@@ -428,6 +567,9 @@ def _from_logs(root: Path, folders: Sequence[Path]) -> ReportData:
         problems.extend(f"{where}: {problem}" for problem in metrics.problems)
         if not metrics.skills:
             continue
+        trial_motion, trial_failures = _log_tables(trial, where)
+        motion += trial_motion
+        failures += trial_failures
         seen[trial.participant] = trial.group
         for skill in BENCHMARK_SKILLS[trial.benchmark]:
             values = metrics.skills[skill]
@@ -464,6 +606,8 @@ def _from_logs(root: Path, folders: Sequence[Path]) -> ReportData:
     notes = [
         f"Figure 8 shows the {WORKLOAD_FILE} ratings of every participant of the study's groups ({', '.join(rated) or 'none'}), "
         "also those whose logs are not in this folder" + (f"; {', '.join(unrated)} belong to no group and are left out" if unrated else ""),
+        "motion and failures: the handle pose and the clutch are not in the logs (their columns are empty); no ring pose is "
+        "logged, so failures are read from the jaws, the TCP and the logged states (docs/calibration.md, Failure taxonomy)",
     ]
     return ReportData(
         kind="human_log",
@@ -476,6 +620,8 @@ def _from_logs(root: Path, folders: Sequence[Path]) -> ReportData:
         problems=tuple(problems),
         notes=tuple(notes),
         subjects=tuple({"name": name, "group": group} for name, group in sorted(seen.items(), key=lambda item: _vp_number(item[0]))),
+        motion=tuple(motion),
+        failures=tuple(failures),
     )
 
 
