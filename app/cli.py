@@ -154,6 +154,15 @@ def _stopped_trial(summary: dict[str, Any]) -> int | None:
     return stop.exit_code
 
 
+def _say_if_compiling(command: str) -> None:
+    """One line on stderr when the simulation's kernels are not in numba's cache (the first run waits for them)."""
+    from twinscope.app.station.firstrun import compile_notice, kernels_cached
+
+    notice = compile_notice(command, kernels_cached())
+    if notice is not None:
+        print(notice, file=sys.stderr, flush=True)
+
+
 def _trial(args: argparse.Namespace) -> int:
     from twinscope.app.trials.store import TrialStore
     from twinscope.app.trials.trial import run_and_store
@@ -161,6 +170,7 @@ def _trial(args: argparse.Namespace) -> int:
     if args.device != "scripted":
         return _live_trial(args)
     spec = _trial_spec(args, "scripted")
+    _say_if_compiling("trial")
     with TrialStore.open(Path(args.store)) as store:
         summary = run_and_store(store, store.create_session("twinscope trial", "simulated"), None, spec, stop=stops.reason)
     stopped = _stopped_trial(summary)
@@ -212,6 +222,7 @@ def _live_trial(args: argparse.Namespace) -> int:
         try:
             scheduling = raise_priority(not args.normal_priority)
             print(f"twinscope trial: {choice.describe(device)} ({scheduling}); preparing the twins", flush=True)
+            _say_if_compiling("trial")
             warm_up()  # no tick of the trial stalls on a kernel compiled or loaded in its first ticks
             print("twinscope trial: ready; the trial starts when the device is there", flush=True)
             session = store.create_session(f"twinscope trial --device {args.device}", "simulated")

@@ -60,6 +60,7 @@ from twinscope.app.analysis.report import build_report
 from twinscope.app.devices.choice import DeviceChoice
 from twinscope.app.operator.trainee import trainee_presets
 from twinscope.app.station.access import cookie_name, request_token, station_token, token_matches
+from twinscope.app.station.firstrun import GUIDANCE, PREPARING, compile_notice, kernels_cached
 from twinscope.app.station.runner import (
     GizmoMapping,
     Snapshot,
@@ -67,6 +68,7 @@ from twinscope.app.station.runner import (
     StationError,
     StationSettings,
 )
+from twinscope.app.station.views import DEFAULT_VIEWPORT, VIEWS, CameraPose, View, Viewport, camera_pose, endoscope_port
 from twinscope.app.trials.store import TrialEvent, TrialRecord, TrialStore
 from twinscope.fixtures import FixtureParams
 from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
@@ -92,7 +94,6 @@ FORCE_SCALE = 0.04  # [m per N] of the force arrows
 MAX_ARROW = 0.1  # [m]: longer arrows are drawn this long
 RENDERED_ABOVE = np.array((0.0, 0.0, 0.015))  # the rendered-force arrow starts this far above the TCP (beside the computed one) [m]
 MIN_ARROW_N = 0.05  # shorter arrows are hidden [N]
-CAMERA_OFFSET = (-0.17, 0.09, 0.15)  # from the pad's centre: the operator's side, a little to the left, above [m]
 MOVED = 1e-5  # [m] and [rad]: smaller changes of a pose are not sent
 ME = "me (gizmo)"
 BLUE, YELLOW, RED, GREEN = (40, 110, 230), (240, 200, 30), (220, 40, 40), (30, 170, 60)
@@ -111,6 +112,14 @@ class ServeError(TwinscopeError):
 
 def _wxyz(R: np.ndarray) -> tuple[float, float, float, float]:
     return quat_wxyz_from_matrix(R)
+
+
+def _frame_along(z: np.ndarray) -> np.ndarray:
+    """A rotation whose z axis is the unit vector along `z` (world)."""
+    z = z / np.linalg.norm(z)
+    x = np.cross((0.0, 1.0, 0.0) if abs(z[0]) > 0.9 else (1.0, 0.0, 0.0), z)
+    x /= np.linalg.norm(x)
+    return np.stack((x, np.cross(z, x), z), axis=1)
 
 
 def _mesh(geometry: Any) -> trimesh.Trimesh | None:
@@ -263,15 +272,27 @@ class _SceneView:
             self.ring_last[ring.name] = np.zeros(12)
         trocar = scene.trocar
         sc.add_icosphere(f"{root}/trocar", radius=0.004, color=(255, 160, 0), position=trocar.position)
-        axis = np.array(trocar.axis) / np.linalg.norm(trocar.axis)
-        p = np.array(trocar.position)
-        sc.add_line_segments(
-            f"{root}/trocar_axis",
-            np.array([[p - 0.03 * axis, p + 0.03 * axis]], dtype=np.float32),
-            colors=(255, 160, 0),
-            thickness=0.0008,
+        port_ring = trimesh.creation.torus(major_radius=0.008, minor_radius=0.0012, major_sections=32, minor_sections=8)
+        R_world_port = _frame_along(np.array(trocar.axis))  # the ring lies in the body wall, across the shaft
+        sc.add_mesh_simple(
+            f"{root}/trocar_port",
+            port_ring.vertices.astype(np.float32),
+            port_ring.faces.astype(np.uint32),
+            color=(255, 160, 0),
+            position=trocar.position,
+            wxyz=_wxyz(R_world_port),
         )
         sc.add_label(f"{root}/trocar/label", "trocar", position=(0.0, 0.0, 0.01))
+        scope_port = endoscope_port(scene)
+        scope_tip = np.array(camera_pose("endoscope", scene).position)
+        sc.add_icosphere(f"{root}/endoscope_port", radius=0.004, color=(90, 90, 90), position=scope_port.position)
+        sc.add_line_segments(
+            f"{root}/endoscope_shaft",
+            np.array([[scope_port.position, scope_tip]], dtype=np.float32),
+            colors=(90, 90, 90),
+            thickness=0.004,
+        )
+        sc.add_label(f"{root}/endoscope_port/label", "endoscope", position=(0.0, 0.0, 0.01))
         limit = workspace_limit(scene)
         margin = 0.04
         plane = trimesh.creation.box(extents=(scene.pad.size[0] + margin, scene.pad.size[1] + margin, 4e-4))
@@ -561,10 +582,12 @@ class StationUi:
         self.view = _SceneView(server.scene, scene)
         server.scene.set_up_direction("+z")
         server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
-        pad = np.array(self.view.scene.pad.center)
-        server.initial_camera.position = tuple(pad + CAMERA_OFFSET)
-        server.initial_camera.look_at = tuple(pad + (0.0, 0.0, 0.015))
-        server.initial_camera.up = (0.0, 0.0, 1.0)
+        first_view = camera_pose("endoscope", self.view.scene, DEFAULT_VIEWPORT)  # until a browser says its size
+        server.initial_camera.position = first_view.position
+        server.initial_camera.look_at = first_view.look_at
+        server.initial_camera.up = first_view.up
+        server.initial_camera.fov = first_view.fov
+        self._views: dict[int, View] = {}  # each tab's view, by client id
         self._build_overlays()
         self._build_gui()
         station.listen(self._on_event)
@@ -747,6 +770,7 @@ class StationUi:
     def _build_gui(self) -> None:
         gui = self.server.gui
         self.status = gui.add_markdown("**twinscope training station**")
+        self.guidance = gui.add_markdown(GUIDANCE)
         self.estop_button = gui.add_button(
             "E-STOP",
             color="red",
@@ -1052,8 +1076,34 @@ class StationUi:
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         self._tell(client, "twinscope", f"session {self.station.session_id}: you see the station live", color="blue")
+        self._views[client.client_id] = "endoscope"
+        choice = client.gui.add_button_group(
+            "View", VIEWS, hint="endoscope: through the endoscope's port (chosen again, back to it); free: orbit as you like", order=-1.0
+        )
+        choice.on_click(lambda event: self._show_view(client, event.target.value))
+        sized: list[bool] = []
+
+        def first_size(camera: viser.CameraHandle) -> None:  # the first camera message carries the canvas's size
+            if not sized:
+                sized.append(True)
+                self._show_view(client, self._views.get(client.client_id, "endoscope"))
+
+        client.camera.on_update(first_size)
+
+    def _show_view(self, client: viser.ClientHandle, view: View) -> None:
+        """Put `client`'s camera at `view`, framed for its canvas."""
+        self._views[client.client_id] = view
+        camera = client.camera
+        viewport = Viewport(width=camera.image_width, height=camera.image_height) if camera.image_width > 400 else DEFAULT_VIEWPORT
+        pose: CameraPose = camera_pose(view, self.view.scene, viewport)
+        with client.atomic():
+            camera.up_direction = pose.up
+            camera.fov = pose.fov
+            camera.position = pose.position
+            camera.look_at = pose.look_at
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        self._views.pop(client.client_id, None)
         snapshot = self._snapshot
         if self.station.running_client == client.client_id and snapshot is not None and snapshot.settings.operator == "person":
             with contextlib.suppress(StationError):
@@ -1570,7 +1620,6 @@ def serve(
         device = replace(device, token=token)  # the network device's datagrams carry the page's token too
     stops.install()
     station = Station(store, realtime=realtime, settings=first, device=device)
-    station.open()
     server = None
     ui = None
     running = None  # the trial running when the station stopped
@@ -1579,8 +1628,16 @@ def serve(
         bound = server.get_port()
         if port != 0 and bound != port:
             raise ServeError(f"port {port} on {host} is in use; another twinscope serve? choose one with --port")
-        ui = StationUi(server, station, store, first.scene, first.sct)
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+        cached = kernels_cached()
+        preparing = server.gui.add_markdown(PREPARING if not cached else "**Preparing the simulation** (a few seconds)")
+        notice = compile_notice("serve", cached)
+        if notice is not None:
+            query = f"?token={token}" if token is not None else ""
+            print(f"{notice}; http://{shown}:{bound}/{query} says so until the station is ready", file=sys.stderr, flush=True)
+        station.open()  # the simulation process warms up (compiles, on a fresh install) while the page shows `preparing`
+        preparing.remove()
+        ui = StationUi(server, station, store, first.scene, first.sct)
         held = f"a person's trials driven by {station.device}, " if station.device else ""
         query = f"?token={token}" if token is not None else ""
         print(
