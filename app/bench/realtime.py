@@ -3,7 +3,8 @@
 The station runs as `twinscope serve` runs it (the simulation process, the viser server, the UI
 thread) on a free local port. Scripted trials (benchmark two, assistance on, the intermediate
 preset, seeds 0, 1, ...) run back to back: first for `baseline_seconds` of ticking with no browser,
-then for `seconds` with a real headless Chromium showing the page (WebGL on the CPU). Only ticks
+then for `seconds` with a real headless Chromium showing the page (WebGL on the CPU) in its first view,
+the endoscope's (``client_views``). Only ticks
 inside trials count (not the store writes between them).
 
 Figures: ``period_us_p50``, ``period_us_p99`` and ``overruns`` (ticks that started more than 0.1 ms
@@ -127,6 +128,7 @@ def run(seconds: float = 60.0, baseline_seconds: float = 30.0) -> dict[str, Any]
             with chromium_page(f"http://127.0.0.1:{server.get_port()}/") as page:
                 wait_for_station(page)
                 clients = len(server.get_clients())
+                views = sorted(set(ui.client_views().values()))  # the page opens on the endoscope view
                 periods, ticks, counts = run_trials(station, seconds, quiet["seed"])
                 page.screenshot()  # the page still draws at the end
         finally:
@@ -152,6 +154,7 @@ def run(seconds: float = 60.0, baseline_seconds: float = 30.0) -> dict[str, Any]
         "overruns_without_client": quiet["overruns"],
         "trials": counts["trials"] + quiet["trials"],
         "clients": clients,
+        "client_views": views,
         "scheduling": station.scheduling,
         "load_average_1min": load,
         "cores": os.cpu_count() or 0,

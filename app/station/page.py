@@ -1090,6 +1090,10 @@ class StationUi:
 
         client.camera.on_update(first_size)
 
+    def client_views(self) -> dict[int, View]:
+        """The view each connected tab shows, by client id."""
+        return dict(self._views)
+
     def _show_view(self, client: viser.ClientHandle, view: View) -> None:
         """Put `client`'s camera at `view`, framed for its canvas."""
         self._views[client.client_id] = view

@@ -1,8 +1,8 @@
 """The station's two cameras, as pure functions of the scene and the viewport: the endoscope and the free view.
 
 The endoscope comes in through a port of its own on the body wall, as a laparoscope does in a real
-MIRS set-up: the port sits at the instrument trocar's height, on the side of the pad away from the
-robot's base, on the line that reaches the pad's centre at :data:`ENDOSCOPE_TILT` from vertical; the
+MIRS set-up: the port sits at the instrument trocar's height, on the robot's side of the pad (the
+instrument then comes in from the image's far side, as in a laparoscope's picture), on the line that reaches the pad's centre at :data:`ENDOSCOPE_TILT` from vertical; the
 camera is the scope's tip, pushed in along that line until the pad fills the free part of the view
 (:data:`ENDOSCOPE_DEPTH` bounds the tip's distance from the pad), with the laparoscope's
 :data:`ENDOSCOPE_FOV`. The free view is a wider three-quarter view from the operator's side that
@@ -125,7 +125,7 @@ def _line_of_sight(horizontal: np.ndarray, tilt: float) -> np.ndarray:
 def endoscope_port(scene: Scene) -> EndoscopePort:
     """The endoscope's port: at the trocar's height, on the line to the pad's centre at ENDOSCOPE_TILT from vertical."""
     c = _pad_top_center(scene)
-    axis = _line_of_sight(_away_from_robot(scene), ENDOSCOPE_TILT)
+    axis = _line_of_sight(-_away_from_robot(scene), ENDOSCOPE_TILT)
     height = scene.trocar.position[2] - c[2]
     P = c - axis * (height / math.cos(ENDOSCOPE_TILT))
     return EndoscopePort(position=tuple(float(v) for v in P), axis=tuple(float(v) for v in axis))  # type: ignore[arg-type]
@@ -209,7 +209,8 @@ def _closest_fitting(framed: np.ndarray, near: float, far: float, make: Callable
 def camera_pose(view: View, scene: Scene, viewport: Viewport = DEFAULT_VIEWPORT) -> CameraPose:
     """The camera of `view` on `scene`, framed for `viewport`: the pad centred left of the panel and inside the view.
 
-    endoscope: from the port's line (:func:`endoscope_port`), its tip ENDOSCOPE_DEPTH from the pad;
+    endoscope: from the port's line (:func:`endoscope_port`), its tip ENDOSCOPE_DEPTH from the pad, the pad and
+    the start pose's jaws in view;
     free: FREE_TILT from vertical, FREE_AZIMUTH about the pad from the endoscope's side, far enough
     back that the pad and the trocar point both fit.
     """
@@ -218,10 +219,12 @@ def camera_pose(view: View, scene: Scene, viewport: Viewport = DEFAULT_VIEWPORT)
     if view == "endoscope":
         axis = np.array(endoscope_port(scene).axis)
 
-        def scope(distance: float) -> CameraPose:
-            return _centred(c, axis, distance, ENDOSCOPE_FOV, viewport, corners)
+        framed = np.vstack((corners, np.array(scene.start.tcp_position)[None, :]))  # and the instrument's jaws at the start
 
-        return _closest_fitting(corners, *ENDOSCOPE_DEPTH, scope, viewport)
+        def scope(distance: float) -> CameraPose:
+            return _centred(c, axis, distance, ENDOSCOPE_FOV, viewport, framed)
+
+        return _closest_fitting(framed, *ENDOSCOPE_DEPTH, scope, viewport)
     if view == "free":
         side = _away_from_robot(scene)
         cos, sin = math.cos(FREE_AZIMUTH), math.sin(FREE_AZIMUTH)
