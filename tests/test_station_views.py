@@ -169,26 +169,39 @@ def test_the_page_shows_the_guidance_and_frames_the_pad_in_both_views(tmp_path: 
             panel = page.locator(".mantine-Paper-root", has=page.get_by_role("button", name="Start")).last.bounding_box()
             canvas = page.locator("canvas").first.bounding_box()
             assert panel is not None and canvas is not None
-            for view in ("endoscope", "free", "endoscope"):  # first load is the endoscope; chosen again it is put back
-                page.get_by_role("button", name=view, exact=True).click()
+            size = Viewport(width=int(canvas["width"]), height=int(canvas["height"]))
+
+            def shows(view: str) -> bool:
+                expected = camera_pose(view, ui.view.scene, size)  # type: ignore[arg-type]
+                return bool(np.allclose(_camera(server).position, expected.position, atol=1e-4))
+
+            def until(check: Any, what: str) -> None:
                 deadline = time.time() + 60.0
-                expected = camera_pose(view, ui.view.scene, Viewport(width=int(canvas["width"]), height=int(canvas["height"])))
-                while time.time() < deadline and not np.allclose(_camera(server).position, expected.position, atol=1e-4):
+                while time.time() < deadline and not check():
                     time.sleep(0.2)
-                camera = _camera(server)
+                assert check(), what
+
+            def framed(view: str) -> None:
+                until(lambda: shows(view), f"the camera did not take the {view} view")
                 time.sleep(1.0)  # the browser's own echo of the pose
+                camera = _camera(server)
                 px = _pixels(corners, camera.position, camera.wxyz, camera.fov, camera.image_width, camera.image_height)
                 px = px * np.array((canvas["width"] / camera.image_width, canvas["height"] / camera.image_height))
                 area = _hull_area(px) / (canvas["width"] * canvas["height"])
                 assert area >= 0.2, (view, area, px)
                 assert px[:, 0].min() > canvas["x"] and px[:, 1].min() > canvas["y"], (view, px)
                 assert px[:, 0].max() < panel["x"] and px[:, 1].max() < canvas["y"] + canvas["height"], (view, px, panel)
-                if view == "endoscope":
-                    orbit = page.locator("canvas").first
-                    orbit.hover(position={"x": 300, "y": 300})
-                    page.mouse.down()
-                    page.mouse.move(500, 200, steps=5)  # the user orbits away
-                    page.mouse.up()
+
+            framed("endoscope")  # the first load's view, framed for this canvas
+            page.get_by_role("button", name="free", exact=True).click()
+            framed("free")
+            page.mouse.move(300, 400)
+            page.mouse.down()
+            page.mouse.move(500, 300, steps=8)  # the user orbits away
+            page.mouse.up()
+            until(lambda: not shows("free"), "the orbit did not move the camera")
+            page.get_by_role("button", name="endoscope", exact=True).click()
+            framed("endoscope")  # chosen again, the endoscope is back at its port
             ui.stop()
     finally:
         station.close()

@@ -1080,7 +1080,7 @@ class StationUi:
         choice = client.gui.add_button_group(
             "View", VIEWS, hint="endoscope: through the endoscope's port (chosen again, back to it); free: orbit as you like", order=-1.0
         )
-        choice.on_click(lambda event: self._show_view(client, event.target.value))
+        choice.on_click(lambda event: self._show_view(client, next(v for v in VIEWS if v == event.target.value)))
         sized: list[bool] = []
 
         def first_size(camera: viser.CameraHandle) -> None:  # the first camera message carries the canvas's size
