@@ -68,7 +68,7 @@ from twinscope.app.station.runner import (
     StationError,
     StationSettings,
 )
-from twinscope.app.station.views import DEFAULT_VIEWPORT, VIEWS, CameraPose, View, Viewport, camera_pose, endoscope_port
+from twinscope.app.station.views import DEFAULT_VIEWPORT, VIEWS, CameraPose, View, Viewport, camera_pose
 from twinscope.app.trials.store import TrialEvent, TrialRecord, TrialStore
 from twinscope.fixtures import FixtureParams
 from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
@@ -272,7 +272,7 @@ class _SceneView:
             self.ring_last[ring.name] = np.zeros(12)
         trocar = scene.trocar
         sc.add_icosphere(f"{root}/trocar", radius=0.004, color=(255, 160, 0), position=trocar.position)
-        port_ring = trimesh.creation.torus(major_radius=0.008, minor_radius=0.0012, major_sections=32, minor_sections=8)
+        port_ring = trimesh.creation.torus(major_radius=0.006, minor_radius=0.0012, major_sections=32, minor_sections=8)
         R_world_port = _frame_along(np.array(trocar.axis))  # the ring lies in the body wall, across the shaft
         sc.add_mesh_simple(
             f"{root}/trocar_port",
@@ -283,16 +283,6 @@ class _SceneView:
             wxyz=_wxyz(R_world_port),
         )
         sc.add_label(f"{root}/trocar/label", "trocar", position=(0.0, 0.0, 0.01))
-        scope_port = endoscope_port(scene)
-        scope_tip = np.array(camera_pose("endoscope", scene).position)
-        sc.add_icosphere(f"{root}/endoscope_port", radius=0.004, color=(90, 90, 90), position=scope_port.position)
-        sc.add_line_segments(
-            f"{root}/endoscope_shaft",
-            np.array([[scope_port.position, scope_tip]], dtype=np.float32),
-            colors=(90, 90, 90),
-            thickness=0.004,
-        )
-        sc.add_label(f"{root}/endoscope_port/label", "endoscope", position=(0.0, 0.0, 0.01))
         limit = workspace_limit(scene)
         margin = 0.04
         plane = trimesh.creation.box(extents=(scene.pad.size[0] + margin, scene.pad.size[1] + margin, 4e-4))
