@@ -123,8 +123,7 @@ def test_the_compile_line_is_said_only_when_the_cache_is_cold(tmp_path: Path, mo
     )
     module = tmp_path / "cold_kernels.py"
     module.write_text("from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.syspath_prepend(str(tmp_path))  # numba caches it in tmp_path/__pycache__
     assert not firstrun.kernels_cached(("cold_kernels",))
     import cold_kernels  # type: ignore[import-not-found]
 
@@ -208,6 +207,6 @@ def test_the_page_shows_the_guidance_and_frames_the_pad_in_both_views(tmp_path: 
         server.stop()
 
 
-def test_a_camera_pose_is_a_plain_value() -> None:
+def test_a_point_on_the_line_of_sight_projects_to_the_viewport_centre() -> None:
     pose = CameraPose(position=(0.0, 0.0, 1.0), look_at=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0), fov=1.0)
     assert project(np.array([[0.0, 0.0, 0.0]]), pose, Viewport(width=800, height=600)) == pytest.approx(np.array([[400.0, 300.0]]))

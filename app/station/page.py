@@ -20,6 +20,11 @@ A stored trial's series has only the pose of the ring of each moment's step (``r
 replay puts every other ring where the series last had it (a ring of an earlier step) or where it
 was when its own step began (a later step's), and a ring no begun step moved at its scene position.
 
+The camera: each tab chooses its view at the top of the panel, the endoscope's (the first) or a
+free one, framed for its canvas left of the panel (:mod:`twinscope.app.station.views`); below the
+status, the first-run guidance; while the simulation prepares, :func:`serve` shows a message
+instead (:mod:`twinscope.app.station.firstrun`).
+
 While a trial runs, an E-STOP button above the tabs and the Escape key (a viser command's hotkey)
 stop it from any tab (:meth:`Station.estop`). Only the tab that started a person's trial drives,
 pauses or aborts it; another tab's moves of the shared gizmo and hand controls are put back.
