@@ -73,7 +73,7 @@ from twinscope.app.station.runner import (
     StationError,
     StationSettings,
 )
-from twinscope.app.station.views import DEFAULT_VIEWPORT, VIEWS, CameraPose, View, Viewport, camera_pose
+from twinscope.app.station.views import DEFAULT_VIEWPORT, PANEL_PX, VIEWS, CameraPose, View, Viewport, camera_pose
 from twinscope.app.trials.store import TrialEvent, TrialRecord, TrialStore
 from twinscope.fixtures import FixtureParams
 from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
@@ -1093,7 +1093,8 @@ class StationUi:
         """Put `client`'s camera at `view`, framed for its canvas."""
         self._views[client.client_id] = view
         camera = client.camera
-        viewport = Viewport(width=camera.image_width, height=camera.image_height) if camera.image_width > 400 else DEFAULT_VIEWPORT
+        wide = camera.image_width > PANEL_PX  # a canvas narrower than the panel: framed as the usual one
+        viewport = Viewport(width=camera.image_width, height=camera.image_height) if wide else DEFAULT_VIEWPORT
         pose: CameraPose = camera_pose(view, self.view.scene, viewport)
         with client.atomic():
             camera.up_direction = pose.up
