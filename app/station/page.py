@@ -582,7 +582,7 @@ class StationUi:
         server.initial_camera.look_at = first_view.look_at
         server.initial_camera.up = first_view.up
         server.initial_camera.fov = first_view.fov
-        self._views: dict[int, View] = {}  # each tab's view, by client id
+        self._views: dict[int, View] = {}  # each tab's view, by client id (a tab whose canvas size is known)
         self._build_overlays()
         self._build_gui()
         station.listen(self._on_event)
@@ -717,6 +717,10 @@ class StationUi:
         self.view.remove()
         self.view = _SceneView(self.server.scene, scene)
         self._trace.clear()
+        for client in self.server.get_clients().values():  # each tab's view, framed on the new scene
+            view = self._views.get(client.client_id)
+            if view is not None:
+                self._show_view(client, view)
 
     def _draw(self, frame: _Frame, *, person: bool, mapping: GizmoMapping | None) -> None:
         view = self.view
@@ -1071,17 +1075,14 @@ class StationUi:
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         self._tell(client, "twinscope", f"session {self.station.session_id}: you see the station live", color="blue")
-        self._views[client.client_id] = "endoscope"
         choice = client.gui.add_button_group(
             "View", VIEWS, hint="endoscope: through the endoscope's port (chosen again, back to it); free: orbit as you like", order=-1.0
         )
         choice.on_click(lambda event: self._show_view(client, next(v for v in VIEWS if v == event.target.value)))
-        sized: list[bool] = []
 
         def first_size(camera: viser.CameraHandle) -> None:  # the first camera message carries the canvas's size
-            if not sized:
-                sized.append(True)
-                self._show_view(client, self._views.get(client.client_id, "endoscope"))
+            if client.client_id not in self._views:
+                self._show_view(client, "endoscope")
 
         client.camera.on_update(first_size)
 
