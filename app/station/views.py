@@ -1,12 +1,14 @@
 """The station's two cameras, as pure functions of the scene and the viewport: the endoscope and the free view.
 
 The endoscope comes in through a port of its own on the body wall, as a laparoscope does in a real
-MIRS set-up: the port sits at the instrument trocar's height, on the robot's side of the pad (the
-instrument then comes in from the image's far side, as in a laparoscope's picture), on the line that reaches the pad's centre at :data:`ENDOSCOPE_TILT` from vertical; the
-camera is the scope's tip, pushed in along that line until the pad fills the free part of the view
+MIRS set-up: the port sits at the instrument trocar's height, on the robot's side of the pad, on the
+line that reaches the pad's centre at :data:`ENDOSCOPE_TILT` from vertical (the instrument then
+comes in from the image's top, as in a laparoscope's picture). The camera is the scope's tip,
+pushed in along that line until the pad and the start pose's jaws fill the free part of the view
 (:data:`ENDOSCOPE_DEPTH` bounds the tip's distance from the pad), with the laparoscope's
-:data:`ENDOSCOPE_FOV`. The free view is a wider three-quarter view from the operator's side that
-shows the pad, the instrument's shaft and the trocar point from nearly above (:data:`FREE_TILT`).
+:data:`ENDOSCOPE_FOV`. The free view looks from nearly above (:data:`FREE_TILT`) with a long lens
+(:data:`FREE_FOV`), so that the pad fills the view and the trocar, 26 cm above it in the shipped
+scenes, is still in it.
 
 Both are framed for a viewport whose right side viser's control panel covers (:data:`PANEL_PX`):
 the pad is centred in the part left of the panel and fits inside it. A view is a
