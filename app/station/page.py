@@ -59,7 +59,9 @@ from twinscope.app import stops
 from twinscope.app.analysis.report import build_report
 from twinscope.app.devices.choice import DeviceChoice
 from twinscope.app.operator.trainee import trainee_presets
-from twinscope.app.station.access import cookie_name, request_token, station_token, token_matches
+from twinscope.app.station.access import cookie_name, needs_token, request_token, station_token, token_matches
+from twinscope.app.station.ghost import GHOST_OPACITY, ExpertGhost, ghost_trial
+from twinscope.app.station.progress import Progress, learning_curves_image, progress_markdown, record_expert_trial, trainee_progress
 from twinscope.app.station.runner import (
     GizmoMapping,
     Snapshot,
@@ -68,6 +70,7 @@ from twinscope.app.station.runner import (
     StationSettings,
 )
 from twinscope.app.trials.store import TrialEvent, TrialRecord, TrialStore
+from twinscope.app.trials.trainees import NOT_AUTHENTICATED, TraineeNameError, known_trainees, trainee_name
 from twinscope.fixtures import FixtureParams
 from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
 from twinscope.fixtures.paths import PathParams
@@ -95,6 +98,8 @@ MIN_ARROW_N = 0.05  # shorter arrows are hidden [N]
 CAMERA_OFFSET = (-0.17, 0.09, 0.15)  # from the pad's centre: the operator's side, a little to the left, above [m]
 MOVED = 1e-5  # [m] and [rad]: smaller changes of a pose are not sent
 ME = "me (gizmo)"
+NEW_TRAINEE = "new"  # the trainee dropdown's choice of typing a name
+NO_TRAINEES = "(none yet)"
 BLUE, YELLOW, RED, GREEN = (40, 110, 230), (240, 200, 30), (220, 40, 40), (30, 170, 60)
 GOAL_PIN, PIN, RING = (200, 60, 60), (150, 150, 150), (255, 120, 30)
 ORANGE, MAGENTA, CYAN, FELT = (255, 140, 0), (200, 0, 200), (0, 170, 200), (230, 30, 30)
@@ -147,7 +152,17 @@ class _Frame:
 class _Robot:
     """The URDF's visuals, one scene frame per moving joint, posed by forward kinematics."""
 
-    def __init__(self, scene_api: viser.SceneApi, robot: RobotTwin, urdf: Path, root: str) -> None:
+    def __init__(
+        self,
+        scene_api: viser.SceneApi,
+        robot: RobotTwin,
+        urdf: Path,
+        root: str,
+        *,
+        opacity: float | None = None,
+        from_frame: str | None = None,
+    ) -> None:
+        """`opacity` of every visual (None: opaque); `from_frame`: only the visuals of this frame's joint and the joints after it."""
         self.model = robot.model
         self.data = self.model.createData()
         visuals = pin.buildGeomFromUrdf(self.model, str(urdf), pin.GeometryType.VISUAL)
@@ -158,6 +173,8 @@ class _Robot:
             if mesh is None:
                 continue
             joint = int(item.parentJoint)
+            if from_frame is not None and joint < self.model.frames[self.model.getFrameId(from_frame)].parentJoint:
+                continue
             if joint not in self.frames:
                 self.frames[joint] = scene_api.add_frame(f"{root}/robot/j{joint}", show_axes=False)
             color = tuple(round(255 * c) for c in item.meshColor[:3])
@@ -166,6 +183,7 @@ class _Robot:
                 vertices=mesh.vertices.astype(np.float32),
                 faces=mesh.faces.astype(np.uint32),
                 color=color,
+                opacity=opacity,
                 position=tuple(item.placement.translation),
                 wxyz=_wxyz(item.placement.rotation),
                 cast_shadow=False,
@@ -558,6 +576,10 @@ class StationUi:
         self._report_html: Path | None = None
         self._tasks: dict[SceneChoice, dict[int, str]] = {}
         self._view_wanted = scene  # the scene (name or path) the view was last asked for
+        self._known: tuple[str, ...] = ()  # trainees of the store
+        self._progress: Progress | None = None  # the Progress tab's trainee
+        self._ghost: tuple[ExpertGhost, _Replay] | None = None  # the expert shown during the running person's trial
+        self._ghost_drawn: tuple[int, Any, _Robot] | None = None  # its trial id, root node and instrument
         self.view = _SceneView(server.scene, scene)
         server.scene.set_up_direction("+z")
         server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
@@ -784,7 +806,15 @@ class StationUi:
             self.operator = gui.add_dropdown(
                 "Operator", (*trainee_presets(), ME), initial_value="intermediate", hint="a scripted trainee preset, or you with the gizmo"
             )
+            self.trainee_choice = gui.add_dropdown(
+                "Trainee", (NEW_TRAINEE,), initial_value=NEW_TRAINEE, hint="an earlier trainee's name, or new: type it below", visible=False
+            )
             self.name = gui.add_text("Your name", "trainee", hint="the subject name the trial is stored under", visible=False)
+            self.name_md = gui.add_markdown("", visible=False)
+            self.network_md = gui.add_markdown(f"**Warning**: {NOT_AUTHENTICATED}.", visible=needs_token(self.server.get_host()))
+            self.ghost_box = gui.add_checkbox(
+                "Show expert ghost", False, hint="during your trial: a stored expert trial of this task as a translucent instrument"
+            )
             self.group = gui.add_dropdown(
                 "Group", ("test", "control"), initial_value="test", hint="the subject's group in this session's study report"
             )
@@ -835,6 +865,19 @@ class StationUi:
             self.report_button = gui.add_button("Write session report", icon=viser.Icon.REPORT)
             self.report_md = gui.add_markdown("")
             self.download_button = gui.add_button("Download report.html", visible=False, icon=viser.Icon.DOWNLOAD)
+        progress = tabs.add_tab("Progress")
+        with progress:
+            self.progress_choice = gui.add_dropdown(
+                "Trainee", (NO_TRAINEES,), initial_value=NO_TRAINEES, hint="a person's trials, every session"
+            )
+            self.progress_md = gui.add_markdown("Choose a trainee.")
+            self.progress_image = gui.add_image(np.full((2, 2, 3), 255, dtype=np.uint8), label="learning curves", visible=False)
+            self.expert_button = gui.add_button(
+                "Record an expert trial",
+                icon=viser.Icon.ROBOT,
+                hint="runs the scripted expert on the last trial's task headless and stores it (synthetic)",
+                disabled=True,
+            )
         replay = tabs.add_tab("Replay")
         with replay:
             self.replay_choice = gui.add_dropdown("Stored trial", ("(none)",), initial_value="(none)")
@@ -865,6 +908,10 @@ class StationUi:
         self.replay_play.on_click(self._on_replay_play)
         self.replay_time.on_update(self._on_replay_time)
         self.replay_live.on_click(self._on_replay_live)
+        self.trainee_choice.on_update(self._on_trainee_choice)
+        self.name.on_update(self._on_name)
+        self.progress_choice.on_update(lambda _: self._show_progress())
+        self.expert_button.on_click(self._on_record_expert)
 
     def _chosen(self) -> SceneChoice:
         return next(c for c in self.choices if c.label == self.scene_choice.value)
@@ -891,7 +938,7 @@ class StationUi:
             benchmark=int(self.benchmark.value),
             assist=self.assist.value == "on",
             operator="person" if person else "scripted",
-            trainee=self.name.value if person else self.operator.value,
+            trainee=self._trainee() if person else self.operator.value,
             group=self.group.value,  # type: ignore[arg-type]
             seed=int(self.seed.value),
             time_limit_s=float(self.time_limit.value),
@@ -913,6 +960,8 @@ class StationUi:
     # ------------------------------------------------------------------ callbacks (viser's threads)
     def _on_start(self, event: viser.GuiEvent) -> None:
         try:
+            if self.operator.value == ME:
+                self._check_name()
             settings = self._settings()
             self._end_replay()
             self.station.start(settings, client=event.client_id)
@@ -986,8 +1035,33 @@ class StationUi:
 
     def _on_operator(self, event: viser.GuiEvent) -> None:
         person = self.operator.value == ME
-        self.name.visible = person
+        self.trainee_choice.visible = person
+        self.name.visible = self.name_md.visible = person and self.trainee_choice.value == NEW_TRAINEE
         self.hand_folder.visible = person
+
+    def _trainee(self) -> str:
+        """The person's name: the chosen earlier trainee, or the typed one (spelt as an earlier trainee's if it is one)."""
+        chosen = self.trainee_choice.value
+        return chosen if chosen != NEW_TRAINEE else trainee_name(self.name.value, self._known)
+
+    def _check_name(self) -> None:
+        """The typed name against the name rule: its message under the field (and TraineeNameError) if it breaks it."""
+        if self.trainee_choice.value == NEW_TRAINEE:
+            try:
+                trainee_name(self.name.value)
+            except TraineeNameError as exc:
+                self.name_md.content = f"**Name refused**: {html.escape(str(exc))}"
+                raise
+        self.name_md.content = ""
+
+    def _on_trainee_choice(self, event: viser.GuiEvent) -> None:
+        self._on_operator(event)
+        self._on_setting(event)
+
+    def _on_name(self, event: viser.GuiEvent) -> None:
+        if event.client is not None:
+            with contextlib.suppress(TraineeNameError):
+                self._check_name()
 
     def _on_setting(self, event: viser.GuiEvent) -> None:
         """A changed setting shows a fresh trial with it, unless one is running (then it applies to the next)."""
@@ -1179,6 +1253,7 @@ class StationUi:
             settings = payload["settings"]
             self._driver = payload.get("client") if settings.operator == "person" else None
             self._told_watching.clear()
+            self._start_ghost(settings, payload.get("client"))
             self.estop_button.visible = True
             self._trace.clear()
             self._show_settings(settings)
@@ -1259,6 +1334,100 @@ class StationUi:
             self.session_md.content = f"The trial store cannot be read: {html.escape(str(exc))}"
             return
         self.session_md.content = _session_markdown(self.station.session_id, records)
+        self._refresh_trainees()
+
+    # ------------------------------------------------------------------ trainees, progress, expert ghost
+    def _refresh_trainees(self) -> None:
+        """The store's trainees in the trial tab's and the progress tab's dropdowns; the progress shown again."""
+        try:
+            with TrialStore.open(self.store_dir) as store:
+                self._known = known_trainees(store)
+        except TwinscopeError:
+            return
+        options = (*self._known, NEW_TRAINEE)
+        if tuple(self.trainee_choice.options) != options:
+            self.trainee_choice.options = options
+        shown = self._known or (NO_TRAINEES,)
+        if tuple(self.progress_choice.options) != shown:
+            self.progress_choice.options = shown
+        self._show_progress()
+
+    def _show_progress(self) -> None:
+        name = self.progress_choice.value
+        if name == NO_TRAINEES:
+            return
+        try:
+            progress = trainee_progress(self.store_dir, name)
+        except TwinscopeError as exc:
+            self.progress_md.content = f"The trial store cannot be read: {html.escape(str(exc))}"
+            return
+        self._progress = progress
+        self.progress_md.content = progress_markdown(progress)
+        self.progress_image.image = learning_curves_image(progress)
+        self.progress_image.visible = bool(progress.trials)
+        self.expert_button.disabled = progress.last is None
+
+    def _on_record_expert(self, event: viser.GuiEvent) -> None:
+        last = self._progress.last if self._progress is not None else None
+        if last is None:
+            return
+        if self.station.phase != "idle":
+            self._tell(event.client, "A trial is running", "record the expert trial when it has ended", color="yellow")
+            return
+        self.expert_button.disabled = True
+        self._tell(event.client, "Expert trial", "running the scripted expert headless; it is stored in a session of its own", color="blue")
+
+        def record() -> None:
+            try:
+                trial_id = record_expert_trial(self.store_dir, last.scene, last.benchmark, last.assist, last.sct)
+            except TwinscopeError as exc:
+                self._tell(event.client, "No expert trial", str(exc))
+            else:
+                self._tell(event.client, "Expert trial stored", f"trial {trial_id} (scripted, synthetic)", color="green")
+            self._show_progress()
+
+        threading.Thread(target=record, name="twinscope-expert", daemon=True).start()
+
+    def _start_ghost(self, settings: StationSettings, client: int | None) -> None:
+        """The expert ghost of a person's trial starting now, if asked for and one is stored (station's thread)."""
+        with self._lock:
+            self._ghost = None
+        if not self.ghost_box.value or settings.operator != "person":
+            return
+        try:
+            trial_id = ghost_trial(self.store_dir, settings.scene, settings.benchmark, settings.assist)
+            if trial_id is None:
+                self._tell(client, "No expert ghost", "no stored expert trial of this task: record one in the Progress tab", color="yellow")
+                return
+            replay = _Replay(self.store_dir, trial_id)
+        except TwinscopeError as exc:
+            self._tell(client, "No expert ghost", str(exc), color="yellow")
+            return
+        with self._lock:
+            self._ghost = (ExpertGhost(replay), replay)
+
+    def _draw_ghost(self, snapshot: Snapshot) -> None:
+        """The expert's instrument at the running trial's time (UI thread, in ``server.atomic()``); removed when no ghost."""
+        ghost = self._ghost if snapshot.phase == "running" else None
+        drawn = self._ghost_drawn
+        if drawn is not None and (ghost is None or drawn[0] != ghost[0].trial_id):
+            drawn[1].remove()
+            self._ghost_drawn = drawn = None
+        if ghost is None:
+            return
+        expert, replay = ghost
+        if drawn is None:
+            root = self.server.scene.add_frame("/expert_ghost", show_axes=False)
+            robot = _Robot(
+                self.server.scene,
+                replay.robot,
+                replay.scene.robot.urdf_path,
+                "/expert_ghost",
+                opacity=GHOST_OPACITY,
+                from_frame=replay.scene.robot.shaft_frame,
+            )
+            self._ghost_drawn = drawn = (expert.trial_id, root, robot)
+        drawn[2].update(expert.pose_at(snapshot.t).q)
 
     # ------------------------------------------------------------------ the UI thread
     def run(self) -> None:
@@ -1327,6 +1496,7 @@ class StationUi:
                     self._fixtures_drawn = key
                     self._draw_fixtures(snapshot.fixtures)
                 self._draw(frame, person=person, mapping=snapshot.mapping)
+                self._draw_ghost(snapshot)
             if snapshot.trial_id != self._plot_trial:
                 self._plot_trial = snapshot.trial_id
                 self._plot.clear()
@@ -1589,6 +1759,8 @@ def serve(
             f"simulation: {station.scheduling}); Ctrl-C to stop",
             flush=True,
         )
+        if needs_token(host):
+            print(f"twinscope serve: warning: {NOT_AUTHENTICATED}", flush=True)
         with stops.polled(ui.stop):  # SIGINT, SIGTERM: the UI loop ends, then the station (a running trial stored as aborted)
             ui.run()
         snapshot = station.snapshot()

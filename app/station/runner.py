@@ -63,6 +63,7 @@ from twinscope.app.operator.teleop import TeleopParameters, load_teleop
 from twinscope.app.operator.trainee import Observation, OperatorAction, TraineeParameters, trainee_presets
 from twinscope.app.trials.pacing import PERIOD_S, LoopRate, Pacer, raise_priority, stall_reason
 from twinscope.app.trials.store import StoreError, TrialHandle, TrialStore
+from twinscope.app.trials.trainees import trainee_name
 from twinscope.app.trials.trial import TrialLoop, TrialSpec, begin_stored_trial, skill_metrics, warm_up
 from twinscope.scope.sct import load_benchmarks
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
@@ -95,7 +96,6 @@ READY_TIMEOUT_S = 120.0  # the simulation process loads the twins within this [s
 Phase = Literal["prepared", "running", "finished", "aborted"]
 OperatorKind = Literal["scripted", "person"]
 Group = Literal["test", "control"]
-MAX_NAME = 40
 
 
 class StationError(TwinscopeError):
@@ -131,13 +131,7 @@ class StationSettings:
         if self.group not in get_args(Group):
             raise UnknownNameError("group", str(self.group), list(get_args(Group)))
         if self.operator == "person":
-            name = self.trainee.strip()
-            if not name or len(name) > MAX_NAME or not name.isprintable() or name in trainee_presets():
-                raise StationError(
-                    f"a person's name must be 1 to {MAX_NAME} printable characters and not a preset "
-                    f"({', '.join(trainee_presets())}), got {self.trainee!r}"
-                )
-            object.__setattr__(self, "trainee", name)
+            object.__setattr__(self, "trainee", trainee_name(self.trainee))
         if not (isinstance(self.motion_scaling, (int, float)) and 0.1 <= self.motion_scaling <= 4.0):
             raise StationError(f"motion scaling must be in [0.1, 4], got {self.motion_scaling!r}")
         if self.hand not in trainee_presets():
