@@ -40,6 +40,7 @@ from twinscope.app.station.runner import (
 )
 from twinscope.app.trials.pacing import PERIOD_S, LoopRate, Pacer, percentiles
 from twinscope.app.trials.store import StoreError, TrialStore
+from twinscope.app.trials.trainees import TraineeNameError
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, warm_up
 from twinscope.twin.spatial import quat_wxyz_from_matrix
 
@@ -142,7 +143,7 @@ def test_the_clutch_holds_the_instrument_and_the_grip_closes_the_jaws() -> None:
 
 
 def test_bad_settings_name_the_problem() -> None:
-    with pytest.raises(StationError, match="not a preset"):
+    with pytest.raises(TraineeNameError, match="not a scripted preset's name"):
         StationSettings(operator="person", trainee="novice")
     with pytest.raises(StationError, match="motion scaling"):
         StationSettings(motion_scaling=0.0)
