@@ -39,10 +39,10 @@ def test_the_progress_tab_lists_a_trainees_trials_of_two_sessions_and_an_odd_nam
             wait_for_station(page, timeout_s=120.0)
             page.get_by_text(NOT_AUTHENTICATED).first.wait_for(timeout=120_000)  # the page too
             page.get_by_role("tab", name="Progress").click()
-            page.get_by_text("2 trials in 2 sessions (1, 2)").first.wait_for(timeout=120_000)
-            listed = page.locator("table").filter(has_text="deviation [mm]").first.inner_text()
-            assert re.search(rf"{first}\s+{monday}\s+\d{{4}}-\d\d-\d\d \d\d:\d\d\s+dlr b2 on\s+placed\s+71\.5", listed), listed
-            assert re.search(rf"{second}\s+{tuesday}\s+\d{{4}}-\d\d-\d\d \d\d:\d\d\s+dlr b2 on\s+placed\s+52\.3", listed), listed
+            page.get_by_text("2 trials in 2 sessions (1, 2) on dlr").first.wait_for(timeout=120_000)
+            listed = page.locator("table").filter(has_text="deviation").first.inner_text()
+            assert re.search(rf"{first}\s+{monday}\s+\d{{4}}-\d\d-\d\d \d\d:\d\d\s+b2 on\s+placed\s+71\.5", listed), listed
+            assert re.search(rf"{second}\s+{tuesday}\s+\d{{4}}-\d\d-\d\d \d\d:\d\d\s+b2 on\s+placed\s+52\.3", listed), listed
             page.get_by_text(f"52.3 s (trial {second})").first.wait_for(timeout=120_000)  # the personal best
 
             page.get_by_role("tab", name="Trial").click()

@@ -183,8 +183,18 @@ def _date(unix_s: float) -> str:
     return datetime.datetime.fromtimestamp(unix_s).strftime("%Y-%m-%d %H:%M")
 
 
+def _scene(name: str) -> str:
+    return html.escape(Path(assets.shown("scene", name)).stem)
+
+
+def _task(t: ProgressTrial) -> str:
+    """The task in a few characters: benchmark and assistance."""
+    return f"b{t.benchmark} {'on' if t.assist else 'off'}"
+
+
 def _where(t: ProgressTrial) -> str:
-    return f"{html.escape(Path(assets.shown('scene', t.scene)).stem)} b{t.benchmark} {'on' if t.assist else 'off'}"
+    """The task with its scene."""
+    return f"{_scene(t.scene)} {_task(t)}"
 
 
 def progress_markdown(progress: Progress) -> str:
@@ -193,17 +203,20 @@ def progress_markdown(progress: Progress) -> str:
     if not progress.trials:
         return f"No stored trials of **{name}** yet: a person's trial under this name appears here when it has ended."
     skills = tuple(skill for skill in SKILLS if any(skill in t.skill_s for t in progress.trials))
+    scenes = {t.scene for t in progress.trials}
+    on = f" on {_scene(next(iter(scenes)))}" if len(scenes) == 1 else ""  # else each trial's task names its scene
     lines = [
-        f"**{name}**: {len(progress.trials)} trials in {len(progress.sessions)} sessions ({', '.join(str(s) for s in progress.sessions)})",
+        f"**{name}**: {len(progress.trials)} trials in {len(progress.sessions)} sessions "
+        f"({', '.join(str(s) for s in progress.sessions)}){on}; times [s], path deviation [mm]",
         "",
-        "| trial | session | date | task | outcome | time [s] | " + " | ".join(f"{s} [s]" for s in skills) + " | deviation [mm] |",
+        "| trial | session | date | task | outcome | time | " + " | ".join(skills) + " | deviation |",
         "|---" * (6 + len(skills) + 1) + "|",
     ]
     for t in progress.trials:
         times = " | ".join(_seconds(t.skill_s.get(s, math.nan)) for s in skills)
         deviation = "-" if t.path_deviation_mm is None else f"{t.path_deviation_mm:.2f}"
         lines.append(
-            f"| {t.trial_id} | {t.session_id} | {_date(t.started_unix_s)} | {_where(t)} | {t.outcome} | "
+            f"| {t.trial_id} | {t.session_id} | {_date(t.started_unix_s)} | {_task(t) if on else _where(t)} | {t.outcome} | "
             f"{_seconds(t.duration_s)} | {times} | {deviation} |"
         )
     lines += ["", "**Personal bests**", ""]
@@ -232,12 +245,12 @@ def progress_markdown(progress: Progress) -> str:
     return "\n".join(lines)
 
 
-def learning_curves_image(progress: Progress, *, width_px: int = 560) -> np.ndarray:
+def learning_curves_image(progress: Progress, *, width_px: int = 400) -> np.ndarray:
     """RGB pixels (h, w, 3): one panel per benchmark, each skill's time over the trainee's trials of it (x: the n-th trial),
     the expert's dashed."""
     benchmarks = sorted({t.benchmark for t in progress.trials}) or [0]
     dpi = 100
-    figure = Figure(figsize=(width_px / dpi, 2.3 * len(benchmarks)), dpi=dpi, layout="constrained")
+    figure = Figure(figsize=(width_px / dpi, 2.6 * len(benchmarks)), dpi=dpi, layout="constrained")
     canvas = FigureCanvasAgg(figure)
     for axes, benchmark in zip(figure.subplots(len(benchmarks), 1, squeeze=False)[:, 0], benchmarks, strict=True):
         trials = [t for t in progress.trials if t.benchmark == benchmark]
