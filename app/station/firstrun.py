@@ -38,7 +38,10 @@ KERNEL_MODULES = (  # every module of numba kernels a trial calls
 
 def _cached(dispatcher: Any, source: Path) -> bool:
     """Whether numba's cache holds an index for `dispatcher` written after `source` last changed."""
-    index = Path(dispatcher._cache._cache_file._index_path)  # numba 0.68 (pinned): where load_overload looks
+    try:
+        index = Path(dispatcher._cache._cache_file._index_path)  # numba 0.68 (pinned): where load_overload looks
+    except AttributeError:  # another numba: not known, so the notice is printed
+        return False
     return index.is_file() and index.stat().st_mtime >= source.stat().st_mtime
 
 

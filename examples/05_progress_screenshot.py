@@ -6,7 +6,7 @@ trial (``record_expert_trial``: run headless, stored synthetic). Then runs the s
 `twinscope serve` does and lets headless Chromium photograph the Progress tab:
 docs/images/progress.png.
 
-Run: python examples/06_progress_screenshot.py
+Run: python examples/05_progress_screenshot.py
 """
 
 from __future__ import annotations
