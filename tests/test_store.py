@@ -30,6 +30,7 @@ from twinscope.app.trials.store import (
     TrialRow,
     TrialStore,
 )
+from twinscope.app.trials.workload_scales import OwsRating, TlxRating, TlxWeights
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 
 COLUMNS = (
@@ -965,3 +966,190 @@ def test_a_migration_that_fails_leaves_the_old_store_as_it_was(tmp_path: Path) -
         assert (db.execute("SELECT * FROM trials ORDER BY trial_id").fetchall(), db.execute("SELECT * FROM sessions").fetchall()) == before
         assert {row[0] for row in db.execute("SELECT name FROM sqlite_schema")} >= {"trials", "trials_by_status"}
         assert "trials_new" not in {row[0] for row in db.execute("SELECT name FROM sqlite_schema")}
+
+
+# The schema of version 3 as it shipped (git show dad8633:app/trials/store.py).
+V3_SCHEMA = f"""
+CREATE TABLE sessions (
+    session_id INTEGER PRIMARY KEY,
+    label TEXT NOT NULL,
+    source TEXT NOT NULL CHECK (source IN ('simulated', 'human_log', 'browser')),
+    created_unix_s REAL NOT NULL,
+    run_key TEXT,
+    spec_json TEXT
+);
+CREATE UNIQUE INDEX sessions_by_run_key ON sessions (run_key) WHERE run_key IS NOT NULL;
+CREATE TABLE subjects (
+    subject_id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions (session_id),
+    name TEXT NOT NULL,
+    group_name TEXT CHECK (group_name IN ('test', 'control')),
+    parameters_json TEXT NOT NULL,
+    UNIQUE (session_id, name),
+    UNIQUE (session_id, subject_id)
+);
+CREATE TABLE trials (
+    trial_id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions (session_id),
+    subject_id INTEGER,
+    benchmark INTEGER NOT NULL CHECK (benchmark IN (1, 2)),
+    assist INTEGER NOT NULL CHECK (assist IN (0, 1)),
+    trainee TEXT NOT NULL,
+    seed INTEGER,
+    scene TEXT NOT NULL,
+    trial_index INTEGER CHECK (trial_index >= 1),
+    synthetic INTEGER NOT NULL CHECK (synthetic IN (0, 1)),
+    status TEXT NOT NULL CHECK (status IN ('running', 'complete', 'incomplete', 'failed')),
+    status_note TEXT,
+    outcome TEXT CHECK (outcome IN ('placed', 'timeout', 'invalid', 'aborted')),
+    n_rows INTEGER,
+    summary_json TEXT,
+    started_unix_s REAL NOT NULL,
+    ended_unix_s REAL,
+    writer_host TEXT NOT NULL,
+    writer_pid INTEGER NOT NULL,
+    writer_identity TEXT,
+    trial_key TEXT,
+    CHECK ((status = 'complete') = (outcome IS NOT NULL)),
+    FOREIGN KEY (session_id, subject_id) REFERENCES subjects (session_id, subject_id)
+);
+CREATE INDEX trials_by_status ON trials (status);
+CREATE INDEX trials_by_session ON trials (session_id, subject_id);
+CREATE UNIQUE INDEX trials_final_by_key ON trials (trial_key) WHERE trial_key IS NOT NULL AND status = 'complete' AND outcome != 'aborted';
+CREATE TABLE events (
+    trial_id INTEGER NOT NULL REFERENCES trials (trial_id),
+    seq INTEGER NOT NULL,
+    t_s REAL NOT NULL,
+    kind TEXT NOT NULL,
+    data_json TEXT NOT NULL,
+    PRIMARY KEY (trial_id, seq)
+);
+CREATE TABLE metrics (
+    trial_id INTEGER NOT NULL REFERENCES trials (trial_id),
+    name TEXT NOT NULL,
+    value REAL,
+    PRIMARY KEY (trial_id, name)
+);
+CREATE TABLE series (
+    trial_id INTEGER NOT NULL REFERENCES trials (trial_id),
+    position INTEGER NOT NULL,
+    name TEXT NOT NULL,
+    kind TEXT NOT NULL CHECK (kind IN ('float32', 'float64', 'label')),
+    width INTEGER NOT NULL CHECK (width >= 1),
+    labels_json TEXT,
+    data BLOB NOT NULL,
+    UNIQUE (trial_id, name)
+);
+PRAGMA application_id = {APPLICATION_ID};
+PRAGMA user_version = 3;
+"""
+
+
+def test_a_version_3_store_is_migrated_and_its_trials_can_be_rated(tmp_path: Path) -> None:
+    folder = tmp_path / "old"
+    written = _old_store(folder, V3_SCHEMA)
+    assert _schema_of(folder / DATABASE_NAME)["version"] == 3
+    assert "workload_ratings" not in _schema_of(folder / DATABASE_NAME)["tables"]
+    with TrialStore.open(folder) as store:
+        assert store.trials(status=None) == written
+        assert [(s.label, s.workload_scale) for s in store.sessions()] == [("old study", "ows")]  # the paper's scale
+        first = store.trials()[0].trial_id
+        assert_trial_whole(store, first, seed=3, n_rows=400)
+        store.rate_workload(first, OwsRating(overall=9), rater="tab-1")
+        assert store.trial(first).summary == {"seed": 3, "duration_s": 0.4, "workload": 9.0, "workload_scale": "ows", "workload_synthetic": False}
+        assert store.integrity_check()
+    with TrialStore.open(tmp_path / "fresh"):
+        pass
+    assert _schema_of(folder / DATABASE_NAME) == _schema_of(tmp_path / "fresh" / DATABASE_NAME)  # as if created today
+
+
+# --- workload ratings ----------------------------------------------------------------------------
+
+TLX = {"mental_demand": 60, "physical_demand": 25, "temporal_demand": 40, "performance": 15, "effort": 55, "frustration": 10}
+WEIGHTS = {"mental_demand": 5, "physical_demand": 1, "temporal_demand": 3, "performance": 2, "effort": 4, "frustration": 0}
+
+
+def test_a_tlx_rating_lands_in_its_table_the_summary_and_the_metrics(store: TrialStore) -> None:
+    session = store.create_session("browser", "browser", workload_scale="nasa-tlx")
+    assert store.session(session).workload_scale == "nasa-tlx"
+    trial = write_trial(store, session, None, seed=1, n_rows=10)
+    rating = TlxRating(**TLX, weights=TlxWeights(**WEIGHTS))
+    store.rate_workload(trial, rating, rater="client-7")
+    raw = (60 + 25 + 40 + 15 + 55 + 10) / 6  # 34.17
+    weighted = (5 * 60 + 1 * 25 + 3 * 40 + 2 * 15 + 4 * 55 + 0 * 10) / 15  # 46.33
+    stored = store.workload_rating(trial)
+    assert stored is not None and (stored.rating, stored.synthetic, stored.rater) == (rating, False, "client-7")
+    assert store.workload_ratings(session) == {trial: stored}
+    summary = store.trial(trial).summary
+    assert summary is not None
+    assert (summary["workload"], summary["workload_scale"], summary["workload_synthetic"]) == (pytest.approx(raw), "nasa-tlx", False)
+    metrics = store.metrics(trial)
+    assert metrics["workload_tlx_raw"] == pytest.approx(raw) and metrics["workload_tlx_weighted"] == pytest.approx(weighted)
+    assert {name: metrics[f"workload_tlx.{name}"] for name in TLX} == TLX
+    assert metrics["force_integral_Ns"] == 1.5  # the trial's own metrics stay
+
+
+def test_a_trial_is_rated_once_and_bad_requests_are_refused(store: TrialStore) -> None:
+    session = store.create_session("browser", "browser")
+    trial = write_trial(store, session, None, seed=2, n_rows=10)
+    store.rate_workload(trial, OwsRating(overall=12), rater="tab-a")
+    with pytest.raises(StoreError, match=rf"trial {trial} was already rated \(ows, workload 12, by tab-a at .*\); a trial keeps its first rating"):
+        store.rate_workload(trial, OwsRating(overall=3), rater="tab-b")
+    assert store.metrics(trial)["workload_ows"] == 12.0 and store.trial(trial).summary["workload"] == 12.0  # type: ignore[index]
+    with begin(store, session) as running:
+        with pytest.raises(StoreError, match=f"trial {running.trial_id} is running; only a complete trial can be rated"):
+            store.rate_workload(running.trial_id, OwsRating(overall=3), rater="tab-a")
+        running.abandon("test")
+    with pytest.raises(StoreError, match="a workload rating is an OwsRating or a TlxRating"):
+        store.rate_workload(trial, 13, rater="tab-a")  # type: ignore[arg-type]
+    with pytest.raises(StoreError, match="no trial 999"):
+        store.rate_workload(999, OwsRating(overall=3), rater="tab-a")
+    with pytest.raises(StoreError, match="workload scale 'tlx' is not valid; valid values are: 'ows', 'nasa-tlx'"):
+        store.create_session("x", "browser", workload_scale="tlx")  # type: ignore[arg-type]
+    with pytest.raises(StoreError, match="workload scale 'raw' is not valid"):
+        store.set_workload_scale(session, "raw")  # type: ignore[arg-type]
+    store.set_workload_scale(session, "nasa-tlx")
+    assert store.session(session).workload_scale == "nasa-tlx"
+    assert [row[0] for row in store._read("SELECT count(*) FROM workload_ratings")] == [1]
+
+
+def _rate_in_race(folder: Path, worker: int, trial_id: int, start: Any, results: Any) -> None:
+    """One of two processes rating the same trial at the same moment; reports stored or the refusal."""
+    with TrialStore.open(folder) as store:
+        rating = TlxRating(**{**TLX, "effort": 5 * worker})
+        start.wait(timeout=60)
+        try:
+            store.rate_workload(trial_id, rating, rater=f"tab-{worker}")
+            results.put((worker, None))
+        except StoreError as exc:
+            results.put((worker, str(exc)))
+
+
+def test_two_processes_rating_one_trial_store_one_rating(tmp_path: Path) -> None:
+    folder = tmp_path / "store"
+    with TrialStore.open(folder) as store:
+        session = store.create_session("browser", "browser", workload_scale="nasa-tlx")
+        trial = write_trial(store, session, None, seed=4, n_rows=10)
+    spawn = multiprocessing.get_context("spawn")
+    start, results = spawn.Barrier(2), spawn.Queue()
+    workers = [spawn.Process(target=_rate_in_race, args=(folder, w, trial, start, results)) for w in (1, 2)]
+    for process in workers:
+        process.start()
+    try:
+        outcomes = dict(results.get(timeout=60) for _ in workers)
+        for process in workers:
+            process.join(timeout=60)
+    finally:
+        for process in workers:
+            process.kill()
+    assert [process.exitcode for process in workers] == [0, 0]
+    winners = [worker for worker, refusal in outcomes.items() if refusal is None]
+    assert len(winners) == 1
+    (winner,) = winners
+    (refusal,) = [message for message in outcomes.values() if message is not None]
+    assert refusal.startswith(f"trial {trial} was already rated (nasa-tlx, ") and f"by tab-{winner} at" in refusal
+    with TrialStore.open(folder) as store:
+        assert store._read("SELECT rater FROM workload_ratings")[0]["rater"] == f"tab-{winner}"
+        assert len(store._read("SELECT * FROM workload_ratings")) == 1
+        assert store.metrics(trial)["workload_tlx.effort"] == 5 * winner  # the winner's answers, not a mix
+        assert store.integrity_check()

@@ -21,6 +21,13 @@ and each trial a ``trial_key``. A key's final trial is a complete one whose outc
 writes nothing and returns None, whoever asks. Aborted and failed trials of a key may be several
 (each resume runs the key again); :meth:`TrialStore.keyed` says what a resume must run again.
 
+Workload ratings. A session has a workload scale (``ows`` or ``nasa-tlx``; :meth:`TrialStore.create_session`,
+:meth:`TrialStore.set_workload_scale`); :meth:`TrialStore.rate_workload` stores a complete trial's
+rating (:mod:`twinscope.app.trials.workload_scales`) once, a person's or a model's (synthetic), in
+``workload_ratings`` (key: the trial), and puts it into the trial's summary and metrics in the same
+transaction. A second rating of a trial is refused by the key, so two tabs or processes racing to
+rate one trial store one rating.
+
 Time series. A trial's columns are fixed when it begins (:class:`SeriesColumn`: a name, a width such
 as 7 for a ``tcp_pose`` and a kind). Rows go into preallocated numpy buffers that double when full;
 no SQL runs per row. Text per row (the SCT state name) is a ``label`` column: small-int codes
@@ -67,6 +74,14 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
+from twinscope.app.trials.workload_scales import (
+    WORKLOAD_SCALES,
+    OwsRating,
+    TlxRating,
+    WorkloadRating,
+    WorkloadScale,
+    rating_from_table,
+)
 from twinscope.twin.errors import TwinscopeError, UnknownNameError
 
 __all__ = [
@@ -81,6 +96,7 @@ __all__ = [
     "SessionRecord",
     "SessionSource",
     "StoreError",
+    "StoredRating",
     "SubjectGroup",
     "SubjectRecord",
     "TrialEvent",
@@ -93,7 +109,7 @@ __all__ = [
     "TrialStore",
 ]
 
-SCHEMA_VERSION = 3  # 2: the outcome 'aborted' (an e-stop, a stall, a stop signal); 3: keyed runs, the status 'failed'
+SCHEMA_VERSION = 4  # 2: the outcome 'aborted' (an e-stop, a stall, a stop signal); 3: keyed runs, the status 'failed'; 4: workload ratings
 APPLICATION_ID = 0x54574E53  # "TWNS"
 DEFAULT_STORE_DIR = Path("twinscope-data")
 DATABASE_NAME = "trials.sqlite"
@@ -124,7 +140,8 @@ CREATE TABLE sessions (
     source TEXT NOT NULL CHECK (source IN ('simulated', 'human_log', 'browser')),
     created_unix_s REAL NOT NULL,
     run_key TEXT,
-    spec_json TEXT
+    spec_json TEXT,
+    workload_scale TEXT NOT NULL DEFAULT 'ows' CHECK (workload_scale IN ('ows', 'nasa-tlx'))
 );
 CREATE UNIQUE INDEX sessions_by_run_key ON sessions (run_key) WHERE run_key IS NOT NULL;
 CREATE TABLE subjects (
@@ -187,6 +204,16 @@ CREATE TABLE series (
     labels_json TEXT,
     data BLOB NOT NULL,
     UNIQUE (trial_id, name)
+);
+CREATE TABLE workload_ratings (
+    trial_id INTEGER PRIMARY KEY REFERENCES trials (trial_id),
+    scale TEXT NOT NULL CHECK (scale IN ('ows', 'nasa-tlx')),
+    rating_json TEXT NOT NULL,
+    workload REAL NOT NULL,
+    tlx_weighted REAL,
+    synthetic INTEGER NOT NULL CHECK (synthetic IN (0, 1)),
+    rated_unix_s REAL NOT NULL,
+    rater TEXT NOT NULL
 );
 PRAGMA application_id = {APPLICATION_ID};
 PRAGMA user_version = {SCHEMA_VERSION};
@@ -527,6 +554,7 @@ class SessionRecord:
     created_unix_s: float
     run_key: str | None
     spec: dict[str, Any] | None
+    workload_scale: WorkloadScale  # the scale its trials are rated on (modelled or by a person)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -567,6 +595,17 @@ class TrialRecord:
     started_unix_s: float
     ended_unix_s: float | None
     trial_key: str | None
+
+
+@dataclass(frozen=True, kw_only=True)
+class StoredRating:
+    """A trial's workload rating as stored: who rated it (a page's client id, ``model`` for a modelled one) and when."""
+
+    trial_id: int
+    rating: WorkloadRating
+    synthetic: bool
+    rated_unix_s: float
+    rater: str
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -621,6 +660,17 @@ def _session_record(row: sqlite3.Row) -> SessionRecord:
         created_unix_s=row["created_unix_s"],
         run_key=row["run_key"],
         spec=None if spec is None else json.loads(spec),
+        workload_scale=row["workload_scale"],
+    )
+
+
+def _stored_rating(row: sqlite3.Row) -> StoredRating:
+    return StoredRating(
+        trial_id=row["trial_id"],
+        rating=rating_from_table(row["scale"], json.loads(row["rating_json"])),
+        synthetic=bool(row["synthetic"]),
+        rated_unix_s=row["rated_unix_s"],
+        rater=row["rater"],
     )
 
 
@@ -749,23 +799,44 @@ class TrialStore:
     # --- writing ---------------------------------------------------------------------------------
 
     def create_session(
-        self, label: str, source: SessionSource, *, run_key: str | None = None, spec: Mapping[str, Any] | None = None
+        self,
+        label: str,
+        source: SessionSource,
+        *,
+        run_key: str | None = None,
+        spec: Mapping[str, Any] | None = None,
+        workload_scale: WorkloadScale = "ows",
     ) -> int:
         """A new session (a study run, an import of human logs, a browser sitting); its id.
 
         A keyed run (a study or sweep that a re-run resumes) gives its `run_key`, unique in the store,
-        and its `spec`; :meth:`session_of_run` finds the session again.
+        and its `spec`; :meth:`session_of_run` finds the session again. Its trials are rated on
+        `workload_scale` (:meth:`set_workload_scale` changes it for the ratings to come).
         """
         _require_choice("session source", source, get_args(SessionSource))
+        _require_choice("workload scale", workload_scale, WORKLOAD_SCALES)
         spec_json = None if spec is None else _to_json(dict(spec), f"spec of session {label!r}")
         with self._write() as db:
             if run_key is not None and (taken := db.execute("SELECT session_id FROM sessions WHERE run_key = ?", (run_key,)).fetchone()):
                 raise StoreError(f"the trial store {self.folder} already has session {taken['session_id']} for run key {run_key!r}")
             cursor = db.execute(
-                "INSERT INTO sessions (label, source, created_unix_s, run_key, spec_json) VALUES (?, ?, ?, ?, ?)",
-                (label, source, time.time(), run_key, spec_json),
+                "INSERT INTO sessions (label, source, created_unix_s, run_key, spec_json, workload_scale) VALUES (?, ?, ?, ?, ?, ?)",
+                (label, source, time.time(), run_key, spec_json, workload_scale),
             )
         return _row_id(cursor)
+
+    def set_workload_scale(self, session_id: int, scale: WorkloadScale) -> None:
+        """The scale the session's trials are rated on from now (a rating keeps the scale it was given on)."""
+        _require_choice("workload scale", scale, WORKLOAD_SCALES)
+        self._require_session(session_id)
+        with self._write() as db:
+            db.execute("UPDATE sessions SET workload_scale = ? WHERE session_id = ?", (scale, session_id))
+
+    def session(self, session_id: int) -> SessionRecord:
+        rows = self._read("SELECT * FROM sessions WHERE session_id = ?", (session_id,))
+        if not rows:
+            raise StoreError(f"no session {session_id} in the trial store {self.folder}")
+        return _session_record(rows[0])
 
     def session_of_run(self, run_key: str) -> int | None:
         """The session of a keyed run, None if the store has none for `run_key`."""
@@ -975,22 +1046,58 @@ class TrialStore:
         rows = self._read("SELECT t_s, kind, data_json FROM events WHERE trial_id = ? ORDER BY seq", (trial_id,))
         return [TrialEvent(t_s=row["t_s"], kind=row["kind"], data=json.loads(row["data_json"])) for row in rows]
 
-    def rate_workload(self, trial_id: int, rating: float) -> None:
-        """A person's Overall Workload Scale rating (0 very low .. 20 very high) of a complete trial.
+    def rate_workload(self, trial_id: int, rating: WorkloadRating, *, rater: str, synthetic: bool = False) -> None:
+        """The workload rating of a complete trial, once: an :class:`OwsRating` or a :class:`TlxRating`.
 
-        The summary's ``workload`` becomes the rating and ``workload_synthetic`` False (the report
-        reads these); the metric ``workload_ows`` holds it too. A second rating replaces the first.
+        `rater` says who rated (a page's client id; ``model`` for a modelled rating, `synthetic` True).
+        One transaction: the ``workload_ratings`` row, the summary's ``workload`` (the OWS rating or
+        the raw TLX; the report and other readers read it), ``workload_scale`` and
+        ``workload_synthetic``, and the metrics (``workload_ows``; ``workload_tlx_raw``,
+        ``workload_tlx_weighted`` with weights, ``workload_tlx.<subscale>``). A trial already rated
+        (another tab, another process) keeps its first rating: the insert is refused by the table's
+        key and a StoreError says so.
         """
-        if isinstance(rating, bool) or not (isinstance(rating, (int, float)) and math.isfinite(rating) and 0.0 <= rating <= 20.0):
-            raise StoreError(f"an Overall Workload Scale rating is a number from 0 to 20, got {rating!r}")
-        record = self.trial(trial_id)
-        if record.status != "complete":
-            raise StoreError(f"trial {trial_id} is {record.status}; only a complete trial can be rated")
-        summary = dict(record.summary or {})
-        summary.update(workload=float(rating), workload_synthetic=False)
+        if not isinstance(rating, (OwsRating, TlxRating)):
+            raise StoreError(f"a workload rating is an OwsRating or a TlxRating (twinscope.app.trials.workload_scales), got {rating!r}")
+        if not isinstance(rater, str) or not rater:
+            raise StoreError(f"rater names who rated the trial (a client id, or 'model'), got {rater!r}")
+        table = rating.as_table()
+        weighted = rating.weighted if isinstance(rating, TlxRating) else None
         with self._write() as db:
+            row = db.execute("SELECT status, summary_json FROM trials WHERE trial_id = ?", (trial_id,)).fetchone()
+            if row is None:
+                raise StoreError(f"no trial {trial_id} in the trial store {self.folder}")
+            if row["status"] != "complete":
+                raise StoreError(f"trial {trial_id} is {row['status']}; only a complete trial can be rated")
+            inserted = db.execute(
+                "INSERT INTO workload_ratings VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (trial_id) DO NOTHING",
+                (trial_id, rating.scale, json.dumps(table), rating.workload, weighted, bool(synthetic), time.time(), rater),
+            )
+            if inserted.rowcount != 1:
+                first = db.execute("SELECT scale, workload, rater, rated_unix_s FROM workload_ratings WHERE trial_id = ?", (trial_id,)).fetchone()
+                when = time.strftime("%H:%M:%S", time.localtime(first["rated_unix_s"]))
+                raise StoreError(
+                    f"trial {trial_id} was already rated ({first['scale']}, workload {first['workload']:g}, by {first['rater']} at {when});"
+                    " a trial keeps its first rating, this one was not stored"
+                )
+            summary = json.loads(row["summary_json"] or "{}")
+            summary.update(workload=rating.workload, workload_scale=rating.scale, workload_synthetic=bool(synthetic))
             db.execute("UPDATE trials SET summary_json = ? WHERE trial_id = ?", (json.dumps(summary), trial_id))
-            db.execute("INSERT OR REPLACE INTO metrics VALUES (?, ?, ?)", (trial_id, "workload_ows", float(rating)))
+            db.executemany("INSERT OR REPLACE INTO metrics VALUES (?, ?, ?)", [(trial_id, *item) for item in rating.metrics().items()])
+
+    def workload_rating(self, trial_id: int) -> StoredRating | None:
+        """A trial's stored workload rating, None if it has none."""
+        self.trial(trial_id)
+        rows = self._read("SELECT * FROM workload_ratings WHERE trial_id = ?", (trial_id,))
+        return _stored_rating(rows[0]) if rows else None
+
+    def workload_ratings(self, session_id: int) -> dict[int, StoredRating]:
+        """The workload ratings of a session's trials, by trial id."""
+        self._require_session(session_id)
+        rows = self._read(
+            "SELECT w.* FROM workload_ratings w JOIN trials t USING (trial_id) WHERE t.session_id = ? ORDER BY trial_id", (session_id,)
+        )
+        return {row["trial_id"]: _stored_rating(row) for row in rows}
 
     def metrics(self, trial_id: int) -> dict[str, float]:
         """Metrics by name (NaN stored as NULL reads back as NaN)."""
@@ -1120,17 +1227,18 @@ def _prepare_database(db: sqlite3.Connection, database: Path) -> None:
         raise StoreError(f"cannot set up the trial store {database}: {exc}") from exc
 
 
-_REBUILT_TABLES = ("trials",)  # their CHECKs changed since version 1 ('aborted', 'failed')
+_REBUILT_TABLES = ("trials", "sessions")  # CHECKs changed since version 1 ('aborted', 'failed'); a column with a CHECK (4)
 
 
 def _migrate(db: sqlite3.Connection) -> None:
     """An older store -> :data:`SCHEMA_VERSION`, in one transaction: a crash leaves the old store as it was.
 
-    The target is ``_SCHEMA`` itself (built in memory to read it). SQLite cannot change a CHECK in
-    place, so each table of :data:`_REBUILT_TABLES` is rebuilt (created anew, its rows copied, the old
-    one dropped, the new one renamed) with foreign keys off while it runs; every other table gains
-    the columns it lacks (``ALTER TABLE ADD COLUMN``, NULL in the old rows); then the missing indexes
-    are created and the foreign keys checked.
+    The target is ``_SCHEMA`` itself (built in memory to read it). A table the old store lacks is
+    created. SQLite cannot change a CHECK in place, so each table of :data:`_REBUILT_TABLES` is
+    rebuilt (created anew, its rows copied, new columns at their defaults, the old one dropped, the
+    new one renamed) with foreign keys off while it runs; every other table gains the columns it
+    lacks (``ALTER TABLE ADD COLUMN``, NULL in the old rows); then the missing indexes are created
+    and the foreign keys checked.
     """
     with closing(sqlite3.connect(":memory:")) as target:
         target.executescript(_SCHEMA)
@@ -1143,7 +1251,9 @@ def _migrate(db: sqlite3.Connection) -> None:
         if db.execute("PRAGMA user_version").fetchone()[0] < SCHEMA_VERSION:  # not migrated meanwhile by another process
             for table, sql in tables.items():
                 have = [row[1] for row in db.execute(f"PRAGMA table_info({table})")]
-                if table in _REBUILT_TABLES:
+                if not have:
+                    db.execute(sql)
+                elif table in _REBUILT_TABLES:
                     kept = ", ".join(have)
                     db.execute(sql.replace(f"CREATE TABLE {table}", f"CREATE TABLE {table}_new", 1))
                     db.execute(f"INSERT INTO {table}_new ({kept}) SELECT {kept} FROM {table}")

@@ -48,7 +48,7 @@ from twinscope.app.operator.teleop import Teleoperation, load_teleop
 from twinscope.app.operator.trainee import Observation, ScriptedTrainee, TraineeParameters, trainee_presets
 from twinscope.app.trials import TIME_LIMIT_MAX_S
 from twinscope.app.trials.store import SeriesColumn, TrialHandle, TrialRecording, TrialRow, TrialStore
-from twinscope.app.trials.workload import workload_model
+from twinscope.app.trials.workload import WorkloadDrivers, workload_model
 from twinscope.fixtures import DeviceSample, FixtureOutput, FixturePipeline, PipelineConfig
 from twinscope.scope.engine import ContextView, ScopeEngine
 from twinscope.scope.parametrize import FixtureFactory, fixture_curve, workspace_limit
@@ -592,7 +592,7 @@ class TrialLoop:
             for step in self.steps
         ]
         failures = _failure_counts([step.failures for step in self.steps])
-        workload = workload_model().rating(
+        drivers = WorkloadDrivers(
             duration_s=duration,
             failures=sum(step.failures.total for step in self.steps),
             clutches=self.teleop.clutch_count,
@@ -624,8 +624,9 @@ class TrialLoop:
             "tcp_path_length_m": self._path_length,
             "path_deviation_rms_mm": self._path_deviation_rms_mm(),
             "tcp_box_m": [list(self._tcp_low), list(self._tcp_high)],  # lowest and highest x, y, z
-            "workload": workload,
+            "workload": workload_model().rating(drivers),
             "workload_synthetic": True,
+            "workload_drivers": drivers.as_table(),
             "synthetic": self.device is not None and self.device.synthetic,  # a person's or a log's motion: False
             "device_backend": self.device.backend if self.device is not None else "replay",
             "device_counters": self.device.counters() if self.device is not None else {},
