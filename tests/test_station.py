@@ -41,6 +41,7 @@ from twinscope.app.station.runner import (
 from twinscope.app.trials.pacing import PERIOD_S, LoopRate, Pacer, percentiles
 from twinscope.app.trials.store import StoreError, TrialStore
 from twinscope.app.trials.trial import SERIES_COLUMNS, TrialLoop, warm_up
+from twinscope.app.trials.workload_scales import OwsRating
 from twinscope.twin.spatial import quat_wxyz_from_matrix
 
 VOLATILE = ("wall_time_s", "tick_us_p50", "tick_us_p99")
@@ -303,12 +304,12 @@ def test_a_persons_workload_rating_is_saved_with_the_trial(tmp_path: Path) -> No
                 loop.tick()
             summary = loop.summary() | {"workload": None, "workload_synthetic": False}
             handle.finish("timeout", summary, {})
-        store.rate_workload(handle.trial_id, 13)
+        store.rate_workload(handle.trial_id, OwsRating(overall=13), rater="client 1")
         record = store.trial(handle.trial_id)
         assert record.summary["workload"] == 13.0 and record.summary["workload_synthetic"] is False
         assert store.metrics(handle.trial_id)["workload_ows"] == 13.0
-        with pytest.raises(StoreError, match="0 to 20"):
-            store.rate_workload(handle.trial_id, 21)
+        with pytest.raises(StoreError, match=f"trial {handle.trial_id} was already rated"):
+            store.rate_workload(handle.trial_id, OwsRating(overall=12), rater="client 2")
 
 
 def test_serve_refuses_a_port_in_use_and_a_store_that_is_not_a_folder(tmp_path: Path) -> None:

@@ -1056,7 +1056,13 @@ def test_a_version_3_store_is_migrated_and_its_trials_can_be_rated(tmp_path: Pat
         first = store.trials()[0].trial_id
         assert_trial_whole(store, first, seed=3, n_rows=400)
         store.rate_workload(first, OwsRating(overall=9), rater="tab-1")
-        assert store.trial(first).summary == {"seed": 3, "duration_s": 0.4, "workload": 9.0, "workload_scale": "ows", "workload_synthetic": False}
+        assert store.trial(first).summary == {
+            "seed": 3,
+            "duration_s": 0.4,
+            "workload": 9.0,
+            "workload_scale": "ows",
+            "workload_synthetic": False,
+        }
         assert store.integrity_check()
     with TrialStore.open(tmp_path / "fresh"):
         pass
@@ -1093,7 +1099,9 @@ def test_a_trial_is_rated_once_and_bad_requests_are_refused(store: TrialStore) -
     session = store.create_session("browser", "browser")
     trial = write_trial(store, session, None, seed=2, n_rows=10)
     store.rate_workload(trial, OwsRating(overall=12), rater="tab-a")
-    with pytest.raises(StoreError, match=rf"trial {trial} was already rated \(ows, workload 12, by tab-a at .*\); a trial keeps its first rating"):
+    with pytest.raises(
+        StoreError, match=rf"trial {trial} was already rated \(ows, workload 12, by tab-a at .*\); a trial keeps its first rating"
+    ):
         store.rate_workload(trial, OwsRating(overall=3), rater="tab-b")
     assert store.metrics(trial)["workload_ows"] == 12.0 and store.trial(trial).summary["workload"] == 12.0  # type: ignore[index]
     with begin(store, session) as running:

@@ -13,7 +13,8 @@ handle as a ghost, the felt force on it (red) and the device's workspace (a fain
 Panels: the trial's settings (the scene: the shipped ones and the one given to ``serve``; the
 benchmarks of its SCT set) and start / reset / abort; the SCT state with the visited states and
 their times; live plots (fixture force, distance to the target) and the loop's rate; the results
-of the last trial and, for a person, the Overall Workload Scale rating; this session's trials and
+of the last trial and, for a person, the workload rating (:mod:`twinscope.app.station.workload_form`,
+on the session's scale: OWS or NASA-TLX); this session's trials and
 the session report; replay of a stored trial (the station's, ``twinscope trial``'s, or a human log
 replayed by ``twinscope replay``) with the fixtures that were active at each moment, on its scene.
 A stored trial's series has only the pose of the ring of each moment's step (``ring_pose``); the
@@ -67,6 +68,7 @@ from twinscope.app.station.runner import (
     StationError,
     StationSettings,
 )
+from twinscope.app.station.workload_form import WorkloadForm
 from twinscope.app.trials.store import TrialEvent, TrialRecord, TrialStore
 from twinscope.fixtures import FixtureParams
 from twinscope.fixtures.params import AttractiveParams, GripperWallParams, RepulsiveParams
@@ -551,7 +553,6 @@ class StationUi:
         self._replay_t = 0.0
         self._replay_playing = False
         self._last_result: dict[str, Any] | None = None
-        self._rated_trial: int | None = None
         self._driver: int | None = None  # the tab that started the running person's trial (only it drives it)
         self._told_watching: set[int] = set()  # tabs told, this trial, that their input is ignored
         self._hand_sent: _HandInput | None = None  # the driver's last hand (or the prepared trial's start)
@@ -566,6 +567,7 @@ class StationUi:
         server.initial_camera.look_at = tuple(pad + (0.0, 0.0, 0.015))
         server.initial_camera.up = (0.0, 0.0, 1.0)
         self._build_overlays()
+        self.workload = WorkloadForm(server.gui, self.store_dir, lambda: station.session_id, self._tell, self._refresh_session)
         self._build_gui()
         station.listen(self._on_event)
         server.on_client_connect(self._on_connect)
@@ -789,6 +791,7 @@ class StationUi:
                 "Group", ("test", "control"), initial_value="test", hint="the subject's group in this session's study report"
             )
             self.seed = gui.add_number("Seed", 0, min=0, step=1, hint="the ring's start offset and the trainee's randomness")
+            self.workload.add_scale_choice()
             self.time_limit = gui.add_number("Time limit [s]", initial.limit_s, min=1.0, max=3600.0, step=1.0)
             self.start_button = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY)
             self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="a fresh trial with these settings, not started")
@@ -827,8 +830,7 @@ class StationUi:
                 self.rate_md = gui.add_markdown("")
             with gui.add_folder("Results"):
                 self.results_md = gui.add_markdown("No trial yet.")
-                self.rating = gui.add_slider("Overall workload (0-20)", 0, 20, 1, 10, visible=False)
-                self.rate_button = gui.add_button("Save rating", visible=False, icon=viser.Icon.DEVICE_FLOPPY)
+                self.workload.add_form()
         session = tabs.add_tab("Session")
         with session:
             self.session_md = gui.add_markdown("")
@@ -858,7 +860,6 @@ class StationUi:
             control.on_update(self._on_setting)
         for hand_control in (self.grip, self.clutch):
             hand_control.on_update(self._on_hand_control)
-        self.rate_button.on_click(self._on_rate)
         self.report_button.on_click(self._on_report)
         self.download_button.on_click(self._on_download)
         self.replay_load.on_click(self._on_replay_load)
@@ -1059,19 +1060,6 @@ class StationUi:
             with contextlib.suppress(StationError):
                 self.station.abort("the operator's browser disconnected")
 
-    def _on_rate(self, event: viser.GuiEvent) -> None:
-        trial_id = self._rated_trial
-        if trial_id is None:
-            return
-        try:
-            with TrialStore.open(self.store_dir) as store:
-                store.rate_workload(trial_id, float(self.rating.value))
-        except TwinscopeError as exc:
-            self._tell(event.client, "Rating not saved", str(exc))
-            return
-        self._tell(event.client, "Rating saved", f"trial {trial_id}: overall workload {self.rating.value:g} of 20", color="green")
-        self._refresh_session()
-
     def _on_report(self, event: viser.GuiEvent) -> None:
         self.report_button.disabled = True
         self.report_md.content = "Writing the report ..."
@@ -1182,7 +1170,7 @@ class StationUi:
             self.estop_button.visible = True
             self._trace.clear()
             self._show_settings(settings)
-            self.rating.visible = self.rate_button.visible = False
+            self.workload.close()
             self._tell_all(
                 "Trial started",
                 f"trial {payload['trial_id']}: benchmark {settings.benchmark}, "
@@ -1207,8 +1195,8 @@ class StationUi:
             self._last_result = summary
             self.results_md.content = _results_markdown(payload["trial_id"], summary)
             person = summary.get("operator") == "person"
-            self._rated_trial = payload["trial_id"] if person else None
-            self.rating.visible = self.rate_button.visible = person
+            if person:
+                self.workload.open(payload["trial_id"])
             self._tell_all(
                 "Trial ended", f"trial {payload['trial_id']}: {summary['outcome']} after {summary['duration_s']:.1f} s", color="green"
             )
@@ -1393,7 +1381,7 @@ def _results_markdown(trial_id: int, summary: Mapping[str, Any]) -> str:
     failures = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in summary["failures"].items())
     workload = summary.get("workload")
     if summary.get("operator") == "person":
-        rated = "rate it below (Overall Workload Scale, 0-20)"
+        rated = "rate it below (Workload rating)"
     else:
         rated = f"{workload:.1f} of 20 (modelled, synthetic)" if workload is not None else "-"
     return (

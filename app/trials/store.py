@@ -1074,7 +1074,9 @@ class TrialStore:
                 (trial_id, rating.scale, json.dumps(table), rating.workload, weighted, bool(synthetic), time.time(), rater),
             )
             if inserted.rowcount != 1:
-                first = db.execute("SELECT scale, workload, rater, rated_unix_s FROM workload_ratings WHERE trial_id = ?", (trial_id,)).fetchone()
+                first = db.execute(
+                    "SELECT scale, workload, rater, rated_unix_s FROM workload_ratings WHERE trial_id = ?", (trial_id,)
+                ).fetchone()
                 when = time.strftime("%H:%M:%S", time.localtime(first["rated_unix_s"]))
                 raise StoreError(
                     f"trial {trial_id} was already rated ({first['scale']}, workload {first['workload']:g}, by {first['rater']} at {when});"

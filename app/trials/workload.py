@@ -134,9 +134,7 @@ class TlxModel:
     physical_demand: TlxTerms = field(default_factory=lambda: TlxTerms(base=10.0, per_minute=4.0, per_clutch=1.0, per_newton=15.0))
     temporal_demand: TlxTerms = field(default_factory=lambda: TlxTerms(base=15.0, per_minute=10.0))
     performance: TlxTerms = field(default_factory=lambda: TlxTerms(base=10.0, per_failure=10.0, per_extra_path=10.0))
-    effort: TlxTerms = field(
-        default_factory=lambda: TlxTerms(base=20.0, per_minute=6.0, per_failure=4.0, per_clutch=1.0, per_newton=8.0)
-    )
+    effort: TlxTerms = field(default_factory=lambda: TlxTerms(base=20.0, per_minute=6.0, per_failure=4.0, per_clutch=1.0, per_newton=8.0))
     frustration: TlxTerms = field(default_factory=lambda: TlxTerms(base=5.0, per_failure=10.0, per_clutch=1.0))
 
     def rating(self, drivers: WorkloadDrivers) -> TlxRating:

@@ -62,15 +62,17 @@ def require_scale(scale: object) -> WorkloadScale:
     """`scale` as a :data:`WorkloadScale`, or an UnknownNameError listing the scales."""
     if scale not in WORKLOAD_SCALES:
         raise UnknownNameError("workload scale", str(scale), WORKLOAD_SCALES)
-    return scale  # type: ignore[return-value]  # checked just above
+    return scale
 
 
 def _whole(value: object, owner: str, field: str, *, high: int, step: int, what: str) -> int:
     """`value` as an int on the grid 0, step, .., high, or a ParameterError saying so."""
-    number = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
-    if not (number and value == round(value) and 0 <= value <= high and round(value) % step == 0):  # type: ignore[arg-type]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ParameterError(f"must be {what}, got {value!r}", owner=owner, field=field)
-    return int(round(value))  # type: ignore[arg-type]  # a finite number, checked above
+    whole = round(value)
+    if not (value == whole and 0 <= whole <= high and whole % step == 0):
+        raise ParameterError(f"must be {what}, got {value!r}", owner=owner, field=field)
+    return whole
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -231,4 +233,3 @@ def rating_from_table(scale: WorkloadScale, table: Mapping[str, Any]) -> Workloa
 
 def _listed(counts: Mapping[str, int]) -> str:
     return ", ".join(f"{name} {count}" for name, count in counts.items())
-
