@@ -313,13 +313,15 @@ def _study(args: argparse.Namespace) -> int:
     from twinscope.app.trials.study import StudyError, load_cohort, plan_study, run_study
 
     if args.protocol == "policies":
+        if args.workload != "ows":
+            raise StudyError(f"--workload {args.workload} is an option of --protocol paper; the policies protocol's cost reads OWS ratings")
         return _policy_study(args)
     for option in ("trials", "policies", "learned_sct"):
         if getattr(args, option) is not None:
             raise StudyError(f"--{option.replace('_', '-')} is an option of --protocol policies, not of {args.protocol}")
     plan = plan_study(
         args.protocol, subjects=args.subjects, seed=args.seed, time_limit_s=args.time_limit, scene=args.scene, sct=args.sct,
-        cohort=load_cohort(args.cohort),
+        cohort=load_cohort(args.cohort), workload=args.workload,
     )  # fmt: skip
     with _executor(args) as executor:
         print(f"twinscope study: {len(plan.trials)} trials on {executor.describe()}", file=sys.stderr, flush=True)
@@ -587,6 +589,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     study.add_argument("--learned-sct", default=None, help="policies: the SCT set of the learned policy (default dlr_learned)")
     study.add_argument("--cohort", default="dlr", help="the cohort model: a shipped one's name (dlr) or a file's path (default dlr)")
+    study.add_argument(
+        "--workload",
+        choices=("ows", "nasa-tlx"),
+        default="ows",
+        help="paper: the scale of the trials' modelled (synthetic) workload ratings, OWS 0-20 or NASA-TLX (default ows, the paper's)",
+    )
     study.add_argument(
         "--subjects", type=_number("--subjects", int, 2, 1000), default=6, help="synthetic subjects, an even number, 2 to 1000 (default 6)"
     )

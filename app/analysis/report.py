@@ -12,7 +12,10 @@ the policy report (:mod:`twinscope.app.analysis.policy_report`). A study's repor
 - ``ttests.csv``: the first-vs-last related t-tests, one row per cell of the paper's table;
 - ``group_stats.csv``: group mean and sd per benchmark, trial, skill and quantity;
 - ``steps.csv``: simulated trials, one row per ring moved (step of the task) and skill, with the
-  step's failures (:class:`~twinscope.app.analysis.report_data.StepRow` fields).
+  step's failures (:class:`~twinscope.app.analysis.report_data.StepRow` fields);
+- ``workload_tlx.csv``: one row per trial rated on NASA-TLX, its subscales, raw and weighted TLX and
+  whether it is synthetic (:class:`~twinscope.app.analysis.report_data.TlxRow` fields). Figure 8 and
+  the ``workload`` statistics are the Overall Workload Scale's, as in the paper.
 
 Empty numbers (NaN) are written as empty CSV fields. Problems with the input (missing, truncated or
 empty log files, incomplete or failed trials) are listed in the report; everything whole is still reported.
@@ -34,6 +37,7 @@ from twinscope.app.analysis.report_data import (
     ReportData,
     SkillRow,
     StepRow,
+    TlxRow,
     TTest,
     choose_session,
     group_statistics,
@@ -44,6 +48,7 @@ from twinscope.app.analysis.report_figures import FigureFile, make_figures, save
 from twinscope.app.analysis.report_page import STYLE, escape, figures_html, listed, make_folder, number, table, write_csv
 from twinscope.app.analysis.sweep_report import SweepReportFiles, build_sweep_report
 from twinscope.app.trials.store import DATABASE_NAME, TrialStore
+from twinscope.app.trials.workload_scales import SUBSCALES
 
 __all__ = ["TRIAL_COLUMNS", "TTEST_COLUMNS", "ReportFiles", "build_report"]
 
@@ -51,6 +56,7 @@ TRIAL_COLUMNS = tuple(f.name for f in dataclasses.fields(SkillRow))
 TTEST_COLUMNS = ("benchmark", "group", "skill", "quantity", "t", "p", "n", "p_paper", "note")
 STAT_COLUMNS = tuple(f.name for f in dataclasses.fields(GroupStatistic))
 STEP_COLUMNS = tuple(f.name for f in dataclasses.fields(StepRow))
+TLX_COLUMNS = tuple(f.name for f in dataclasses.fields(TlxRow))
 FAILURES = ("grasp_failure", "drop_en_route", "dropoff_failure", "pad_collisions")  # paper 004's taxonomy, plus pad touches
 
 
@@ -61,6 +67,7 @@ class ReportFiles:
     ttests_csv: Path
     group_stats_csv: Path
     steps_csv: Path
+    workload_tlx_csv: Path
     figures: tuple[FigureFile, ...]
     trial_rows: int
     problems: tuple[str, ...]
@@ -96,6 +103,8 @@ def build_report(source: Path, out: Path, *, session_id: int | None = None) -> R
     _write_records(stats_csv, STAT_COLUMNS, statistics)
     steps_csv = out / "steps.csv"
     _write_records(steps_csv, STEP_COLUMNS, data.steps)
+    tlx_csv = out / "workload_tlx.csv"
+    _write_records(tlx_csv, TLX_COLUMNS, data.tlx)
     figures = tuple(save_figure(stem, caption, figure, out) for stem, caption, figure in make_figures(data))
     page = out / "report.html"
     page.write_text(_html(data, tests, statistics, figures))
@@ -105,6 +114,7 @@ def build_report(source: Path, out: Path, *, session_id: int | None = None) -> R
         ttests_csv=ttests_csv,
         group_stats_csv=stats_csv,
         steps_csv=steps_csv,
+        workload_tlx_csv=tlx_csv,
         figures=figures,
         trial_rows=len(data.rows),
         problems=data.problems,
@@ -258,9 +268,65 @@ def _per_ring(data: ReportData) -> str:
     )
 
 
+def _nasa_tlx(data: ReportData, statistics: Sequence[GroupStatistic]) -> str:
+    """NASA-TLX beside the OWS: raw and weighted per benchmark, group and trial, then every rated trial."""
+    if not data.tlx:
+        return "<p>No trial of this session is rated on NASA-TLX; its workload is the Overall Workload Scale's (Figure 8).</p>"
+    synthetic = sum(t.synthetic for t in data.tlx)
+    told = (
+        f"<p>{len(data.tlx)} trials rated on NASA-TLX (six subscales 0-100, performance 0 perfect; raw = their mean, "
+        "weighted = sum(weight x rating) / 15 with the weights of the 15 pairwise comparisons, empty without them). "
+        f"<strong>{synthetic} of them SYNTHETIC</strong>: modelled from the trial's duration, failures, clutches, hand force and "
+        f"path (<code>twinscope.app.trials.workload.TlxModel</code>), not answers of people; {len(data.tlx) - synthetic} "
+        "rated by people in the station. Figure 8 and the workload statistics above stay the Overall Workload Scale's.</p>"
+    )
+    by_cell = {(s.benchmark, s.group, s.trial_index, s.quantity): s for s in statistics if s.quantity.startswith("workload_tlx_")}
+    cells = sorted({(t.benchmark, t.group, t.trial_index) for t in data.tlx}, key=lambda c: (c[0], GROUPS.index(c[1]), c[2]))
+    groups = []
+    for benchmark, group, trial_index in cells:
+        raw, weighted = (by_cell[(benchmark, group, trial_index, f"workload_tlx_{q}")] for q in ("raw", "weighted"))
+        n_synthetic = sum(t.synthetic for t in data.tlx if (t.benchmark, t.group, t.trial_index) == (benchmark, group, trial_index))
+        groups.append(
+            (str(benchmark), escape(group), str(trial_index), number(raw.mean), number(raw.sd), str(raw.n), number(weighted.mean),
+             number(weighted.sd), str(weighted.n), str(n_synthetic))
+        )  # fmt: skip
+    trials = [
+        (str(t.trial_id), escape(t.subject), escape(t.group), str(t.benchmark), str(t.trial_index), "on" if t.assist else "off",
+         *(str(getattr(t, name)) for name in SUBSCALES), number(t.raw), number(t.weighted) or "-",
+         "SYNTHETIC (model)" if t.synthetic else f"person ({escape(t.rater)})")
+        for t in data.tlx
+    ]  # fmt: skip
+    return (
+        told
+        + table(
+            ("benchmark", "group", "trial", "raw mean", "raw sd", "n", "weighted mean", "weighted sd", "n", "synthetic"),
+            groups,
+            (True, False, True, True, True, True, True, True, True, True),
+        )
+        + "<p>Every rated trial (also in workload_tlx.csv):</p>"
+        + table(
+            (
+                "trial",
+                "subject",
+                "group",
+                "benchmark",
+                "trial #",
+                "assistance",
+                *(name.replace("_", " ") for name in SUBSCALES),
+                "raw TLX",
+                "weighted TLX",
+                "rated by",
+            ),
+            trials,
+            (True, False, False, True, True, False, *([True] * (len(SUBSCALES) + 2)), False),
+        )
+    )
+
+
 def _html(data: ReportData, tests: Sequence[TTest], statistics: Sequence[GroupStatistic], figures: Sequence[FigureFile]) -> str:
     title = "twinscope report" + (" (SYNTHETIC)" if data.synthetic else " (human logs)" if data.kind == "human_log" else "")
-    files = ", ".join(f'<a href="{name}">{name}</a>' for name in ("trials.csv", "steps.csv", "ttests.csv", "group_stats.csv"))
+    names = ("trials.csv", "steps.csv", "ttests.csv", "group_stats.csv", "workload_tlx.csv")
+    files = ", ".join(f'<a href="{name}">{name}</a>' for name in names)
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{escape(title)}</title><style>{STYLE}</style></head>
 <body>
@@ -279,6 +345,8 @@ def _html(data: ReportData, tests: Sequence[TTest], statistics: Sequence[GroupSt
 {_statistics(statistics)}
 <h2>Per ring moved</h2>
 {_per_ring(data)}
+<h2>Workload: NASA-TLX</h2>
+{_nasa_tlx(data, statistics)}
 <h2>Files</h2>
 <p>{files}; every figure as PNG and SVG.</p>
 </body></html>

@@ -33,7 +33,8 @@ from scipy import stats
 
 from twinscope.app.analysis.dlr_logs import LogFormatError, find_trial_folders, read_trial, study_facts, study_file
 from twinscope.app.analysis.paper_metrics import human_trial_metrics
-from twinscope.app.trials.store import DATABASE_NAME, TrialRecord, TrialStore
+from twinscope.app.trials.store import DATABASE_NAME, StoredRating, TrialRecord, TrialStore
+from twinscope.app.trials.workload_scales import TlxRating
 from twinscope.twin.errors import TwinscopeError
 
 __all__ = [
@@ -48,6 +49,7 @@ __all__ = [
     "SkillRow",
     "StepRow",
     "TTest",
+    "TlxRow",
     "WorkloadRating",
     "choose_session",
     "group_statistics",
@@ -126,6 +128,31 @@ class WorkloadRating:
 
 
 @dataclass(frozen=True, kw_only=True)
+class TlxRow:
+    """One trial's NASA-TLX rating: six subscales 0..100 (performance 0 perfect), raw and weighted TLX.
+
+    `weighted` is NaN without the pairwise comparisons; `synthetic`: modelled (rater ``model``), not a person's.
+    """
+
+    trial_id: int
+    subject: str
+    group: Group
+    benchmark: int
+    trial_index: int
+    assist: bool
+    mental_demand: int
+    physical_demand: int
+    temporal_demand: int
+    performance: int
+    effort: int
+    frustration: int
+    raw: float
+    weighted: float
+    synthetic: bool
+    rater: str
+
+
+@dataclass(frozen=True, kw_only=True)
 class ReportData:
     kind: Literal["simulated", "human_log"]
     source: Path
@@ -140,6 +167,7 @@ class ReportData:
     cohort_model: dict[str, Any] | None = None  # the learning model of a simulated study
     synthetic: bool = False  # every trial is a scripted trainee's, every workload rating a model's
     steps: tuple[StepRow, ...] = ()  # simulated trials: per ring moved and skill
+    tlx: tuple[TlxRow, ...] = ()  # trials rated on NASA-TLX (a store session whose scale is nasa-tlx)
 
 
 # --- reading -------------------------------------------------------------------------------------
@@ -241,6 +269,7 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
         session = next(s for s in store.sessions() if s.session_id == session_id)
         subjects = store.subjects(session_id)
         records = store.trials(session_id=session_id, status=None)
+        stored_ratings = store.workload_ratings(session_id)
     by_cell: dict[tuple[str, int, int], TrialRecord] = {}
     outside = 0
     for record in records:
@@ -278,7 +307,7 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
         summary = record.summary or {}
         outcomes[record.outcome or "?"] = outcomes.get(record.outcome or "?", 0) + 1
         skills = summary.get("skills", {})
-        workload = summary.get("workload")
+        workload = _ows_workload(summary)
         for skill in BENCHMARK_SKILLS[benchmark]:
             values = skills.get(skill)
             if values is None:
@@ -306,11 +335,14 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
     rows = _normalised(raw, maxima)
     step_rows = tuple(row for key, record in sorted(by_cell.items()) for row in _step_rows(key, record))
     ratings = tuple(
-        WorkloadRating(
-            subject=name, group=record.group, benchmark=benchmark, trial_index=trial_index, rating=float(record.summary["workload"])
-        )
+        WorkloadRating(subject=name, group=record.group, benchmark=benchmark, trial_index=trial_index, rating=ows)
         for (name, benchmark, trial_index), record in sorted(by_cell.items())
-        if record.group is not None and record.summary and record.summary.get("workload") is not None
+        if record.group is not None and (ows := _ows_workload(record.summary or {})) is not None
+    )
+    tlx = tuple(
+        _tlx_row(record, stored)
+        for record in sorted(by_cell.values(), key=lambda r: r.trial_id)
+        if (stored := stored_ratings.get(record.trial_id)) is not None and isinstance(stored.rating, TlxRating)
     )
     synthetic = bool(by_cell) and all(record.synthetic for record in by_cell.values())
     notes = [f"{count} trials {outcome}" for outcome, count in sorted(outcomes.items())]
@@ -336,6 +368,7 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
         title=f"session {session_id}: {session.label}",
         rows=rows,
         workload=ratings,
+        tlx=tlx,
         maxima=maxima,
         maxima_from_data=True,
         problems=tuple(problems),
@@ -378,6 +411,31 @@ def _step_rows(key: tuple[str, int, int], record: TrialRecord) -> list[StepRow]:
                 )
             )
     return out
+
+
+def _ows_workload(summary: dict[str, Any]) -> float | None:
+    """A trial summary's OWS rating (0..20), None when unrated or rated on another scale (its ``workload`` is then that scale's)."""
+    workload = summary.get("workload")
+    return None if workload is None or summary.get("workload_scale", "ows") != "ows" else float(workload)
+
+
+def _tlx_row(record: TrialRecord, stored: StoredRating) -> TlxRow:
+    rating = stored.rating
+    assert isinstance(rating, TlxRating) and record.subject_name is not None and record.group is not None  # a study cell's rated trial
+    assert record.trial_index is not None
+    return TlxRow(
+        trial_id=record.trial_id,
+        subject=record.subject_name,
+        group=record.group,
+        benchmark=record.benchmark,
+        trial_index=record.trial_index,
+        assist=record.assist,
+        **rating.subscales(),
+        raw=rating.raw,
+        weighted=math.nan if rating.weighted is None else rating.weighted,
+        synthetic=stored.synthetic,
+        rater=stored.rater,
+    )
 
 
 def _read_workload_csv(path: Path, problems: list[str]) -> dict[tuple[str, int, int], float]:
@@ -570,7 +628,7 @@ class GroupStatistic:
     group: Group
     trial_index: int
     skill: str  # "all" for workload
-    quantity: str  # force_norm | torque_norm | duration_s | workload
+    quantity: str  # force_norm | torque_norm | duration_s | workload (OWS) | workload_tlx_raw | workload_tlx_weighted
     mean: float
     sd: float  # population standard deviation (ddof=0)
     n: int
@@ -585,7 +643,7 @@ def mean_sd(values: Iterable[float]) -> tuple[float, float, int]:
 
 
 def group_statistics(data: ReportData) -> tuple[GroupStatistic, ...]:
-    """Mean and sd over subjects per benchmark, group, trial and skill (and workload per trial)."""
+    """Mean and sd over subjects per benchmark, group, trial and skill (and workload per trial: OWS; NASA-TLX raw and weighted when rated so)."""
     out = []
     for benchmark, skills in BENCHMARK_SKILLS.items():
         for group in GROUPS:
@@ -613,4 +671,18 @@ def group_statistics(data: ReportData) -> tuple[GroupStatistic, ...]:
                         benchmark=benchmark, group=group, trial_index=trial_index, skill="all", quantity="workload", mean=mean, sd=sd, n=n
                     )
                 )
+                tlx = [t for t in data.tlx if (t.benchmark, t.group, t.trial_index) == (benchmark, group, trial_index)]
+                for quantity in ("raw", "weighted") if data.tlx else ():
+                    mean, sd, n = mean_sd(getattr(t, quantity) for t in tlx)
+                    stat = GroupStatistic(
+                        benchmark=benchmark,
+                        group=group,
+                        trial_index=trial_index,
+                        skill="all",
+                        quantity=f"workload_tlx_{quantity}",
+                        mean=mean,
+                        sd=sd,
+                        n=n,
+                    )
+                    out.append(stat)
     return tuple(out)

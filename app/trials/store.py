@@ -88,6 +88,7 @@ __all__ = [
     "DATABASE_NAME",
     "DEFAULT_STORE_DIR",
     "SCHEMA_VERSION",
+    "AlreadyRatedError",
     "ColumnKind",
     "FinishedTrial",
     "KeyState",
@@ -222,6 +223,10 @@ PRAGMA user_version = {SCHEMA_VERSION};
 
 class StoreError(TwinscopeError):
     """The trial store cannot be opened, or a request to it is invalid."""
+
+
+class AlreadyRatedError(StoreError):
+    """A trial that has a workload rating was rated again (another tab, another process); nothing was stored."""
 
 
 def _require_choice(what: str, value: object, valid: tuple[object, ...]) -> None:
@@ -1055,7 +1060,7 @@ class TrialStore:
         ``workload_synthetic``, and the metrics (``workload_ows``; ``workload_tlx_raw``,
         ``workload_tlx_weighted`` with weights, ``workload_tlx.<subscale>``). A trial already rated
         (another tab, another process) keeps its first rating: the insert is refused by the table's
-        key and a StoreError says so.
+        key and an :class:`AlreadyRatedError` says so.
         """
         if not isinstance(rating, (OwsRating, TlxRating)):
             raise StoreError(f"a workload rating is an OwsRating or a TlxRating (twinscope.app.trials.workload_scales), got {rating!r}")
@@ -1078,7 +1083,7 @@ class TrialStore:
                     "SELECT scale, workload, rater, rated_unix_s FROM workload_ratings WHERE trial_id = ?", (trial_id,)
                 ).fetchone()
                 when = time.strftime("%H:%M:%S", time.localtime(first["rated_unix_s"]))
-                raise StoreError(
+                raise AlreadyRatedError(
                     f"trial {trial_id} was already rated ({first['scale']}, workload {first['workload']:g}, by {first['rater']} at {when});"
                     " a trial keeps its first rating, this one was not stored"
                 )

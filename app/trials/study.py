@@ -40,6 +40,8 @@ from twinscope.app.operator.trainee import TraineeParameters, trainee_presets
 from twinscope.app.trials.executor import Executor, RunResult, TrialJob, job_key
 from twinscope.app.trials.store import TrialStore
 from twinscope.app.trials.trial import TrialSpec
+from twinscope.app.trials.workload import rate_scripted_trials
+from twinscope.app.trials.workload_scales import WorkloadScale, require_scale
 from twinscope.scope.sct import load_benchmarks
 from twinscope.twin.config import check_ranges, declaration, field_names, parameter, read_asset
 from twinscope.twin.errors import ParameterError, TwinscopeError, UnknownNameError
@@ -208,6 +210,7 @@ class StudyPlan:
     cohort: CohortModel
     subjects: tuple[SyntheticSubject, ...]
     trials: tuple[PlannedTrial, ...]  # in protocol order per subject
+    workload: WorkloadScale = "ows"  # the scale the trials' modelled ratings are on (the paper's: ows)
 
 
 def _parameter_ranges() -> dict[str, tuple[float | None, float | None]]:
@@ -258,12 +261,15 @@ def plan_study(
     scene: str = "dlr",
     sct: str | None = None,
     cohort: CohortModel | None = None,
+    workload: WorkloadScale = "ows",
 ) -> StudyPlan:
     """Every trial of a study, with its trainee parameters and seed; nothing runs yet.
 
     The trials run on `scene` (a name or a path) with its SCT set (or `sct`), every benchmark of the
-    set in its order (the paper's: benchmark one's five trials, then benchmark two's).
+    set in its order (the paper's: benchmark one's five trials, then benchmark two's). Each trial
+    gets a modelled workload rating on `workload` (ows or nasa-tlx; :mod:`twinscope.app.trials.workload`).
     """
+    workload = require_scale(workload)
     if protocol not in PROTOCOLS:
         raise UnknownNameError("protocol", protocol, PROTOCOLS)
     if protocol == "policies":
@@ -296,7 +302,7 @@ def plan_study(
                 )
                 trials.append(PlannedTrial(subject=subject, trial_index=trial_index, practice=practice, spec=spec))
                 practice += cohort.practice_of(1.0 if assist else 0.0)
-    return StudyPlan(protocol=protocol, seed=seed, cohort=cohort, subjects=people, trials=tuple(trials))
+    return StudyPlan(protocol=protocol, seed=seed, cohort=cohort, subjects=people, trials=tuple(trials), workload=workload)
 
 
 # --- running -------------------------------------------------------------------------------------
@@ -311,6 +317,8 @@ def study_jobs(plan: StudyPlan) -> tuple[str, tuple[TrialJob, ...]]:
         "cohort": plan.cohort.as_table(),
         "trials": [asdict(trial.spec) for trial in plan.trials],
     }
+    if plan.workload != "ows":  # another scale is another session; an OWS study keeps the key it had before scales existed
+        head["workload"] = plan.workload
     run_key = "study-" + hashlib.sha256(json.dumps(head, sort_keys=True, default=str).encode()).hexdigest()[:40]
     jobs = [
         TrialJob(
@@ -335,7 +343,8 @@ def run_study(plan: StudyPlan, store_folder: Path, executor: Executor, *, progre
     """Run every trial of `plan` not yet stored on `executor` into its session of the store (found by the plan's key, else new).
 
     A progress line goes to `progress` (e.g. ``sys.stderr``) when given; a stop signal ends the run as
-    :meth:`Executor.run` says, and the same command later resumes it.
+    :meth:`Executor.run` says, and the same command later resumes it. Every stored trial then gets its
+    modelled workload rating on the plan's scale (synthetic; :func:`rate_scripted_trials`).
     """
     run_key, jobs = study_jobs(plan)
     with TrialStore.open(store_folder) as store:
@@ -343,11 +352,14 @@ def run_study(plan: StudyPlan, store_folder: Path, executor: Executor, *, progre
         if session_id is None:
             session_id = store.create_session(
                 f"study {plan.protocol}: {len(plan.subjects)} subjects, seed {plan.seed}", "simulated", run_key=run_key,
-                spec={"protocol": plan.protocol, "subjects": len(plan.subjects), "seed": plan.seed},
+                spec={"protocol": plan.protocol, "subjects": len(plan.subjects), "seed": plan.seed, "workload": plan.workload},
+                workload_scale=plan.workload,
             )  # fmt: skip
         subject_ids = {}
         for subject in plan.subjects:
             known = store.subject_id(session_id, subject.name)
             table = {"protocol": plan.protocol, "study_seed": plan.seed, **subject.as_table(), "cohort_model": plan.cohort.as_table()}
             subject_ids[subject.name] = known if known is not None else store.add_subject(session_id, subject.name, subject.group, table)
-        return executor.run(jobs, store, session_id, subject_ids=subject_ids, progress=progress)
+        result = executor.run(jobs, store, session_id, subject_ids=subject_ids, progress=progress)
+        rate_scripted_trials(store, session_id)
+        return result

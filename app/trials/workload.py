@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field
 from functools import cache
 from pathlib import Path
 
+from twinscope.app.trials.store import AlreadyRatedError, TrialStore
 from twinscope.app.trials.workload_scales import (
     OWS_MAX,
     PAIRS,
@@ -40,7 +41,7 @@ from twinscope.app.trials.workload_scales import (
 )
 from twinscope.twin.config import check_ranges, parameter, read_asset
 
-__all__ = ["TlxModel", "TlxTerms", "WorkloadDrivers", "WorkloadModel", "modelled_rating", "workload_model"]
+__all__ = ["TlxModel", "TlxTerms", "WorkloadDrivers", "WorkloadModel", "modelled_rating", "rate_scripted_trials", "workload_model"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -149,3 +150,21 @@ def modelled_rating(scale: WorkloadScale, drivers: WorkloadDrivers) -> WorkloadR
     if require_scale(scale) == "ows":
         return OwsRating(overall=workload_model().rating(drivers))
     return TlxModel().rating(drivers)
+
+
+def rate_scripted_trials(store: TrialStore, session_id: int) -> int:
+    """Store the modelled rating (synthetic, rater ``model``) of every complete scripted trial of the session
+    that has none, on the session's scale, from its summary's ``workload_drivers``; how many were stored."""
+    scale = store.session(session_id).workload_scale
+    rated = store.workload_ratings(session_id)
+    stored = 0
+    for trial in store.trials(session_id=session_id):
+        drivers = (trial.summary or {}).get("workload_drivers")
+        if trial.trial_id in rated or not trial.synthetic or drivers is None:
+            continue
+        try:
+            store.rate_workload(trial.trial_id, modelled_rating(scale, WorkloadDrivers(**drivers)), rater="model", synthetic=True)
+        except AlreadyRatedError:  # rated meanwhile (another resume of the same run): that rating stays
+            continue
+        stored += 1
+    return stored
