@@ -15,7 +15,9 @@ import pytest
 
 from tests.test_project import _twinscope
 from twinscope.app.trials.store import TrialStore
-from twinscope.app.trials.study import StudyError, load_cohort, plan_study
+from twinscope.app.trials.study import StudyError, load_cohort, plan_study, study_jobs
+from twinscope.app.trials.workload import rate_scripted_trials
+from twinscope.app.trials.workload_scales import TlxRating
 from twinscope.twin.errors import UnknownNameError
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -214,3 +216,71 @@ def test_the_study_reports_every_cell_of_the_papers_ttest_table(paper_study: tup
     norms = [float(r["force_norm"]) for r in rows if r["force_norm"]]
     assert norms and max(norms) == 1.0 and min(norms) >= 0.0  # normalised by the data's maximum
     assert all(0 <= float(r["workload"]) <= 20 for r in rows)
+
+
+# --- workload scales -----------------------------------------------------------------------------
+
+
+def test_an_ows_study_keeps_its_run_key_and_a_nasa_tlx_study_is_another_run() -> None:
+    ows = plan_study("paper", subjects=2, seed=7, time_limit_s=2.0)
+    assert ows.workload == "ows"
+    assert study_jobs(ows)[0] == "study-7599994c29331a75cc9900f3767bbd3cc15c1be5"  # the key dad8633 (before scales) gave it
+    tlx = plan_study("paper", subjects=2, seed=7, time_limit_s=2.0, workload="nasa-tlx")
+    assert tlx.trials == ows.trials and study_jobs(tlx)[0] != study_jobs(ows)[0]
+    with pytest.raises(UnknownNameError, match="unknown workload scale 'tlx'; valid workload scales are: ows, nasa-tlx"):
+        plan_study("paper", subjects=2, seed=7, workload="tlx")  # type: ignore[arg-type]
+
+
+def test_bad_workload_options_exit_2_naming_the_choices(tmp_path: Path) -> None:
+    for extra, message in (
+        (["--protocol", "paper", "--workload", "tlx"], "argument --workload: invalid choice: 'tlx' (choose from 'ows', 'nasa-tlx')"),
+        (["--protocol", "policies", "--workload", "nasa-tlx"], "--workload nasa-tlx is an option of --protocol paper"),
+    ):
+        out = subprocess.run(
+            [*_twinscope(), "study", *extra, "--store", str(tmp_path / "store")], capture_output=True, text=True, timeout=120
+        )
+        assert out.returncode == 2 and message in out.stderr.strip().splitlines()[-1], out.stderr
+    assert not (tmp_path / "store").exists()
+
+
+def test_a_nasa_tlx_study_stores_modelled_ratings_marked_synthetic_and_reports_them(tmp_path: Path) -> None:
+    store_dir, report_dir = tmp_path / "store", tmp_path / "report"
+    subprocess.run(
+        [*_twinscope(), "study", "--protocol", "paper", "--subjects", "2", "--seed", "4", "--workers", "1", "--time-limit", "2",
+         "--workload", "nasa-tlx", "--store", str(store_dir)],
+        capture_output=True, text=True, timeout=1800, check=True,
+    )  # fmt: skip
+    with TrialStore.open(store_dir) as store:
+        (session,) = store.sessions()
+        assert session.workload_scale == "nasa-tlx"
+        trials = store.trials(session_id=session.session_id)
+        ratings = store.workload_ratings(session.session_id)
+        assert len(trials) == 20 and set(ratings) == {t.trial_id for t in trials}  # every trial, once
+        for trial in trials:
+            stored = ratings[trial.trial_id]
+            assert stored.synthetic and stored.rater == "model"
+            rating = stored.rating
+            assert isinstance(rating, TlxRating) and rating.weights is not None
+            # temporal demand is 15 + 10 per minute on task, on the 5-grid (docs/calibration.md#nasa-tlx-model)
+            assert trial.summary is not None
+            assert rating.temporal_demand == 5 * round((15 + 10 * trial.summary["duration_s"] / 60) / 5)
+            values = list(rating.subscales().values())
+            assert trial.summary["workload"] == pytest.approx(sum(values) / 6) and trial.summary["workload_scale"] == "nasa-tlx"
+            assert trial.summary["workload_synthetic"] is True
+            assert store.metrics(trial.trial_id)["workload_tlx_raw"] == pytest.approx(sum(values) / 6)
+        assert rate_scripted_trials(store, session.session_id) == 0  # a resume stores nothing twice
+    subprocess.run(
+        [*_twinscope(), "report", str(store_dir), "--session", str(session.session_id), "--out", str(report_dir)],
+        capture_output=True, text=True, timeout=600, check=True,
+    )  # fmt: skip
+    rows = _read_csv(report_dir / "workload_tlx.csv")
+    assert sorted(int(r["trial_id"]) for r in rows) == sorted(ratings)
+    for row in rows:
+        rating = ratings[int(row["trial_id"])].rating
+        assert isinstance(rating, TlxRating) and row["synthetic"] == "True"
+        assert float(row["raw"]) == pytest.approx(rating.raw) and float(row["weighted"]) == pytest.approx(rating.weighted)
+    assert all(r["workload"] == "" for r in _read_csv(report_dir / "trials.csv"))  # no OWS rating: Figure 8 stays the OWS's
+    stats = [s for s in _read_csv(report_dir / "group_stats.csv") if s["quantity"] == "workload_tlx_raw"]
+    assert len(stats) == 2 * 2 * 5 and all(s["n"] == "1" for s in stats)  # one subject per group
+    page = (report_dir / "report.html").read_text()
+    assert "20 trials rated on NASA-TLX" in page and "<strong>20 of them SYNTHETIC</strong>" in page
