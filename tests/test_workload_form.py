@@ -6,6 +6,7 @@ from __future__ import annotations
 import subprocess
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -14,8 +15,8 @@ from tests.test_project import _twinscope
 from tests.test_study import _read_csv
 from tests.test_web import SMALL, _choose, _field, server  # noqa: F401  # server: the fixture
 from twinscope.app.station.headless import CHROMIUM
-from twinscope.app.station.workload_form import pair_label
-from twinscope.app.trials.store import TrialStore
+from twinscope.app.station.workload_form import UNANSWERED, WorkloadForm, pair_label
+from twinscope.app.trials.store import SeriesColumn, TrialStore
 from twinscope.app.trials.workload_scales import PAIRS, SUBSCALE_LABELS, SUBSCALES, TlxRating
 
 RATINGS = {"mental_demand": 70, "physical_demand": 20, "temporal_demand": 45, "performance": 30, "effort": 65, "frustration": 5}
@@ -94,3 +95,56 @@ def test_a_persons_trial_ends_with_the_nasa_tlx_form_and_its_rating_lands_once_i
     assert {name: int(row[name]) for name in SUBSCALES} == RATINGS
     page_text = (out / "report.html").read_text()
     assert "<strong>0 of them SYNTHETIC</strong>" in page_text and f"person ({stored.rater})" in page_text
+
+
+class _Tab(SimpleNamespace):
+    """A browser tab as the form's callbacks see it: its id, and the notifications it was shown."""
+
+    def __init__(self, client_id: int) -> None:
+        super().__init__(client_id=client_id, notes=[])
+
+    def add_notification(self, title: str, body: str, **_: Any) -> None:
+        self.notes.append((title, body))
+
+
+def test_the_form_refuses_half_answered_comparisons_and_off_grid_values_and_stores_nothing(tmp_path: Path) -> None:
+    """No browser: the form's callbacks on a real viser server and store."""
+    import viser
+
+    store_dir = tmp_path / "store"
+    with TrialStore.open(store_dir) as store:
+        session = store.create_session("station", "browser", workload_scale="nasa-tlx")
+        with store.begin_trial(session, None, benchmark=2, assist=True, trainee="Mia", seed=0, scene="dlr", trial_index=None,
+                               synthetic=False, columns=(SeriesColumn(name="t", kind="float64"),)) as handle:  # fmt: skip
+            handle.finish("timeout", {"workload": None}, {})
+    tab = _Tab(7)
+    saved: list[bool] = []
+    viser_server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        form = WorkloadForm(viser_server.gui, store_dir, lambda: session, lambda client, title, body, **_: client.add_notification(title, body),
+                            lambda: saved.append(True))  # fmt: skip
+        form.add_scale_choice()
+        form.add_form()
+        form.open(handle.trial_id)
+        assert form.folder.visible and form.pairs_folder.visible and not form.ows.visible  # the session's scale: NASA-TLX
+        for name, value in RATINGS.items():
+            form.tlx[name].value = value
+        form.pairs[PAIRS[0]].value = "mental demand"  # one of 15 answered
+        form._on_submit(SimpleNamespace(client=tab, client_id=7))  # type: ignore[arg-type]
+        form.pairs[PAIRS[0]].value = UNANSWERED
+        form.tlx["effort"].value = 53  # typed into the number box: off the grid
+        form._on_submit(SimpleNamespace(client=tab, client_id=7))  # type: ignore[arg-type]
+        assert [title for title, _ in tab.notes] == ["Rating not saved"] * 2
+        assert tab.notes[0][1].startswith("TlxWeights: needs all 15 pairwise choices; 14 unanswered: mental_demand or temporal_demand")
+        assert tab.notes[1][1] == "TlxRating.effort must be a multiple of 5 from 0 to 100, got 53"
+        with TrialStore.open(store_dir) as store:
+            assert store.workload_rating(handle.trial_id) is None and not saved
+        form.tlx["effort"].value = 65
+        form._on_submit(SimpleNamespace(client=tab, client_id=7))  # type: ignore[arg-type]
+        assert tab.notes[-1] == ("Rating saved", f"trial {handle.trial_id}: NASA-TLX raw 39.2 of 100") and saved == [True]
+    finally:
+        viser_server.stop()
+    with TrialStore.open(store_dir) as store:
+        stored = store.workload_rating(handle.trial_id)
+    assert stored is not None and stored.rater == "client 7" and isinstance(stored.rating, TlxRating)
+    assert stored.rating.subscales() == RATINGS and stored.rating.weights is None  # no comparisons: raw only
