@@ -37,7 +37,7 @@ from twinscope.app.analysis.motion import MotionMetrics, logged_motion, stored_m
 from twinscope.app.analysis.paper_metrics import human_trial_metrics
 from twinscope.app.trials.store import DATABASE_NAME, StoredRating, TrialRecord, TrialStore
 from twinscope.app.trials.workload_scales import TlxRating
-from twinscope.twin.errors import TwinscopeError
+from twinscope.twin.errors import TwinscopeError, UnknownNameError
 from twinscope.twin.scene import load_scene
 
 __all__ = [
@@ -413,7 +413,7 @@ def _from_store(folder: Path, session_id: int | None) -> ReportData:
     study = bool(by_cell) or any(s.group is not None for s in subjects)
     tabled = sorted(by_cell.values(), key=lambda r: r.trial_id) if study else [r for r in records if r.status == "complete"]
     with TrialStore.open(folder) as store:
-        motion, failures = _store_tables(store, tabled)
+        motion, failures = _store_tables(store, tabled, problems)
     return ReportData(
         kind="simulated",
         source=folder,
@@ -486,8 +486,10 @@ def _failure_row(where: dict[str, Any], outcome: str, counts: FailureCounts) -> 
     )
 
 
-def _store_tables(store: TrialStore, records: Sequence[TrialRecord]) -> tuple[tuple[MotionRow, ...], tuple[FailureRow, ...]]:
-    """Motion per trial and segment, failures per trial, of complete stored trials."""
+def _store_tables(
+    store: TrialStore, records: Sequence[TrialRecord], problems: list[str]
+) -> tuple[tuple[MotionRow, ...], tuple[FailureRow, ...]]:
+    """Motion per trial and segment, failures per trial, of complete stored trials (one without the columns: a problem)."""
     motion: list[MotionRow] = []
     failures: list[FailureRow] = []
     for record in records:
@@ -499,8 +501,13 @@ def _store_tables(store: TrialStore, records: Sequence[TrialRecord]) -> tuple[tu
             "trial_index": record.trial_index,
             "assist": record.assist,
         }
-        motion += _motion_rows(where, stored_motion(store, record.trial_id))
-        failures.append(_failure_row(where, record.outcome or "", stored_failures(store, record.trial_id)))
+        try:
+            trial_motion, trial_failures = stored_motion(store, record.trial_id), stored_failures(store, record.trial_id)
+        except UnknownNameError as exc:
+            problems.append(f"trial {record.trial_id}: no motion or failure figures ({exc})")
+            continue
+        motion += _motion_rows(where, trial_motion)
+        failures.append(_failure_row(where, record.outcome or "", trial_failures))
     return tuple(motion), tuple(failures)
 
 
