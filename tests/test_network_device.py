@@ -11,7 +11,9 @@ import struct
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 import pytest
@@ -31,6 +33,8 @@ from twinscope.app.trials.store import TrialStore
 from twinscope.twin.spatial import rotation_from_vector
 
 from .udp_faults import POSITION_X_OFFSET, Faults, FaultyRelay
+
+T = TypeVar("T")
 
 CLI = [sys.executable, "-m", "twinscope.app.cli"]
 
@@ -204,27 +208,42 @@ def _stored(store: Path) -> dict[str, object]:
         return record.summary
 
 
+def _unless_stalled(attempt: Callable[[int], T]) -> T:
+    """`attempt(k)` again (at most three times) while its trial ends in a loop stall: the machine paused the station,
+    and the stall guard rightly aborted it; the test is about something else."""
+    for k in range(3):
+        result = attempt(k)
+        summary = result[0] if isinstance(result, tuple) else result
+        if not summary["abort_reason"].startswith("loop stall"):
+            break
+    return result
+
+
 def test_through_loss_delay_bursts_and_bad_datagrams_the_force_stays_bounded_and_the_trial_is_stored(tmp_path: Path) -> None:
-    store = tmp_path / "store"
-    station, port = _start_station(store, "--time-limit", "12")
-    relay = FaultyRelay(("127.0.0.1", port), Faults(), seed=3)
-    sim = _device_sim(relay.device_port, tmp_path / "sim.json")
-    try:
-        relay.run(240.0, until=lambda: station.poll() is not None)
-        out, err = station.communicate(timeout=30)
-        sim.communicate(timeout=30)
-    finally:
-        _kill(station, sim)
-        relay.close()
-    assert station.returncode == 0, err
-    summary = json.loads(out.strip().splitlines()[-1])
+    def attempt(k: int) -> tuple[dict[str, Any], Path, FaultyRelay]:
+        store = tmp_path / f"store{k}"
+        station, port = _start_station(store, "--time-limit", "12")
+        relay = FaultyRelay(("127.0.0.1", port), Faults(), seed=3)
+        sim = _device_sim(relay.device_port, tmp_path / "sim.json")
+        try:
+            relay.run(240.0, until=lambda: station.poll() is not None)
+            out, err = station.communicate(timeout=30)
+            sim.communicate(timeout=30)
+        finally:
+            _kill(station, sim)
+            relay.close()
+        assert station.returncode == 0, err
+        return json.loads(out.strip().splitlines()[-1]), store, relay
+
+    summary, store, relay = _unless_stalled(attempt)
     report = json.loads((tmp_path / "sim.json").read_text())
     c = relay.counts
     assert summary["duration_s"] > 5.0, summary["abort_reason"]  # long enough for every fault to come several times
     assert 0.05 < c.lost / c.from_device < 0.15 and 0.05 < c.replies_lost / c.replies < 0.15 and c.bursts >= 5
     assert c.duplicated and c.reordered and c.truncated and c.oversized and c.nan
     # what reached the hand (the device's end): bounded, finite
-    assert report["force_max_N"] <= 12.0 and report["torque_max_Nm"] <= 0.2 and report["grip_force_max_N"] <= 8.0
+    within = 1.0 + 1e-12  # a vector cut to its limit keeps direction: its norm may come out an ulp over
+    assert report["force_max_N"] <= 12.0 * within and report["torque_max_Nm"] <= 0.2 * within and report["grip_force_max_N"] <= 8.0 * within
     assert report["nonfinite_replies"] == 0 and report["force_limit_violations"] == 0 and report["replies"] > 1000
     # what the station made of it
     link = summary["device_counters"]
@@ -234,7 +253,7 @@ def test_through_loss_delay_bursts_and_bad_datagrams_the_force_stays_bounded_and
     assert 0.7 * expected <= bad_size <= c.truncated + c.oversized + c.duplicated and link["malformed"].get("non-finite", 0) >= 1
     assert link["out_of_order"] >= 1
     safety = summary["safety"]
-    assert safety["nonfinite"] == 0 and summary["max_rendered_force_N"] <= 12.0
+    assert safety["nonfinite"] == 0 and summary["max_rendered_force_N"] <= 12.0 * within
     assert safety["stale_episodes"] >= 1 and safety["stale_to_zero_max_ms"] <= 10.0
     assert summary["device_backend"] == "network" and summary["synthetic"] is True
     assert summary["outcome"] in ("placed", "timeout", "aborted")
@@ -279,8 +298,9 @@ def test_device_sim_follows_a_recorded_handle_and_the_instrument_retraces_it(tmp
         spec = TrialSpec(benchmark=2, assist=False, trainee="intermediate", seed=2, time_limit_s=6.0)
         original = run_and_store(trials, trials.create_session("recorded", "simulated"), None, spec)
     assert original["clutch_count"] >= 1  # the recorded clutch is played back too
-    for attempt in range(3):  # a loop stall (the machine paused the station) rightly aborts; that is not playback
-        store = tmp_path / f"store{attempt}"
+
+    def attempt(k: int) -> dict[str, Any]:
+        store = tmp_path / f"store{k}"
         station, port = _start_station(store, "--time-limit", "5.5", "--assist", "off")
         sim = _device_sim(port, tmp_path / "sim.json", "--trajectory", f"{recorded}:{original['trial_id']}")
         try:
@@ -289,9 +309,9 @@ def test_device_sim_follows_a_recorded_handle_and_the_instrument_retraces_it(tmp
         finally:
             _kill(station, sim)
         assert station.returncode == 0, err
-        summary = json.loads(out.strip().splitlines()[-1])
-        if not summary["abort_reason"].startswith("loop stall"):
-            break
+        return json.loads(out.strip().splitlines()[-1])
+
+    summary = _unless_stalled(attempt)
     assert summary["synthetic"] is True and summary["outcome"] == "timeout", summary["abort_reason"]  # the handle played back
     assert summary["clutch_count"] == original["clutch_count"]
     assert summary["tcp_path_length_m"] == pytest.approx(original["tcp_path_length_m"], rel=0.25)
