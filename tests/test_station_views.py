@@ -4,6 +4,7 @@ and the message while the simulation compiles; one real headless-Chromium page r
 from __future__ import annotations
 
 import math
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -162,17 +163,18 @@ def test_the_page_shows_the_guidance_and_frames_the_pad_in_both_views(tmp_path: 
             station.open()
             preparing.remove()
             ui = StationUi(server, station, store, "dlr")
+            threading.Thread(target=ui.run, daemon=True).start()  # the UI thread, as serve() starts it
             wait_for_station(page, timeout_s=120.0)
             page.get_by_text("First time here?").first.wait_for(timeout=120_000)
             assert page.get_by_text("Preparing the simulation").count() == 0
             panel = page.locator(".mantine-Paper-root", has=page.get_by_role("button", name="Start")).last.bounding_box()
             canvas = page.locator("canvas").first.bounding_box()
             assert panel is not None and canvas is not None
-            size = Viewport(width=int(canvas["width"]), height=int(canvas["height"]))
 
             def shows(view: str) -> bool:
-                expected = camera_pose(view, ui.view.scene, size)  # type: ignore[arg-type]
-                return bool(np.allclose(_camera(server).position, expected.position, atol=1e-4))
+                camera = _camera(server)  # framed for the canvas size the browser reports
+                expected = camera_pose(view, ui.view.scene, Viewport(width=camera.image_width, height=camera.image_height))  # type: ignore[arg-type]
+                return bool(np.allclose(camera.position, expected.position, atol=1e-4))
 
             def until(check: Any, what: str) -> None:
                 deadline = time.time() + 60.0
@@ -180,9 +182,14 @@ def test_the_page_shows_the_guidance_and_frames_the_pad_in_both_views(tmp_path: 
                     time.sleep(0.2)
                 assert check(), what
 
+            def steady(view: str) -> bool:  # a page still settling may show its initial camera for a moment
+                held = time.time() + 1.5
+                while shows(view) and time.time() < held:
+                    time.sleep(0.1)
+                return shows(view)
+
             def framed(view: str) -> None:
-                until(lambda: shows(view), f"the camera did not take the {view} view")
-                time.sleep(1.0)  # the browser's own echo of the pose
+                until(lambda: steady(view), f"the camera did not take the {view} view")
                 camera = _camera(server)
                 px = _pixels(corners, camera.position, camera.wxyz, camera.fov, camera.image_width, camera.image_height)
                 px = px * np.array((canvas["width"] / camera.image_width, canvas["height"] / camera.image_height))

@@ -160,6 +160,13 @@ def _running_on_workers(command: _Command, count: int) -> Callable[[], bool]:
     return lambda: f", {count} running, " in command.output()
 
 
+def _progress(command: _Command) -> tuple[int, int]:
+    """(trials done, trials running) of the study's or sweep's last progress line."""
+    lines = [line for _, line in command.lines if " running, " in line]
+    found = re.search(r"\] (\d+)/\d+ trials.*?, (\d+) running, ", lines[-1]) if lines else None
+    return (int(found.group(1)), int(found.group(2))) if found else (0, 0)
+
+
 def stopped_on_workers(command: _Command, signum: signal.Signals, name: str, jobs: int, store: Path) -> tuple[int, int]:
     """Stop a study or sweep of `jobs` jobs while trials run: those stored aborted with their series, the rest counted.
 
@@ -167,7 +174,13 @@ def stopped_on_workers(command: _Command, signum: signal.Signals, name: str, job
     the stop may fall between a worker's two trials: both are counted, neither is lost.
     """
     command.wait_for(_running_on_workers(command, 2), "two running trials")
-    time.sleep(5.0)  # past the workers' start and the trials' set-up (seconds under load), into their ticks
+    started, done = time.monotonic(), _progress(command)[0]
+    while time.monotonic() - started < 5.0:  # past the workers' start and the trials' set-up (seconds under load)
+        if _progress(command)[0] != done:  # a fast machine finished one: the next trials start on warm workers
+            command.wait_for(lambda: _progress(command)[1] == 2, "two running trials again")
+            time.sleep(2.0)  # into their ticks
+            break
+        time.sleep(0.05)
     line = _stopped_cleanly(
         command,
         signum,

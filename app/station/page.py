@@ -606,6 +606,7 @@ class StationUi:
         server.initial_camera.up = first_view.up
         server.initial_camera.fov = first_view.fov
         self._views: dict[int, View] = {}  # each tab's view, by client id (a tab whose canvas size is known)
+        self._framed: dict[int, tuple[View, tuple[int, int], np.ndarray]] = {}  # by client id: view, canvas size, camera position [m]
         self._build_overlays()
         self.workload = WorkloadForm(server.gui, self.store_dir, lambda: station.session_id, self._tell, self._refresh_session)
         self._build_gui()
@@ -1154,12 +1155,28 @@ class StationUi:
             "View", VIEWS, hint="endoscope: through the endoscope's port (chosen again, back to it); free: orbit as you like", order=-1.0
         )
         choice.on_click(lambda event: self._show_view(client, next(v for v in VIEWS if v == event.target.value)))
+        self._show_view(client, "endoscope")  # viser connects a tab on its first camera message: its canvas's size is known
+        initial = np.array(self.server.initial_camera.position)
 
-        def first_size(camera: viser.CameraHandle) -> None:  # the first camera message carries the canvas's size
-            if client.client_id not in self._views:
-                self._show_view(client, "endoscope")
+        def settle(camera: viser.CameraHandle) -> None:
+            """Framed again when the page puts its camera back to the initial one (late, on a new page) or the canvas
+            changes size while the camera is still where it was framed (not orbited away)."""
+            framed = self._framed.get(client.client_id)
+            if framed is None:
+                return
+            view, size, position = framed
+            reset = np.allclose(camera.position, initial, atol=1e-6)
+            resized = (camera.image_width, camera.image_height) != size and np.allclose(camera.position, position, atol=1e-4)
+            if reset or resized:
+                self._show_view(client, view)
 
-        client.camera.on_update(first_size)
+        client.camera.on_update(settle)
+
+    def _pose_for(self, client: viser.ClientHandle, view: View) -> CameraPose:
+        camera = client.camera
+        wide = camera.image_width > PANEL_PX  # a canvas narrower than the panel: framed as the usual one
+        viewport = Viewport(width=camera.image_width, height=camera.image_height) if wide else DEFAULT_VIEWPORT
+        return camera_pose(view, self.view.scene, viewport)
 
     def client_views(self) -> dict[int, View]:
         """The view each connected tab shows, by client id."""
@@ -1169,9 +1186,8 @@ class StationUi:
         """Put `client`'s camera at `view`, framed for its canvas."""
         self._views[client.client_id] = view
         camera = client.camera
-        wide = camera.image_width > PANEL_PX  # a canvas narrower than the panel: framed as the usual one
-        viewport = Viewport(width=camera.image_width, height=camera.image_height) if wide else DEFAULT_VIEWPORT
-        pose: CameraPose = camera_pose(view, self.view.scene, viewport)
+        pose = self._pose_for(client, view)
+        self._framed[client.client_id] = (view, (camera.image_width, camera.image_height), np.array(pose.position))
         with client.atomic():
             camera.up_direction = pose.up
             camera.fov = pose.fov
@@ -1180,6 +1196,7 @@ class StationUi:
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         self._views.pop(client.client_id, None)
+        self._framed.pop(client.client_id, None)
         snapshot = self._snapshot
         if self.station.running_client == client.client_id and snapshot is not None and snapshot.settings.operator == "person":
             with contextlib.suppress(StationError):
