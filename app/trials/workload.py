@@ -66,6 +66,18 @@ class WorkloadDrivers:
         return asdict(self)
 
 
+def _linear(terms: WorkloadModel | TlxTerms, drivers: WorkloadDrivers) -> float:
+    """base + per_minute * T/60 s + per_failure * failures + per_clutch * clutches + per_newton * F + per_extra_path * extra."""
+    return (
+        terms.base
+        + terms.per_minute * drivers.duration_s / 60.0
+        + terms.per_failure * drivers.failures
+        + terms.per_clutch * drivers.clutches
+        + terms.per_newton * drivers.mean_hand_force_N
+        + terms.per_extra_path * drivers.extra_path
+    )
+
+
 @dataclass(frozen=True, kw_only=True)
 class WorkloadModel:
     base: float = parameter("-", 0.0, 20.0)
@@ -80,14 +92,7 @@ class WorkloadModel:
 
     def rating(self, drivers: WorkloadDrivers) -> int:
         """The Overall Workload Scale rating a person would give after such a trial, 0..20."""
-        value = (
-            self.base
-            + self.per_minute * drivers.duration_s / 60.0
-            + self.per_failure * drivers.failures
-            + self.per_clutch * drivers.clutches
-            + self.per_newton * drivers.mean_hand_force_N
-            + self.per_extra_path * drivers.extra_path
-        )
+        value = _linear(self, drivers)
         if not math.isfinite(value):
             return int(OWS_MAX)
         return int(min(OWS_MAX, max(0, round(value))))
@@ -115,14 +120,7 @@ class TlxTerms:
 
     def value(self, drivers: WorkloadDrivers) -> int:
         """The subscale's rating, clipped to 0..100 and rounded to the 5-step grid."""
-        value = (
-            self.base
-            + self.per_minute * drivers.duration_s / 60.0
-            + self.per_failure * drivers.failures
-            + self.per_clutch * drivers.clutches
-            + self.per_newton * drivers.mean_hand_force_N
-            + self.per_extra_path * drivers.extra_path
-        )
+        value = _linear(self, drivers)
         clipped = min(float(TLX_MAX), max(0.0, value)) if math.isfinite(value) else float(TLX_MAX)
         return int(TLX_STEP * round(clipped / TLX_STEP))
 
