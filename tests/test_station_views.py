@@ -18,6 +18,8 @@ from twinscope.app.station.views import VIEWS, CameraPose, Viewport, camera_pose
 from twinscope.twin.errors import ParameterError
 from twinscope.twin.scene import load_scene
 
+VIEWPORT = {"width": 1280, "height": 720}  # the browser page [CSS px]
+
 
 def _R_world_camera(wxyz: np.ndarray) -> np.ndarray:
     """The rotation of a unit quaternion (w, x, y, z), written out (not the project's helper)."""
@@ -158,7 +160,7 @@ def test_the_page_shows_the_guidance_and_frames_the_pad_in_both_views(tmp_path: 
     corners = _corners_of_pad("dlr")
     try:
         preparing = server.gui.add_markdown(firstrun.PREPARING)
-        with chromium_page(f"http://127.0.0.1:{server.get_port()}/", viewport={"width": 1280, "height": 720}, timeout_s=120.0) as page:
+        with chromium_page(f"http://127.0.0.1:{server.get_port()}/", viewport=VIEWPORT, timeout_s=120.0) as page:
             page.get_by_text("Preparing the simulation").first.wait_for(timeout=120_000)
             station.open()
             preparing.remove()
@@ -176,11 +178,24 @@ def test_the_page_shows_the_guidance_and_frames_the_pad_in_both_views(tmp_path: 
                 expected = camera_pose(view, ui.view.scene, Viewport(width=camera.image_width, height=camera.image_height))  # type: ignore[arg-type]
                 return bool(np.allclose(camera.position, expected.position, atol=1e-4))
 
-            def until(check: Any, what: str) -> None:
-                deadline = time.time() + 60.0
+            def seen() -> str:
+                camera = _camera(server)
+                return f"camera at {np.round(camera.position, 4)} for {camera.image_width}x{camera.image_height} px, the tab chose {ui.client_views()}"
+
+            def report() -> None:
+                """Make the page send its camera (a resize does): a loaded page can apply a camera and not report it."""
+                page.set_viewport_size({"width": VIEWPORT["width"] - 1, "height": VIEWPORT["height"]})
+                time.sleep(0.5)
+                page.set_viewport_size(VIEWPORT)
+
+            def until(check: Any, timeout_s: float) -> bool:
+                deadline, nudged = time.time() + timeout_s, False
                 while time.time() < deadline and not check():
+                    if not nudged and time.time() > deadline - timeout_s / 2:
+                        report()
+                        nudged = True
                     time.sleep(0.2)
-                assert check(), what
+                return bool(check())
 
             def steady(view: str) -> bool:  # a page still settling may show its initial camera for a moment
                 held = time.time() + 1.5
@@ -188,8 +203,17 @@ def test_the_page_shows_the_guidance_and_frames_the_pad_in_both_views(tmp_path: 
                     time.sleep(0.1)
                 return shows(view)
 
+            def choose(view: str) -> None:
+                """Click the view's button until the page shows it. A loaded, software-rendered page can lose a camera
+                the server set (CI; here 5 of 12 runs at load 4 to 7); a person clicks again, so does the test."""
+                for _ in range(3):
+                    page.get_by_role("button", name=view, exact=True).click()
+                    if until(lambda: steady(view), timeout_s=30.0):
+                        return
+                raise AssertionError(f"the camera did not take the {view} view in 3 clicks: {seen()}")
+
             def framed(view: str) -> None:
-                until(lambda: steady(view), f"the camera did not take the {view} view")
+                assert steady(view), f"the camera is not at the {view} view: {seen()}"
                 camera = _camera(server)
                 px = _pixels(corners, camera.position, camera.wxyz, camera.fov, camera.image_width, camera.image_height)
                 px = px * np.array((canvas["width"] / camera.image_width, canvas["height"] / camera.image_height))
@@ -198,15 +222,16 @@ def test_the_page_shows_the_guidance_and_frames_the_pad_in_both_views(tmp_path: 
                 assert px[:, 0].min() > canvas["x"] and px[:, 1].min() > canvas["y"], (view, px)
                 assert px[:, 0].max() < panel["x"] and px[:, 1].max() < canvas["y"] + canvas["height"], (view, px, panel)
 
+            assert until(lambda: steady("endoscope"), timeout_s=60.0), f"the first load's camera is not the endoscope's: {seen()}"
             framed("endoscope")  # the first load's view, framed for this canvas
-            page.get_by_role("button", name="free", exact=True).click()
+            choose("free")
             framed("free")
             page.mouse.move(300, 400)
             page.mouse.down()
             page.mouse.move(500, 300, steps=8)  # the user orbits away
             page.mouse.up()
-            until(lambda: not shows("free"), "the orbit did not move the camera")
-            page.get_by_role("button", name="endoscope", exact=True).click()
+            assert until(lambda: not shows("free"), timeout_s=60.0), f"the orbit did not move the camera: {seen()}"
+            choose("endoscope")
             framed("endoscope")  # chosen again, the endoscope is back at its port
             ui.stop()
     finally:
