@@ -261,24 +261,34 @@ def test_through_loss_delay_bursts_and_bad_datagrams_the_force_stays_bounded_and
 
 
 def test_the_sender_dying_mid_trial_fades_the_force_out_and_the_trial_ends_stored(tmp_path: Path) -> None:
-    store = tmp_path / "store"
-    station, port = _start_station(store, "--time-limit", "60")
-    sim = _device_sim(port, tmp_path / "sim.json")
-    try:
-        deadline = time.monotonic() + 240.0
-        while not (tmp_path / "store").exists() or not _running(store):
-            assert time.monotonic() < deadline and station.poll() is None
-            time.sleep(0.2)
-        time.sleep(3.0)
-        os.kill(sim.pid, signal.SIGKILL)
-        killed = time.monotonic()
-        out, err = station.communicate(timeout=60)
-        ended_after = time.monotonic() - killed
-    finally:
-        _kill(station, sim)
-    assert station.returncode == 0, err
-    summary = json.loads(out.strip().splitlines()[-1])
-    assert summary["outcome"] == "aborted" and "the device went silent" in summary["abort_reason"]
+    def attempt(k: int) -> tuple[dict[str, Any], float, Path]:
+        store = tmp_path / f"store{k}"
+        station, port = _start_station(store, "--time-limit", "60")
+        sim = _device_sim(port, tmp_path / f"sim{k}.json")
+        ended_after = math.inf
+        try:
+            deadline = time.monotonic() + 240.0
+            while station.poll() is None and not (store.exists() and _running(store)):
+                assert time.monotonic() < deadline, "no trial ran within 240 s"
+                time.sleep(0.2)
+            if station.poll() is None:  # the trial runs: its sender dies 3 s into it
+                time.sleep(3.0)
+                os.kill(sim.pid, signal.SIGKILL)
+                killed = time.monotonic()
+                out, err = station.communicate(timeout=60)
+                ended_after = time.monotonic() - killed
+            else:  # it ended before it was seen running (CI, under load)
+                out, err = station.communicate(timeout=60)
+        finally:
+            _kill(station, sim)
+        assert station.returncode == 0, err
+        return json.loads(out.strip().splitlines()[-1]), ended_after, store
+
+    for k in range(3):  # again when the machine paused the station or the device before the kill (see _unless_stalled)
+        summary, ended_after, store = attempt(k)
+        if math.isfinite(ended_after) and not summary["abort_reason"].startswith("loop stall"):
+            break
+    assert summary["outcome"] == "aborted" and "the device went silent" in summary["abort_reason"], summary["abort_reason"]
     assert summary["safety"]["stale_to_zero_max_ms"] <= 10.0
     assert ended_after < 10.0
     assert _stored(store)["abort_reason"] == summary["abort_reason"]

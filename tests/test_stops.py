@@ -334,13 +334,23 @@ def test_a_live_trial_and_device_sim_stop_on_sigint_and_sigterm(tmp_path: Path) 
     """`trial --device network` with a running trial, and `device-sim` sending to it: each stops cleanly on either signal."""
     store = tmp_path / "store"
     for station_signal, device_signal in ((signal.SIGINT, signal.SIGTERM), (signal.SIGTERM, signal.SIGINT)):
-        station = _Command(*_trial_args(store, "120"), "--device", "network", "--device-listen", "127.0.0.1:0", "--trainee", "Dev")
-        station.wait_for(lambda: "the network device on UDP 127.0.0.1:" in station.output(), "the station's address")  # noqa: B023
-        port = re.search(r"UDP 127\.0\.0\.1:(\d+)", station.output())
-        assert port is not None
-        device = _Command("device-sim", "--station", f"127.0.0.1:{port.group(1)}")
-        station.wait_for(lambda: _running_trials(store) == 1, "a running trial")
-        time.sleep(1.0)
+        for _ in range(3):  # again when the machine paused the station and its stall guard ended the trial first
+            station = _Command(*_trial_args(store, "120"), "--device", "network", "--device-listen", "127.0.0.1:0", "--trainee", "Dev")
+            station.wait_for(lambda: "the network device on UDP 127.0.0.1:" in station.output(), "the station's address")  # noqa: B023
+            port = re.search(r"UDP 127\.0\.0\.1:(\d+)", station.output())
+            assert port is not None
+            device = _Command("device-sim", "--station", f"127.0.0.1:{port.group(1)}")
+            station.wait_for(lambda: _running_trials(store) == 1 or station.process.poll() is not None, "a running trial")  # noqa: B023
+            time.sleep(1.0)
+            if station.process.poll() is None:
+                break
+            with TrialStore.open(store) as opened:
+                last = opened.trials(status=None)[-1].summary or {}
+            assert str(last.get("abort_reason", "")).startswith("loop stall"), f"the trial ended before the signal:\n{station.output()}"
+            device.process.kill()
+            device.process.wait()
+        else:
+            pytest.fail("three trials in a row ended in a loop stall before the signal")
         line = _stopped_cleanly(
             station, station_signal, rf"twinscope trial: stopped \({station_signal.name}\); trial \d+ stored as aborted at [\d.]+ s"
         )
