@@ -205,7 +205,7 @@ def test_the_page_shows_the_guidance_and_frames_the_pad_in_both_views(tmp_path: 
 
             def choose(view: str) -> None:
                 """Click the view's button until the page shows it. A loaded, software-rendered page can lose a camera
-                the server set (CI; here 5 of 12 runs at load 4 to 7); a person clicks again, so does the test."""
+                the server set (CI; here 3 of 7 runs at load 4 to 7); a person clicks again, so does the test."""
                 for _ in range(3):
                     page.get_by_role("button", name=view, exact=True).click()
                     if until(lambda: steady(view), timeout_s=30.0):
