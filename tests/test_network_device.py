@@ -208,13 +208,14 @@ def _stored(store: Path) -> dict[str, object]:
         return record.summary
 
 
-def _unless_stalled(attempt: Callable[[int], T]) -> T:
-    """`attempt(k)` again (at most three times) while its trial ends in a loop stall: the machine paused the station,
-    and the stall guard rightly aborted it; the test is about something else."""
+def _unless_stalled(attempt: Callable[[int], T], *, early: Callable[[T], bool] = lambda _: False) -> T:
+    """`attempt(k)` again (at most three times) while its trial ends in a loop stall, or `early(result)` (it ended
+    before the test acted): the machine paused the station, and the stall guard rightly aborted it; the test is
+    about something else."""
     for k in range(3):
         result = attempt(k)
         summary = result[0] if isinstance(result, tuple) else result
-        if not summary["abort_reason"].startswith("loop stall"):
+        if not (summary["abort_reason"].startswith("loop stall") or early(result)):
             break
     return result
 
@@ -284,10 +285,7 @@ def test_the_sender_dying_mid_trial_fades_the_force_out_and_the_trial_ends_store
         assert station.returncode == 0, err
         return json.loads(out.strip().splitlines()[-1]), ended_after, store
 
-    for k in range(3):  # again when the machine paused the station or the device before the kill (see _unless_stalled)
-        summary, ended_after, store = attempt(k)
-        if math.isfinite(ended_after) and not summary["abort_reason"].startswith("loop stall"):
-            break
+    summary, ended_after, store = _unless_stalled(attempt, early=lambda result: not math.isfinite(result[1]))
     assert summary["outcome"] == "aborted" and "the device went silent" in summary["abort_reason"], summary["abort_reason"]
     assert summary["safety"]["stale_to_zero_max_ms"] <= 10.0
     assert ended_after < 10.0
